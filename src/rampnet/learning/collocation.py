@@ -23,9 +23,10 @@ import numpy as np
 from scipy.stats import qmc
 
 from rampnet.errors import ConfigError
-from rampnet.learning.dataset import TransitionDataset, quat_to_rotvec, rotvec_to_quat
+from rampnet.learning.dataset import TransitionDataset
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_to_rotvec, rotvec_to_quat
 
 _GROUPS = ("p", "r", "v", "w", "u")
 # absolute widening added to each side on top of margin * range (m, rad, m/s, rad/s, N)

@@ -21,29 +21,12 @@ import numpy as np
 
 from rampnet.errors import ConfigError, ModelFileError, ShapeError
 from rampnet.fileio import arrays_sha256, atomic_write
-from rampnet.quadrotor.dynamics import NU, NX
-from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.dynamics import NU, NX, STATE_LAYOUT
+from rampnet.quadrotor.params import Airframe, airframe_mismatch
+from rampnet.quadrotor.quaternion import rotvec_to_quat
 
 DATASET_FORMAT = "rampnet.dataset/1"
-STATE_LAYOUT = "p3,q4wxyz,v3,w3"
 _ARRAYS = ("x", "u", "x_next")
-
-
-def airframe_mismatch(expected: Airframe, stored: dict) -> str | None:
-    """A message naming the first airframe field that differs, or None when they agree."""
-    want = expected.to_dict()
-    for key, value in want.items():
-        got = stored.get(key)
-        if isinstance(value, (tuple, list)):
-            same = got is not None and len(got) == len(value) and all(
-                float(a) == float(b) for a, b in zip(got, value))
-        elif isinstance(value, float):
-            same = isinstance(got, (int, float)) and float(got) == value
-        else:
-            same = got == value
-        if not same:
-            return f"airframe.{key}: file has {got!r}, expected {value!r}"
-    return None
 
 
 @dataclass
@@ -217,26 +200,3 @@ def synthetic_dataset(n: int, dt: float, airframe: Airframe, seed: int = 0,
     meta = {"plant": "synthetic", "drag": drag, "wind_accel": list(map(float, wind)),
             "seed": seed, "substeps": substeps}
     return TransitionDataset(x, u, x_next, dt, airframe, meta)
-
-
-def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions [w, x, y, z] of rotation vectors r (..., 3) (exponential map)."""
-    r = np.asarray(r, dtype=np.float64)
-    angle = np.linalg.norm(r, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(a/2)/a, with its series near 0
-    k = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 1e-8, angle, 1.0),
-                 0.5 - angle**2 / 48.0)
-    q = np.concatenate([np.cos(half), k * r], axis=-1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors (..., 3) of quaternions [w, x, y, z] (logarithm; sign chosen w >= 0)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    q = np.where(q[..., :1] < 0, -q, q)
-    vn = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(vn, q[..., :1])
-    k = np.where(vn > 1e-12, angle / np.where(vn > 1e-12, vn, 1.0), 2.0)
-    return k * q[..., 1:]

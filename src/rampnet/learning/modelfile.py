@@ -9,7 +9,7 @@ Layout: one ``.safetensors`` file (no pickle anywhere). Tensors: every entry of 
     names, dtypes, shapes and bytes) and free-form ``extra``;
   * ``rampnet.header_sha256``: sha256 of the header string itself, so a flipped bit in the
     header (e.g. in a number) is caught even where it leaves valid JSON.
-Reading, writing and every check are those of :mod:`rampnet.learning.safefile`, shared with
+Reading, writing and every check are those of :mod:`rampnet.safefile`, shared with
 the KNODE and GP files.
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ import torch
 
 from rampnet.errors import ModelFileError
 from rampnet.learning.pinn import PinnNet
-from rampnet.learning.safefile import header_of, load_model_file, save_model_file
+from rampnet.safefile import header_of, load_model_file, save_model_file
 from rampnet.quadrotor.params import Airframe
 
 MODEL_FORMAT = "rampnet.pinn/1"

@@ -31,7 +31,7 @@ In the MPC the posterior mean is an exact CasADi expression,
 (``casadi_step()``) and ``linearize`` comes from CasADi ``map``. The variance is not used
 (Torrente et al. use the mean only in the MPC).
 
-Files: safetensors + JSON header (:mod:`rampnet.learning.safefile`, format
+Files: safetensors + JSON header (:mod:`rampnet.safefile`, format
 ``rampnet.gp/1``) with the support points, ``alpha``, and the hyper-parameters.
 """
 from __future__ import annotations
@@ -205,7 +205,7 @@ class GpModel(OdeModel):
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> os.PathLike:
-        from rampnet.learning.safefile import save_model_file
+        from rampnet.safefile import save_model_file
 
         arrays: dict = {}
         for axis, gp in zip(AXES, self.gps):
@@ -223,7 +223,7 @@ class GpModel(OdeModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float) -> "GpModel":
-        from rampnet.learning.safefile import load_model_file
+        from rampnet.safefile import load_model_file
 
         arrays, header = load_model_file(path, GP_FORMAT, airframe=airframe, T=dt)
         try:

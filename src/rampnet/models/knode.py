@@ -25,7 +25,7 @@ trained weights, folded with the normalisation), compiled into acados through
 same ODE in NumPy; ``step_torch`` in torch (training, tests).
 
 Training: :mod:`rampnet.learning.knode_train`. Files: safetensors + JSON header
-(:mod:`rampnet.learning.safefile`, format ``rampnet.knode/1``).
+(:mod:`rampnet.safefile`, format ``rampnet.knode/1``).
 """
 from __future__ import annotations
 
@@ -156,7 +156,7 @@ class KnodeModel(OdeModel):
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> os.PathLike:
-        from rampnet.learning.safefile import save_model_file
+        from rampnet.safefile import save_model_file
 
         model = {"kind": "knode", "hidden": [self.width], "activation": "tanh",
                  "inputs": "q4,v3,w3,u4", "outputs": "dv_world3,dw_body3",
@@ -169,7 +169,7 @@ class KnodeModel(OdeModel):
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float) -> "KnodeModel":
         """Read a KNODE file, refusing another airframe, step, layout or a damaged file."""
         from rampnet.errors import ModelFileError
-        from rampnet.learning.safefile import load_model_file
+        from rampnet.safefile import load_model_file
 
         arrays, header = load_model_file(path, KNODE_FORMAT, airframe=airframe, T=dt)
         try:

@@ -19,6 +19,8 @@ from rampnet.quadrotor.params import Airframe
 
 NX, NU = 13, 4
 P, Q, V, W = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
+#: the state layout named in every stored file (datasets, model files)
+STATE_LAYOUT = "p3,q4wxyz,v3,w3"
 STATE_NAMES = ("px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz")
 
 

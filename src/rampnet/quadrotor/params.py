@@ -70,3 +70,20 @@ class Airframe:
 def hummingbird() -> Airframe:
     """AscTec Hummingbird of paper Table I (= RotorS ``hummingbird.xacro``)."""
     return Airframe()
+
+
+def airframe_mismatch(expected: Airframe, stored: dict) -> str | None:
+    """A message naming the first airframe field that differs, or None when they agree."""
+    want = expected.to_dict()
+    for key, value in want.items():
+        got = stored.get(key)
+        if isinstance(value, (tuple, list)):
+            same = got is not None and len(got) == len(value) and all(
+                float(a) == float(b) for a, b in zip(got, value))
+        elif isinstance(value, float):
+            same = isinstance(got, (int, float)) and float(got) == value
+        else:
+            same = got == value
+        if not same:
+            return f"airframe.{key}: file has {got!r}, expected {value!r}"
+    return None

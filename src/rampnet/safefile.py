@@ -1,5 +1,8 @@
 """Model files of every learned model (PINN, KNODE, GP): safetensors arrays + a checked header.
 
+On the ground of the package (it imports only errors, fileio and quadrotor), so that a model
+loads without its trainer.
+
 One ``.safetensors`` file, no pickle; arrays float64; metadata strings ``rampnet.header``
 (JSON: ``format``, ``T``, ``airframe``, ``state_layout``, ``rampnet_version``,
 ``tensors_sha256`` - sha256 over the sorted names, dtypes, shapes and bytes - plus the
@@ -24,15 +27,16 @@ import numpy as np
 import rampnet
 from rampnet.errors import ModelFileError
 from rampnet.fileio import atomic_write
-from rampnet.learning.dataset import STATE_LAYOUT, airframe_mismatch
-from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.dynamics import STATE_LAYOUT
+from rampnet.quadrotor.params import Airframe, airframe_mismatch
 
 HEADER_KEY = "rampnet.header"
 HEADER_SHA_KEY = "rampnet.header_sha256"
 
 
-def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
-    """sha256 over the sorted names, dtypes, shapes and bytes (the PINN file's rule)."""
+def tensors_sha256(arrays: dict[str, np.ndarray]) -> str:
+    """sha256 over the sorted names, dtypes, shapes and bytes of named arrays (the model files'
+    rule; :func:`rampnet.fileio.arrays_sha256` is the rule of datasets and flight logs)."""
     h = hashlib.sha256()
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
@@ -59,7 +63,7 @@ def save_model_file(path: str | os.PathLike, fmt: str, arrays: dict[str, np.ndar
     header = {**fields, "format": fmt, "T": float(T), "airframe": airframe.to_dict(),
               "state_layout": STATE_LAYOUT, "training": training or {},
               "data_sha256": data_sha256, "rampnet_version": rampnet.__version__,
-              "tensors_sha256": arrays_sha256(arrays)}
+              "tensors_sha256": tensors_sha256(arrays)}
     if model is not None:
         header["model"] = model
     text = json.dumps(header, sort_keys=True, allow_nan=True)
@@ -123,7 +127,7 @@ def load_model_file(path: str | os.PathLike, fmt: str, airframe: Airframe | None
     if header.get("state_layout") != STATE_LAYOUT:
         raise ModelFileError(f"model file {path}: state layout {header.get('state_layout')!r},"
                              f" expected {STATE_LAYOUT!r}")
-    if arrays_sha256(arrays) != header.get("tensors_sha256"):
+    if tensors_sha256(arrays) != header.get("tensors_sha256"):
         raise ModelFileError(f"model file {path}: weights checksum mismatch (file damaged?)")
     if airframe is not None:
         why = airframe_mismatch(airframe, header.get("airframe", {}))
@@ -135,4 +139,4 @@ def load_model_file(path: str | os.PathLike, fmt: str, airframe: Airframe | None
     return arrays, header
 
 
-__all__ = ["save_model_file", "load_model_file", "read_metadata", "header_of", "arrays_sha256"]
+__all__ = ["save_model_file", "load_model_file", "read_metadata", "header_of", "tensors_sha256"]
