@@ -52,7 +52,7 @@ def main(argv=None) -> dict:
 
     from rampnet.integrators import euler_step, rk4_step
     from rampnet.learning.dataset import synthetic_dataset
-    from rampnet.learning.pinn import PinnNet
+    from rampnet.models.pinn_net import PinnNet
     from rampnet.models.pinn import PinnModel
     from rampnet.quadrotor.dynamics import nominal_ode
     from rampnet.quadrotor.params import hummingbird

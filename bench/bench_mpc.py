@@ -47,7 +47,7 @@ def model_zoo(af):
     4 x 128 network, KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
     """
     from rampnet.learning.dataset import synthetic_dataset
-    from rampnet.learning.pinn import PinnNet
+    from rampnet.models.pinn_net import PinnNet
     from rampnet.models import NominalModel
     from rampnet.models.gp import GpConfig, fit_gp
     from rampnet.models.ideal import IdealModel

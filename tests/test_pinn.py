@@ -15,9 +15,8 @@ from rampnet.integrators import rk4
 from rampnet.learning import (
     PinnNet, StateRanges, TrainConfig, TransitionDataset, flow_residual, physics_residual,
     ranges_from_dataset, sample_collocation, synthetic_dataset, time_jvp, train)
-from rampnet.learning.modelfile import load_pinn, save_pinn
-from rampnet.learning.pinn import rk4_flow
 from rampnet.models.pinn import PinnModel
+from rampnet.models.pinn_net import load_pinn, rk4_flow, save_pinn
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe, hummingbird
 

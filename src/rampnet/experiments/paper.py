@@ -233,7 +233,7 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
 
     from rampnet.integrators import euler_step, rk4_step
     from rampnet.learning.dataset import synthetic_dataset
-    from rampnet.learning.pinn import PinnNet
+    from rampnet.models.pinn_net import PinnNet
     from rampnet.models.pinn import PinnModel
     from rampnet.quadrotor.dynamics import nominal_ode
     from rampnet.quadrotor.params import hummingbird

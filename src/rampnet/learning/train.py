@@ -49,7 +49,7 @@ from rampnet.errors import ConfigError
 from rampnet.learning.collocation import (
     StateRanges, default_ranges, ranges_from_dataset, sample_collocation)
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.pinn import PinnNet, physics_residual, remainder_targets, rk4_np
+from rampnet.models.pinn_net import PinnNet, physics_residual, remainder_targets, rk4_np
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe

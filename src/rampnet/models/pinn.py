@@ -35,6 +35,7 @@ import torch
 
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
+from rampnet.models.pinn_net import load_pinn, save_pinn
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -49,7 +50,7 @@ def _blas_controller():
 
 
 class PinnModel(DynamicsModel):
-    """x+ = phi(T; x, u) of a trained :class:`rampnet.learning.pinn.PinnNet` (T = dt).
+    """x+ = phi(T; x, u) of a trained :class:`rampnet.models.pinn_net.PinnNet` (T = dt).
 
     ``blas_threads`` (default 1): BLAS threads during :meth:`linearize` (NumPy backend). The
     GEMMs of one MPC linearisation are small (260 x 128); with 2 OpenBLAS threads on a busy
@@ -332,8 +333,6 @@ class PinnModel(DynamicsModel):
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike, **kwargs):
-        from rampnet.learning.modelfile import save_pinn
-
         kwargs.setdefault("training", self.header.get("training"))
         kwargs.setdefault("data_sha256", self.header.get("data_sha256"))
         return save_pinn(path, self.net, self.airframe, **kwargs)
@@ -342,8 +341,6 @@ class PinnModel(DynamicsModel):
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float,
              backend: str = "numpy", jacobian_dtype: str = "auto") -> "PinnModel":
         """Read a model file, refusing another airframe, step, layout or a damaged file."""
-        from rampnet.learning.modelfile import load_pinn
-
         net, header = load_pinn(path, airframe=airframe, T=dt)
         return cls(net, airframe, dt, header, backend=backend, jacobian_dtype=jacobian_dtype)
 

@@ -1,4 +1,5 @@
-"""The RAMP-Net PINN: a flow map ``phi(t; x0, u)`` with the initial condition built in.
+"""The RAMP-Net PINN: a flow map ``phi(t; x0, u)`` with the initial condition built in, and its
+model file (:func:`save_pinn`, :func:`load_pinn`, at the end).
 
 Two ansatzes (``PinnNet(..., ansatz=...)``), both with ``phi(0; x0, u) == x0`` exactly:
 
@@ -33,16 +34,19 @@ to differentiate through); :func:`time_jvp` is the generic ``torch.func.jvp`` ve
 """
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 from torch.func import jvp
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, ModelFileError
 from rampnet.integrators import rk4
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
+from rampnet.safefile import load_model_file, save_model_file
 
 # floors of input std per group: t (fraction of T), p (m), q, v (m/s), w (rad/s), u (N)
 _IN_FLOOR = {"t": 0.05, "p": 0.1, "q": 0.01, "v": 0.05, "w": 0.05, "u": 0.05}
@@ -288,3 +292,53 @@ def rk4_flow(airframe: Airframe, substeps: int = 200) -> FlowMap:
     def phi(t, x0, u):  # t (B,) -> a per-sample step, broadcast over the 13 states
         return rk4(lambda x, uu: nominal_ode(x, uu, airframe), x0, u, t.unsqueeze(-1), substeps)
     return phi
+
+
+# ------------------------------------------------------------------ model files
+# PINN model files: safetensors weights + a JSON header in the safetensors metadata.
+#
+# Layout: one ``.safetensors`` file (no pickle anywhere). Tensors: every entry of the network's
+# ``state_dict`` (weights, biases and the normalisation buffers ``in_mean``, ``in_std``,
+# ``out_mean``, ``out_scale``), all float64. Metadata (strings):
+#   * ``rampnet.header``: JSON with ``format``, ``architecture`` (hidden widths, activation,
+#     inputs, T, ``ansatz``: "taylor" or "increment"; absent means "increment"), ``T``, ``airframe`` (dict), ``state_layout``, ``training`` (config and summary),
+#     ``data_sha256``, ``rampnet_version``, ``tensors_sha256`` (sha256 over the sorted tensor
+#     names, dtypes, shapes and bytes) and free-form ``extra``;
+#   * ``rampnet.header_sha256``: sha256 of the header string itself, so a flipped bit in the
+#     header (e.g. in a number) is caught even where it leaves valid JSON.
+# Reading, writing and every check are those of :mod:`rampnet.safefile`, shared with
+# the KNODE and GP files.
+MODEL_FORMAT = "rampnet.pinn/1"
+
+
+def save_pinn(path: str | os.PathLike, net: PinnNet, airframe: Airframe, *,
+              training: dict | None = None, data_sha256: str | None = None,
+              extra: dict | None = None) -> Path:
+    """Write the network and its provenance to ``path`` atomically; returns the path."""
+    arrays = {k: v.detach().to(torch.float64).cpu().contiguous().numpy()
+              for k, v in net.state_dict().items()}
+    return save_model_file(path, MODEL_FORMAT, arrays, airframe, net.T, training=training,
+                           data_sha256=data_sha256, architecture=net.architecture(),
+                           extra=extra or {})
+
+
+def load_pinn(path: str | os.PathLike, airframe: Airframe | None = None,
+              T: float | None = None) -> tuple[PinnNet, dict]:
+    """Read a model file; returns ``(net, header)``, the net in float64 and eval mode."""
+    arrays, header = load_model_file(path, MODEL_FORMAT, airframe=airframe, T=T)
+    arch = header.get("architecture", {})
+    try:
+        ansatz = arch.get("ansatz", "increment")  # files before the "taylor" ansatz
+        net = PinnNet(float(header["T"]), tuple(arch["hidden"]), bool(arch["position_input"]),
+                      dtype=torch.float64, ansatz=ansatz,
+                      airframe=airframe if airframe is not None
+                      else Airframe.from_dict(header["airframe"]))
+        net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in arrays.items()},
+                            strict=True)
+    except Exception as exc:
+        raise ModelFileError(f"model file {path}: weights do not fit the architecture "
+                             f"({type(exc).__name__}: {exc})") from None
+    net.eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    return net, header
