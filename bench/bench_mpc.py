@@ -49,7 +49,7 @@ def model_zoo(af):
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.models.pinn_net import PinnNet
     from rampnet.models import NominalModel
-    from rampnet.models.gp import GpConfig, fit_gp
+    from rampnet.learning.gp_fit import GpConfig, fit_gp
     from rampnet.models.ideal import IdealModel
     from rampnet.models.knode import KnodeModel, zero_weights
     from rampnet.models.pinn import PinnModel

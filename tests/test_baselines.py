@@ -11,8 +11,14 @@ from rampnet.errors import ConfigError, ModelFileError
 from rampnet.experiment import FlightSpec, run_flight
 from rampnet.flight import fly
 from rampnet.learning.dataset import synthetic_dataset
-from rampnet.learning.knode_train import KnodeNet, KnodeTrainConfig, hybrid_step, train_knode
-from rampnet.models.gp import Gp1d, GpConfig, GpModel, fit_gp, fit_sklearn_gp
+from rampnet.learning.gp_fit import GpConfig, fit_gp, fit_sklearn_gp
+from rampnet.learning.knode_train import (
+    KnodeNet,
+    KnodeTrainConfig,
+    hybrid_step,
+    train_knode,
+)
+from rampnet.models.gp import Gp1d, GpModel
 from rampnet.models.ideal import IdealModel
 from rampnet.models.knode import KnodeModel, zero_weights
 from rampnet.models.nominal import NominalModel

@@ -83,7 +83,7 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
                    "best_epoch": result.best_epoch}
         final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
     else:
-        from rampnet.models.gp import GpConfig, fit_gp
+        from rampnet.learning.gp_fit import GpConfig, fit_gp
 
         result = fit_gp(GpConfig.preset(preset, seed=seed, **opts), data)
         path = result.model.save(out)

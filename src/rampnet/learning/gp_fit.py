@@ -1,0 +1,153 @@
+"""Fitting the GP-MPC baseline's residual GPs to a transition dataset D (the model is
+:class:`rampnet.models.gp.GpModel`; the method is described in :mod:`rampnet.models.gp`)."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from rampnet.errors import ConfigError
+from rampnet.learning.dataset import TransitionDataset
+from rampnet.models.gp import AXES, Gp1d, GpModel
+from rampnet.models.nominal import NominalModel
+from rampnet.quadrotor.dynamics import quat_rotate_inverse, split
+
+
+@dataclass(frozen=True)
+class GpConfig:
+    """Settings of the GP fit (validated)."""
+
+    n_points: int = 20
+    per_bin: int = 10
+    quantile: float = 0.005
+    n_restarts: int = 3
+    val_fraction: float = 0.2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, lo in (("n_points", 2), ("per_bin", 1), ("n_restarts", 0), ("seed", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ConfigError(f"GpConfig.{name}", v, f"an integer >= {lo}")
+        if not (0 <= self.quantile < 0.5):
+            raise ConfigError("GpConfig.quantile", self.quantile, "a number in [0, 0.5)")
+        if not (0 <= self.val_fraction <= 0.9):
+            raise ConfigError("GpConfig.val_fraction", self.val_fraction, "a number in [0, 0.9]")
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "GpConfig":
+        if name not in ("paper", "quick"):
+            raise ConfigError("preset", name, "'paper' or 'quick'")
+        base = {} if name == "paper" else {"n_restarts": 0}
+        return cls(**{**base, **overrides})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+
+def body_residuals(data: TransitionDataset) -> tuple[np.ndarray, np.ndarray]:
+    """(v_b (M, 3), a_b (M, 3)): body velocity at k and the body-frame residual acceleration."""
+    pred = NominalModel(data.airframe, data.dt).step(data.x, data.u)
+    a_res = (data.x_next[:, 7:10] - pred[:, 7:10]) / data.dt
+    q = split(data.x[:, 3:7], 4)
+    vb = np.stack(quat_rotate_inverse(q, split(data.x[:, 7:10], 3)), axis=-1)
+    ab = np.stack(quat_rotate_inverse(q, split(a_res, 3)), axis=-1)
+    return vb, ab
+
+
+def select_support(v: np.ndarray, y: np.ndarray, n_points: int, per_bin: int,
+                   quantile: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """Histogram selection: per equal-width bin of v, the mean of the ``per_bin`` samples
+    nearest the bin centre. Returns (v_sel, y_sel), up to ``n_points`` each."""
+    lo, hi = np.quantile(v, [quantile, 1.0 - quantile])
+    if not hi > lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    edges = np.linspace(lo, hi, n_points + 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    idx = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, n_points - 1)
+    inside = (v >= lo) & (v <= hi)
+    vs, ys = [], []
+    for b in range(n_points):
+        members = np.flatnonzero(inside & (idx == b))
+        if members.size == 0:
+            continue
+        near = members[np.argsort(np.abs(v[members] - centres[b]), kind="stable")[:per_bin]]
+        vs.append(v[near].mean())
+        ys.append(y[near].mean())
+    return np.asarray(vs), np.asarray(ys)
+
+
+def fit_sklearn_gp(v: np.ndarray, y: np.ndarray, n_restarts: int = 3, seed: int = 0):
+    """A fitted ``GaussianProcessRegressor`` (SE + white noise, normalised targets)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    span = float(np.ptp(v)) or 1.0
+    kernel = (ConstantKernel(1.0, (1e-3, 1e3)) * RBF(length_scale=0.3 * span,
+                                                     length_scale_bounds=(1e-2, 1e2))
+              + WhiteKernel(0.1, (1e-6, 1e1)))
+    gp = GaussianProcessRegressor(kernel=kernel, normalize_y=True,
+                                  n_restarts_optimizer=n_restarts, random_state=seed)
+    gp.fit(np.asarray(v, dtype=np.float64).reshape(-1, 1), np.asarray(y, dtype=np.float64))
+    return gp
+
+
+@dataclass
+class GpFitResult:
+    model: GpModel
+    config: GpConfig
+    regressors: list          # the three fitted sklearn regressors
+    wall_s: float
+    n_data: int
+    n_val: int
+    train_rmse: list          # per axis, m/s^2, on all training residuals
+    val_rmse: list            # per axis, on the held-out split
+    nominal_val_rmse: list    # per axis, the residual itself (zero-residual model)
+
+    def summary(self) -> dict:
+        return {"wall_s": self.wall_s, "n_data": self.n_data, "n_val": self.n_val,
+                "train_rmse": self.train_rmse, "val_rmse": self.val_rmse,
+                "nominal_val_rmse": self.nominal_val_rmse,
+                "n_support": [len(g.support) for g in self.model.gps],
+                "length": [g.length for g in self.model.gps]}
+
+
+def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
+    """Fit the three GPs to ``dataset`` (train split); returns the model and fit metrics."""
+    start = time.perf_counter()
+    train_ds, val_ds = dataset.split(config.val_fraction, config.seed)
+    vb, ab = body_residuals(train_ds)
+    regs, gps = [], []
+    for j in range(3):
+        vs, ys = select_support(vb[:, j], ab[:, j], config.n_points, config.per_bin,
+                                config.quantile)
+        if len(vs) < 2:
+            raise ConfigError("dataset", f"{len(vs)} support points on body {AXES[j]}",
+                              "a dataset spanning a velocity range")
+        gp = fit_sklearn_gp(vs, ys, config.n_restarts, config.seed + j)
+        regs.append(gp)
+        gps.append(Gp1d.from_sklearn(gp))
+    wall = time.perf_counter() - start
+    header = {"training": {"config": config.to_dict(), "wall_s": wall},
+              "data_sha256": dataset.sha256}
+    model = GpModel(dataset.airframe, dataset.dt, gps, header=header)
+
+    def rmse(v, a):
+        return [float(np.sqrt(np.mean((gps[j].mean(v[:, j]) - a[:, j]) ** 2))) for j in range(3)]
+
+    vbv, abv = body_residuals(val_ds) if len(val_ds) else (vb[:0], ab[:0])
+    res = GpFitResult(model=model, config=config, regressors=regs, wall_s=wall,
+                      n_data=len(train_ds), n_val=len(val_ds), train_rmse=rmse(vb, ab),
+                      val_rmse=rmse(vbv, abv) if len(val_ds) else [math.nan] * 3,
+                      nominal_val_rmse=[float(np.sqrt(np.mean(abv[:, j] ** 2)))
+                                        for j in range(3)] if len(val_ds) else [math.nan] * 3)
+    model.header["training"].update({k: v for k, v in res.summary().items()
+                                     if k != "wall_s"})
+    return res
+
+
+__all__ = ["GpConfig", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
+           "body_residuals"]
