@@ -117,7 +117,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
-    from rampnet.control.pid import tune_pid
+    from rampnet.learning.pid_tune import tune_pid
 
     result = tune_pid(budget=args.budget, seed=args.seed, out=args.out,
                       progress=sys.stderr.isatty())

@@ -22,22 +22,15 @@ Per control call at time t, with the flatness reference (p_r, v_r, a_r, q_r, w_r
   clipped to [0, T_max].
 
 Gains: ``PidGains``; :class:`PidController` loads ``pid_gains.json`` (beside this file) by
-default. They come from :func:`tune_pid`, an automated search on the TRAINING trajectories
-only (circles r = 3, 4 m at 0.5, 1.0, 1.5, 1.75 m/s on the ``paper`` plant, plant seeds fixed:
-``seed0 + i`` for the i-th flight), scored by the mean position RMSE over those flights (a crash
-scores ``CRASH_SCORE``): a seeded (1+1) evolution strategy in log-gain space (multiplicative
-Gaussian steps of std ``sigma`` per gain, accepted when the score improves; ``sigma`` grows
-x1.5 after a success and shrinks x0.8 after a failure, floored at 0.05), starting from the
-hand-set ``PidGains()`` defaults. ``rampnet tune-pid --budget N`` runs it (N flights sets,
-each ~2-3 s on one core); the committed file records the budget, the score and the time.
+default. They come from :func:`rampnet.learning.pid_tune.tune_pid` (``rampnet tune-pid``), an
+automated search on the training trajectories only.
 """
 from __future__ import annotations
 
 import json
 import logging
 import math
-import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -49,9 +42,6 @@ from rampnet.quadrotor.params import Airframe
 log = logging.getLogger(__name__)
 
 GAINS_FILE = Path(__file__).with_name("pid_gains.json")
-CRASH_SCORE = 10.0
-#: the gains the tuner searches (the others stay at their defaults)
-TUNED = ("kp_xy", "kp_z", "kv_xy", "kv_z", "ki_xy", "ki_z", "kR_xy", "kw_xy")
 
 
 @dataclass(frozen=True)
@@ -260,111 +250,4 @@ class PidController:
         return np.clip(base + max(s, 0.0) * yaw, 0.0, tmax)
 
 
-# ---------------------------------------------------------------------- tuning
-TRAINING_FLIGHTS = tuple((r, v) for r in (3.0, 4.0) for v in (0.5, 1.0, 1.5, 1.75))
-
-
-def score_gains(gains: PidGains, flights=TRAINING_FLIGHTS, disturbances: str = "paper",
-                seed0: int = 100, control_rate: float = 100.0, duration: float | None = None
-                ) -> tuple[float, list[float]]:
-    """Mean position RMSE (m) of ``gains`` over the training ``flights`` (radius, speed)."""
-    from rampnet.flight import fly
-    from rampnet.metrics import flight_metrics
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Disturbances, Plant
-    from rampnet.trajectories import make_trajectory
-
-    airframe = hummingbird()
-    dist = Disturbances.preset(disturbances)
-    rmses = []
-    for i, (radius, speed) in enumerate(flights):
-        traj = make_trajectory("circle", radius=radius, speed=speed)
-        ctrl = PidController(airframe, traj, gains, oracle=dist)
-        plant = Plant(airframe, dist, seed=seed0 + i)
-        flight = fly(ctrl, plant, traj, control_rate=control_rate, duration=duration)
-        m = flight_metrics(flight)
-        r = m["rmse"]
-        rmses.append(CRASH_SCORE if flight.status != "ok" or not math.isfinite(r) else float(r))
-    return float(np.mean(rmses)), rmses
-
-
-@dataclass
-class TuneResult:
-    gains: PidGains
-    score: float
-    initial_score: float
-    evaluations: int
-    wall_s: float
-    history: list
-
-    def to_json(self) -> dict:
-        return {"gains": self.gains.to_dict(),
-                "tuning": {"method": "(1+1)-ES in log-gain space, 1/5-style step adaptation",
-                           "tuned": list(TUNED), "score": "mean position RMSE (m) over the "
-                           "training circles r=3,4 m at 0.5,1,1.5,1.75 m/s, paper plant",
-                           "best_score": self.score, "initial_score": self.initial_score,
-                           "evaluations": self.evaluations, "wall_s": self.wall_s,
-                           "history": self.history}}
-
-
-def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
-             sigma: float = 0.3, flights=TRAINING_FLIGHTS, disturbances: str = "paper",
-             progress: bool = False, out: str | Path | None = None) -> TuneResult:
-    """Search the :data:`TUNED` gains on the training flights (see the module docstring).
-
-    ``budget``: evaluations (each flies every training flight once). Writes the result to
-    ``out`` (JSON, atomically) when given.
-    """
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise ConfigError("budget", budget, "an integer >= 1 (evaluations)")
-    started = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    best = start or PidGains()
-    best_score, _ = score_gains(best, flights, disturbances)
-    initial = best_score
-    history = [{"eval": 0, "score": best_score, "accepted": True}]
-    iterator = range(1, budget)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="tune-pid", unit="eval")
-    for k in iterator:
-        step = np.exp(sigma * rng.standard_normal(len(TUNED)))
-        cand = replace(best, **{n: getattr(best, n) * s for n, s in zip(TUNED, step)})
-        score, _ = score_gains(cand, flights, disturbances)
-        accepted = score < best_score
-        if accepted:
-            best, best_score = cand, score
-            sigma = min(sigma * 1.5, 1.0)
-        else:
-            sigma = max(sigma * 0.8, 0.05)
-        history.append({"eval": k, "score": score, "accepted": bool(accepted)})
-        if progress:
-            iterator.set_postfix_str(f"best={best_score:.4f}", refresh=False)
-        log.info("tune-pid eval %d score %.4f best %.4f", k, score, best_score)
-    result = TuneResult(best, best_score, initial, budget, time.perf_counter() - started,
-                        history)
-    if out is not None:
-        _write_json(Path(out), result.to_json())
-    return result
-
-
-def _write_json(path: Path, data: dict) -> Path:
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-__all__ = ["PidGains", "PidController", "tune_pid", "score_gains", "TuneResult", "GAINS_FILE",
-           "TRAINING_FLIGHTS"]
+__all__ = ["PidGains", "PidController", "GAINS_FILE"]
