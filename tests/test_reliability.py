@@ -128,7 +128,7 @@ def test_same_training_seed_same_model():
 
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
-    from rampnet.learning.train import TrainConfig, train
+    from rampnet.learning.pinn_train import TrainConfig, train
 
     data = synthetic_dataset(300, 0.05, AF, seed=1)
     cfg = TrainConfig.preset("quick", n_points=400, hidden=(16, 16), max_epochs=15,

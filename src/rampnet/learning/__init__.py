@@ -3,7 +3,7 @@ from rampnet.learning.collocation import (
     CollocationSet, StateRanges, default_ranges, ranges_from_dataset, sample_collocation)
 from rampnet.learning.dataset import TransitionDataset, synthetic_dataset
 from rampnet.learning.evaluate import compare_models, prediction_errors
-from rampnet.learning.train import PRESETS, TrainConfig, TrainResult, train
+from rampnet.learning.pinn_train import PRESETS, TrainConfig, TrainResult, train
 from rampnet.models.pinn_net import PinnNet, flow_residual, physics_residual, time_jvp
 
 __all__ = [

@@ -5,7 +5,7 @@ Loss: mean over the training transitions of ``sum_j ((RK4_T(f_nom + g)(x_k, u_k)
 all 13 components count on one footing, as the PINN's normalised data loss does. Torch,
 float64, one RK4 step over T (the MPC's integrator).
 
-Optimiser and budget as :mod:`rampnet.learning.train` so that training times compare (paper
+Optimiser and budget as :mod:`rampnet.learning.pinn_train` so that training times compare (paper
 Fig. 4): full-batch L-BFGS (strong Wolfe, lr 1, history 100, one iteration = one epoch, at most
 26 loss evaluations per line search), ``max_epochs`` and early stopping with ``patience`` on the
 held-out split (``val_fraction`` of D, the same random split the PINN trainer draws for the same
@@ -25,7 +25,7 @@ import torch
 
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.train import stop_reason
+from rampnet.learning.pinn_train import stop_reason
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
