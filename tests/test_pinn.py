@@ -14,7 +14,7 @@ from rampnet.errors import ConfigError, ModelFileError
 from rampnet.integrators import rk4
 from rampnet.learning import (
     PinnNet, StateRanges, TrainConfig, TransitionDataset, flow_residual, physics_residual,
-    ranges_from_dataset, sample_collocation, synthetic_dataset, time_jvp, train)
+    ranges_from_dataset, sample_collocation, synthetic_dataset, time_jvp, train_pinn)
 from rampnet.models.pinn import PinnModel
 from rampnet.models.pinn_net import load_pinn, rk4_flow, save_pinn
 from rampnet.quadrotor.dynamics import nominal_ode
@@ -165,7 +165,7 @@ def test_train_config_validation():
     with pytest.raises(ConfigError):
         TrainConfig.preset("quick", epochs=3)
     with pytest.raises(ConfigError):
-        train(TrainConfig.preset("quick"), AF)  # mode 'both' needs a dataset
+        train_pinn(TrainConfig.preset("quick"), AF)  # mode 'both' needs a dataset
 
 
 SMALL_RANGES = StateRanges(p=((-1, -1, 0.5), (1, 1, 1.5)), r=((-0.2,) * 3, (0.2,) * 3),
@@ -183,7 +183,7 @@ def test_physics_only_pinn_matches_rk4():
     cfg = TrainConfig.preset("quick", mode="physics", n_points=2000, hidden=(64, 64),
                              position_input=False, max_epochs=300, patience=300, sigma=0.0,
                              seed=0)
-    res = train(cfg, AF, T=T, ranges=SMALL_RANGES)
+    res = train_pinn(cfg, AF, T=T, ranges=SMALL_RANGES)
     assert res.n_colloc == 2000 and res.n_data == 0
     assert res.history["physics"][-1] < 1e-2 * res.history["physics"][0]
     model = PinnModel.from_training(res, AF)
@@ -211,7 +211,7 @@ def _val_loss(net, ds):
 def test_early_stopping_returns_best_weights():
     ds = synthetic_dataset(200, T, AF, seed=8)
     cfg = TrainConfig.preset("quick", mode="data", n_points=200, hidden=(16,), max_epochs=0)
-    init = train(cfg, AF, ds, val_dataset=ds).net
+    init = train_pinn(cfg, AF, ds, val_dataset=ds).net
     x, u = _tensors(ds)
     with torch.no_grad():
         phi0 = init(torch.full((200,), T, dtype=torch.float64), x, u).numpy()
@@ -220,7 +220,7 @@ def test_early_stopping_returns_best_weights():
     val = TransitionDataset(ds.x, ds.u, 0.5 * (phi0 + ds.x_next), T, AF)
     cfg = TrainConfig.preset("quick", mode="data", n_points=200, hidden=(16,),
                              max_epochs=300, patience=10)
-    res = train(cfg, AF, ds, val_dataset=val, init_net=init)
+    res = train_pinn(cfg, AF, ds, val_dataset=val, init_net=init)
     h = np.array(res.history["val"])
     assert res.stopped_reason == "early_stopping"
     assert res.best_epoch == int(np.argmin(h)) and res.best_epoch < res.epochs_run - 1
@@ -236,7 +236,7 @@ def test_sigint_stops_training_cleanly():
         if epoch == 3:
             os.kill(os.getpid(), signal.SIGINT)
 
-    res = train(cfg, AF, ds, callback=cb)
+    res = train_pinn(cfg, AF, ds, callback=cb)
     assert res.stopped_reason == "interrupted" and res.epochs_run == 4
     assert 0 <= res.best_epoch <= 3
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

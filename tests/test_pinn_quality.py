@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rampnet.learning import TrainConfig, synthetic_dataset, train
+from rampnet.learning import TrainConfig, synthetic_dataset, train_pinn
 from rampnet.learning.evaluate import prediction_errors
 from rampnet.models import NominalModel
 from rampnet.models.pinn import PinnModel
@@ -31,7 +31,7 @@ def test_taylor_pinn_beats_nominal_on_synthetic_plant():
     test = synthetic_dataset(500, T, AF, seed=2)
     cfg = TrainConfig.preset("quick", n_points=2400, hidden=(64, 64), max_epochs=150,
                              patience=150, sigma=0.0, seed=0)
-    res = train(cfg, AF, ds)
+    res = train_pinn(cfg, AF, ds)
     pinn = PinnModel.from_training(res, AF)
     e_p = prediction_errors(pinn, test, 1)
     e_n = prediction_errors(NominalModel(AF, T), test, 1)
@@ -55,7 +55,7 @@ def test_ablation_switches_train(overrides):
     ds = synthetic_dataset(200, T, AF, seed=3)
     cfg = TrainConfig.preset("quick", n_points=200, hidden=(16, 16), max_epochs=8,
                              patience=8, **overrides)
-    res = train(cfg, AF, ds)
+    res = train_pinn(cfg, AF, ds)
     mode = overrides.get("mode", "both")
     assert (res.n_data == 0) == (mode == "physics")
     assert (res.n_colloc == 0) == (mode == "data")
@@ -77,7 +77,7 @@ def test_pinn_beats_nominal_on_held_out_flights(tmp_path):
     test = collect(CollectConfig(radii=(3.0,), speeds=(1.25,), seed=7), progress=False)
     cfg = TrainConfig.preset("paper", max_epochs=300, patience=300, progress=False,
                              threads=1)
-    res = train(cfg, AF, D)
+    res = train_pinn(cfg, AF, D)
     pinn = PinnModel.from_training(res, AF)
     path = pinn.save(tmp_path / "pinn.safetensors")
     pinn = PinnModel.load(path, AF, T)

@@ -128,14 +128,14 @@ def test_same_training_seed_same_model():
 
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
-    from rampnet.learning.pinn_train import TrainConfig, train
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
 
     data = synthetic_dataset(300, 0.05, AF, seed=1)
     cfg = TrainConfig.preset("quick", n_points=400, hidden=(16, 16), max_epochs=15,
                              progress=False, seed=2)
-    a, b = (train(cfg, AF, data).net.state_dict() for _ in range(2))
+    a, b = (train_pinn(cfg, AF, data).net.state_dict() for _ in range(2))
     assert all(torch.equal(a[k], b[k]) for k in a)
-    c = train(TrainConfig.preset("quick", n_points=400, hidden=(16, 16), max_epochs=15,
+    c = train_pinn(TrainConfig.preset("quick", n_points=400, hidden=(16, 16), max_epochs=15,
                                  progress=False, seed=3), AF, data).net.state_dict()
     assert not all(torch.equal(a[k], c[k]) for k in a)
     kcfg = KnodeTrainConfig(hidden=8, max_epochs=5, patience=5, progress=False, threads=1, seed=2)

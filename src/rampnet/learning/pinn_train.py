@@ -435,10 +435,10 @@ def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
     return "converged" if converged else None
 
 
-def train(config: TrainConfig, airframe: Airframe, dataset: TransitionDataset | None = None,
-          *, T: float | None = None, ranges: StateRanges | None = None,
-          val_dataset: TransitionDataset | None = None, init_net: PinnNet | None = None,
-          callback=None) -> TrainResult:
+def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDataset | None = None,
+               *, T: float | None = None, ranges: StateRanges | None = None,
+               val_dataset: TransitionDataset | None = None, init_net: PinnNet | None = None,
+               callback=None) -> TrainResult:
     """Train a PINN flow map over step ``T`` (default: ``dataset.dt``).
 
     Args:
@@ -655,4 +655,4 @@ def quick_config(**overrides) -> TrainConfig:
     return TrainConfig.preset("quick", **overrides)
 
 
-__all__ = ["TrainConfig", "TrainResult", "PRESETS", "train", "quick_config"]
+__all__ = ["TrainConfig", "TrainResult", "PRESETS", "train_pinn", "quick_config"]

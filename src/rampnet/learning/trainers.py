@@ -54,7 +54,7 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     common = {"seed": seed, **({} if threads is None else {"threads": threads})}
     if kind == "pinn":
         from rampnet.learning.pinn_train import TrainConfig
-        from rampnet.learning.pinn_train import train as train_pinn
+        from rampnet.learning.pinn_train import train_pinn
         from rampnet.models.pinn import PinnModel
 
         sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
