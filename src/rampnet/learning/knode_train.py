@@ -5,9 +5,10 @@ Loss: mean over the training transitions of ``sum_j ((RK4_T(f_nom + g)(x_k, u_k)
 all 13 components count on one footing, as the PINN's normalised data loss does. Torch,
 float64, one RK4 step over T (the MPC's integrator).
 
-Optimiser and budget as :mod:`rampnet.learning.pinn_train` so that training times compare (paper
-Fig. 4): full-batch L-BFGS (strong Wolfe, lr 1, history 100, one iteration = one epoch, at most
-26 loss evaluations per line search), ``max_epochs`` and early stopping with ``patience`` on the
+Optimiser and budget as :mod:`rampnet.learning.pinn_train`, through the same loop
+(:mod:`rampnet.learning.loop`), so that training times compare (paper Fig. 4): full-batch L-BFGS
+(strong Wolfe, lr 1, history 100, one iteration = one epoch, at most ``MAX_EVAL`` = 25 loss
+evaluations per line search), ``max_epochs`` and early stopping with ``patience`` on the
 held-out split (``val_fraction`` of D, the same random split the PINN trainer draws for the same
 seed), best-validation weights kept, an optional wall-time budget. Presets ``paper`` (2000
 epochs, patience 500) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps the training
@@ -16,7 +17,6 @@ transitions at the PINN's |D| (2500 of the paper's |P| + |D| = 5000).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -25,7 +25,9 @@ import torch
 
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.pinn_train import stop_reason
+from rampnet.learning.loop import (
+    MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step, progress_bar,
+    stop_reason)
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
@@ -41,6 +43,7 @@ class KnodeTrainConfig:
     optimizer: str = "lbfgs"
     lr: float = 1.0
     history_size: int = 100
+    max_eval: int = MAX_EVAL
     max_epochs: int = 2000
     patience: int = 500
     val_fraction: float = 0.2
@@ -55,7 +58,8 @@ class KnodeTrainConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ConfigError(f"KnodeTrainConfig.{name}", v, f"an integer >= {lo}")
 
-        for name, lo in (("hidden", 1), ("n_data", 1), ("history_size", 1), ("max_epochs", 0),
+        for name, lo in (("hidden", 1), ("n_data", 1), ("history_size", 1), ("max_eval", 1),
+                         ("max_epochs", 0),
                          ("patience", 1), ("seed", 0)):
             integer(name, lo)
         if self.optimizer not in ("lbfgs", "adam"):
@@ -204,28 +208,7 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
         return (e * e).sum(-1).mean()
 
     params = list(net.parameters())
-    cache: list = []
-    counters = {"evals": 0}
-
-    def flat():
-        return torch.cat([p.detach().reshape(-1) for p in params])
-
-    def closure():
-        key = flat()
-        for k, loss, grads in cache:
-            if torch.equal(k, key):
-                for p, g in zip(params, grads):
-                    p.grad = g.clone()
-                return loss
-        for p in params:
-            p.grad = None
-        loss = loss_of(D)
-        loss.backward()
-        counters["evals"] += 1
-        loss = loss.detach()
-        cache.append((key, loss, [p.grad.detach().clone() for p in params]))
-        del cache[:-3]
-        return loss
+    closure = CachedClosure(params, lambda: (loss_of(D), None))
 
     def val():
         if len(val_ds) == 0:
@@ -233,65 +216,46 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
         with torch.no_grad():
             return float(loss_of(Dv))
 
-    if cfg.optimizer == "lbfgs":
-        opt = torch.optim.LBFGS(params, lr=cfg.lr, max_iter=1, max_eval=26,
-                                history_size=cfg.history_size, tolerance_grad=0.0,
-                                tolerance_change=0.0, line_search_fn="strong_wolfe")
-    else:
-        opt = torch.optim.Adam(params, lr=cfg.lr)
+    opt = make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size, cfg.max_eval)
     history = {"epoch": [], "loss": [], "val": [], "time_s": []}
-    best = {"val": math.inf, "epoch": -1, "state": {k: v.clone() for k, v in
-                                                    net.state_dict().items()}}
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cfg.max_epochs, desc="KNODE", unit="ep", file=sys.stderr)
+    best = BestWeights(net)
+    bar = progress_bar(cfg.progress, cfg.max_epochs, "KNODE")
     stopped = "max_epochs"
     epoch = 0
-    try:
-        for epoch in range(cfg.max_epochs):
-            if cfg.optimizer == "lbfgs":
-                before = flat()
-                opt.step(closure)
-                loss = closure()
-                converged = torch.equal(before, flat())
-            else:
-                opt.zero_grad(set_to_none=True)
-                loss = closure()
-                opt.step()
-                converged = False
-            v = val()
-            for k, value in zip(history, (epoch, float(loss), v, time.perf_counter() - t_start)):
-                history[k].append(value)
-            if math.isfinite(v) and v < best["val"] or (len(val_ds) == 0 and
-                                                         float(loss) < best["val"]):
-                best.update(val=v if len(val_ds) else float(loss), epoch=epoch,
-                            state={k: t.clone() for k, t in net.state_dict().items()})
+    with StopFlag() as flag:
+        try:
+            for epoch in range(cfg.max_epochs):
+                loss, converged = optimizer_step(cfg.optimizer, opt, closure)
+                v = val()
+                for k, value in zip(history, (epoch, float(loss), v,
+                                              time.perf_counter() - t_start)):
+                    history[k].append(value)
+                # without a validation split the training loss picks the best weights
+                best.update(v if len(val_ds) else float(loss), epoch)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(f"L={float(loss):.3e} val={v:.3e} "
+                                        f"best={best.val:.3e}@{best.epoch}", refresh=False)
+                reason = stop_reason(float(loss), 0.0, epoch - best.epoch, cfg.patience,
+                                     time.perf_counter() - t_start, cfg.time_budget_s,
+                                     converged, flag.reason)
+                if reason is None:
+                    continue
+                stopped = reason
+                break
+        except KeyboardInterrupt:
+            stopped = "interrupted"
+        finally:
             if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"L={float(loss):.3e} val={v:.3e} "
-                                    f"best={best['val']:.3e}@{best['epoch']}", refresh=False)
-            reason = stop_reason(float(loss), 0.0, epoch - best["epoch"], cfg.patience,
-                                 time.perf_counter() - t_start, cfg.time_budget_s, converged)
-            if reason is None:
-                continue
-            stopped = reason
-            break
-    except KeyboardInterrupt:
-        stopped = "interrupted"
-    finally:
-        if bar is not None:
-            bar.close()
+                bar.close()
     epochs_run = len(history["epoch"])
-    if best["epoch"] >= 0:
-        net.load_state_dict(best["state"])
+    best.restore()
     wall = time.perf_counter() - t_start
     result = KnodeTrainResult(
-        model=None, config=cfg, history=history, best_epoch=best["epoch"],
-        best_val=best["val"], stopped_reason=stopped, epochs_run=epochs_run, wall_s=wall,
+        model=None, config=cfg, history=history, best_epoch=best.epoch,
+        best_val=best.val, stopped_reason=stopped, epochs_run=epochs_run, wall_s=wall,
         n_data=len(train_ds), n_val=len(val_ds), data_sha256=dataset.sha256,
-        loss_evals=counters["evals"])
+        loss_evals=closure.evals)
     header = {"training": {"config": cfg.to_dict(), **result.summary()},
               "data_sha256": dataset.sha256}
     result.model = KnodeModel(airframe, T, net.weights(), header=header)

@@ -36,9 +36,6 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
-import sys
-import threading
 import time
 from dataclasses import asdict, dataclass, field, fields
 
@@ -49,6 +46,9 @@ from rampnet.errors import ConfigError
 from rampnet.learning.collocation import (
     StateRanges, default_ranges, ranges_from_dataset, sample_collocation)
 from rampnet.learning.dataset import TransitionDataset
+from rampnet.learning.loop import (
+    MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step,
+    progress_bar, stop_reason)
 from rampnet.models.pinn_net import PinnNet, physics_residual, remainder_targets, rk4_np
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
@@ -126,7 +126,7 @@ class TrainConfig:
     noise: str = "epoch"
     noise_scale: str = "relative"
     ansatz: str = "taylor"
-    max_eval: int = 25
+    max_eval: int = MAX_EVAL
     w_physics: float = 1.0
     w_data: float = 1.0
     residual_scaling: str = "normalised"
@@ -388,51 +388,9 @@ class _Problem:
         return float("nan")
 
 
-class _StopFlag:
-    """SIGINT/SIGTERM -> stop after the current epoch (a second SIGINT interrupts at once)."""
-
-    def __init__(self) -> None:
-        self.reason: str | None = None
-        self._old: dict = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                try:
-                    self._old[sig] = signal.signal(sig, self._handle)
-                except (ValueError, OSError):
-                    pass
-        return self
-
-    def _handle(self, signum, frame):
-        if self.reason is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.reason = "interrupted"
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        return False
-
-
 def _sizes(cfg: TrainConfig, dataset: TransitionDataset | None) -> None:
     if cfg.mode != "physics" and dataset is None:
         raise ConfigError("dataset", None, f"a TransitionDataset for mode {cfg.mode!r}")
-
-
-def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
-                elapsed_s: float, budget_s: float | None, converged: bool,
-                signal_reason: str | None = None) -> str | None:
-    """Why training stops after this epoch (None: go on). Shared by every trainer."""
-    if not (math.isfinite(loss) and math.isfinite(val)):
-        return "non_finite"
-    if signal_reason:
-        return signal_reason
-    if epochs_since_best >= patience:
-        return "early_stopping"
-    if budget_s is not None and elapsed_s > budget_s:
-        return "time_budget"
-    return "converged" if converged else None
 
 
 def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDataset | None = None,
@@ -532,99 +490,57 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
                     noise_unit)
     params = [p for p in net.parameters()]
 
-    # ---- closure with a cache of already evaluated points
-    cache: list = []
-    counters = {"evals": 0}
-
-    def flat_params() -> torch.Tensor:
-        return torch.cat([p.detach().reshape(-1) for p in params])
-
-    def closure():
-        key = flat_params()
-        for k, loss, grads, lp, ld in cache:
-            if torch.equal(k, key):
-                for p, g in zip(params, grads):
-                    p.grad = g.clone()
-                closure.terms = (lp, ld)
-                return loss
-        for p in params:
-            p.grad = None
+    def evaluate():
         loss, lp, ld = prob.loss()
-        loss.backward()
-        counters["evals"] += 1
-        loss = loss.detach()
-        cache.append((key, loss, [p.grad.detach().clone() for p in params], lp, ld))
-        del cache[:-3]
-        closure.terms = (lp, ld)
-        return loss
+        return loss, (lp, ld)
 
-    closure.terms = (float("nan"), float("nan"))
+    closure = CachedClosure(params, evaluate)  # aux: the (physics, data) loss terms
+    closure.aux = (float("nan"), float("nan"))
 
     history = {k: [] for k in ("epoch", "optimizer", "loss", "physics", "data", "val",
                                "time_s")}
-    best = {"val": math.inf, "epoch": -1,
-            "state": {k: v.detach().clone() for k, v in net.state_dict().items()}}
+    best = BestWeights(net)
     total_epochs = cfg.adam_epochs + cfg.max_epochs
     stopped = "max_epochs"
 
-    bar = None
-    if cfg.progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=total_epochs, desc="PINN", unit="ep", file=sys.stderr, leave=True)
+    bar = progress_bar(cfg.progress, total_epochs, "PINN")
 
     def record(epoch, opt_name, loss):
-        lp, ld = closure.terms
+        lp, ld = closure.aux
         v = prob.val()
         el = time.perf_counter() - t_start
         for k, val in zip(history, (epoch, opt_name, float(loss), lp, ld, v, el)):
             history[k].append(val)
-        improved = math.isfinite(v) and v < best["val"]
-        if improved:
-            best.update(val=v, epoch=epoch,
-                        state={k: t.detach().clone() for k, t in net.state_dict().items()})
+        best.update(v, epoch)
         if bar is not None:
             bar.update(1)
             bar.set_postfix_str(f"{opt_name} L={float(loss):.3e} Lp={lp:.3e} Ld={ld:.3e} "
-                                f"val={v:.3e} best={best['val']:.3e}@{best['epoch']}",
+                                f"val={v:.3e} best={best.val:.3e}@{best.epoch}",
                                 refresh=False)
         if callback is not None:
             callback(epoch, {k: history[k][-1] for k in history})
         return v
 
     epoch = 0
-    with _StopFlag() as flag:
+    with StopFlag() as flag:
         try:
             optimizers = []
             if cfg.adam_epochs:
                 optimizers.append(("adam", cfg.adam_epochs,
                                    torch.optim.Adam(params, lr=cfg.adam_lr)))
             if cfg.max_epochs:
-                if cfg.optimizer == "lbfgs":
-                    opt = torch.optim.LBFGS(params, lr=cfg.lr, max_iter=1, max_eval=cfg.max_eval,
-                                            history_size=cfg.history_size,
-                                            tolerance_grad=0.0, tolerance_change=0.0,
-                                            line_search_fn="strong_wolfe")
-                else:
-                    opt = torch.optim.Adam(params, lr=cfg.lr)
+                opt = make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size,
+                                     cfg.max_eval)
                 optimizers.append((cfg.optimizer, cfg.max_epochs, opt))
             for opt_name, n_ep, opt in optimizers:
                 for _ in range(n_ep):
                     if cfg.noise == "epoch" and epoch > 0 and prob.f_hat is not None:
                         prob.resample_noise()
-                        cache.clear()
-                    if opt_name == "lbfgs":
-                        before = flat_params()
-                        opt.step(closure)
-                        loss = closure()  # the new point: usually a cache hit
-                        converged = torch.equal(before, flat_params())
-                    else:
-                        opt.zero_grad(set_to_none=True)
-                        loss = closure()
-                        opt.step()
-                        converged = False
+                        closure.clear()
+                    loss, converged = optimizer_step(opt_name, opt, closure)
                     v = record(epoch, opt_name, loss)
                     epoch += 1
-                    reason = stop_reason(float(loss), v, epoch - 1 - best["epoch"], cfg.patience,
+                    reason = stop_reason(float(loss), v, epoch - 1 - best.epoch, cfg.patience,
                                          time.perf_counter() - t_start, cfg.time_budget_s,
                                          converged, flag.reason)
                     if reason is None:
@@ -638,15 +554,14 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         finally:
             if bar is not None:
                 bar.close()
-    if best["epoch"] >= 0:
-        net.load_state_dict(best["state"])
+    best.restore()
     net = net.to(torch.float64)
     return TrainResult(
-        net=net, config=cfg, history=history, best_epoch=best["epoch"], best_val=best["val"],
+        net=net, config=cfg, history=history, best_epoch=best.epoch, best_val=best.val,
         stopped_reason=stopped, epochs_run=epoch, wall_s=time.perf_counter() - t_start,
         n_data=0 if data is None else len(data), n_colloc=0 if colloc is None else len(colloc),
         data_sha256=None if dataset is None else dataset.sha256, ranges=ranges,
-        loss_evals=counters["evals"],
+        loss_evals=closure.evals,
         extra={"val_n": (len(data_val) if data_val is not None else
                          (len(colloc_val) if colloc_val is not None else 0))})
 

@@ -1,0 +1,171 @@
+"""The optimiser loop shared by the PINN and KNODE trainers (paper Fig. 4 compares their times).
+
+An *epoch* is one L-BFGS iteration (one search direction and its strong-Wolfe line search, at
+most ``MAX_EVAL`` loss evaluations) or one Adam step. :class:`CachedClosure` avoids
+re-evaluating the loss at a point already evaluated by the line search (torch's L-BFGS
+re-evaluates the accepted point at the start of each ``step``). :class:`BestWeights` keeps the
+best validation epoch's weights, :func:`stop_reason` decides when to stop and
+:class:`StopFlag` turns SIGINT/SIGTERM into a stop after the current epoch.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+from typing import Callable
+
+import torch
+
+#: loss evaluations per L-BFGS line search (one epoch), for every trainer
+MAX_EVAL = 25
+
+
+def flat_params(params: list[torch.Tensor]) -> torch.Tensor:
+    """All parameters as one detached 1-D tensor (the cache key of a point)."""
+    return torch.cat([p.detach().reshape(-1) for p in params])
+
+
+class CachedClosure:
+    """``closure()`` for torch optimisers: ``evaluate() -> (loss, aux)`` once per point.
+
+    ``loss`` is a scalar tensor to back-propagate; ``aux`` any extra result of the
+    evaluation (e.g. the loss terms), kept in :attr:`aux` after each call. The last three
+    points are cached with their gradients; :meth:`clear` forgets them (the loss changed).
+    """
+
+    def __init__(self, params: list[torch.Tensor], evaluate: Callable[[], tuple]) -> None:
+        self.params = params
+        self.evaluate = evaluate
+        self.cache: list = []
+        self.evals = 0
+        self.aux = None
+
+    def __call__(self) -> torch.Tensor:
+        key = flat_params(self.params)
+        for k, loss, grads, aux in self.cache:
+            if torch.equal(k, key):
+                for p, g in zip(self.params, grads):
+                    p.grad = g.clone()
+                self.aux = aux
+                return loss
+        for p in self.params:
+            p.grad = None
+        loss, aux = self.evaluate()
+        loss.backward()
+        self.evals += 1
+        loss = loss.detach()
+        self.cache.append((key, loss, [p.grad.detach().clone() for p in self.params], aux))
+        del self.cache[:-3]
+        self.aux = aux
+        return loss
+
+    def clear(self) -> None:
+        self.cache.clear()
+
+
+def make_optimizer(name: str, params: list[torch.Tensor], lr: float, history_size: int = 100,
+                   max_eval: int = MAX_EVAL) -> torch.optim.Optimizer:
+    """``"lbfgs"`` (one iteration per step, strong Wolfe) or ``"adam"`` over ``params``."""
+    if name == "lbfgs":
+        return torch.optim.LBFGS(params, lr=lr, max_iter=1, max_eval=max_eval,
+                                 history_size=history_size, tolerance_grad=0.0,
+                                 tolerance_change=0.0, line_search_fn="strong_wolfe")
+    return torch.optim.Adam(params, lr=lr)
+
+
+def optimizer_step(name: str, opt: torch.optim.Optimizer, closure: CachedClosure
+                   ) -> tuple[torch.Tensor, bool]:
+    """One epoch of optimiser ``name``; returns (loss at the new point, converged).
+
+    L-BFGS has converged when its step left the parameters unchanged; Adam never "converges".
+    """
+    if name == "lbfgs":
+        before = flat_params(closure.params)
+        opt.step(closure)
+        loss = closure()  # the new point: usually a cache hit
+        return loss, torch.equal(before, flat_params(closure.params))
+    opt.zero_grad(set_to_none=True)
+    loss = closure()
+    opt.step()
+    return loss, False
+
+
+class BestWeights:
+    """The weights of ``module`` at its best (lowest) validation value so far."""
+
+    def __init__(self, module: torch.nn.Module) -> None:
+        self.module = module
+        self.val = math.inf
+        self.epoch = -1
+        self.state = self._copy()
+
+    def _copy(self) -> dict:
+        return {k: t.detach().clone() for k, t in self.module.state_dict().items()}
+
+    def update(self, val: float, epoch: int) -> bool:
+        """Keep the weights if ``val`` is finite and better; returns whether it was."""
+        if math.isfinite(val) and val < self.val:
+            self.val, self.epoch, self.state = val, epoch, self._copy()
+            return True
+        return False
+
+    def restore(self) -> None:
+        """Load the best weights back (a no-op when no epoch improved)."""
+        if self.epoch >= 0:
+            self.module.load_state_dict(self.state)
+
+
+def progress_bar(enabled: bool, total: int, desc: str):
+    """A tqdm bar on stderr, or None when ``enabled`` is False."""
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, leave=True)
+
+
+class StopFlag:
+    """SIGINT/SIGTERM -> stop after the current epoch (a second SIGINT interrupts at once)."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self._old: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    self._old[sig] = signal.signal(sig, self._handle)
+                except (ValueError, OSError):
+                    pass
+        return self
+
+    def _handle(self, signum, frame):
+        if self.reason is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.reason = "interrupted"
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
+def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
+                elapsed_s: float, budget_s: float | None, converged: bool,
+                signal_reason: str | None = None) -> str | None:
+    """Why training stops after this epoch (None: go on). Shared by every trainer."""
+    if not (math.isfinite(loss) and math.isfinite(val)):
+        return "non_finite"
+    if signal_reason:
+        return signal_reason
+    if epochs_since_best >= patience:
+        return "early_stopping"
+    if budget_s is not None and elapsed_s > budget_s:
+        return "time_budget"
+    return "converged" if converged else None
+
+
+__all__ = ["MAX_EVAL", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
+           "make_optimizer", "optimizer_step", "progress_bar", "stop_reason"]

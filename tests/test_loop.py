@@ -1,0 +1,88 @@
+"""The shared optimiser loop (rampnet.learning.loop) against plain torch optimisers."""
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from rampnet.learning.loop import (
+    BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step, stop_reason)
+
+
+def _problem(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    A = torch.randn(6, 4, generator=g, dtype=torch.float64)
+    b = torch.randn(6, generator=g, dtype=torch.float64)
+    w = torch.nn.Parameter(torch.zeros(4, dtype=torch.float64))
+    return A, b, w
+
+
+@pytest.mark.parametrize("name", ["lbfgs", "adam"])
+def test_cached_closure_follows_the_plain_torch_optimizer(name):
+    A, b, w = _problem()
+    calls = []
+
+    def evaluate():
+        calls.append(1)
+        r = A @ w - b
+        return (r * r).sum(), float(r.detach().abs().max())
+
+    closure = CachedClosure([w], evaluate)
+    opt = make_optimizer(name, [w], lr=1.0 if name == "lbfgs" else 0.1)
+    A2, b2, w2 = _problem()
+
+    plain_calls = []
+
+    def plain():
+        plain_calls.append(1)
+        opt2.zero_grad()
+        r = A2 @ w2 - b2
+        loss = (r * r).sum()
+        loss.backward()
+        return loss
+
+    opt2 = (torch.optim.LBFGS([w2], lr=1.0, max_iter=1, max_eval=25, history_size=100,
+                              tolerance_grad=0.0, tolerance_change=0.0,
+                              line_search_fn="strong_wolfe")
+            if name == "lbfgs" else torch.optim.Adam([w2], lr=0.1))
+    for _ in range(20):
+        loss, converged = optimizer_step(name, opt, closure)
+        opt2.step(plain)
+        np.testing.assert_allclose(w.detach().numpy(), w2.detach().numpy(), rtol=1e-12,
+                                   atol=1e-14)
+        if name == "lbfgs":  # the loss and aux at the new point (Adam: before its step)
+            assert closure.aux == pytest.approx(float((A @ w - b).abs().max().detach()))
+    assert closure.evals == len(calls)
+    if name == "lbfgs":
+        # torch re-evaluates the accepted point at the start of each step: a cache hit here
+        assert closure.evals < len(plain_calls)
+        exact = np.linalg.lstsq(A.numpy(), b.numpy(), rcond=None)[0]
+        np.testing.assert_allclose(w.detach().numpy(), exact, atol=1e-6)
+
+
+def test_best_weights_keep_the_best_epoch():
+    net = torch.nn.Linear(2, 1)
+    best = BestWeights(net)
+    assert not best.update(float("nan"), 0)
+    with torch.no_grad():
+        net.weight.fill_(1.0)
+    assert best.update(0.5, 1)
+    with torch.no_grad():
+        net.weight.fill_(2.0)
+    assert not best.update(0.7, 2)
+    best.restore()
+    assert torch.all(net.weight == 1.0) and best.epoch == 1 and best.val == 0.5
+
+
+def test_stop_reasons_and_flag():
+    assert stop_reason(float("nan"), 0.0, 0, 5, 0.0, None, False) == "non_finite"
+    assert stop_reason(1.0, 1.0, 5, 5, 0.0, None, False) == "early_stopping"
+    assert stop_reason(1.0, 1.0, 0, 5, 2.0, 1.0, False) == "time_budget"
+    assert stop_reason(1.0, 1.0, 0, 5, 0.0, None, True) == "converged"
+    assert stop_reason(1.0, 1.0, 0, 5, 0.0, None, False) is None
+    with StopFlag() as flag:
+        signal.raise_signal(signal.SIGTERM)
+        assert flag.reason == "interrupted"
+    assert stop_reason(1.0, 1.0, 0, 5, 0.0, None, False, flag.reason) == "interrupted"
