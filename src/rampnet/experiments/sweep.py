@@ -10,7 +10,7 @@ same work asked by two experiments is one task, and a re-run finds it done. Kind
 * ``fly`` -- a :class:`~rampnet.experiment.FlightSpec` (``model_file`` filled in from the
   ``model`` dependency), ``flights/KEY/flight.npz`` + ``summary.json``. A reference the
   airframe cannot fly is recorded with status ``infeasible`` and not flown.
-* ``latency`` -- paper Table III timings (:func:`rampnet.experiments.paper.latency_table`).
+* ``latency`` -- paper Table III timings (:func:`rampnet.experiments.latency.latency_table`).
 
 :func:`run_task` never raises for a task's own failure: it returns a row whose ``status`` is
 ``ok`` / a flight status / ``infeasible`` (final), or ``error: ...`` / ``skipped: ...``
@@ -215,7 +215,7 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         elif task.kind == "train":
             row.update(_run_train(task, out_dir))
         elif task.kind == "latency":
-            from rampnet.experiments.paper import latency_table
+            from rampnet.experiments.latency import latency_table
 
             row.update(status="ok", latency=latency_table(**task.params))
     except KeyboardInterrupt:

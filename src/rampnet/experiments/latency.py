@@ -1,0 +1,55 @@
+"""Paper Table III: seconds per model step, measured (a sweep task, ``latency``)."""
+from __future__ import annotations
+
+import numpy as np
+
+from rampnet.benchreport import time_call
+
+
+def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 128), N: int = 20,
+                  seed: int = 0) -> dict:
+    """Seconds per model step over ``T`` (paper Table III), one thread, NumPy float64.
+
+    Euler and RK4 take one step of the nominal ODE (Eq. 8) over T, RK45 is scipy's adaptive
+    ``solve_ivp`` (rtol 1e-6, atol 1e-9); ``ramp-net`` is one forward pass of a PINN of the
+    paper's size (untrained weights cost the same time as trained ones) through
+    :class:`rampnet.models.pinn.PinnModel`; ``ramp-net linearize N`` is the value + Jacobian
+    pass of N stages that the MPC does per iteration. Same method as ``bench/bench_latency.py``.
+    """
+    import torch
+    from scipy.integrate import solve_ivp
+
+    from rampnet.integrators import euler_step, rk4_step
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.models.pinn import PinnModel
+    from rampnet.models.pinn_net import PinnNet
+    from rampnet.quadrotor.dynamics import nominal_ode
+    from rampnet.quadrotor.params import hummingbird
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        af = hummingbird()
+        ds = synthetic_dataset(max(N, 200), T, af, seed=seed)
+        x, u = ds.x[0].copy(), ds.u[0].copy()
+
+        def f(xx, uu):
+            return nominal_ode(xx, uu, af)
+
+        torch.manual_seed(seed)
+        net = PinnNet(T, tuple(hidden))
+        net.fit_normalisation(np.full(len(ds), T), ds.x, ds.u, af)
+        model = PinnModel(net, af, T)
+        xs, us = ds.x[:N], ds.u[:N]
+        rows = {
+            "ramp-net": time_call(lambda: model.step(x, u), repeats),
+            "euler": time_call(lambda: euler_step(f, x, u, T), repeats),
+            "rk4": time_call(lambda: rk4_step(f, x, u, T), repeats),
+            "rk45": time_call(lambda: solve_ivp(lambda t, xx: f(xx, u), (0.0, T), x, method="RK45",
+                                            rtol=1e-6, atol=1e-9).y[:, -1],
+                          max(20, repeats // 10)),
+            f"ramp-net linearize N={N}": time_call(lambda: model.linearize(xs, us), repeats),
+        }
+    finally:
+        torch.set_num_threads(old)
+    return rows
