@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from rampnet.errors import RampnetError
+from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
 
@@ -33,7 +34,6 @@ def _positive_float(name: str):
 
 
 def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
-    from rampnet.controllers import CONTROLLERS
     from rampnet.sim import PRESETS
     from rampnet.trajectories import TRAJECTORIES
 
@@ -99,7 +99,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from rampnet.learning.trainers import train
+    from rampnet.registry import train
 
     trained = train(args.kind, args.data, args.out, preset=args.preset, seed=args.seed,
                     threads=args.threads, progress=sys.stderr.isatty())
@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     col.set_defaults(func=_cmd_collect)
 
     tr = sub.add_parser("train", help="train a learned model (pinn, knode, gp) on dataset D")
-    tr.add_argument("kind", choices=("pinn", "knode", "gp"))
+    tr.add_argument("kind", choices=KINDS)
     tr.add_argument("--data", type=Path, required=True, help="dataset D (rampnet collect)")
     tr.add_argument("--out", type=Path, required=True, help="model file to write (.safetensors)")
     tr.add_argument("--preset", default="paper",

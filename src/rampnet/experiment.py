@@ -35,7 +35,7 @@ class FlightSpec:
     allow_infeasible: bool = False
 
     def __post_init__(self) -> None:
-        from rampnet.controllers import CONTROLLERS
+        from rampnet.registry import CONTROLLERS
         from rampnet.sim import PRESETS
         from rampnet.trajectories import TRAJECTORIES
 
@@ -88,7 +88,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     ``spec.allow_infeasible``.
     """
     from rampnet.control.settings import MpcSettings
-    from rampnet.controllers import make_controller
+    from rampnet.registry import make_controller
     from rampnet.flight import fly
     from rampnet.metrics import flight_metrics
     from rampnet.quadrotor.params import hummingbird

@@ -21,13 +21,12 @@ from __future__ import annotations
 import copy
 
 from rampnet.errors import ConfigError
-from rampnet.experiments.sweep import (
-    MODEL_OF_CONTROLLER, Task, collect_task, fly_task, latency_task, train_task)
+from rampnet.experiments.sweep import Task, collect_task, fly_task, latency_task, train_task
+from rampnet.registry import CONTROLLERS, MODEL_OF_CONTROLLER
 
 EXPERIMENTS = ("fig4", "fig5", "fig6", "table3", "ablations")
 #: ``--only`` also accepts the table names of experiments that share a sweep
 ALIASES = {"table2": "fig6"}
-ALL_CONTROLLERS = ("nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid")
 
 # ------------------------------------------------------------------ published values
 #: Table II: relative increase of the average RMSE from Ideal, |x - ideal| / ideal
@@ -67,7 +66,7 @@ FULL: dict = {
              "speeds": [0.5, 0.75, 1.0, 1.25, 1.5, 1.75],
              "methods": ["ramp-net", "knode-mpc", "gp-mpc"]},
     "fig6": {"trajectories": ["random", "circle", "lemniscate"], "radius": 3.0,
-             "speeds": [2.5, 5.0, 7.5, 10.0, 12.5], "methods": list(ALL_CONTROLLERS)},
+             "speeds": [2.5, 5.0, 7.5, 10.0, 12.5], "methods": list(CONTROLLERS)},
     "table3": {"repeats": 2000, "T": 0.05, "hidden": [128, 128, 128, 128], "N": 20},
     "ablations": {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
                                "physics only": {"mode": "physics"},

@@ -22,16 +22,12 @@ from rampnet.experiments.paper import (
     PAPER_FIG4, PAPER_FIG5_MEAN, PAPER_FIG5_STD, PAPER_FIG6_TEXT, PAPER_TABLE2, PAPER_TABLE3,
     build_plan)
 from rampnet.experiments.store import load_results
-from rampnet.experiments.sweep import MODEL_OF_CONTROLLER
+from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
 
 CONFIG_JSON = "config.json"
 REPORT_MD = "report.md"
 HEADLINE_MD = "headline.md"  # the key tables alone, for the terminal
 
-LABEL = {"nominal-mpc": "Nominal", "ideal-mpc": "Ideal", "ramp-net": "RAMP-Net",
-         "knode-mpc": "KNODE-MPC", "gp-mpc": "GP-MPC", "pid": "PID"}
-COLOR = {"nominal-mpc": "tab:gray", "ideal-mpc": "black", "ramp-net": "tab:red",
-         "knode-mpc": "tab:blue", "gp-mpc": "tab:green", "pid": "tab:orange"}
 
 #: choices this reproduction makes where the paper is silent or cannot be followed literally
 REPRODUCE_NOTES = [

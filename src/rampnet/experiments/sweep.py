@@ -29,12 +29,12 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
+
 log = logging.getLogger(__name__)
 
 KINDS = ("collect", "train", "fly", "latency")
 
-#: learned-model kind of each controller that needs a model file
-MODEL_OF_CONTROLLER = {"ramp-net": "pinn", "knode-mpc": "knode", "gp-mpc": "gp"}
 
 def stable_hash(obj) -> str:
     blob = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()
@@ -116,9 +116,6 @@ def latency_task(**params) -> Task:
 
 
 # ------------------------------------------------------------------ files of a task
-MODEL_SUFFIX = {"pinn": ".pinn", "knode": ".knode", "gp": ".gp"}
-
-
 def data_path(out_dir, key: str) -> Path:
     return Path(out_dir) / "data" / f"{key}.npz"
 
@@ -133,12 +130,16 @@ def flight_dir(out_dir, key: str) -> Path:
 
 # ------------------------------------------------------------------ train_model lookup
 def find_train_model():
-    """The trainers' single entry point, :func:`rampnet.learning.trainers.train_model`.
+    """The trainers' single entry point, :func:`rampnet.registry.train_model`.
 
     ``$RAMPNET_TRAIN_MODEL`` = ``module:function`` names another one (a user's own trainer).
     Returns ``(function, None)`` or ``(None, reason)``.
     """
-    target = os.environ.get("RAMPNET_TRAIN_MODEL", "rampnet.learning.trainers:train_model")
+    target = os.environ.get("RAMPNET_TRAIN_MODEL")
+    if not target:
+        from rampnet.registry import train_model
+
+        return train_model, None
     module, _, name = target.partition(":")
     try:
         return getattr(importlib.import_module(module), name or "train_model"), None

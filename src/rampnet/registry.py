@@ -1,0 +1,273 @@
+"""The one table of methods: every controller, its learned-model kind, file suffix, label,
+model loader and trainer. The CLI, the sweeps, the paper's grids and the report read it.
+
+Adding a learned method is one :class:`Method` row here, its model (``models/``) and its
+trainer (``learning/``); see docs/architecture.md. The runtime packages (``models/``,
+``control/``, ``sim/``, ...) never import this module.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from rampnet.errors import ConfigError
+from rampnet.quadrotor.params import Airframe
+
+
+# ------------------------------------------------------------------ models by name
+def _nominal(airframe, dt, model_file, disturbances):
+    from rampnet.models.nominal import NominalModel
+
+    return NominalModel(airframe, dt)
+
+
+def _ideal(airframe, dt, model_file, disturbances):
+    from rampnet.models.ideal import IdealModel
+    from rampnet.sim import Disturbances
+
+    return IdealModel(airframe, dt, disturbances or Disturbances())
+
+
+def _pinn(airframe, dt, model_file, disturbances):
+    from rampnet.models.pinn import PinnModel
+
+    return PinnModel.load(model_file, airframe=airframe, dt=dt)
+
+
+def _knode(airframe, dt, model_file, disturbances):
+    from rampnet.models.knode import KnodeModel
+
+    return KnodeModel.load(model_file, airframe=airframe, dt=dt)
+
+
+def _gp(airframe, dt, model_file, disturbances):
+    from rampnet.models.gp import GpModel
+
+    return GpModel.load(model_file, airframe=airframe, dt=dt)
+
+
+# ------------------------------------------------------------------ trainers by kind
+@dataclass
+class Trained:
+    """What a training produced: the model file, a summary row and the loss curves."""
+
+    kind: str
+    path: Path
+    summary: dict
+    line: str
+    curves: dict[str, list[float]] | None = field(default=None)
+
+
+def _knode_n_data(n_points: int | None, data_ratio: float | None) -> dict:
+    """KNODE sees only data: the |D| of a PINN with |P| + |D| = n_points and |D|/|P| = r."""
+    if n_points is None:
+        return {}
+    r = 1.0 if data_ratio is None else data_ratio
+    return {"n_data": int(round(n_points * r / (1.0 + r)))}
+
+
+def _epochs_line(kind: str, result, final: str) -> str:
+    return (f"{kind}: trained in {result.wall_s:.1f} s, {result.epochs_run} epochs "
+            f"({result.stopped_reason}); {final}; best val {result.best_val:.3e} at epoch "
+            f"{result.best_epoch}")
+
+
+def _epochs_summary(result) -> dict:
+    return {"wall_s": result.wall_s, "epochs_run": result.epochs_run,
+            "stopped_reason": result.stopped_reason, "best_val": result.best_val,
+            "best_epoch": result.best_epoch}
+
+
+def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
+                **opts) -> Trained:
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+    from rampnet.models.pinn import PinnModel
+
+    sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
+             if v is not None}
+    cfg = TrainConfig.preset(preset, progress=progress, **common, **sizes, **opts)
+    result = train_pinn(cfg, airframe, data)
+    path = PinnModel.from_training(result, airframe).save(out)
+    h = result.history
+    curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
+    final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
+             f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
+    return Trained("pinn", Path(path), _epochs_summary(result),
+                   _epochs_line("pinn", result, final), curves)
+
+
+def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
+                 **opts) -> Trained:
+    from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
+
+    cfg = KnodeTrainConfig.preset(preset, progress=progress, **common,
+                                  **_knode_n_data(n_points, data_ratio), **opts)
+    result = train_knode(cfg, data, airframe)
+    path = result.model.save(out)
+    h = result.history
+    curves = {"total": h["loss"], "val": h["val"]}
+    final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
+    return Trained("knode", Path(path), _epochs_summary(result),
+                   _epochs_line("knode", result, final), curves)
+
+
+def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
+            **opts) -> Trained:
+    from rampnet.learning.gp_fit import GpConfig, fit_gp
+
+    result = fit_gp(GpConfig.preset(preset, seed=common["seed"], **opts), data)
+    path = result.model.save(out)
+
+    def fmt(v):
+        return "/".join(f"{a:.3f}" for a in v)
+
+    n_support = "/".join(str(len(g.support)) for g in result.model.gps)
+    line = (f"gp: fitted in {result.wall_s:.1f} s ({n_support} support points); val "
+            f"residual RMSE x/y/z {fmt(result.val_rmse)} m/s^2 (nominal "
+            f"{fmt(result.nominal_val_rmse)})")
+    summary = {"wall_s": result.wall_s, "val_rmse": list(map(float, result.val_rmse)),
+               "nominal_val_rmse": list(map(float, result.nominal_val_rmse))}
+    return Trained("gp", Path(path), summary, line)
+
+
+# ------------------------------------------------------------------ the table
+@dataclass(frozen=True)
+class Method:
+    """One controller of the paper's comparison.
+
+    Attributes:
+        name: the controller's name (``--controller``, result rows).
+        label, color: how the report names and draws it.
+        kind: the learned-model kind (``rampnet train KIND``), None without a model file.
+        suffix: file suffix of its model files inside a sweep's ``models/`` folder.
+        make_model: ``(airframe, dt, model_file, disturbances) -> DynamicsModel`` for an MPC
+            controller, None for the PID (it has no model).
+        train: ``(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
+            **opts) -> Trained`` for a learned method.
+    """
+
+    name: str
+    label: str
+    color: str
+    kind: str | None = None
+    suffix: str | None = None
+    make_model: Callable | None = None
+    train: Callable | None = None
+
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
+    Method("ideal-mpc", "Ideal", "black", make_model=_ideal),
+    Method("ramp-net", "RAMP-Net", "tab:red", "pinn", ".pinn", _pinn, _train_pinn),
+    Method("knode-mpc", "KNODE-MPC", "tab:blue", "knode", ".knode", _knode, _train_knode),
+    Method("gp-mpc", "GP-MPC", "tab:green", "gp", ".gp", _gp, _fit_gp),
+    Method("pid", "PID", "tab:orange"),
+)}
+
+#: the controller names, in the paper's order
+CONTROLLERS = tuple(METHODS)
+#: the learned-model kinds (``rampnet train KIND``)
+KINDS = tuple(m.kind for m in METHODS.values() if m.kind)
+#: learned-model kind of each controller that needs a model file
+MODEL_OF_CONTROLLER = {m.name: m.kind for m in METHODS.values() if m.kind}
+#: file suffix of each model kind in a sweep's ``models/`` folder
+MODEL_SUFFIX = {m.kind: m.suffix for m in METHODS.values() if m.kind}
+LABEL = {m.name: m.label for m in METHODS.values()}
+COLOR = {m.name: m.color for m in METHODS.values()}
+
+
+def method_of_kind(kind: str) -> Method:
+    """The method whose learned model is ``kind`` (ConfigError for another kind)."""
+    for m in METHODS.values():
+        if m.kind == kind:
+            return m
+    raise ConfigError("kind", kind, f"one of {', '.join(KINDS)}")
+
+
+# ------------------------------------------------------------------ controllers
+def make_model(name: str, airframe: Airframe, dt: float, model_file: str | Path | None = None,
+               disturbances=None):
+    """The dynamics model behind MPC controller ``name``.
+
+    ``disturbances`` (a :class:`rampnet.sim.Disturbances`) is what the oracle of
+    ``ideal-mpc`` knows of the plant.
+    """
+    method = METHODS.get(name)
+    if method is None:
+        raise ConfigError("controller", name, f"one of {', '.join(CONTROLLERS)}")
+    if method.make_model is None:
+        raise ConfigError("controller", name, "an MPC controller (the PID has no model; use "
+                          "make_controller)")
+    if method.kind is not None and model_file is None:
+        raise ConfigError("model", None, f"a {method.kind.upper()} model file (rampnet train "
+                          f"{method.kind} --out FILE)")
+    return method.make_model(airframe, dt, model_file, disturbances)
+
+
+def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
+                    model_file: str | Path | None = None, disturbances=None, **kwargs):
+    """Controller ``name`` (see :data:`CONTROLLERS`) tracking ``trajectory``.
+
+    The MPC controllers return an :class:`rampnet.control.MpcController` (``settings``: an
+    :class:`rampnet.control.MpcSettings`, default ``MpcSettings()``); ``"pid"`` returns a
+    :class:`rampnet.control.pid.PidController` (same ``__call__(t, x)``, ``reset()``,
+    ``last_fallback``, ``describe()``) fed the oracle ``disturbances`` and the gains file
+    ``model_file`` (or ``gains=PidGains(...)``; default: the committed ``pid_gains.json``).
+    """
+    # lazy: the table above is read by light modules (sweep, report) that fly nothing
+    from rampnet.control.mpc import MpcController
+    from rampnet.control.settings import MpcSettings
+
+    if name not in CONTROLLERS:
+        raise ConfigError("controller", name, f"one of {', '.join(CONTROLLERS)}")
+    if name == "pid":
+        from rampnet.control.pid import PidController, PidGains
+
+        # ``model_file`` of the PID: a gains JSON (default: the committed pid_gains.json)
+        gains = kwargs.pop("gains", None) or model_file
+        if isinstance(gains, (str, Path)):
+            gains = PidGains.load(gains)
+        # the paper's "oracle of the uncertainties": the plant's mean drag, wind, efficiencies
+        return PidController(airframe, trajectory, gains, oracle=disturbances)
+    settings = settings or MpcSettings()
+    model = make_model(name, airframe, settings.dt, model_file, disturbances)
+    controller = MpcController(model, trajectory, settings, **kwargs)
+    controller.name = name
+    return controller
+
+
+# ------------------------------------------------------------------ training
+def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str = "paper",
+          seed: int = 0, n_points: int | None = None, data_ratio: float | None = None,
+          threads: int | None = None, progress: bool = False, **opts) -> Trained:
+    """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
+
+    Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
+    CLI and one trained inside ``rampnet reproduce`` go through the same code.
+
+    Args:
+        preset: training preset of that kind ("paper", "quick").
+        n_points, data_ratio: |P| + |D| and |D|/|P| (paper Fig. 4); KNODE gets the same |D|,
+            GP ignores them (it selects ~20 support points per axis).
+        opts: further settings of the kind's config (e.g. ``sigma``, ``mode`` for ablations).
+    """
+    from rampnet.learning.dataset import TransitionDataset
+    from rampnet.quadrotor.params import hummingbird
+
+    method = method_of_kind(kind)
+    airframe = hummingbird()
+    data = TransitionDataset.load(data_path, airframe=airframe)
+    common = {"seed": seed, **({} if threads is None else {"threads": threads})}
+    return method.train(data, airframe, Path(out_path), preset=preset, common=common,
+                        n_points=n_points, data_ratio=data_ratio, progress=progress, **opts)
+
+
+def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) -> dict:
+    """:func:`train`, returning its summary row (the sweeps' entry point)."""
+    return train(kind, data_path, out_path, **opts).summary
+
+
+__all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
+           "LABEL", "COLOR", "Trained", "method_of_kind", "make_model", "make_controller",
+           "train", "train_model"]
