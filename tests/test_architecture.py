@@ -39,3 +39,52 @@ def test_planted_forbidden_import_breaks_a_contract(tmp_path):
     assert run.returncode != 0, run.stdout
     assert "models never import control BROKEN" in run.stdout, run.stdout
     assert "rampnet.models.base -> rampnet.control.mpc" in run.stdout, run.stdout
+
+
+def _cycles(adj: dict[str, list[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), i.e. import circles."""
+    index: dict = {}
+    low: dict = {}
+    stack: list = []
+    on: set = set()
+    out: list = []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in adj.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(adj):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_cycle_finder_finds_a_known_circle():
+    assert _cycles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == [["a", "b", "c"]]
+    assert _cycles({"a": ["b"], "b": ["c"], "c": []}) == []
+
+
+def test_no_module_imports_itself_back():
+    """No circle anywhere among rampnet's modules, function-local imports included."""
+    grimp = pytest.importorskip("grimp")
+    graph = grimp.build_graph("rampnet")
+    adj = {m: sorted(x for x in graph.find_modules_directly_imported_by(m) if x != m)
+           for m in graph.modules}
+    assert _cycles(adj) == []
