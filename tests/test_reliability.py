@@ -141,3 +141,19 @@ def test_same_training_seed_same_model():
     kcfg = KnodeTrainConfig(hidden=8, max_epochs=5, patience=5, progress=False, threads=1, seed=2)
     ka, kb = (train_knode(kcfg, data).model.weights for _ in range(2))
     assert all(np.array_equal(ka[k], kb[k]) for k in ka)
+
+
+def test_atomic_write_leaves_the_old_file_on_error_and_no_temp_files(tmp_path):
+    from rampnet.fileio import atomic_write, atomic_write_text
+
+    target = tmp_path / "sub" / "f.txt"
+    atomic_write_text(target, "first\n")
+    with pytest.raises(RuntimeError):
+        with atomic_write(target, "w") as fh:
+            fh.write("half")
+            raise RuntimeError("killed mid-write")
+    assert target.read_text() == "first\n"
+    with atomic_write(target, "w", newline="") as fh:
+        fh.write("a\r\nb\n")
+    assert target.read_bytes() == b"a\r\nb\n"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["f.txt"]

@@ -14,6 +14,8 @@ from typing import Callable
 
 import numpy as np
 
+from rampnet.fileio import atomic_write_text
+
 
 def time_call(fn: Callable[[], object], repeats: int, warmup: int = 20) -> dict:
     """Wall times of ``fn()`` after ``warmup`` calls: mean, median and p90 in s."""
@@ -53,7 +55,4 @@ def update_section(path: str | Path, name: str, body: str) -> Path:
         text = head + block + rest.split(end, 1)[1]
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, text)

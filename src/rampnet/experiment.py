@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from rampnet.errors import ConfigError, InfeasibleReferenceError
+from rampnet.fileio import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
             from rampnet.plots import plot_flight
 
             plot_path = plot_flight(log, out / "flight.png")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return FlightResult(summary=summary, log=log, log_path=log_path, plot_path=plot_path)
 
 

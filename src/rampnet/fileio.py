@@ -1,4 +1,10 @@
-"""Safe files: checksums over arrays and atomic writes (temp file in the target folder + rename)."""
+"""Safe files: checksums over arrays and atomic writes (temp file in the target folder + rename).
+
+:func:`atomic_write` is the one writer of every file rampnet produces (datasets, model files,
+flight logs, figures, results, reports): a unique temporary name beside the target, fsync of
+the file, one ``os.replace``, then fsync of the folder, so that neither a killed process nor a
+power cut leaves half a file or loses the rename.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -24,16 +30,20 @@ def arrays_sha256(*arrays: np.ndarray) -> str:
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
+def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it replaces ``path`` in one rename.
 
-    A process killed mid-write leaves ``path`` as it was (never half a file).
+    ``mode`` "wb" or "w" (text: UTF-8 unless ``encoding`` is given; ``open_kwargs`` go to
+    ``open``, e.g. ``newline=""`` for csv). A process killed mid-write leaves ``path`` as it
+    was (never half a file) and no temporary file behind on an exception.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if "b" not in mode:
+        open_kwargs.setdefault("encoding", "utf-8")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, mode) as fh:
+        with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
@@ -41,3 +51,25 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _fsync_dir(path.parent)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through :func:`atomic_write`; returns the path."""
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (a no-op where folders cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

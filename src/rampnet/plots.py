@@ -5,14 +5,12 @@
   thrusts (with ``T_max``).
 * :func:`plot_loss_curves` -- log-scale loss per term over epochs.
 
-Both write atomically (temp file in the target folder + ``os.replace``), so an interrupted run
+Both write atomically (:func:`rampnet.fileio.atomic_write`), so an interrupted run
 never leaves a truncated PNG behind.
 """
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from rampnet.errors import ShapeError
+from rampnet.fileio import atomic_write
 from rampnet.flightlog import FlightLog
 from rampnet.metrics import position_rmse
 
@@ -39,15 +38,8 @@ def _new_figure(size_px=FIG_SIZE_PX, dpi=DPI) -> Figure:
 
 def _save_atomic(fig: Figure, path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png.tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=fig.dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png", dpi=fig.dpi)
     return path
 
 

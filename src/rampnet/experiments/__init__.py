@@ -14,9 +14,9 @@ From Python::
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
+from rampnet.fileio import atomic_write_text
 from rampnet.experiments.executors import SweepResult, run_sweep
 from rampnet.experiments.paper import EXPERIMENTS, build_plan, make_config, plan_tasks
 from rampnet.experiments.store import ResultStore, SweepLock, SweepLocked, load_results
@@ -34,9 +34,7 @@ def write_report(out_dir, rows=None) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=False) + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=False) + "\n")
 
 
 def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/reproduce",
@@ -54,7 +52,7 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
     tasks = plan_tasks(plan)
     with SweepLock(out):
         _write_json(out / "config.json", cfg)
-        (out / "tasks.json").write_text(json.dumps([t.to_dict() for t in tasks], indent=0))
+        atomic_write_text(out / "tasks.json", json.dumps([t.to_dict() for t in tasks], indent=0))
         report_path = None
         try:
             result = run_sweep(tasks, out, executor=executor, workers=workers, address=address,

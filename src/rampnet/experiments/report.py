@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from rampnet.fileio import atomic_write, atomic_write_text
 from rampnet.experiments.paper import (
     PAPER_FIG4, PAPER_FIG5_MEAN, PAPER_FIG5_STD, PAPER_FIG6_TEXT, PAPER_TABLE2, PAPER_TABLE3,
     build_plan)
@@ -110,9 +110,8 @@ def _new_figure(w_in: float, h_in: float):
 
 
 def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=fig.dpi, bbox_inches="tight")
-    os.replace(tmp, path)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi, bbox_inches="tight")
     return path
 
 
@@ -548,7 +547,5 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
               json.dumps({k: v for k, v in cfg.items() if k != "sweep"}, indent=1), "```", ""]
     path = out / REPORT_MD
     for target, lines in ((path, parts), (out / HEADLINE_MD, ctx.headline)):
-        tmp = target.with_suffix(".md.tmp")
-        tmp.write_text("\n".join(lines))
-        os.replace(tmp, target)
+        atomic_write_text(target, "\n".join(lines))
     return path

@@ -20,6 +20,7 @@ import socket
 from pathlib import Path
 
 from rampnet.errors import RampnetError
+from rampnet.fileio import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -123,13 +124,11 @@ def write_csv(rows: list[dict], path: str | os.PathLike) -> Path:
              "status", "rmse", "dtw", "train_s", "wall_s", "error"]
     seen = {c for r in rows for c in r}
     columns = [c for c in first if c in seen] + sorted(seen - set(first))
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_write(path, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(columns)
         for r in rows:
             writer.writerow([_cell(r.get(c)) for c in columns])
-    os.replace(tmp, path)
     return path
 
 

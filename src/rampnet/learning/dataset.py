@@ -5,7 +5,7 @@ File format (NPZ, written with ``np.savez``; read with ``allow_pickle=False``):
   * ``meta``: a 0-d unicode array holding a JSON string with ``format`` (version),
     ``dt``, ``airframe`` (dict), ``state_layout`` (``"p3,q4wxyz,v3,w3"``), ``sha256`` over the
     three arrays (dtype, shape and bytes of each, in that order) and free-form ``meta``.
-Writes are atomic (temporary file in the target folder + ``os.replace``). Loading refuses,
+Writes are atomic (:func:`rampnet.fileio.atomic_write`). Loading refuses,
 with :class:`rampnet.errors.ModelFileError`, a corrupt or truncated file, a checksum
 mismatch, another format version or state layout, and (when given) another airframe or dt.
 """

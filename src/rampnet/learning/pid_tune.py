@@ -23,6 +23,7 @@ import numpy as np
 
 from rampnet.control.pid import PidController, PidGains
 from rampnet.errors import ConfigError
+from rampnet.fileio import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -118,20 +119,7 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
 
 
 def _write_json(path: Path, data: dict) -> Path:
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, json.dumps(data, indent=2) + "\n")
 
 
 __all__ = ["tune_pid", "score_gains", "TuneResult", "TRAINING_FLIGHTS", "TUNED", "CRASH_SCORE"]
