@@ -73,7 +73,8 @@ def test_gp_model_mpc_expression_equals_sklearn_and_numpy(data):
     xs = ca.SX.sym("x", 13)
     us = ca.SX.sym("u", 4)
     ode = ca.Function("f", [xs, us], [model.ode(xs, us)])
-    from rampnet.quadrotor.dynamics import nominal_ode, quat_rotate, quat_rotate_inverse
+    from rampnet.quadrotor.dynamics import nominal_ode
+    from rampnet.quadrotor.quaternion import quat_rotate, quat_rotate_inverse
 
     for i in range(5):
         q = list(x[i, 3:7])

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.models import NominalModel
 from rampnet.quadrotor import Airframe, hover_input, hover_state, hummingbird, nominal_ode
-from rampnet.quadrotor.dynamics import quat_rotate
+from rampnet.quadrotor.quaternion import quat_rotate
 
 AF = hummingbird()
 

@@ -38,6 +38,7 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_to_matrix
 
 log = logging.getLogger(__name__)
 
@@ -92,15 +93,6 @@ class PidGains:
         if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
             raise ConfigError("pid gains file", str(path), 'a JSON object with "gains"')
         return cls.from_dict(data["gains"])
-
-
-def _rotation(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def _vee(s: np.ndarray) -> np.ndarray:
@@ -211,8 +203,8 @@ class PidController:
         if gk.i_max >= 0:
             lim = np.where(self._ki > 0, gk.i_max / np.maximum(self._ki, 1e-12), 0.0)
             self._integral = np.clip(self._integral, -lim, lim)
-        R_r = _rotation(q_r)
-        R = _rotation(q)
+        R_r = quat_to_matrix(q_r)
+        R = quat_to_matrix(q)
         acc = a_r + np.array([0.0, 0.0, self.airframe.gravity]) + self._kp * e_p + \
             self._kv * e_v + self._ki * self._integral
         F = self._mass_true * acc - self._oracle_drag(v_r, R_r)

@@ -12,7 +12,8 @@ from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
-from rampnet.quadrotor.dynamics import quat_rotate_inverse, split
+from rampnet.quadrotor.dynamics import split
+from rampnet.quadrotor.quaternion import quat_rotate_inverse
 
 
 @dataclass(frozen=True)

@@ -50,12 +50,11 @@ from rampnet.quadrotor.dynamics import (
     _is_casadi,
     _is_torch,
     nominal_ode,
-    quat_rotate,
-    quat_rotate_inverse,
     split,
     stack,
 )
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_rotate, quat_rotate_inverse
 
 GP_FORMAT = "rampnet.gp/1"
 AXES = ("x", "y", "z")

@@ -6,10 +6,9 @@ from rampnet.quadrotor.dynamics import (
     hover_input,
     hover_state,
     nominal_ode,
-    quat_rotate,
-    quat_rotate_inverse,
 )
 from rampnet.quadrotor.params import GRAVITY, Airframe, hummingbird
+from rampnet.quadrotor.quaternion import quat_rotate, quat_rotate_inverse
 
 __all__ = [
     "NX", "NU", "STATE_NAMES", "GRAVITY", "Airframe", "hummingbird", "nominal_ode",

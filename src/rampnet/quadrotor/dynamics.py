@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_rotate
 
 NX, NU = 13, 4
 P, Q, V, W = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
@@ -50,27 +51,6 @@ def stack(parts: Sequence[Any], like: Any) -> Any:
 
         return torch.stack(torch.broadcast_tensors(*parts), dim=-1)
     return np.stack(np.broadcast_arrays(*parts), axis=-1)
-
-
-def quat_rotate(q: Sequence[Any], v: Sequence[Any]) -> list:
-    """Rotate vector components v (3) by unit quaternion components q = (w, x, y, z)."""
-    qw, qx, qy, qz = q
-    vx, vy, vz = v
-    # v' = v + 2 qw (r x v) + 2 r x (r x v), r = (qx, qy, qz)
-    cx = qy * vz - qz * vy
-    cy = qz * vx - qx * vz
-    cz = qx * vy - qy * vx
-    return [
-        vx + 2 * (qw * cx + qy * cz - qz * cy),
-        vy + 2 * (qw * cy + qz * cx - qx * cz),
-        vz + 2 * (qw * cz + qx * cy - qy * cx),
-    ]
-
-
-def quat_rotate_inverse(q: Sequence[Any], v: Sequence[Any]) -> list:
-    """Rotate vector components v from world into body frame (by the conjugate of q)."""
-    qw, qx, qy, qz = q
-    return quat_rotate((qw, -qx, -qy, -qz), v)
 
 
 def body_torque(u: Sequence[Any], frame: Airframe) -> list:

@@ -52,11 +52,11 @@ from rampnet.quadrotor.dynamics import (
     _is_casadi,
     _is_torch,
     body_torque,
-    quat_rotate_inverse,
     rigid_body_derivative,
     split,
 )
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_rotate_inverse
 from rampnet.sim.disturbances import Disturbances
 
 #: (m/s)^2 under the square root of the smooth |v| = sqrt(v^2 + eps) of the quadratic drag:

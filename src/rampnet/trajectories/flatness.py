@@ -22,6 +22,7 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.quadrotor.dynamics import body_torque
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import rotation_to_quaternion
 
 #: Attitude conventions for "yaw held at 0":
 #:  * ``"yaw"``: ZYX (aerospace) yaw angle psi = 0 at all times: x_b stays in the world x-z plane
@@ -115,40 +116,6 @@ def mixer_matrix(airframe: Airframe) -> np.ndarray:
         m[0, i] = 1.0
         m[1:, i] = body_torque(e, airframe)
     return m
-
-
-def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternions (K, 4) [w, x, y, z] with w >= 0 from rotation matrices (K, 3, 3).
-
-    Shepperd's method: each sample uses the largest of the four candidate pivots.
-    """
-    r = rot
-    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
-    cand = np.stack(
-        [1.0 + tr, 1.0 + 2 * r[:, 0, 0] - tr, 1.0 + 2 * r[:, 1, 1] - tr, 1.0 + 2 * r[:, 2, 2] - tr],
-        axis=-1,
-    )
-    piv = np.argmax(cand, axis=-1)
-    q = np.empty((r.shape[0], 4))
-    s = np.sqrt(np.maximum(cand[np.arange(r.shape[0]), piv], 1e-300))  # s = 2 |q_pivot|
-    d21 = r[:, 2, 1] - r[:, 1, 2]
-    d02 = r[:, 0, 2] - r[:, 2, 0]
-    d10 = r[:, 1, 0] - r[:, 0, 1]
-    s21 = r[:, 2, 1] + r[:, 1, 2]
-    s02 = r[:, 0, 2] + r[:, 2, 0]
-    s10 = r[:, 1, 0] + r[:, 0, 1]
-    rows = {
-        0: (s / 2, d21 / (2 * s), d02 / (2 * s), d10 / (2 * s)),
-        1: (d21 / (2 * s), s / 2, s10 / (2 * s), s02 / (2 * s)),
-        2: (d02 / (2 * s), s10 / (2 * s), s / 2, s21 / (2 * s)),
-        3: (d10 / (2 * s), s02 / (2 * s), s21 / (2 * s), s / 2),
-    }
-    for k, comps in rows.items():
-        sel = piv == k
-        if sel.any():
-            q[sel] = np.stack([c[sel] for c in comps], axis=-1)
-    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _tilt_frame(a, jerk, snap, g: float, attitude: str) -> tuple[list, list, list]:
