@@ -89,7 +89,7 @@ def open_loop_step_times(model, calls: int = 600) -> np.ndarray:
 
 def flight_wall_time() -> float:
     """Wall time (s) of `run_flight` for the default 20 s flight (100 Hz control, 500 Hz plant)."""
-    from rampnet.experiment import FlightSpec, run_flight
+    from rampnet.flightspec import FlightSpec, run_flight
 
     start = time.perf_counter()
     run_flight(FlightSpec(), plot=False)

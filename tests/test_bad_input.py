@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from rampnet.cli import main
 from rampnet.control import MpcSettings
 from rampnet.errors import ConfigError, RampnetError, ShapeError
-from rampnet.experiment import FlightSpec
+from rampnet.flightspec import FlightSpec
 from rampnet.models import NominalModel
 from rampnet.quadrotor import Airframe, hover_state, hummingbird
 from rampnet.sim import Disturbances, Plant

@@ -8,7 +8,7 @@ import torch
 
 from rampnet.control.pid import PidController, PidGains
 from rampnet.errors import ConfigError, ModelFileError
-from rampnet.experiment import FlightSpec, run_flight
+from rampnet.flightspec import FlightSpec, run_flight
 from rampnet.flight import fly
 from rampnet.learning.dataset import synthetic_dataset
 from rampnet.learning.gp_fit import GpConfig, fit_gp, fit_sklearn_gp

@@ -51,7 +51,7 @@ def test_console_script_runs():
 
 def test_flight_log_refuses_damaged_files(tmp_path):
     from rampnet.errors import ModelFileError
-    from rampnet.experiment import FlightSpec, run_flight
+    from rampnet.flightspec import FlightSpec, run_flight
 
     path = run_flight(FlightSpec(disturbances="none", duration=5.0), out_dir=tmp_path,
                       plot=False).log_path

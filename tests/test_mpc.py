@@ -5,7 +5,7 @@ import pytest
 from rampnet.control import FALLBACK_HOVER, FALLBACK_NONE, FALLBACK_SHIFTED_PLAN, MpcController, MpcSettings
 from rampnet.control.acados_backend import acados_available
 from rampnet.errors import ConfigError
-from rampnet.experiment import FlightSpec, run_flight
+from rampnet.flightspec import FlightSpec, run_flight
 from rampnet.flight import fly
 from rampnet.metrics import flight_metrics
 from rampnet.models import NominalModel

@@ -58,7 +58,7 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from rampnet.experiment import FlightSpec, run_flight, summary_table
+    from rampnet.flightspec import FlightSpec, run_flight, summary_table
 
     spec = FlightSpec(
         controller=args.controller, trajectory=args.trajectory, radius=args.radius,

@@ -7,7 +7,7 @@ same work asked by two experiments is one task, and a re-run finds it done. Kind
 * ``collect`` -- dataset D (:func:`rampnet.learning.collect.collect`), ``data/KEY.npz``.
 * ``train`` -- a learned model from a dataset through :func:`train_model` (the one entry
   point of every trainer), ``models/KEY.<kind>``; its row records the training time.
-* ``fly`` -- a :class:`~rampnet.experiment.FlightSpec` (``model_file`` filled in from the
+* ``fly`` -- a :class:`~rampnet.flightspec.FlightSpec` (``model_file`` filled in from the
   ``model`` dependency), ``flights/KEY/flight.npz`` + ``summary.json``. A reference the
   airframe cannot fly is recorded with status ``infeasible`` and not flown.
 * ``latency`` -- paper Table III timings (:func:`rampnet.experiments.latency.latency_table`).
@@ -81,7 +81,7 @@ def flight_params(**overrides) -> dict:
     Validation waits for the flight: a controller that this installation lacks then gives
     a ``skipped`` row rather than stopping the whole sweep at planning time.
     """
-    from rampnet.experiment import FlightSpec
+    from rampnet.flightspec import FlightSpec
 
     names = [f.name for f in dataclasses.fields(FlightSpec)]
     bad = set(overrides) - set(names)
@@ -281,7 +281,7 @@ def _feasibility(spec: dict):
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
     from rampnet.errors import ConfigError, InfeasibleReferenceError
-    from rampnet.experiment import FlightSpec, run_flight
+    from rampnet.flightspec import FlightSpec, run_flight
 
     spec = dict(task.params["spec"])
     if not spec.get("allow_infeasible"):
