@@ -28,6 +28,15 @@ def test_import_contracts_hold():
     assert " 0 broken" in run.stdout, run.stdout
 
 
+def test_ruff_is_clean():
+    ruff = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
+    if not Path(ruff).exists():
+        pytest.fail("ruff is not installed (pip install -e '.[test]')")
+    run = subprocess.run([ruff, "check", "--no-cache", "src", "tests", "bench"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+
+
 def test_planted_forbidden_import_breaks_a_contract(tmp_path):
     # a copy of the package in which the MPC model imports the controller package
     shutil.copytree(ROOT / "src", tmp_path / "src",

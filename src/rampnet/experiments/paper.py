@@ -149,7 +149,7 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
         tasks: list[Task] = []
 
         def add(t: Task, **labels) -> Task:
-            tasks.append(_labelled(t, exp, **labels))
+            tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 
         for seed in cfg["seeds"]:

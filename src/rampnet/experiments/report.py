@@ -181,7 +181,8 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
             ours = 100.0 * (1 - ramp / kn) if math.isfinite(ramp) and math.isfinite(kn) and kn \
                 else float("nan")
             cmp_rows.append([f"RAMP-Net lower DTW than KNODE, r = {r:g} m", _fmt(ours, 1) + " %",
-                             f"~{PAPER_FIG4['ramp_vs_knode_lower_error_pct'].get(float(r), float('nan')):g} %"])
+                             f"~{PAPER_FIG4['ramp_vs_knode_lower_error_pct'].get(float(r), float('nan')):g}"
+                             " %"])
         tr, _, _ = _mean_std(train_s[("ramp-net", 1.0)])
         tk, _, _ = _mean_std(train_s[("knode-mpc", 1.0)])
         faster = 100.0 * (1 - tr / tk) if math.isfinite(tr) and math.isfinite(tk) and tk \
@@ -203,7 +204,7 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
     fig = _new_figure(11, 4.2)
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     styles = ["-o", "--s", ":^", "-.d"]
-    for i, m in enumerate(methods):
+    for m in methods:
         for j, r in enumerate(radii):
             ms = [_mean_std(pct[(m, float(r), q)]) for q in ratios]
             ax1.errorbar(ratios, [a for a, _, _ in ms], yerr=[s for _, s, _ in ms],
@@ -274,8 +275,8 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
                              for v in speeds])
             image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto",
                               cmap="viridis_r", vmin=vmin, vmax=vmax)
-            for a, v in enumerate(speeds):
-                for b, r in enumerate(radii):
+            for a in range(len(speeds)):
+                for b in range(len(radii)):
                     val = grid[a, b]
                     ax.text(b, a, "-" if not math.isfinite(val) else f"{val:.0f}",
                             ha="center", va="center", fontsize=8,

@@ -168,7 +168,7 @@ class SweepLock:
                 who = f"process {pid} on {host}" if pid is not None else "another process"
                 raise SweepLocked(
                     f"another sweep ({who}) is running on {self.path.parent}: wait for it, "
-                    f"or use another --out; if it is dead, remove {self.path}")
+                    f"or use another --out; if it is dead, remove {self.path}") from None
             with os.fdopen(fd, "w") as fh:
                 fh.write(me)
                 fh.flush()

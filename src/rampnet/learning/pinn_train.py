@@ -466,10 +466,14 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
     # remainder targets (x_{k+1} - x_k - T f) / T: D from the data, P from nominal RK4
     ts, xs, us, rs = [], [], [], []
     if data is not None:
-        ts.append(np.full(len(data), T)); xs.append(data.x); us.append(data.u)
+        ts.append(np.full(len(data), T))
+        xs.append(data.x)
+        us.append(data.u)
         rs.append(remainder_targets(data.x, data.u, data.x_next, T, airframe))
     if colloc is not None:
-        ts.append(colloc.t); xs.append(colloc.x0); us.append(colloc.u)
+        ts.append(colloc.t)
+        xs.append(colloc.x0)
+        us.append(colloc.u)
         rs.append(remainder_targets(colloc.x0, colloc.u,
                                     rk4_np(colloc.x0, colloc.u, airframe, T), T, airframe))
     remainders = np.concatenate(rs)

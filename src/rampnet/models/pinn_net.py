@@ -301,7 +301,8 @@ def rk4_flow(airframe: Airframe, substeps: int = 200) -> FlowMap:
 # ``state_dict`` (weights, biases and the normalisation buffers ``in_mean``, ``in_std``,
 # ``out_mean``, ``out_scale``), all float64. Metadata (strings):
 #   * ``rampnet.header``: JSON with ``format``, ``architecture`` (hidden widths, activation,
-#     inputs, T, ``ansatz``: "taylor" or "increment"; absent means "increment"), ``T``, ``airframe`` (dict), ``state_layout``, ``training`` (config and summary),
+#     inputs, T, ``ansatz``: "taylor" or "increment"; absent means "increment"), ``T``,
+#     ``airframe`` (dict), ``state_layout``, ``training`` (config and summary),
 #     ``data_sha256``, ``rampnet_version``, ``tensors_sha256`` (sha256 over the sorted tensor
 #     names, dtypes, shapes and bytes) and free-form ``extra``;
 #   * ``rampnet.header_sha256``: sha256 of the header string itself, so a flipped bit in the
