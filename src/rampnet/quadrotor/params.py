@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass, field
 
 from rampnet.errors import ConfigError
 
-GRAVITY = 9.81  # m/s^2 (DESIGN.md; the paper's Eq. 8b writes 9.8, see docs/deviations.md)
+GRAVITY = 9.81  # m/s^2 (docs/architecture.md; the paper's Eq. 8b writes 9.8: docs/deviations.md)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Reference trajectories: circle, lemniscate, seeded random, with full flatness references.
 
-Shapes, units, frames (DESIGN.md conventions):
+Shapes, units, frames (the conventions of docs/architecture.md):
   * time t in s; ``Trajectory.sample(t, airframe)`` takes a scalar or (K,) and clips t to
     [0, duration]; it returns a :class:`ReferenceSample` with
     t (K,), p (K, 3) m, v (K, 3) m/s, a (K, 3) m/s^2 (world frame, z up, gravity excluded),
