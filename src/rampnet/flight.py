@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, ShapeError
 from rampnet.flightlog import FlightLog
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.sim.plant import PlantDivergedError
@@ -72,8 +72,6 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
     x_ref = np.asarray(ref.state(), dtype=float)
     x = np.array(x_ref[0] if x0 is None else x0, dtype=float)
     if x.shape != (NX,):
-        from rampnet.errors import ShapeError
-
         raise ShapeError("x0", x.shape, f"({NX},)")
     plant.reset(x)
     if hasattr(controller, "reset"):

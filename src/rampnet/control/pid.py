@@ -35,10 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, ShapeError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_to_matrix
+from rampnet.trajectories import mixer_matrix
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +135,6 @@ class PidController:
 
     def __init__(self, airframe: Airframe, trajectory, gains: PidGains | None = None,
                  oracle=None) -> None:
-        from rampnet.trajectories import mixer_matrix
-
         self.airframe = airframe
         self.trajectory = trajectory
         self.gains = gains if gains is not None else PidGains.load()
@@ -185,8 +184,6 @@ class PidController:
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (NX,):
-            from rampnet.errors import ShapeError
-
             raise ShapeError("x", x.shape, f"({NX},)")
         if self._table is None:
             t_end = max(getattr(self.trajectory, "duration", 0.0), t) + 1.0

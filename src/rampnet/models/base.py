@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rampnet.errors import ShapeError
+from rampnet.errors import ConfigError, ShapeError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
 
@@ -60,8 +60,6 @@ class DynamicsModel(ABC):
     name: str = "model"
 
     def __init__(self, airframe: Airframe, dt: float) -> None:
-        from rampnet.errors import ConfigError
-
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigError("dt", dt, "a finite step > 0 s")
         self.airframe = airframe

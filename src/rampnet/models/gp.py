@@ -55,6 +55,7 @@ from rampnet.quadrotor.dynamics import (
 )
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_rotate, quat_rotate_inverse
+from rampnet.safefile import load_model_file, save_model_file
 
 GP_FORMAT = "rampnet.gp/1"
 AXES = ("x", "y", "z")
@@ -177,8 +178,6 @@ class GpModel(OdeModel):
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> os.PathLike:
-        from rampnet.safefile import save_model_file
-
         arrays: dict = {}
         for axis, gp in zip(AXES, self.gps):
             arrays.update(gp.to_arrays(axis))
@@ -195,8 +194,6 @@ class GpModel(OdeModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float) -> "GpModel":
-        from rampnet.safefile import load_model_file
-
         arrays, header = load_model_file(path, GP_FORMAT, airframe=airframe, T=dt)
         try:
             gps = [Gp1d.from_arrays(arrays, a) for a in AXES]

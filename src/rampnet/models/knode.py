@@ -35,10 +35,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, ModelFileError
+from rampnet.integrators import rk4
 from rampnet.models.nominal import OdeModel
 from rampnet.quadrotor.dynamics import NU, NX, _is_casadi, _is_torch, nominal_ode
 from rampnet.quadrotor.params import Airframe
+from rampnet.safefile import load_model_file, save_model_file
 
 KNODE_FORMAT = "rampnet.knode/1"
 N_IN = NX - 3 + NU  # q, v, w, u
@@ -150,14 +152,10 @@ class KnodeModel(OdeModel):
 
     def step_torch(self, x, u):
         """RK4 of the hybrid ODE in torch (float64): the training forward pass."""
-        from rampnet.integrators import rk4
-
         return rk4(self.ode, x, u, self.dt, self.substeps)
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> os.PathLike:
-        from rampnet.safefile import save_model_file
-
         model = {"kind": "knode", "hidden": [self.width], "activation": "tanh",
                  "inputs": "q4,v3,w3,u4", "outputs": "dv_world3,dw_body3",
                  "substeps": self.substeps, "integrator": "rk4"}
@@ -168,9 +166,6 @@ class KnodeModel(OdeModel):
     @classmethod
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float) -> "KnodeModel":
         """Read a KNODE file, refusing another airframe, step, layout or a damaged file."""
-        from rampnet.errors import ModelFileError
-        from rampnet.safefile import load_model_file
-
         arrays, header = load_model_file(path, KNODE_FORMAT, airframe=airframe, T=dt)
         try:
             return cls(airframe, dt, arrays, substeps=int(header["model"].get("substeps", 1)),

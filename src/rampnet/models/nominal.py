@@ -7,6 +7,7 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 
+from rampnet.errors import ConfigError
 from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
@@ -25,8 +26,6 @@ class OdeModel(DynamicsModel):
     def __init__(self, airframe: Airframe, dt: float, substeps: int = 1) -> None:
         super().__init__(airframe, dt)
         if int(substeps) != substeps or substeps < 1:
-            from rampnet.errors import ConfigError
-
             raise ConfigError("substeps", substeps, "an integer >= 1")
         self.substeps = int(substeps)
 
