@@ -9,9 +9,10 @@ from rampnet.quadrotor.params import hummingbird
 
 
 def test_table_is_consistent():
-    assert registry.CONTROLLERS == ("nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc",
-                                    "gp-mpc", "pid")
-    assert registry.KINDS == ("pinn", "knode", "gp")
+    paper = ("nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid")
+    assert registry.CONTROLLERS[:len(paper)] == paper  # the paper's six first, in its order
+    assert registry.KINDS[:3] == ("pinn", "knode", "gp")
+    assert registry.MODEL_OF_CONTROLLER["ramp-net"] == "pinn"
     for name, m in registry.METHODS.items():
         assert m.name == name and m.label and m.color
         assert (m.kind is None) == (m.suffix is None) == (m.train is None)

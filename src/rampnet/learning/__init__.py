@@ -1,4 +1,6 @@
-"""Learning the RAMP-Net PINN: datasets D, collocation sets P, the PINN, training, model files."""
+"""The making of models: datasets D (collect, dataset), collocation sets P, PINN and KNODE
+training (one loop: ``loop``), GP fitting, PID tuning, prediction errors. The networks and
+model files live with the models (``rampnet.models``); ``PinnNet`` is re-exported here."""
 from rampnet.learning.collocation import (
     CollocationSet, StateRanges, default_ranges, ranges_from_dataset, sample_collocation)
 from rampnet.learning.dataset import TransitionDataset, synthetic_dataset
