@@ -47,3 +47,14 @@ def test_make_model_by_name_and_refusals():
         registry.make_model("no-such", af, 0.05)
     with pytest.raises(ConfigError, match="kind"):
         registry.method_of_kind("no-such")
+
+
+def test_gp_presets_like_the_other_trainers():
+    from rampnet.learning.gp_fit import GpConfig
+
+    assert GpConfig.preset("quick").n_restarts == 0
+    assert GpConfig.preset("paper", seed=3) == GpConfig(seed=3)
+    with pytest.raises(ConfigError, match="preset"):
+        GpConfig.preset("fast")
+    with pytest.raises(ConfigError, match="GpConfig"):
+        GpConfig.preset("paper", no_such_field=1)

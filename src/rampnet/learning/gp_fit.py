@@ -12,8 +12,12 @@ from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
+from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import split
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
+
+
+PRESETS: dict[str, dict] = {"paper": {}, "quick": {"n_restarts": 0}}
 
 
 @dataclass(frozen=True)
@@ -39,10 +43,8 @@ class GpConfig:
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "GpConfig":
-        if name not in ("paper", "quick"):
-            raise ConfigError("preset", name, "'paper' or 'quick'")
-        base = {} if name == "paper" else {"n_restarts": 0}
-        return cls(**{**base, **overrides})
+        """``"paper"`` (3 restarts) or ``"quick"`` (none), with field overrides."""
+        return from_preset(cls, PRESETS, name, overrides)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -150,5 +152,5 @@ def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     return res
 
 
-__all__ = ["GpConfig", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
+__all__ = ["GpConfig", "PRESETS", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
            "body_residuals"]
