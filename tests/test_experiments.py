@@ -198,11 +198,30 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
 def test_plan_shares_models_and_only_validates():
     cfg = make_config("quick")
     plan = build_plan(cfg)
-    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations"}
+    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization"}
+    default_data = {t.key for t in plan["fig5"] if t.kind == "collect"}
     trains = {e: {t.key for t in ts if t.kind == "train" and t.params["model"] == "pinn"
-                  and t.params["opts"]["data_ratio"] == 1.0 and len(t.params["opts"]) == 3}
+                  and t.params["opts"]["data_ratio"] == 1.0 and len(t.params["opts"]) == 3
+                  and t.params["data"] in default_data}
               for e, ts in plan.items()}
-    assert trains["fig4"] == trains["fig5"] == trains["fig6"] == trains["ablations"]
+    assert trains["fig4"] == trains["fig5"] == trains["fig6"] == trains["ablations"] \
+        == trains["generalization"]
+    # Fig. 6 also trains every learned model on D-wide; the generalization suite on each
+    # regime's own D; every learned flight of a dataset/regime uses a model of that data
+    collects = {t.key: t for t in plan_tasks(plan) if t.kind == "collect"}
+    wide = [t for t in plan["fig6"] if t.kind == "collect" and t.labels.get("dataset") == "D-wide"]
+    assert len(wide) == 1 and 7.5 in wide[0].params["config"]["speeds"]
+    models = {t.key: t for ts in plan.values() for t in ts if t.kind == "train"}
+    for exp, label in (("fig6", "dataset"), ("generalization", "regime")):
+        for t in plan[exp]:
+            if t.kind == "fly" and t.params["model"]:
+                data = collects[models[t.params["model"]].params["data"]]
+                if label == "regime":
+                    assert data.params["config"]["disturbances"] == t.params["spec"]["disturbances"]
+                else:
+                    assert (data.key in default_data) == (t.labels["dataset"] == "D")
+    regimes = {t.params["spec"]["disturbances"] for t in plan["generalization"] if t.kind == "fly"}
+    assert regimes == set(cfg["generalization"]["regimes"])
     tasks = plan_tasks(plan)
     assert len({t.key for t in tasks}) == len(tasks)
     fly_keys = [t for t in tasks if t.kind == "fly"]

@@ -15,6 +15,8 @@ from rampnet.integrators import rk4
 from rampnet.learning import (
     PinnNet, StateRanges, TrainConfig, TransitionDataset, flow_residual, physics_residual,
     ranges_from_dataset, sample_collocation, synthetic_dataset, time_jvp, train_pinn)
+from rampnet.learning.collocation import Envelope, sample_envelope, sample_mixture
+from rampnet.models.nominal import NominalModel
 from rampnet.models.pinn import PinnModel
 from rampnet.models.pinn_net import load_pinn, rk4_flow, save_pinn
 from rampnet.quadrotor.dynamics import nominal_ode
@@ -201,7 +203,7 @@ def test_physics_only_pinn_matches_rk4():
 def _val_loss(net, ds):
     """The trainer's validation loss: ((phi(T) - x_next) / (c s))^2, c = T ("taylor") or 1."""
     x, u = _tensors(ds)
-    c = T if net.ansatz == "taylor" else 1.0
+    c = T if net.ansatz in ("taylor", "nominal") else 1.0
     with torch.no_grad():
         phi = net(torch.full((len(ds),), T, dtype=torch.float64), x, u)
         r = (phi - torch.as_tensor(ds.x_next)) / (c * net.out_scale)
@@ -243,7 +245,7 @@ def test_sigint_stops_training_cleanly():
 
 
 # ------------------------------------------------------------- model protocol and files
-@pytest.mark.parametrize("ansatz", ["taylor", "increment"])
+@pytest.mark.parametrize("ansatz", ["nominal", "taylor", "increment"])
 def test_linearize_matches_autograd_and_finite_differences(ansatz):
     net = _random_net(seed=2, hidden=(64, 64, 64), ansatz=ansatz)
     model = PinnModel(net, AF, T, jacobian_dtype="float64")
@@ -258,7 +260,7 @@ def test_linearize_matches_autograd_and_finite_differences(ansatz):
         ds.x, ds.u)
     assert np.abs(lt.A - lin.A).max() < 1e-12 and np.abs(lt.B - lin.B).max() < 1e-12
     # float32 Jacobians (the default for "taylor", both backends): within 1e-6 of autograd
-    tol32 = 1e-6 if ansatz == "taylor" else 2e-5
+    tol32 = 1e-6 if ansatz in ("taylor", "nominal") else 2e-5
     for backend in ("numpy", "torch"):
         l32 = PinnModel(model.net, AF, T, backend=backend, jacobian_dtype="float32").linearize(
             ds.x, ds.u)
@@ -338,7 +340,7 @@ def test_model_file_refuses_mismatch_and_damage(tmp_path):
 
 
 # ------------------------------------------------------------ manual forward-mode d/dt
-@pytest.mark.parametrize("ansatz", ["taylor", "increment"])
+@pytest.mark.parametrize("ansatz", ["nominal", "taylor", "increment"])
 def test_phi_and_dt_matches_torch_func_jvp(ansatz):
     """The hand-written tangent pass (used in training) equals torch.func.jvp, values too."""
     net = _random_net(seed=6, ansatz=ansatz)
@@ -371,6 +373,67 @@ def test_taylor_ansatz_first_order_term_is_exact():
     assert torch.equal(phi, x0)
     assert torch.allclose(dphi, nominal_ode(x0, u, AF), rtol=0, atol=1e-14)
     assert physics_residual(phi, dphi, u, AF).abs().max() < 1e-12
+
+
+def test_nominal_ansatz_with_zero_network_is_the_nominal_model():
+    """"nominal": phi = RK4_t(x0, u) + t^2/T N; with N = 0 the MPC model is NominalModel
+    exactly (values and Jacobians), and phi(0) = x0 for any weights."""
+    net = _random_net(seed=11, ansatz="nominal")
+    ds = synthetic_dataset(20, T, AF, seed=15)
+    x0, u = _tensors(ds)
+    assert torch.equal(net(torch.zeros(20, dtype=torch.float64), x0, u), x0)
+    with torch.no_grad():
+        net.linears[-1].weight.zero_()
+        net.linears[-1].bias.zero_()
+        net.out_mean.zero_()
+    model = PinnModel(net, AF, T, jacobian_dtype="float64")
+    ref = NominalModel(AF, T)
+    assert np.abs(model.step(ds.x, ds.u) - ref.step(ds.x, ds.u)).max() < 1e-13
+    lin, lin_ref = model.linearize(ds.x, ds.u), ref.linearize(ds.x, ds.u)
+    for a, b in ((lin.F, lin_ref.F), (lin.A, lin_ref.A), (lin.B, lin_ref.B)):
+        assert np.abs(a - b).max() < 1e-11
+
+
+def test_physics_only_pinn_matches_rk4_over_the_flight_envelope():
+    """Physics-only PINN (no data) with P over the whole flight envelope (speeds to 10 m/s,
+    any heading, tilts to the level-flight limit, rates to 5 rad/s, thrusts 0..T_max): one step
+    against nominal RK4 on fresh envelope points. Tolerance: 1e-3 of the mean one-step change
+    of each group (the MPC's tracking errors are ~1e-2 of a step's change at the lowest)."""
+    env = Envelope()
+    cfg = TrainConfig.preset("quick", mode="physics", n_points=1000, hidden=(32, 32),
+                             max_epochs=60, patience=60, sigma=0.0, envelope_fraction=1.0,
+                             seed=0)
+    res = train_pinn(cfg, AF, T=T)
+    model = PinnModel.from_training(res, AF)
+    P = sample_envelope(500, T, env, AF, seed=321)
+    assert np.abs(P.x0[:, 7:10]).max() > 9.0 and P.u.max() > 0.95 * AF.max_thrust
+    pred = model.step(P.x0, P.u)
+    ref = rk4(lambda x, u: nominal_ode(x, u, AF), P.x0, P.u, T, 1)
+    err, inc = np.abs(pred - ref), np.abs(ref - P.x0)
+    for sl in (slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)):
+        assert err[:, sl].mean() < 1e-3 * inc[:, sl].mean(), (sl, err[:, sl].mean())
+
+
+def test_envelope_sampling_covers_its_bounds():
+    env = Envelope(speed=8.0, rate=3.0)
+    P = sample_envelope(4000, T, env, AF, seed=1)
+    assert np.allclose(np.linalg.norm(P.x0[:, 3:7], axis=1), 1.0, atol=1e-12)
+    assert (P.x0[:, 3] >= 0).all()
+    tilt = np.arccos(np.clip(1 - 2 * (P.x0[:, 4] ** 2 + P.x0[:, 5] ** 2), -1, 1))
+    lim = env.max_tilt(AF)
+    assert np.isclose(np.cos(lim), AF.hover_thrust / AF.max_thrust)
+    assert tilt.max() <= np.sqrt(2) * lim + 1e-9 and tilt.max() > 0.9 * lim
+    assert np.abs(P.x0[:, 7:10]).max() <= 8.0 and np.abs(P.x0[:, 7:10]).max() > 7.9
+    assert np.abs(P.x0[:, 10:13]).max() <= 3.0 and (0 <= P.u).all() and (P.u <= AF.max_thrust).all()
+    yaw = np.arctan2(2 * (P.x0[:, 3] * P.x0[:, 6] + P.x0[:, 4] * P.x0[:, 5]),
+                     1 - 2 * (P.x0[:, 5] ** 2 + P.x0[:, 6] ** 2))
+    assert yaw.min() < -3.0 and yaw.max() > 3.0
+    mix = sample_mixture(100, T, SMALL_RANGES, env, 0.3, AF, seed=2)
+    assert len(mix) == 100 and (np.abs(mix.x0[:70, 7:10]) <= 1.0 + 1e-12).all()
+    with pytest.raises(ConfigError):
+        Envelope(speed=-1.0)
+    with pytest.raises(ConfigError):
+        sample_mixture(10, T, SMALL_RANGES, env, 1.5, AF)
 
 
 # ------------------------------------------------------------ prediction-error evaluation
@@ -466,7 +529,7 @@ def test_solver_stage_model_equals_network():
 
 def test_model_files_keep_the_ansatz_and_old_files_load_as_increment(tmp_path, monkeypatch):
     ds = synthetic_dataset(20, T, AF, seed=16)
-    for ansatz in ("taylor", "increment"):
+    for ansatz in ("nominal", "taylor", "increment"):
         net = _random_net(seed=9, hidden=(8, 8), ansatz=ansatz)
         path = save_pinn(tmp_path / f"{ansatz}.safetensors", net, AF)
         back, header = load_pinn(path, AF, T)

@@ -1,8 +1,9 @@
 """Does the trained PINN predict the disturbed plant better than the nominal model?
 
-Fast: a small "taylor" PINN on the synthetic disturbed plant (drag + constant push) beats the
+Fast: a small PINN (the default "nominal" ansatz, P over D's box and the flight envelope) on
+the synthetic disturbed plant (drag + constant push) beats the
 nominal RK4 model one step ahead; the ablation switches (physics-only, data-only, sigma = 0,
-the old "increment" ansatz) train and give finite models.
+the "taylor" and old "increment" ansatzes) train and give finite models.
 Slow (``-m slow``): the paper-size PINN on real disturbed flights of the ``paper`` plant
 (``rampnet collect``) beats the nominal model on held-out flights, one and 20 steps open loop,
 in every state group (p, q, v, w).
@@ -25,7 +26,7 @@ AF = hummingbird()
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def test_taylor_pinn_beats_nominal_on_synthetic_plant():
+def test_pinn_beats_nominal_on_synthetic_plant():
     """~10 s: 1500 transitions of the synthetic plant, 2 x 64 net, 150 L-BFGS epochs."""
     ds = synthetic_dataset(1500, T, AF, seed=1)
     test = synthetic_dataset(500, T, AF, seed=2)
@@ -39,8 +40,9 @@ def test_taylor_pinn_beats_nominal_on_synthetic_plant():
     assert e_p["v"] < 0.3 * e_n["v"], (e_p, e_n)
     assert e_p["p"] < 0.5 * e_n["p"], (e_p, e_n)
     # and not lose much of what the nominal model gets right (q, w are undisturbed here):
-    # within 5 % of the RMS one-step increment of the group (measured: q 3 %, w 0.1 %; the
-    # old "increment" ansatz, same settings: q 8 %, w 4 %)
+    # within 5 % of the RMS one-step increment of the group (measured, "nominal" ansatz:
+    # v 13 %, p 12 % of nominal's error, q and w ~1e-6 absolute; "taylor": q 3 %, w 0.1 % of
+    # the increment; the old "increment" ansatz: q 8 %, w 4 %)
     inc = test.x_next - test.x
     for g, sl in (("q", slice(3, 7)), ("w", slice(10, 13))):
         rms_inc = np.sqrt(np.mean(np.sum(inc[:, sl] ** 2, axis=1)))
@@ -50,6 +52,7 @@ def test_taylor_pinn_beats_nominal_on_synthetic_plant():
 @pytest.mark.parametrize("overrides", [
     dict(mode="data"), dict(mode="physics"), dict(sigma=0.0), dict(sigma=1.0),
     dict(sigma=1.0, noise_scale="raw", ansatz="increment"), dict(noise="fixed"),
+    dict(ansatz="taylor", position_input=True, envelope_fraction=0.0),
 ])
 def test_ablation_switches_train(overrides):
     ds = synthetic_dataset(200, T, AF, seed=3)
@@ -61,7 +64,8 @@ def test_ablation_switches_train(overrides):
     assert (res.n_colloc == 0) == (mode == "data")
     assert res.epochs_run >= 1 and np.isfinite(res.best_val)
     model = PinnModel.from_training(res, AF)
-    assert model.net.ansatz == overrides.get("ansatz", "taylor")
+    assert model.net.ansatz == overrides.get("ansatz", "nominal")
+    assert model.net.position_input == overrides.get("position_input", False)
     assert np.isfinite(model.step(ds.x[:5], ds.u[:5])).all()
     assert model.linearize(ds.x[:5], ds.u[:5]).is_finite()
 

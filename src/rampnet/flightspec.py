@@ -17,7 +17,12 @@ from rampnet.fileio import atomic_write_text
 
 @dataclass(frozen=True)
 class FlightSpec:
-    """Everything that defines one flight (units: m, m/s, s, Hz)."""
+    """Everything that defines one flight (units: m, m/s, s, Hz).
+
+    ``seed`` seeds the plant's noise and, unless ``trajectory_seed`` is given, the random
+    reference; ``trajectory_params`` are extra parameters of the trajectory (e.g. an
+    ellipse's ``centre`` and ``aspect``), checked against its signature.
+    """
 
     controller: str = "nominal-mpc"
     trajectory: str = "circle"
@@ -34,6 +39,8 @@ class FlightSpec:
     backend: str = "auto"
     model_file: str | None = None
     allow_infeasible: bool = False
+    trajectory_seed: int | None = None
+    trajectory_params: dict | None = None
 
     def __post_init__(self) -> None:
         from rampnet.registry import CONTROLLERS
@@ -54,6 +61,14 @@ class FlightSpec:
             raise ConfigError("duration", self.duration, "None or a time > 0 s")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("seed", self.seed, "an integer >= 0")
+        if self.trajectory_seed is not None and (
+                isinstance(self.trajectory_seed, bool) or not isinstance(self.trajectory_seed, int)
+                or self.trajectory_seed < 0):
+            raise ConfigError("trajectory_seed", self.trajectory_seed,
+                              "None (the plant's seed) or an integer >= 0")
+        if self.trajectory_params is not None and not isinstance(self.trajectory_params, dict):
+            raise ConfigError("trajectory_params", self.trajectory_params,
+                              "None or a dict of the trajectory's own parameters")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -67,9 +82,10 @@ class FlightSpec:
         from rampnet.trajectories import make_trajectory
 
         params = {"speed": self.speed, "height": self.height, "radius": self.radius,
-                  "duration": self.duration}
+                  "duration": self.duration, **(self.trajectory_params or {})}
         if self.trajectory == "random":
-            params["seed"] = self.seed
+            # the reference's seed: ``trajectory_seed``, else (the default) the plant's seed
+            params["seed"] = self.seed if self.trajectory_seed is None else self.trajectory_seed
         return make_trajectory(self.trajectory, **params)
 
 

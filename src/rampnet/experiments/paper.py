@@ -15,6 +15,14 @@ Experiments:
   * ``table3`` -- latency of one PINN step vs Euler, RK4, RK45.
   * ``ablations`` -- sigma = 0, physics only, data only (vs the full RAMP-Net), circle r = 3 m
     at 1 m/s: DTW % of nominal.
+  * ``generalization`` (not in the paper) -- references absent from D (other shapes, centres,
+    heights, speeds, random references with seeds never used for D), every controller, in
+    each plant regime of ``regimes`` (D collected and the models trained in that regime):
+    DTW and RMSE % of nominal per case.
+
+Fig. 6 runs once per dataset of ``fig6.datasets``: ``D`` (the default dataset, <= 1.75 m/s:
+the fast references test extrapolation) and ``D-wide`` (D's circles also flown at the
+evaluated speeds 2.5-7.5 m/s).
 """
 from __future__ import annotations
 
@@ -24,7 +32,7 @@ from rampnet.errors import ConfigError
 from rampnet.experiments.sweep import Task, collect_task, fly_task, latency_task, train_task
 from rampnet.registry import CONTROLLERS, MODEL_OF_CONTROLLER
 
-EXPERIMENTS = ("fig4", "fig5", "fig6", "table3", "ablations")
+EXPERIMENTS = ("fig4", "fig5", "fig6", "table3", "ablations", "generalization")
 #: ``--only`` also accepts the table names of experiments that share a sweep
 ALIASES = {"table2": "fig6"}
 
@@ -53,6 +61,29 @@ PAPER_FIG4 = {"ramp_vs_knode_lower_error_pct": {3.0: 61.0, 4.0: 59.0},
 PAPER_FIG6_TEXT = {"pid": 27.0, "gp-mpc": 15.0, "knode-mpc": 13.0, "ramp-net": 10.0}
 
 # ------------------------------------------------------------------ grids
+#: D's circles also flown at Fig. 6's feasible speeds (dataset "D-wide")
+WIDE_SPEEDS = [0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.5, 5.0, 7.5]
+#: references absent from D (circles r = 3, 4 m about the origin at 1 m height, <= 1.75 m/s);
+#: random references use trajectory seeds >= 1000, never used for D or tuning
+GENERALIZATION_CASES = [
+    {"name": "circle, 2 m height", "trajectory": "circle", "radius": 3.0, "speed": 1.0,
+     "height": 2.0},
+    {"name": "circle r = 2 m", "trajectory": "circle", "radius": 2.0, "speed": 1.5,
+     "height": 1.0},
+    {"name": "ellipse off-centre, 1.5 m height", "trajectory": "ellipse", "radius": 4.0,
+     "speed": 1.5, "height": 1.5, "trajectory_params": {"centre": [6.0, -4.0], "aspect": 0.5}},
+    {"name": "lemniscate 2.5 m/s", "trajectory": "lemniscate", "radius": 3.0, "speed": 2.5,
+     "height": 1.0},
+    {"name": "circle 4 m/s", "trajectory": "circle", "radius": 3.0, "speed": 4.0,
+     "height": 1.0},
+    {"name": "ellipse 3 m/s, 3 m height", "trajectory": "ellipse", "radius": 3.0,
+     "speed": 3.0, "height": 3.0, "trajectory_params": {"centre": [-5.0, 5.0], "aspect": 0.6}},
+    {"name": "random #1001 at 2 m/s", "trajectory": "random", "radius": 3.0, "speed": 2.0,
+     "height": 1.0, "trajectory_seed": 1001},
+    {"name": "random #1002 at 3 m/s, 2 m height", "trajectory": "random", "radius": 4.0,
+     "speed": 3.0, "height": 2.0, "trajectory_seed": 1002},
+]
+
 FULL: dict = {
     "train_preset": "paper",
     "n_points": 5000,
@@ -66,12 +97,19 @@ FULL: dict = {
              "speeds": [0.5, 0.75, 1.0, 1.25, 1.5, 1.75],
              "methods": ["ramp-net", "knode-mpc", "gp-mpc"]},
     "fig6": {"trajectories": ["random", "circle", "lemniscate"], "radius": 3.0,
-             "speeds": [2.5, 5.0, 7.5, 10.0, 12.5], "methods": list(CONTROLLERS)},
+             "speeds": [2.5, 5.0, 7.5, 10.0, 12.5], "methods": list(CONTROLLERS),
+             # dataset name -> overrides of "collect"
+             "datasets": {"D": {}, "D-wide": {"speeds": WIDE_SPEEDS}}},
     "table3": {"repeats": 2000, "T": 0.05, "hidden": [128, 128, 128, 128], "N": 20},
     "ablations": {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
                                "physics only": {"mode": "physics"},
-                               "data only": {"mode": "data"}},
+                               "data only": {"mode": "data"},
+                               "position input": {"position_input": True},
+                               "D's box only": {"envelope_fraction": 0.0},
+                               "taylor ansatz": {"ansatz": "taylor"}},
                   "trajectory": "circle", "radius": 3.0, "speed": 1.0},
+    "generalization": {"regimes": ["paper", "paper-deterministic"],
+                       "methods": list(CONTROLLERS), "cases": GENERALIZATION_CASES},
 }
 QUICK: dict = copy.deepcopy(FULL)
 QUICK.update({
@@ -82,6 +120,8 @@ QUICK.update({
     "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5, 12.5]},
     "table3": {**FULL["table3"], "repeats": 200},
 })
+QUICK["generalization"] = {**FULL["generalization"],
+                           "cases": [GENERALIZATION_CASES[i] for i in (0, 2, 4, 6)]}
 MODES = {"quick": QUICK, "full": FULL}
 
 
@@ -181,14 +221,33 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
                                     role="baseline" if method == "nominal-mpc" else "flight")
             elif exp == "fig6":
                 c = cfg["fig6"]
-                for method in c["methods"]:
-                    if method in MODEL_OF_CONTROLLER:
-                        add(model(method, data, seed), role="model")
-                for traj in c["trajectories"]:
-                    for v in c["speeds"]:
-                        for method in c["methods"]:
-                            add(fly(method, data, seed, trajectory=traj, radius=c["radius"],
-                                    speed=v), role="flight")
+                for ds_name, ds_opts in c.get("datasets", {"D": {}}).items():
+                    d = data if not ds_opts else add(
+                        collect_task(seed=seed, **{**cfg["collect"], **ds_opts}), role="data",
+                        dataset=ds_name)
+                    for method in c["methods"]:
+                        if method in MODEL_OF_CONTROLLER:
+                            add(model(method, d, seed), role="model", dataset=ds_name)
+                    for traj in c["trajectories"]:
+                        for v in c["speeds"]:
+                            for method in c["methods"]:
+                                add(fly(method, d, seed, trajectory=traj, radius=c["radius"],
+                                        speed=v), role="flight", dataset=ds_name)
+            elif exp == "generalization":
+                c = cfg["generalization"]
+                for regime in c["regimes"]:
+                    d = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
+                            role="data", regime=regime)
+                    models = {m: add(model(m, d, seed), role="model", regime=regime)
+                              for m in c["methods"] if m in MODEL_OF_CONTROLLER}
+                    for i, case in enumerate(c["cases"]):
+                        geo = {k: v for k, v in case.items() if k != "name"}
+                        others = [m for m in c["methods"] if m != "nominal-mpc"]
+                        for method in ["nominal-mpc", *others]:
+                            add(fly(method, d, seed, models.get(method),
+                                    **{**geo, "disturbances": regime}),
+                                role="baseline" if method == "nominal-mpc" else "flight",
+                                regime=regime, case=i)
             elif exp == "ablations":
                 c = cfg["ablations"]
                 geo = dict(trajectory=c["trajectory"], radius=c["radius"], speed=c["speed"])

@@ -137,7 +137,9 @@ class _Ctx:
         for t in self.flights(exp, "baseline"):
             s = _spec(t)
             if all(s[k] == spec[k] for k in ("trajectory", "radius", "speed", "seed",
-                                              "disturbances", "height", "duration")):
+                                              "disturbances", "height", "duration")) and \
+                    all(s.get(k) == spec.get(k) for k in ("trajectory_seed",
+                                                          "trajectory_params")):
                 return self.row(t)
         return None
 
@@ -298,12 +300,33 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
     return "\n".join(text), [path]
 
 
+FIG6_DATASET_TEXT = {
+    "D": "models trained on the default dataset D (circles at <= 1.75 m/s): every speed here "
+         "is an extrapolation",
+    "D-wide": "models trained on D-wide (D's circles also flown at 2.5, 5 and 7.5 m/s): the "
+              "evaluated speeds are in the data",
+}
+
+
 def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
+    datasets = list(ctx.cfg["fig6"].get("datasets", {"D": {}}))
+    texts, paths = [], []
+    for name in datasets:
+        text, p = _fig6_block(ctx, name, "" if name == datasets[0] else
+                              "_" + name.lower().replace("d-", ""))
+        texts.append(text)
+        paths += p
+    return "\n".join(texts), paths
+
+
+def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     c = ctx.cfg["fig6"]
     trajs, speeds, methods = c["trajectories"], [float(v) for v in c["speeds"]], c["methods"]
     rmse = defaultdict(dict)    # (traj, method, speed) -> {seed: rmse}
     status = defaultdict(list)  # (traj, method, speed) -> statuses
     for t in ctx.flights("fig6", "flight"):
+        if t.labels.get("dataset", "D") != dataset:
+            continue
         s = _spec(t)
         k = (s["trajectory"], s["controller"], float(s["speed"]))
         row = ctx.row(t)
@@ -322,7 +345,8 @@ def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
             txt += f" ({sts.count('crashed')} crashed)"
         return txt
 
-    text = ["## Fig. 6 and Table II — robustness at speed",
+    text = [f"## Fig. 6 and Table II — robustness at speed ({dataset})",
+            FIG6_DATASET_TEXT.get(dataset, f"models trained on {dataset}") + ".", "",
             f"r = {c['radius']:g} m, max speeds {', '.join(f'{v:g}' for v in speeds)} m/s. "
             f"References the airframe cannot fly are not flown: {n_inf} flights are recorded as "
             f"infeasible ({len(infeasible)} trajectory/speed pairs: "
@@ -366,7 +390,8 @@ def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
     table2 = _table(["controller"] + cols, body)
     text += ["Table II: relative increase of the speed-averaged RMSE from Ideal, "
              "|x - ideal| / ideal — ours (paper):", "", table2, ""]
-    ctx.headline += ["Table II: relative RMSE increase from Ideal — ours (paper)", "", table2, ""]
+    ctx.headline += [f"Table II ({dataset}): relative RMSE increase from Ideal — ours (paper)",
+                     "", table2, ""]
     if below:
         text += ["Note: lower RMSE than Ideal MPC (so the relative *increase* is really a "
                  "decrease) for " + ", ".join(below) + ".", ""]
@@ -403,8 +428,8 @@ def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
         ax.grid(True, alpha=0.3, which="both")
         if i == len(trajs) - 1 and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
-    path = _save(fig, ctx.out / "fig6_rmse.png")
-    text += [f"![Fig. 6]({path.name})", ""]
+    path = _save(fig, ctx.out / f"fig6_rmse{suffix}.png")
+    text += [f"![Fig. 6 ({dataset})]({path.name})", ""]
     return "\n".join(text), [path]
 
 
@@ -460,8 +485,64 @@ def _section_ablations(ctx: _Ctx) -> tuple[str, list[Path]]:
     return "\n".join(text), []
 
 
+def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
+    c = ctx.cfg["generalization"]
+    regimes, cases = c["regimes"], c["cases"]
+    methods = [m for m in c["methods"] if m != "nominal-mpc"]
+    pct = {"dtw": defaultdict(list), "rmse": defaultdict(list)}  # (regime, case, m) -> seeds
+    for t in ctx.flights("generalization", "flight"):
+        key = (t.labels["regime"], t.labels["case"], _spec(t)["controller"])
+        for metric in pct:
+            pct[metric][key].append(ctx.pct_nominal("generalization", t, metric))
+    text = ["## Generalization — references absent from D",
+            "D: circles r = 3, 4 m about the origin at 1 m height, 0.5-1.75 m/s. Each case "
+            "differs from D in shape, centre, height, radius or speed; random references use "
+            "trajectory seeds >= 1000 (never used for D). In each plant regime D is collected "
+            "and the models trained in that regime. DTW (RMSE) as % of Nominal MPC's on the "
+            "same reference, plant and seed; below 100 = better than nominal.", ""]
+    losses = []
+    fig = _new_figure(4.2 + 0.9 * len(methods) * len(regimes), 0.45 * len(cases) + 1.8)
+    for ir, regime in enumerate(regimes):
+        body = []
+        grid = np.full((len(cases), len(methods)), np.nan)
+        for i, case in enumerate(cases):
+            cells = []
+            for j, m in enumerate(methods):
+                d, _, n = _mean_std(pct["dtw"][(regime, i, m)])
+                r, _, _ = _mean_std(pct["rmse"][(regime, i, m)])
+                grid[i, j] = d
+                cells.append(f"{_fmt(d, 0)} ({_fmt(r, 0)})" if n else "-")
+                if m == "ramp-net" and n and (d > 100 or r > 100):
+                    losses.append(f"{regime}: {case['name']} (DTW {d:.0f} %, RMSE {r:.0f} %)")
+            body.append([case["name"]] + cells)
+        wins = [sum(1 for i in range(len(cases)) if grid[i, j] <= 100)
+                for j in range(len(methods))]
+        body.append(["at or below nominal (DTW)"] + [f"{w} of {len(cases)}" for w in wins])
+        text += [f"Plant regime `{regime}` — DTW % (RMSE %) of nominal:", "",
+                 _table(["case"] + [LABEL[m] for m in methods], body), ""]
+        ax = fig.add_subplot(1, len(regimes), ir + 1)
+        img = ax.imshow(np.ma.masked_invalid(np.log10(np.maximum(grid, 1e-3))), aspect="auto",
+                        cmap="RdYlGn_r", vmin=0.0, vmax=4.0)
+        for i in range(len(cases)):
+            for j in range(len(methods)):
+                v = grid[i, j]
+                ax.text(j, i, "-" if not math.isfinite(v) else f"{v:.0f}", ha="center",
+                        va="center", fontsize=7)
+        ax.set_xticks(range(len(methods)))
+        ax.set_xticklabels([LABEL[m] for m in methods], rotation=30, fontsize=8)
+        ax.set_yticks(range(len(cases)))
+        ax.set_yticklabels([cs["name"] for cs in cases] if ir == 0 else [], fontsize=8)
+        ax.set_title(f"{regime}: DTW % of nominal", fontsize=9)
+    fig.colorbar(img, ax=fig.axes, shrink=0.8, label="log10 DTW % of nominal (2 = nominal)")
+    path = _save(fig, ctx.out / "generalization.png")
+    text += ["RAMP-Net above nominal: " + ("; ".join(losses) if losses else "none") + ".", "",
+             f"![Generalization]({path.name})", ""]
+    return "\n".join(text), [path]
+
+
 SECTIONS = {"fig4": _section_fig4, "fig5": _section_fig5, "fig6": _section_fig6,
-            "table3": _section_table3, "ablations": _section_ablations}
+            "table3": _section_table3, "ablations": _section_ablations,
+            "generalization": _section_generalization}
 
 
 # ------------------------------------------------------------------ context sections

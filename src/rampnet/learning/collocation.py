@@ -13,6 +13,14 @@ How points are drawn:
     ``margin`` x range plus a small absolute floor per group, so P covers D and a little
     beyond it (the MPC explores near the data); thrusts are clipped to [0, T_max].
 Without data (physics-only training) :func:`default_ranges` gives a hover envelope.
+
+The flight envelope (:class:`Envelope`, :func:`sample_envelope`): every state and input the
+MPC may be asked to predict, not only D's box: positions anywhere in the flight volume,
+velocities up to the fastest reference the airframe flies, any heading with tilts up to the
+largest one the rotors can hold level (cos(tilt) = m g / T_max), body rates up to a bound, and
+each rotor thrust in [0, T_max]. :func:`sample_mixture` draws a share of P from D's box (dense
+where the data are) and the rest over the envelope, so the physics loss speaks everywhere the
+controller flies (docs/pinn.md measures the shares).
 """
 from __future__ import annotations
 
@@ -143,3 +151,81 @@ def sample_collocation(n: int, T: float, ranges: StateRanges, seed: int = 0,
     x0[:, 7:10] = z[:, 6:9]
     x0[:, 10:13] = z[:, 9:12]
     return CollocationSet(t, x0, z[:, 12:16].copy())
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """The flight envelope of the physics loss (units: m, m/s, rad, rad/s; frames: world p, v,
+    body w). ``tilt=None`` takes the largest level-flight tilt, acos(m g / T_max)."""
+
+    speed: float = 10.0
+    rate: float = 5.0
+    tilt: float | None = None
+    xy: float = 10.0
+    z: tuple = (0.0, 5.0)
+
+    def __post_init__(self) -> None:
+        for name, hi in (("speed", 100.0), ("rate", 50.0), ("xy", 1e4)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v <= hi):
+                raise ConfigError(f"Envelope.{name}", v, f"a number in (0, {hi}]")
+        if self.tilt is not None and not (0 < self.tilt <= np.pi / 2):
+            raise ConfigError("Envelope.tilt", self.tilt, "None or a tilt in (0, pi/2] rad")
+        lo, hi = (float(a) for a in self.z)
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+            raise ConfigError("Envelope.z", self.z, "(lo, hi) heights with lo < hi")
+
+    def max_tilt(self, airframe: Airframe) -> float:
+        if self.tilt is not None:
+            return float(self.tilt)
+        return float(np.arccos(min(1.0, airframe.hover_thrust / airframe.max_thrust)))
+
+
+def sample_envelope(n: int, T: float, envelope: Envelope, airframe: Airframe, seed: int = 0
+                    ) -> CollocationSet:
+    """``n`` points (t, x0, u) uniform over the flight envelope (a Latin hypercube over
+    t, p, heading, tilt (2), v, w, u); the attitude is the heading about world z times a
+    tilt rotation about a horizontal body axis (both components within +-max tilt)."""
+    from scipy.spatial.transform import Rotation
+
+    if int(n) != n or n < 0:
+        raise ConfigError("n", n, "an integer >= 0")
+    n = int(n)
+    if n == 0:
+        return CollocationSet(np.zeros(0), np.zeros((0, NX)), np.zeros((0, NU)))
+    s = qmc.LatinHypercube(d=1 + 3 + 3 + 3 + 3 + NU, seed=seed).random(n)
+    tilt = envelope.max_tilt(airframe)
+    t = T * s[:, 0]
+    x0 = np.empty((n, NX))
+    x0[:, 0:2] = envelope.xy * (2 * s[:, 1:3] - 1)
+    x0[:, 2] = envelope.z[0] + (envelope.z[1] - envelope.z[0]) * s[:, 3]
+    yaw = np.pi * (2 * s[:, 4] - 1)
+    tilt_vec = np.zeros((n, 3))
+    tilt_vec[:, :2] = tilt * (2 * s[:, 5:7] - 1)
+    rot = Rotation.from_euler("z", yaw[:, None]) * Rotation.from_rotvec(tilt_vec)
+    q = rot.as_quat()[:, [3, 0, 1, 2]]  # scipy is [x, y, z, w]; ours [w, x, y, z]
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    x0[:, 3:7] = q
+    x0[:, 7:10] = envelope.speed * (2 * s[:, 7:10] - 1)
+    x0[:, 10:13] = envelope.rate * (2 * s[:, 10:13] - 1)
+    u = airframe.max_thrust * s[:, 13:17]
+    return CollocationSet(t, x0, u)
+
+
+def concat_collocation(parts: list[CollocationSet]) -> CollocationSet:
+    return CollocationSet(np.concatenate([p.t for p in parts]),
+                          np.concatenate([p.x0 for p in parts]),
+                          np.concatenate([p.u for p in parts]))
+
+
+def sample_mixture(n: int, T: float, ranges: StateRanges, envelope: Envelope | None,
+                   envelope_fraction: float, airframe: Airframe, seed: int = 0,
+                   method: str = "lhs") -> CollocationSet:
+    """``round(envelope_fraction n)`` points over ``envelope``, the rest over ``ranges``."""
+    if not (0.0 <= envelope_fraction <= 1.0):
+        raise ConfigError("envelope_fraction", envelope_fraction, "a share in [0, 1]")
+    n_env = int(round(envelope_fraction * n)) if envelope is not None else 0
+    box = sample_collocation(n - n_env, T, ranges, seed, method)
+    if n_env == 0:
+        return box
+    return concat_collocation([box, sample_envelope(n_env, T, envelope, airframe, seed + 1)])

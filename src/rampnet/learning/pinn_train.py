@@ -44,12 +44,13 @@ import torch
 
 from rampnet.errors import ConfigError
 from rampnet.learning.collocation import (
-    StateRanges, default_ranges, ranges_from_dataset, sample_collocation)
+    Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
     MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step,
     progress_bar, stop_reason)
-from rampnet.models.pinn_net import PinnNet, physics_residual, remainder_targets, rk4_np
+from rampnet.models.pinn_net import (
+    PinnNet, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
@@ -63,7 +64,7 @@ _CHOICES = {
     "residual_scaling": ("normalised", "none"),
     "dtype": ("float64", "float32"),
     "collocation_method": ("lhs", "sobol"),
-    "ansatz": ("taylor", "increment"),
+    "ansatz": ("nominal", "taylor", "increment"),
     "noise_scale": ("relative", "raw"),
 }
 
@@ -77,8 +78,10 @@ class TrainConfig:
         data_ratio: |D| / |P| (paper 1; the data-skewness sweep uses 1/16 .. 1).
         mode: "both" (paper), "physics" (no D, ablation) or "data" (no P, ablation).
         hidden: hidden layer widths (paper 4 x 128).
-        position_input: feed the position to the network (paper: the full x0). False makes
-            the model translation invariant, as the nominal ODE is.
+        position_input: feed the position to the network (the paper's literal x0). False
+            (default) makes the model translation invariant, as the plant is: measured in
+            docs/pinn.md, a position input lets the network tie corrections to where D was
+            flown (RAMP-Net lost to nominal 1 m above D's height).
         optimizer: "lbfgs" (full batch, strong Wolfe, paper) or "adam" (full batch).
         lr: learning rate of the main optimiser (paper 1 for L-BFGS).
         history_size: L-BFGS memory.
@@ -90,13 +93,21 @@ class TrainConfig:
         noise: "fixed" (one draw per collocation point) or "epoch" (redrawn every epoch).
         noise_scale: "relative" (sigma x the std of each component's one-step remainder,
             default) or "raw" (sigma in the ODE's own units). See the module doc.
-        ansatz: "taylor" (x0 + t f + t^2/T N, default) or "increment" (x0 + t/T N).
+        ansatz: "nominal" (RK4_t(x0, u) + t^2/T N, default: N = 0 is the nominal model),
+            "taylor" (x0 + t f + t^2/T N) or "increment" (x0 + t/T N).
         max_eval: most loss evaluations per L-BFGS epoch (line search included).
-        w_physics, w_data: loss weights (paper 1, 1).
+        w_physics, w_data: loss weights (paper 1, 1; here 0.1, 1: with P over the whole
+            envelope the physics loss, which knows only the nominal ODE, pulls the learned
+            correction toward zero inside D's box too; measured in docs/pinn.md).
         residual_scaling: "normalised" (per-component scales, default) or "none" (raw).
         val_fraction: share of D held out for validation (val loss = data loss there;
             physics-only: physics loss without noise on extra held-out collocation points).
         collocation_method: "lhs" or "sobol"; collocation_margin: widening of D's ranges.
+        envelope_fraction: share of P drawn over the flight envelope (the rest over D's box);
+            0 = D's box only (the first implementation).
+        envelope_speed, envelope_rate, envelope_tilt: the envelope's bounds (m/s per axis,
+            rad/s per axis, rad; None = the largest level-flight tilt), see
+            :class:`rampnet.learning.collocation.Envelope`.
         dtype: arithmetic of training; the trained model is float64 either way. The paper
             preset trains in float32: on the 2-core dev box an epoch took ~100 ms in float32
             (2 threads) against ~260-380 ms in float64, and reached a 2x lower validation loss
@@ -114,7 +125,7 @@ class TrainConfig:
     data_ratio: float = 1.0
     mode: str = "both"
     hidden: tuple = (128, 128, 128, 128)
-    position_input: bool = True
+    position_input: bool = False
     optimizer: str = "lbfgs"
     lr: float = 1.0
     history_size: int = 100
@@ -125,14 +136,18 @@ class TrainConfig:
     sigma: float = 1.0
     noise: str = "epoch"
     noise_scale: str = "relative"
-    ansatz: str = "taylor"
+    ansatz: str = "nominal"
     max_eval: int = MAX_EVAL
-    w_physics: float = 1.0
+    w_physics: float = 0.1
     w_data: float = 1.0
     residual_scaling: str = "normalised"
     val_fraction: float = 0.2
     collocation_method: str = "lhs"
     collocation_margin: float = 0.1
+    envelope_fraction: float = 0.5
+    envelope_speed: float = 10.0
+    envelope_rate: float = 5.0
+    envelope_tilt: float | None = None
     dtype: str = "float64"
     threads: int | None = None
     time_budget_s: float | None = None
@@ -175,6 +190,11 @@ class TrainConfig:
         number("w_data", 0)
         number("val_fraction", 0, 0.9)
         number("collocation_margin", 0, 10)
+        number("envelope_fraction", 0, 1)
+        number("envelope_speed", 0, 100, lo_open=True)
+        number("envelope_rate", 0, 50, lo_open=True)
+        if self.envelope_tilt is not None:
+            number("envelope_tilt", 0, math.pi / 2, lo_open=True)
         if not self.hidden or not all(isinstance(h, (int, np.integer)) and h >= 1
                                       for h in self.hidden):
             raise ConfigError("TrainConfig.hidden", self.hidden, "one or more widths >= 1")
@@ -202,6 +222,13 @@ class TrainConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: (tuple(v) if k == "hidden" else v) for k, v in d.items() if k in known})
 
+    def envelope(self):
+        """The :class:`~rampnet.learning.collocation.Envelope` of P (None: D's box only)."""
+        if self.envelope_fraction == 0:
+            return None
+        return Envelope(speed=self.envelope_speed, rate=self.envelope_rate,
+                        tilt=self.envelope_tilt)
+
     @property
     def n_data(self) -> int:
         if self.mode == "physics":
@@ -217,18 +244,18 @@ class TrainConfig:
 
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
-    # epochs, patience 500, loss weights 1, sigma = 1 (here: x the remainder scale, redrawn
+    # epochs, patience 500, sigma = 1; loss weights 0.1 / 1 (paper 1 / 1, docs/pinn.md) (here: x the remainder scale, redrawn
     # every epoch; ~2 loss evaluations per epoch)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                  lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=1.0,
+                  lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=0.1,
                   w_data=1.0, dtype="float32", threads=1),
     # the paper's settings without f_hat (sigma = 0): one loss evaluation per epoch; measured
     # the most accurate and ~5x faster (docs/pinn.md)
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                 lr=1.0, max_epochs=2000, patience=500, sigma=0.0, w_physics=1.0,
+                 lr=1.0, max_epochs=2000, patience=500, sigma=0.0, w_physics=0.1,
                  w_data=1.0, dtype="float32", threads=1),
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
-                  lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=1.0,
+                  lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=0.1,
                   w_data=1.0, progress=False),
 }
 
@@ -272,7 +299,9 @@ class _Problem:
                  noise_unit: np.ndarray) -> None:
         self.net, self.airframe, self.cfg, self.dtype, self.gen = net, airframe, cfg, dtype, gen
         T = net.T
-        self.taylor = net.ansatz == "taylor"
+        self.ansatz = net.ansatz
+        # "taylor" and "nominal": N is a remainder over a nominal base, in derivative units
+        self.taylor = net.ansatz in ("taylor", "nominal")
         scale = net.out_scale.detach().to(dtype)
         # std of f_hat per component: sigma in ODE units ("raw", the paper's literal reading)
         # or sigma x the typical one-step remainder of each component ("relative")
@@ -301,14 +330,22 @@ class _Problem:
             if c is None:
                 return None
             t, x0, u = tens(c.t), tens(c.x0), tens(c.u)
-            f0 = tens(nominal_ode(c.x0, c.u, airframe)) if self.taylor else None
+            f0 = None
+            if self.ansatz == "taylor":
+                f0 = tens(nominal_ode(c.x0, c.u, airframe))
+            elif self.ansatz == "nominal":
+                # the nominal flow and its time derivative do not depend on the weights:
+                # computed once, in float64
+                t64, x64, u64 = (torch.as_tensor(np.asarray(a, dtype=np.float64))
+                                 for a in (c.t, c.x0, c.u))
+                f0 = tuple(a.to(dtype) for a in nominal_flow(t64, x64, u64, airframe))
             return t, x0, u, f0
 
         def dat(d):
             if d is None:
                 return None
             if self.taylor:
-                target = remainder_targets(d.x, d.u, d.x_next, T, airframe)
+                target = remainder_targets(d.x, d.u, d.x_next, T, airframe, self.ansatz)
             else:
                 target = d.x_next - d.x
             return tens(d.x), tens(d.u), tens(target)
@@ -358,7 +395,12 @@ class _Problem:
             nP_out = net.out_mean + net.out_scale * rawP
             s = (tP / net.T).unsqueeze(-1)
             dn = net.out_scale * draw
-            if self.taylor:
+            if self.ansatz == "nominal":
+                tt = tP.unsqueeze(-1)
+                base, dbase = P[3]
+                phi = base + tt * s * nP_out
+                dphi = dbase + s * (2.0 * nP_out + tt * dn)
+            elif self.taylor:
                 tt = tP.unsqueeze(-1)
                 phi = P[1] + tt * (P[3] + s * nP_out)
                 dphi = P[3] + s * (2.0 * nP_out + tt * dn)
@@ -457,11 +499,13 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         if ranges is None:
             ranges = (ranges_from_dataset(dataset, cfg.collocation_margin)
                       if dataset is not None else default_ranges(airframe))
-        colloc = sample_collocation(cfg.n_colloc, T, ranges, cfg.seed, cfg.collocation_method)
+        envelope = cfg.envelope()
+        colloc = sample_mixture(cfg.n_colloc, T, ranges, envelope, cfg.envelope_fraction,
+                                airframe, cfg.seed, cfg.collocation_method)
         if data_val is None:
             n_val = max(1, int(round(cfg.val_fraction * cfg.n_colloc)))
-            colloc_val = sample_collocation(n_val, T, ranges, cfg.seed + 7919,
-                                            cfg.collocation_method)
+            colloc_val = sample_mixture(n_val, T, ranges, envelope, cfg.envelope_fraction,
+                                        airframe, cfg.seed + 7919, cfg.collocation_method)
     # ---- network (normalisation from D u P, in float64, before any cast)
     # remainder targets (x_{k+1} - x_k - T f) / T: D from the data, P from nominal RK4
     ts, xs, us, rs = [], [], [], []
@@ -469,22 +513,29 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         ts.append(np.full(len(data), T))
         xs.append(data.x)
         us.append(data.u)
-        rs.append(remainder_targets(data.x, data.u, data.x_next, T, airframe))
+        rs.append(remainder_targets(data.x, data.u, data.x_next, T, airframe, cfg.ansatz))
     if colloc is not None:
         ts.append(colloc.t)
         xs.append(colloc.x0)
         us.append(colloc.u)
         rs.append(remainder_targets(colloc.x0, colloc.u,
-                                    rk4_np(colloc.x0, colloc.u, airframe, T), T, airframe))
-    remainders = np.concatenate(rs)
+                                    rk4_np(colloc.x0, colloc.u, airframe, T), T, airframe,
+                                    cfg.ansatz))
+    # "nominal": the remainder over P is only the RK4 truncation (~0); the output scale
+    # and the noise unit are the size of what the data add to the nominal flow
+    remainders = rs[0] if (cfg.ansatz == "nominal" and data is not None) else np.concatenate(rs)
     noise_unit = np.maximum(remainders.std(axis=0), 1e-9)
     if init_net is None:
         torch.manual_seed(cfg.seed)
         net = PinnNet(T, cfg.hidden, cfg.position_input, dtype=torch.float64,
                       ansatz=cfg.ansatz, airframe=airframe)
         x_all, u_all = np.concatenate(xs), np.concatenate(us)
-        net.fit_normalisation(np.concatenate(ts), x_all, u_all, airframe,
-                              targets=remainders if cfg.ansatz == "taylor" else None)
+        targets = None
+        if cfg.ansatz == "taylor":
+            targets = remainders
+        elif cfg.ansatz == "nominal":
+            targets = remainders  # D's remainders when there are data (see above)
+        net.fit_normalisation(np.concatenate(ts), x_all, u_all, airframe, targets=targets)
     else:
         net = PinnNet(T, init_net.hidden, init_net.position_input, dtype=torch.float64,
                       ansatz=init_net.ansatz, airframe=airframe)

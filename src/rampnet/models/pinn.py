@@ -34,8 +34,9 @@ import numpy as np
 import torch
 
 from rampnet.errors import ConfigError, ShapeError
+from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
-from rampnet.models.pinn_net import load_pinn, save_pinn
+from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, rk4_np, save_pinn
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -71,8 +72,8 @@ class PinnModel(DynamicsModel):
         self.backend = backend
         self.blas_threads = blas_threads
         if jacobian_dtype == "auto":
-            jacobian_dtype = ("float32" if getattr(net, "ansatz", "increment") == "taylor"
-                              else "float64")
+            jacobian_dtype = ("float32" if getattr(net, "ansatz", "increment")
+                              in ("taylor", "nominal") else "float64")
         self.jacobian_dtype = jacobian_dtype
         self._torch_w = None
         dt = net.T if dt is None else float(dt)
@@ -84,7 +85,10 @@ class PinnModel(DynamicsModel):
             self.net.airframe = airframe
         for p in self.net.parameters():
             p.requires_grad_(False)
-        self.taylor = getattr(net, "ansatz", "increment") == "taylor"
+        # the nominal base increment b(x, u) that the network output adds to:
+        # T f(x, u) ("taylor"), RK4_T(x, u) - x ("nominal"), none ("increment")
+        self.ansatz = getattr(net, "ansatz", "increment")
+        self.taylor = self.ansatz in ("taylor", "nominal")
         self._f_only: dict = {}
         self.header = header or {}
         self._fold()
@@ -122,20 +126,28 @@ class PinnModel(DynamicsModel):
         self._w_out_rows = np.ascontiguousarray(osc[:, None] * wo, dtype=jd)  # (13, H_L)
         self._w_in_rows = np.ascontiguousarray(w_in, dtype=jd)              # (H1, 17)
 
+    def _base_expr(self, x, u):
+        """The nominal base increment b(x, u) (see ``__init__``) as a CasADi expression."""
+        if self.ansatz == "nominal":
+            return rk4(lambda xx, uu: nominal_ode(xx, uu, self.airframe), x, u, self.dt,
+                       NOMINAL_SUBSTEPS) - x
+        return self.dt * nominal_ode(x, u, self.airframe)
+
     @cached_property
     def _f_jac(self):
-        """CasADi (f, df/dx, df/du) of the nominal ODE (dense), and its maps by stage count."""
+        """CasADi (b, db/dx, db/du) of the nominal base increment (dense), and its maps by
+        stage count."""
         import casadi as ca
 
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
-        f = nominal_ode(x, u, self.airframe)
+        f = self._base_expr(x, u)
         fn = ca.Function("f_jac", [x, u], [f, ca.densify(ca.jacobian(f, x)),
                                            ca.densify(ca.jacobian(f, u))])
         return fn, {}
 
     def _nominal_jac(self, x: np.ndarray, u: np.ndarray, copy: bool = True):
-        """f (n, 13), df/dx (n, 13, 13), df/du (n, 13, 4) of the nominal ODE at n stages.
+        """b (n, 13), db/dx (n, 13, 13), db/du (n, 13, 4) of the base increment at n stages.
 
         ``copy=False`` returns views of the shared output buffers (valid until the next call).
 
@@ -199,21 +211,26 @@ class PinnModel(DynamicsModel):
         n, _ = self._forward(z)
         out = z[:, :NX] + n
         if self.taylor:
-            out += self.dt * self._nominal_f(z[:, :NX], z[:, NX:])
+            out += self._nominal_f(z[:, :NX], z[:, NX:])
         return out.reshape(shape)
 
+    def _base_np(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if self.ansatz == "nominal":
+            return rk4_np(x, u, self.airframe, self.dt, NOMINAL_SUBSTEPS) - x
+        return self.dt * nominal_ode(x, u, self.airframe)
+
     def _nominal_f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """f(x, u) of the nominal ODE at (n, 13), (n, 4): a CasADi buffer call for small n
+        """The base increment b(x, u) at (n, 13), (n, 4): a CasADi buffer call for small n
         (~10 us for one state against ~45 us for the NumPy expression), NumPy otherwise."""
         n = x.shape[0]
         if n > 64:
-            return nominal_ode(x, u, self.airframe)
+            return self._base_np(x, u)
         entry = self._f_only.get(n)
         if entry is None:
             import casadi as ca
 
             xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-            fn = ca.Function("f", [xs, us], [nominal_ode(xs, us, self.airframe)]).map(n)
+            fn = ca.Function("f", [xs, us], [self._base_expr(xs, us)]).map(n)
             io = {"x": np.zeros(n * NX), "u": np.zeros(n * NU), "f": np.zeros(n * NX)}
             try:
                 buf, trig = fn.buffer()
@@ -225,7 +242,7 @@ class PinnModel(DynamicsModel):
                 entry = False
             self._f_only[n] = entry
         if entry is False:
-            return nominal_ode(x, u, self.airframe)
+            return self._base_np(x, u)
         buf, trig, io = entry
         io["x"][:] = x.ravel()
         io["u"][:] = u.ravel()
@@ -255,10 +272,9 @@ class PinnModel(DynamicsModel):
                 F, A, B = self._linearize_numpy(x, u)
         if self.taylor:
             f, jx, ju = self._nominal_jac(x, u, copy=False)
-            dt = self.dt
-            F += dt * f
-            A += dt * jx
-            B += dt * ju
+            F += f
+            A += jx
+            B += ju
         return Linearization(F, A, B)
 
     def _linearize_numpy(self, x: np.ndarray, u: np.ndarray):

@@ -52,9 +52,13 @@ from rampnet.safefile import load_model_file, save_model_file
 _IN_FLOOR = {"t": 0.05, "p": 0.1, "q": 0.01, "v": 0.05, "w": 0.05, "u": 0.05}
 _OUT_FLOOR = 1e-9
 _REL_FLOOR = 1e-4  # "taylor": out_scale_j >= 1e-4 x std of f_j over the points
-ANSATZES = ("taylor", "increment")
-FLOW_MAPS = {"taylor": "x0 + t f(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
+ANSATZES = ("nominal", "taylor", "increment")
+FLOW_MAPS = {"nominal": "RK4_t(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
+             "taylor": "x0 + t f(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
              "increment": "x0 + (t/T) * (out_mean + out_scale * MLP(z))"}
+#: RK4 steps of the nominal flow in the "nominal" ansatz: one, as the nominal MPC model
+#: (``models.nominal.NominalModel``), so that N = 0 *is* the nominal model
+NOMINAL_SUBSTEPS = 1
 
 
 def input_groups(position_input: bool) -> list[str]:
@@ -71,9 +75,28 @@ def rk4_np(x0: np.ndarray, u: np.ndarray, airframe: Airframe, T: float, substeps
 
 
 def remainder_targets(x0: np.ndarray, u: np.ndarray, x_next: np.ndarray, T: float,
-                      airframe: Airframe) -> np.ndarray:
-    """``(x_next - x0 - T f(x0, u)) / T``: what the "taylor" network must output at t = T."""
-    return (np.asarray(x_next) - np.asarray(x0) - T * nominal_ode(x0, u, airframe)) / T
+                      airframe: Airframe, ansatz: str = "taylor") -> np.ndarray:
+    """What the network must output at t = T, (n, 13): ``(x_next - x0 - T f(x0, u)) / T``
+    for "taylor", ``(x_next - RK4_T(x0, u)) / T`` for "nominal"."""
+    if ansatz == "nominal":
+        base = rk4_np(x0, u, airframe, T, NOMINAL_SUBSTEPS)
+    else:
+        base = np.asarray(x0) + T * nominal_ode(x0, u, airframe)
+    return (np.asarray(x_next) - base) / T
+
+
+def nominal_flow(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The nominal flow of the "nominal" ansatz, ``RK4_t(x0, u)``, and its derivative in t.
+
+    Shapes (n,), (n, 13), (n, 4) -> (n, 13), (n, 13). The derivative is forward mode in the
+    step size t (the exact derivative of the RK4 map, not f at its output): with it the
+    physics residual of N = 0 is the RK4 truncation error, O(t^4).
+    """
+    def phi(tt):
+        return rk4(lambda x, uu: nominal_ode(x, uu, airframe), x0, u, tt.unsqueeze(-1),
+                   NOMINAL_SUBSTEPS)
+    return jvp(phi, (t,), (torch.ones_like(t),))
 
 
 class PinnNet(torch.nn.Module):
@@ -112,9 +135,10 @@ class PinnNet(torch.nn.Module):
                           airframe: Airframe, targets: np.ndarray | None = None) -> None:
         """Set input/output statistics from the union of D (t = T) and P.
 
-        ``targets`` (same rows, (n, 13)): what N should output at t = T (for "taylor" the
-        remainder, see :func:`remainder_targets`); default: from the nominal ODE (the Euler
-        increment for "increment", the nominal RK4 remainder for "taylor").
+        ``targets`` ((m, 13), any rows): what N should output at t = T, whose mean and std
+        set the output scaling (for "taylor"/"nominal" the remainder, see
+        :func:`remainder_targets`); default: from the nominal ODE at the given points (the
+        Euler increment for "increment", the nominal RK4 remainder otherwise).
         """
         self.airframe = airframe
         z = self._features_np(t, x0, u)
@@ -127,10 +151,10 @@ class PinnNet(torch.nn.Module):
                 targets = self.T * nominal_ode(x0, u, airframe)
             else:
                 targets = remainder_targets(x0, u, rk4_np(x0, u, airframe, self.T), self.T,
-                                            airframe)
+                                            airframe, self.ansatz)
         targets = np.asarray(targets, dtype=np.float64)
         floor = _OUT_FLOOR
-        if self.ansatz == "taylor":
+        if self.ansatz in ("taylor", "nominal"):
             # a component whose remainder vanishes on these points (e.g. the yaw rate under
             # constant thrusts when jx = jy) must not get a weight of 1e9: floor relative to
             # the component's derivative scale
@@ -181,6 +205,12 @@ class PinnNet(torch.nn.Module):
         s = (t / self.T).unsqueeze(-1)
         if self.ansatz == "increment":
             return x0 + s * n
+        if self.ansatz == "nominal":
+            if self.airframe is None:
+                self._ode(x0, u)  # raises the missing-airframe error
+            base = rk4(lambda x, uu: nominal_ode(x, uu, self.airframe), x0, u,
+                       t.unsqueeze(-1), NOMINAL_SUBSTEPS)
+            return base + (t.unsqueeze(-1) * s) * n
         if f0 is None:
             f0 = self._ode(x0, u)
         tt = t.unsqueeze(-1)
@@ -221,7 +251,8 @@ class PinnNet(torch.nn.Module):
                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """phi at all n points and dphi/dt (all 13 components) at the first ``n_dt`` (all).
 
-        Differentiable in the parameters; ``f0`` = f(x0, u) may be passed precomputed.
+        Differentiable in the parameters; ``f0`` = f(x0, u) ("taylor") or the pair
+        (RK4_t, d RK4_t / dt) of :func:`nominal_flow` ("nominal") may be passed precomputed.
         """
         n = x0.shape[0]
         n_dt = n if n_dt is None else int(n_dt)
@@ -238,9 +269,17 @@ class PinnNet(torch.nn.Module):
             phi = x0 + s * nn_
             dphi = nn_[:n_dt] / self.T + sd * dn
             return phi, dphi
+        tt = t.unsqueeze(-1)
+        if self.ansatz == "nominal":
+            if f0 is None:
+                self._ode(x0[:0], u[:0])  # raises the missing-airframe error
+                f0 = nominal_flow(t, x0, u, self.airframe)
+            base, dbase = f0
+            phi = base + tt * s * nn_
+            dphi = dbase[:n_dt] + sd * (2.0 * nn_[:n_dt] + tt[:n_dt] * dn)
+            return phi, dphi
         if f0 is None:
             f0 = self._ode(x0, u)
-        tt = t.unsqueeze(-1)
         phi = x0 + tt * (f0 + s * nn_)
         dphi = f0[:n_dt] + sd * (2.0 * nn_[:n_dt] + tt[:n_dt] * dn)
         return phi, dphi

@@ -1,4 +1,4 @@
-"""Reference trajectories: circle, lemniscate, seeded random, with full flatness references.
+"""Reference trajectories: circle, lemniscate, off-centre ellipse, seeded random, with full flatness references.
 
 Shapes, units, frames (the conventions of docs/architecture.md):
   * time t in s; ``Trajectory.sample(t, airframe)`` takes a scalar or (K,) and clips t to
@@ -31,12 +31,14 @@ from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference, mixer_ma
 from rampnet.trajectories.library import (
     TRAJECTORIES,
     Circle,
+    Ellipse,
     FourierPath,
     Lemniscate,
     PathTrajectory,
     RandomTrajectory,
     SpeedProfile,
     circle,
+    ellipse,
     lemniscate,
     make_trajectory,
     random_trajectory,
@@ -44,7 +46,7 @@ from rampnet.trajectories.library import (
 
 __all__ = [
     "ReferenceSample", "Trajectory", "Feasibility", "check_feasibility", "require_feasible",
-    "ATTITUDES", "flat_to_reference", "mixer_matrix", "TRAJECTORIES", "Circle", "Lemniscate",
+    "ATTITUDES", "flat_to_reference", "mixer_matrix", "TRAJECTORIES", "Circle", "Ellipse", "Lemniscate",
     "RandomTrajectory", "PathTrajectory", "FourierPath", "SpeedProfile", "circle", "lemniscate",
-    "random_trajectory", "make_trajectory",
+    "random_trajectory", "ellipse", "make_trajectory",
 ]

@@ -300,6 +300,46 @@ class Lemniscate(PathTrajectory):
                 "height": self.height, **self._common()}
 
 
+class Ellipse(PathTrajectory):
+    """Ellipse about (cx, cy, height), semi-axes ``radius`` (x) and ``aspect * radius`` (y),
+    counter-clockwise from (cx + radius, cy, h). Peak speed ``speed`` (at the ends of the minor
+    axis). A shape and a centre that dataset D (circles about the origin) never flies."""
+
+    def __init__(self, radius: float = 3.0, speed: float = 1.0, height: float = 1.0,
+                 aspect: float = 0.5, centre: tuple = (0.0, 0.0),
+                 duration: float | None = None, ramp_time: float | None = None,
+                 attitude: str = DEFAULT_ATTITUDE) -> None:
+        self.radius = _number("radius", radius)
+        speed = _number("speed", speed)
+        self.height = _number("height", height, MIN_HEIGHT, strict=False)
+        self.aspect = _number("aspect", aspect)
+        if self.aspect > 1.0:
+            raise ConfigError("aspect", aspect, "a ratio of the semi-axes in (0, 1]")
+        try:
+            cx, cy = (float(c) for c in centre)
+        except (TypeError, ValueError):
+            raise ConfigError("centre", centre, "two numbers (x, y) in m") from None
+        if not (math.isfinite(cx) and math.isfinite(cy) and abs(cx) <= 1e4 and abs(cy) <= 1e4):
+            raise ConfigError("centre", centre, "two finite numbers within +-1e4 m")
+        self.centre_xy = (cx, cy)
+        r, b = self.radius, self.aspect * self.radius
+        path = FourierPath(np.array([cx, cy, self.height]), np.array([1.0]),
+                           np.array([[r, 0.0, 0.0]]), np.array([[0.0, b, 0.0]]))
+        length = r  # max |dp/dth| = max(r, b) = r
+        profile = _profile(speed, ramp_time, duration, 2 * math.pi * length / speed)
+        super().__init__("ellipse", path, length, profile, attitude)
+
+    @property
+    def label(self) -> str:
+        return (f"ellipse {self.radius:g} x {self.aspect * self.radius:g} m about "
+                f"({self.centre_xy[0]:g}, {self.centre_xy[1]:g}) at {self.max_speed:g} m/s")
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "radius": self.radius, "aspect": self.aspect,
+                "centre": list(self.centre_xy), "speed": self.max_speed,
+                "height": self.height, **self._common()}
+
+
 class RandomTrajectory(PathTrajectory):
     """Seeded smooth closed random curve (4 harmonics, amplitudes ~ 1/n^2).
 
@@ -388,7 +428,15 @@ def random_trajectory(seed: int = 0, speed: float = 1.0, height: float = 1.0,
     return RandomTrajectory(seed, speed, height, radius, duration, ramp_time, z_amplitude, attitude)
 
 
-_REGISTRY = {"circle": circle, "lemniscate": lemniscate, "random": random_trajectory}
+def ellipse(radius: float = 3.0, speed: float = 1.0, height: float = 1.0, aspect: float = 0.5,
+            centre: tuple = (0.0, 0.0), duration: float | None = None,
+            ramp_time: float | None = None, attitude: str = DEFAULT_ATTITUDE) -> Trajectory:
+    """Ellipse, semi-axes ``radius`` and ``aspect * radius`` m, about ``centre`` (:class:`Ellipse`)."""
+    return Ellipse(radius, speed, height, aspect, centre, duration, ramp_time, attitude)
+
+
+_REGISTRY = {"circle": circle, "lemniscate": lemniscate, "random": random_trajectory,
+             "ellipse": ellipse}
 TRAJECTORIES: tuple[str, ...] = tuple(_REGISTRY)
 
 
