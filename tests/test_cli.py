@@ -66,3 +66,28 @@ def test_flight_log_refuses_damaged_files(tmp_path):
                         **{k: getattr(log, k) for k in FlightLog.ARRAYS})
     with pytest.raises(ModelFileError, match="checksum"):
         FlightLog.load(tmp_path / "forged.npz")
+
+
+def test_collect_named_datasets_and_overrides(monkeypatch, tmp_path):
+    """``rampnet collect --dataset D-wide`` flies D's circles also at Fig. 6's speeds;
+    --radii/--speeds override a named dataset; an unknown name exits 2."""
+    import rampnet.learning.collect as collect_mod
+    from rampnet.learning.collect import CollectConfig
+
+    seen = []
+
+    def fake_collect(config, progress=False):
+        seen.append(config)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(collect_mod, "collect", fake_collect)
+    for argv in (["--dataset", "D-wide"], ["--dataset", "D-wide", "--speeds", "2,3"], []):
+        with pytest.raises(SystemExit):
+            main(["collect", "--out", str(tmp_path / "D.npz"), *argv])
+    wide, override, default = seen
+    assert wide.speeds[-3:] == (2.5, 5.0, 7.5) and wide.radii == (3.0, 4.0)
+    assert override.speeds == (2.0, 3.0)
+    assert default == CollectConfig()
+    with pytest.raises(SystemExit) as exc:
+        main(["collect", "--dataset", "nowhere"])
+    assert exc.value.code == 2

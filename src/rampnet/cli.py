@@ -88,9 +88,11 @@ def _float_list(name: str):
 def _cmd_collect(args: argparse.Namespace) -> int:
     from rampnet.learning.collect import CollectConfig, collect
 
-    config = CollectConfig(trajectory=args.trajectory, radii=args.radii, speeds=args.speeds,
-                           disturbances=args.disturbances, excitation_std=args.excitation,
-                           seed=args.seed, backend=args.backend)
+    given = {k: v for k, v in (("radii", args.radii), ("speeds", args.speeds)) if v is not None}
+    config = CollectConfig.named(args.dataset, trajectory=args.trajectory, **given,
+                                 disturbances=args.disturbances,
+                                 excitation_std=args.excitation, seed=args.seed,
+                                 backend=args.backend)
     data = collect(config, progress=sys.stderr.isatty())
     path = data.save(args.out)
     sys.stdout.write(f"{len(data)} transitions over T = {config.dt:g} s from "
@@ -161,11 +163,15 @@ def build_parser() -> argparse.ArgumentParser:
                                          "the transition dataset D")
     col.add_argument("--out", type=Path, default=Path("runs/data/D.npz"))
     col.add_argument("--trajectory", default="circle", choices=TRAJECTORIES)
-    col.add_argument("--radii", type=_float_list("--radii"), default=(3.0, 4.0),
+    from rampnet.learning.collect import DATASETS
+
+    col.add_argument("--dataset", default="D", choices=DATASETS,
+                     help="named dataset: D (the paper's: circles r = 3, 4 m at 0.5-1.75 m/s) "
+                          "or D-wide (also at 2.5, 5, 7.5 m/s); --radii/--speeds override it")
+    col.add_argument("--radii", type=_float_list("--radii"), default=None,
                      help="comma-separated, m (paper: 3,4)")
-    col.add_argument("--speeds", type=_float_list("--speeds"),
-                     default=(0.5, 0.75, 1.0, 1.25, 1.5, 1.75),
-                     help="comma-separated, m/s")
+    col.add_argument("--speeds", type=_float_list("--speeds"), default=None,
+                     help="comma-separated, m/s (D: 0.5,0.75,1,1.25,1.5,1.75)")
     col.add_argument("--disturbances", default="paper", choices=PRESETS)
     col.add_argument("--excitation", type=float, default=0.25,
                      help="std of Gaussian thrust excitation, N")

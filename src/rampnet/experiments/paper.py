@@ -30,6 +30,7 @@ import copy
 
 from rampnet.errors import ConfigError
 from rampnet.experiments.sweep import Task, collect_task, fly_task, latency_task, train_task
+from rampnet.learning.collect import DATASETS
 from rampnet.registry import CONTROLLERS, MODEL_OF_CONTROLLER
 
 EXPERIMENTS = ("fig4", "fig5", "fig6", "table3", "ablations", "generalization")
@@ -61,8 +62,6 @@ PAPER_FIG4 = {"ramp_vs_knode_lower_error_pct": {3.0: 61.0, 4.0: 59.0},
 PAPER_FIG6_TEXT = {"pid": 27.0, "gp-mpc": 15.0, "knode-mpc": 13.0, "ramp-net": 10.0}
 
 # ------------------------------------------------------------------ grids
-#: D's circles also flown at Fig. 6's feasible speeds (dataset "D-wide")
-WIDE_SPEEDS = [0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.5, 5.0, 7.5]
 #: references absent from D (circles r = 3, 4 m about the origin at 1 m height, <= 1.75 m/s);
 #: random references use trajectory seeds >= 1000, never used for D or tuning
 GENERALIZATION_CASES = [
@@ -99,7 +98,8 @@ FULL: dict = {
     "fig6": {"trajectories": ["random", "circle", "lemniscate"], "radius": 3.0,
              "speeds": [2.5, 5.0, 7.5, 10.0, 12.5], "methods": list(CONTROLLERS),
              # dataset name -> overrides of "collect"
-             "datasets": {"D": {}, "D-wide": {"speeds": WIDE_SPEEDS}}},
+             "datasets": {name: {k: list(v) for k, v in DATASETS[name].items()}
+                          for name in ("D", "D-wide")}},
     "table3": {"repeats": 2000, "T": 0.05, "hidden": [128, 128, 128, 128], "N": 20},
     "ablations": {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
                                "physics only": {"mode": "physics"},

@@ -21,6 +21,15 @@ from rampnet.learning.dataset import TransitionDataset
 log = logging.getLogger(__name__)
 
 
+#: named datasets: overrides of :class:`CollectConfig` (``rampnet collect --dataset NAME``)
+DATASETS: dict[str, dict] = {
+    # the paper's D: circles r = 3, 4 m at the Fig. 5 speeds
+    "D": {},
+    # D's circles also flown at Fig. 6's feasible evaluation speeds (2.5, 5, 7.5 m/s)
+    "D-wide": {"speeds": (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.5, 5.0, 7.5)},
+}
+
+
 @dataclass(frozen=True)
 class CollectConfig:
     """Training flights of dataset D (units: m, m/s, N, s)."""
@@ -50,6 +59,13 @@ class CollectConfig:
             object.__setattr__(self, name, tuple(float(v) for v in values))
         if not (math.isfinite(self.excitation_std) and self.excitation_std >= 0):
             raise ConfigError("excitation_std", self.excitation_std, "a finite std >= 0 N")
+
+    @classmethod
+    def named(cls, name: str, **overrides) -> "CollectConfig":
+        """The named dataset ``name`` of :data:`DATASETS`, with field overrides."""
+        if name not in DATASETS:
+            raise ConfigError("dataset", name, f"one of {', '.join(DATASETS)}")
+        return cls(**{**DATASETS[name], **overrides})
 
     @property
     def dt(self) -> float:
