@@ -93,6 +93,34 @@ def test_physics_residual_of_exact_solution_is_zero():
 
 
 # ------------------------------------------------------------------------ data sets
+def test_split_holds_out_contiguous_blocks_of_flights():
+    """Validation rows are whole blocks of consecutive transitions of one flight."""
+    base = synthetic_dataset(130, T, AF, seed=5)
+    x, x_next = base.x.copy(), base.x_next.copy()
+    lengths = (50, 45, 35)  # three "flights": rows chained x_next[i] == x[i+1] inside each
+    edges = np.cumsum((0,) + lengths)
+    for a, b in zip(edges[:-1], edges[1:]):
+        x[a + 1:b] = x_next[a:b - 1]
+    ds = TransitionDataset(x, base.u, x_next, T, AF)
+    train_ds, val_ds = ds.split(0.2, seed=3, block=10)
+    assert len(train_ds) + len(val_ds) == 130 and 26 <= len(val_ds) < 36
+    rows = {tuple(r) for r in val_ds.x}
+    assert not rows & {tuple(r) for r in train_ds.x}
+    idx = np.sort([int(np.flatnonzero((x == r).all(axis=1))[0]) for r in val_ds.x])
+    # val is a union of whole blocks: rows flight_start + 10 j .. + 10 j + 9, cut at the
+    # flight's end
+    chosen = set(idx.tolist())
+    for i in idx:
+        flight = np.searchsorted(edges, i, side="right") - 1
+        a = edges[flight] + 10 * ((i - edges[flight]) // 10)
+        assert set(range(a, min(a + 10, edges[flight + 1]))) <= chosen
+    again = ds.split(0.2, seed=3, block=10)[1]
+    assert np.array_equal(again.x, val_ds.x)
+    assert len(ds.split(0.2, seed=3, block=None)[1]) == 26
+    with pytest.raises(ConfigError):
+        ds.split(0.2, block=0)
+
+
 def test_dataset_round_trip_and_refusals(tmp_path):
     ds = synthetic_dataset(64, T, AF, seed=6)
     path = ds.save(tmp_path / "d.npz")

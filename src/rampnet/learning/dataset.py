@@ -78,14 +78,44 @@ class TransitionDataset:
         return TransitionDataset(self.x[idx], self.u[idx], self.x_next[idx], self.dt,
                                  self.airframe, {**self.meta, "derived": note})
 
-    def split(self, fraction: float, seed: int = 0) -> tuple["TransitionDataset", "TransitionDataset"]:
-        """Random split into (train, val) with ``round(fraction * M)`` rows in val."""
+    def split(self, fraction: float, seed: int = 0, block: int | None = 20
+              ) -> tuple["TransitionDataset", "TransitionDataset"]:
+        """Split into (train, val) with about ``round(fraction * M)`` rows in val.
+
+        ``block`` (default 20 transitions = 1 s at T = 0.05 s, the MPC horizon): val is made
+        of whole contiguous blocks of one flight (flights are the runs of rows with
+        ``x_next[i] == x[i+1]``), drawn at random until the fraction is reached, so the
+        consecutive, nearly identical transitions of one stretch of flight never sit on both
+        sides (a random row split makes early stopping optimistic). ``block=None``: a random
+        split of rows.
+        """
         if not (0.0 <= fraction < 1.0):
             raise ConfigError("fraction", fraction, "a number in [0, 1)")
-        perm = np.random.default_rng(seed).permutation(len(self))
-        n_val = int(round(fraction * len(self)))
-        return (self._take(np.sort(perm[n_val:]), f"split train seed={seed}"),
-                self._take(np.sort(perm[:n_val]), f"split val seed={seed}"))
+        m = len(self)
+        n_val = int(round(fraction * m))
+        rng = np.random.default_rng(seed)
+        if block is None:
+            perm = rng.permutation(m)
+            val = np.sort(perm[:n_val])
+        else:
+            if isinstance(block, bool) or int(block) != block or block < 1:
+                raise ConfigError("block", block, "None or an integer >= 1 (transitions)")
+            starts = np.flatnonzero(np.concatenate(
+                [[True], ~np.all(self.x_next[:-1] == self.x[1:], axis=1)])) if m else []
+            ends = np.append(np.asarray(starts[1:], dtype=int), m)
+            blocks = [np.arange(a, min(a + int(block), e)) for s0, e in zip(starts, ends)
+                      for a in range(s0, e, int(block))]
+            chosen, count = [], 0
+            for i in rng.permutation(len(blocks)):
+                if count >= n_val:
+                    break
+                chosen.append(blocks[i])
+                count += len(blocks[i])
+            val = np.sort(np.concatenate(chosen)) if chosen else np.zeros(0, dtype=int)
+        train = np.setdiff1d(np.arange(m), val)
+        how = "rows" if block is None else f"blocks of {block}"
+        return (self._take(train, f"split train seed={seed} ({how})"),
+                self._take(val, f"split val seed={seed} ({how})"))
 
     def subset(self, n: int, seed: int = 0) -> "TransitionDataset":
         """``n`` rows drawn without replacement (all rows, reordered never, if n >= M)."""
