@@ -90,3 +90,28 @@ def test_pinn_beats_nominal_on_held_out_flights(tmp_path):
         e_p, e_n = prediction_errors(pinn, test, H), prediction_errors(nominal, test, H)
         for g in ("p", "q", "v", "w"):
             assert e_p[g] < e_n[g], (H, g, e_p, e_n)
+
+
+def test_pinn_trained_in_a_small_box_does_not_lose_to_nominal_outside_it():
+    """~7 s: trained on slow, level states (|v| <= 1.5 m/s, tilt <= 0.2 rad, |w| <= 0.5 rad/s),
+    tested one step ahead on states far outside that box (some |v| > 3 m/s, tilts to 0.9 rad,
+    rates to 3 rad/s, thrusts 0.2-1.8 x hover). Measured: p 0.80, v 0.80 of nominal's error;
+    q, w ~1e-5 absolute. The previous default (taylor ansatz, position input, P = D's box,
+    w_physics 1) lost here: p 1.8x nominal, q and w errors ~1e-2."""
+    from rampnet.learning import TransitionDataset
+
+    ds = synthetic_dataset(1000, T, AF, seed=1, speed=1.5, tilt=0.2, rate=0.5)
+    far = synthetic_dataset(2000, T, AF, seed=2, speed=8.0, tilt=0.9, rate=3.0,
+                            thrust_spread=0.8)
+    keep = np.abs(far.x[:, 7:10]).max(axis=1) > 3.0
+    far = TransitionDataset(far.x[keep], far.u[keep], far.x_next[keep], T, AF)
+    cfg = TrainConfig.preset("quick", n_points=1600, hidden=(32, 32), max_epochs=100,
+                             patience=100, sigma=0.0, seed=0)
+    pinn = PinnModel.from_training(train(cfg, AF, ds), AF)
+    e_p = prediction_errors(pinn, far, 1)
+    e_n = prediction_errors(NominalModel(AF, T), far, 1)
+    assert e_p["p"] <= e_n["p"] and e_p["v"] <= e_n["v"], (e_p, e_n)
+    inc = far.x_next - far.x
+    for g, sl in (("q", slice(3, 7)), ("w", slice(10, 13))):
+        rms_inc = np.sqrt(np.mean(np.sum(inc[:, sl] ** 2, axis=1)))
+        assert e_p[g] < 0.01 * rms_inc, (g, e_p[g], rms_inc)
