@@ -107,7 +107,7 @@ def test_pinn_trained_in_a_small_box_does_not_lose_to_nominal_outside_it():
     far = TransitionDataset(far.x[keep], far.u[keep], far.x_next[keep], T, AF)
     cfg = TrainConfig.preset("quick", n_points=1600, hidden=(32, 32), max_epochs=100,
                              patience=100, sigma=0.0, seed=0)
-    pinn = PinnModel.from_training(train(cfg, AF, ds), AF)
+    pinn = PinnModel.from_training(train_pinn(cfg, AF, ds), AF)
     e_p = prediction_errors(pinn, far, 1)
     e_n = prediction_errors(NominalModel(AF, T), far, 1)
     assert e_p["p"] <= e_n["p"] and e_p["v"] <= e_n["v"], (e_p, e_n)

@@ -244,8 +244,8 @@ class TrainConfig:
 
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
-    # epochs, patience 500, sigma = 1; loss weights 0.1 / 1 (paper 1 / 1, docs/pinn.md) (here: x the remainder scale, redrawn
-    # every epoch; ~2 loss evaluations per epoch)
+    # epochs, patience 500, sigma = 1 (here: x the remainder scale, redrawn every epoch; ~2
+    # loss evaluations per epoch); loss weights 0.1 / 1 (paper 1 / 1, docs/pinn.md)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
                   lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=0.1,
                   w_data=1.0, dtype="float32", threads=1),

@@ -1,4 +1,4 @@
-"""Reference trajectories: circle, lemniscate, off-centre ellipse, seeded random, with full flatness references.
+"""Reference trajectories: circle, lemniscate, ellipse, seeded random, with full flatness references.
 
 Shapes, units, frames (the conventions of docs/architecture.md):
   * time t in s; ``Trajectory.sample(t, airframe)`` takes a scalar or (K,) and clips t to
