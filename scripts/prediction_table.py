@@ -1,0 +1,68 @@
+"""Open-loop prediction errors of nominal, Ideal, RAMP-Net, KNODE and GP on held-out flights.
+
+For each plant regime: dataset D (``rampnet collect``'s default flights in that regime), the
+three learned models trained on it with the given preset (``rampnet train``'s trainers),
+and held-out whole flights that D never saw (another seed; circles r = 3.5 m at 1.25 and
+2.5 m/s, a lemniscate). Prints, per model, the one-step and 20-step (the MPC's horizon)
+open-loop RMSE per state group (p, q, v, w; :func:`rampnet.learning.evaluate.prediction_errors`)
+as a Markdown table, for docs/pinn.md.
+
+    python scripts/prediction_table.py --regimes paper,paper-deterministic --preset paper
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import tempfile
+from pathlib import Path
+
+from rampnet.learning.collect import CollectConfig, collect
+from rampnet.learning.dataset import TransitionDataset
+from rampnet.learning.evaluate import compare_models, format_table
+from rampnet.models.ideal import IdealModel
+from rampnet.models.nominal import NominalModel
+from rampnet.quadrotor.params import hummingbird
+from rampnet.registry import make_model, train
+from rampnet.sim import Disturbances
+
+
+def held_out(regime: str) -> TransitionDataset:
+    parts = [collect(CollectConfig(radii=(3.5,), speeds=(1.25, 2.5), disturbances=regime,
+                                   seed=97)),
+             collect(CollectConfig(trajectory="lemniscate", radii=(3.0,), speeds=(1.5,),
+                                   disturbances=regime, seed=98))]
+    return TransitionDataset.concatenate(parts)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--regimes", default="paper,paper-deterministic")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    af = hummingbird()
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for regime in args.regimes.split(","):
+            data = collect(CollectConfig(disturbances=regime, seed=args.seed))
+            d_path = data.save(Path(tmp) / f"D-{regime}.npz")
+            test = held_out(regime)
+            models = {"nominal": NominalModel(af, data.dt),
+                      "ideal (oracle)": IdealModel(af, data.dt, Disturbances.preset(regime))}
+            for name, kind in (("RAMP-Net", "pinn"), ("KNODE", "knode"), ("GP", "gp")):
+                m_path = Path(tmp) / f"{regime}.{kind}"
+                train(kind, d_path, m_path, preset=args.preset, seed=args.seed, threads=1,
+                      progress=False)
+                models[name] = make_model({"pinn": "ramp-net", "knode": "knode-mpc",
+                                           "gp": "gp-mpc"}[kind], af, data.dt, m_path)
+            out += [f"### `{regime}` plant: D {len(data)} transitions, held out {len(test)} "
+                    f"(preset `{args.preset}`, seed {args.seed})", "",
+                    format_table(compare_models(models, test, horizons=(1, 20))), ""]
+    sys.stdout.write("\n".join(out) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
