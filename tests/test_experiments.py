@@ -281,6 +281,38 @@ def test_report_has_every_section_and_figure(tmp_path):
     assert "Eq. (8b)" in text  # docs/deviations.md content
 
 
+def test_report_runs_every_experiment_in_each_regime(tmp_path):
+    """With two plant regimes each experiment (but Table III and the generalization suite,
+    which has its own regimes) is planned and reported per regime, with its own D, models,
+    figures and a side-by-side table of the key numbers."""
+    regimes = ["paper", "paper-deterministic"]
+    cfg = make_config("quick", only="fig5,fig6,table3,generalization",
+                      overrides={"regimes": regimes})
+    plan = build_plan(cfg)
+    for exp in ("fig5", "fig6"):
+        for t in plan[exp]:
+            if t.kind == "fly":
+                assert t.params["spec"]["disturbances"] == t.labels["regime"]
+            if t.kind == "collect":
+                assert t.params["config"]["disturbances"] == t.labels["regime"]
+        assert {t.labels["regime"] for t in plan[exp]} == set(regimes)
+    one = build_plan(make_config("quick", only="fig5"))
+    assert {t.key for t in one["fig5"]} < {t.key for t in plan["fig5"]}  # paper tasks shared
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    store = ResultStore(tmp_path)
+    for r in _fake_rows(cfg, np.random.default_rng(1)):
+        store.append(r)
+    text = write_report(tmp_path).read_text()
+    assert "## Plant regimes side by side" in text and "Table II average (D)" in text
+    for regime in regimes:
+        assert f"## Fig. 5 — DTW heatmaps, % of nominal — `{regime}` plant" in text
+    for name in ("fig5_heatmaps.png", "fig5_heatmaps_paper-deterministic.png",
+                 "fig6_rmse.png", "fig6_rmse_wide_paper-deterministic.png",
+                 "generalization.png"):
+        assert (tmp_path / name).stat().st_size > 10_000, name
+    assert text.count("## Generalization") == 1 and text.count("## Table III") == 1
+
+
 def test_report_of_a_partial_sweep(tmp_path):
     cfg = make_config("quick", only="fig4,table3")
     (tmp_path / "config.json").write_text(json.dumps(cfg))

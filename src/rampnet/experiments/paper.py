@@ -108,6 +108,8 @@ FULL: dict = {
                                "D's box only": {"envelope_fraction": 0.0},
                                "taylor ansatz": {"ansatz": "taylor"}},
                   "trajectory": "circle", "radius": 3.0, "speed": 1.0},
+    # plant regimes of every experiment but table3 and generalization (each: its own D)
+    "regimes": ["paper"],
     "generalization": {"regimes": ["paper", "paper-deterministic"],
                        "methods": list(CONTROLLERS), "cases": GENERALIZATION_CASES},
 }
@@ -185,18 +187,31 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
             model_task = model(method, data, seed)
         return fly_task(model_task, controller=method, seed=seed, **{**flight, **spec})
 
+    regimes = list(cfg.get("regimes") or [flight.get("disturbances", "paper")])
     for exp in cfg["experiments"]:
         tasks: list[Task] = []
+        current: dict = {}  # the regime label of the tasks being added
 
         def add(t: Task, **labels) -> Task:
-            tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
+            tasks.append(_labelled(t, exp, **{**current, **labels}))  # noqa: B023
             return t
 
-        for seed in cfg["seeds"]:
+        for seed, regime in ((s, r) for s in cfg["seeds"] for r in regimes):
             if exp == "table3":
-                add(latency_task(**cfg["table3"], seed=seed), seed=seed)
+                if regime == regimes[0]:
+                    add(latency_task(**cfg["table3"], seed=seed), seed=seed)
                 continue
-            data = add(collect_task(seed=seed, **cfg["collect"]), role="data")
+            if exp == "generalization":
+                if regime == regimes[0]:
+                    current.clear()
+                    _plan_generalization(cfg, seed, add, model, fly)
+                continue
+            # every other experiment runs in each plant regime: D collected, models trained
+            # and flights flown in that regime
+            current["regime"] = regime
+            flight["disturbances"] = regime
+            data = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
+                       role="data")
             if exp == "fig4":
                 c = cfg["fig4"]
                 for ratio in c["ratios"]:
@@ -223,8 +238,8 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
                 c = cfg["fig6"]
                 for ds_name, ds_opts in c.get("datasets", {"D": {}}).items():
                     d = data if not ds_opts else add(
-                        collect_task(seed=seed, **{**cfg["collect"], **ds_opts}), role="data",
-                        dataset=ds_name)
+                        collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime,
+                                                   **ds_opts}), role="data", dataset=ds_name)
                     for method in c["methods"]:
                         if method in MODEL_OF_CONTROLLER:
                             add(model(method, d, seed), role="model", dataset=ds_name)
@@ -233,21 +248,6 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
                             for method in c["methods"]:
                                 add(fly(method, d, seed, trajectory=traj, radius=c["radius"],
                                         speed=v), role="flight", dataset=ds_name)
-            elif exp == "generalization":
-                c = cfg["generalization"]
-                for regime in c["regimes"]:
-                    d = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
-                            role="data", regime=regime)
-                    models = {m: add(model(m, d, seed), role="model", regime=regime)
-                              for m in c["methods"] if m in MODEL_OF_CONTROLLER}
-                    for i, case in enumerate(c["cases"]):
-                        geo = {k: v for k, v in case.items() if k != "name"}
-                        others = [m for m in c["methods"] if m != "nominal-mpc"]
-                        for method in ["nominal-mpc", *others]:
-                            add(fly(method, d, seed, models.get(method),
-                                    **{**geo, "disturbances": regime}),
-                                role="baseline" if method == "nominal-mpc" else "flight",
-                                regime=regime, case=i)
             elif exp == "ablations":
                 c = cfg["ablations"]
                 geo = dict(trajectory=c["trajectory"], radius=c["radius"], speed=c["speed"])
@@ -257,6 +257,24 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
                 add(fly("nominal-mpc", data, seed, **geo), role="baseline")
         plan[exp] = tasks
     return plan
+
+
+def _plan_generalization(cfg: dict, seed: int, add, model, fly) -> None:
+    """The generalization suite of one seed: per regime of its own list, D collected and
+    the learned models trained in that regime, every case flown by every method."""
+    c = cfg["generalization"]
+    for regime in c["regimes"]:
+        d = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
+                role="data", regime=regime)
+        models = {m: add(model(m, d, seed), role="model", regime=regime)
+                  for m in c["methods"] if m in MODEL_OF_CONTROLLER}
+        for i, case in enumerate(c["cases"]):
+            geo = {k: v for k, v in case.items() if k != "name"}
+            others = [m for m in c["methods"] if m != "nominal-mpc"]
+            for method in ["nominal-mpc", *others]:
+                add(fly(method, d, seed, models.get(method), **{**geo, "disturbances": regime}),
+                    role="baseline" if method == "nominal-mpc" else "flight", regime=regime,
+                    case=i)
 
 
 def plan_tasks(plan: dict[str, list[Task]]) -> list[Task]:

@@ -121,15 +121,42 @@ def _spec(task) -> dict:
 
 # ------------------------------------------------------------------ the experiments
 class _Ctx:
-    def __init__(self, cfg: dict, plan: dict, rows: dict, out: Path) -> None:
-        self.headline: list[str] = []  # the key tables, printed by the CLI
+    """What a section reads: the plan, the rows, and (``regime``) which plant regime's tasks.
+
+    ``summary[(regime, quantity)][method]`` collects the key numbers of every section for the
+    side-by-side table at the top of the report.
+    """
+
+    def __init__(self, cfg: dict, plan: dict, rows: dict, out: Path, regime: str | None = None,
+                 suffix: str = "", headline: list | None = None,
+                 summary: dict | None = None) -> None:
+        self.headline: list[str] = [] if headline is None else headline  # printed by the CLI
+        self.summary: dict = {} if summary is None else summary
         self.cfg, self.plan, self.rows, self.out = cfg, plan, rows, out
+        self.regime, self.suffix = regime, suffix
+
+    def for_regime(self, regime: str, suffix: str) -> "_Ctx":
+        return _Ctx(self.cfg, self.plan, self.rows, self.out, regime, suffix, self.headline,
+                    self.summary)
+
+    def figure(self, name: str) -> Path:
+        """Path of figure ``name`` (e.g. "fig4_skewness.png") for this regime."""
+        name = Path(name)
+        return self.out / f"{name.stem}{self.suffix}{name.suffix}"
+
+    def note(self, quantity: str, method: str, value: float) -> None:
+        self.summary.setdefault((self.regime, quantity), {})[method] = value
 
     def row(self, task) -> dict | None:
         return self.rows.get(task.key)
 
+    def tasks(self, exp: str) -> list:
+        """The tasks of ``exp`` in this context's regime (all when no regime is set)."""
+        return [t for t in self.plan.get(exp, [])
+                if self.regime is None or t.labels.get("regime", self.regime) == self.regime]
+
     def flights(self, exp: str, role: str | None = None):
-        return [t for t in self.plan.get(exp, []) if t.kind == "fly"
+        return [t for t in self.tasks(exp) if t.kind == "fly"
                 and (role is None or t.labels.get("role") == role)]
 
     def baseline(self, exp: str, spec: dict) -> dict | None:
@@ -159,7 +186,7 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
         s = _spec(t)
         pct[(s["controller"], float(s["radius"]), t.labels["ratio"])].append(
             ctx.pct_nominal("fig4", t))
-    for t in ctx.plan["fig4"]:
+    for t in ctx.tasks("fig4"):
         if t.kind == "train" and t.labels.get("role") == "model":
             method = next(m for m in methods if MODEL_OF_CONTROLLER.get(m) == t.params["model"])
             train_s[(method, t.labels["ratio"])].append(_num(ctx.row(t), "train_s"))
@@ -227,7 +254,7 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
     ax1.set_title("(a) 3-D DTW tracking error")
     ax2.set_ylabel("training time, s")
     ax2.set_title("(b) training time")
-    path = _save(fig, ctx.out / "fig4_skewness.png")
+    path = _save(fig, ctx.figure("fig4_skewness.png"))
     text += [f"![Fig. 4]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -249,6 +276,7 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
             means = [_mean_std(cell[(traj, m, float(r), float(v))])[0]
                      for r in radii for v in speeds]
             mm, ss, n = _mean_std(means)
+            ctx.note(f"Fig. 5 {traj}, DTW % of nominal", m, mm)
             body.append([traj, LABEL[m], _fmt(mm, 1), _fmt(ss, 1) if n > 1 else "-",
                          f"{n}/{len(means)}",
                          _fmt(PAPER_FIG5_MEAN.get(traj, {}).get(m, float("nan")), 2),
@@ -295,7 +323,7 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
                 ax.set_ylabel("max speed, m/s")
     if image is not None:
         fig.colorbar(image, ax=fig.axes, shrink=0.8, label="DTW, % of nominal")
-    path = _save(fig, ctx.out / "fig5_heatmaps.png")
+    path = _save(fig, ctx.figure("fig5_heatmaps.png"))
     text += [f"![Fig. 5]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -374,6 +402,7 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
             if len(vals) == len(trajs):
                 avg.append(float(np.mean(vals)))
         t2[(m, "average")] = avg
+        ctx.note(f"Table II average ({dataset})", m, _mean_std(avg)[0])
     below = []  # |x - ideal| hides the sign: say where a controller beat the oracle
     for m in methods:
         for traj in trajs:
@@ -428,7 +457,7 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
         ax.grid(True, alpha=0.3, which="both")
         if i == len(trajs) - 1 and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
-    path = _save(fig, ctx.out / f"fig6_rmse{suffix}.png")
+    path = _save(fig, ctx.figure(f"fig6_rmse{suffix}.png"))
     text += [f"![Fig. 6 ({dataset})]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -468,7 +497,7 @@ def _section_ablations(ctx: _Ctx) -> tuple[str, list[Path]]:
         pct[v].append(ctx.pct_nominal("ablations", t))
         dtw[v].append(_num(ctx.row(t), "dtw"))
         rm[v].append(_num(ctx.row(t), "rmse"))
-    for t in ctx.plan["ablations"]:
+    for t in ctx.tasks("ablations"):
         if t.kind == "train":
             ts[t.labels["variant"]].append(_num(ctx.row(t), "train_s"))
     base = [_num(ctx.row(t), "dtw") for t in ctx.flights("ablations", "baseline")]
@@ -538,6 +567,29 @@ def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
     text += ["RAMP-Net above nominal: " + ("; ".join(losses) if losses else "none") + ".", "",
              f"![Generalization]({path.name})", ""]
     return "\n".join(text), [path]
+
+
+#: experiments reported once (their own regimes, or none)
+REGIME_FREE = ("table3", "generalization")
+
+
+def _side_by_side(ctx: _Ctx, regimes: list[str]) -> str:
+    """The key numbers of every regime in one table (what each section noted)."""
+    quantities = []
+    for (_, q) in ctx.summary:
+        if q not in quantities:
+            quantities.append(q)
+    methods = [m for m in LABEL if any(m in v for v in ctx.summary.values())]
+    rows = []
+    for q in quantities:
+        for m in methods:
+            vals = [ctx.summary.get((r, q), {}).get(m, float("nan")) for r in regimes]
+            if any(math.isfinite(v) for v in vals):
+                rows.append([q, LABEL[m]] + [_fmt(v, 2) for v in vals])
+    head = " and ".join(f"`{r}`" for r in regimes)
+    return "\n".join([f"## Plant regimes side by side: {head}",
+                      "Mean over seeds; the sections below give the spread and the paper's "
+                      "values.", "", _table(["quantity", "method"] + regimes, rows)])
 
 
 SECTIONS = {"fig4": _section_fig4, "fig5": _section_fig5, "fig6": _section_fig6,
@@ -618,11 +670,23 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
         s = cfg["sweep"]
         parts += [f"- last sweep: {s.get('line', '')}", ""]
     parts.append(_status_section(ctx))
-    figures = []
+    regimes = list(cfg.get("regimes") or [cfg.get("flight", {}).get("disturbances", "paper")])
+    body = []
     for exp in cfg["experiments"]:
-        text, paths = SECTIONS[exp](ctx)
-        parts += [text, ""]
-        figures += paths
+        if exp in REGIME_FREE:
+            text, _ = SECTIONS[exp](ctx)
+            body += [text, ""]
+            continue
+        for i, regime in enumerate(regimes):
+            sub = ctx.for_regime(regime, "" if i == 0 else f"_{regime}")
+            text, _ = SECTIONS[exp](sub)
+            if len(regimes) > 1:  # say the regime in the section's title
+                first, _, rest = text.partition("\n")
+                text = f"{first} — `{regime}` plant\n{rest}"
+            body += [text, ""]
+    if len(regimes) > 1:
+        parts += [_side_by_side(ctx, regimes), ""]
+    parts += body
     parts += ["## Choices of this reproduction", ""] + [f"- {n}" for n in REPRODUCE_NOTES] + [""]
     parts += ["## Deviations from the paper (docs/deviations.md)", "", _deviations_text(), ""]
     parts += ["## Resolved configuration", "", "```json",
