@@ -12,6 +12,10 @@ from dataclasses import asdict, dataclass, fields, replace
 from rampnet.errors import ConfigError
 
 
+#: readings of ``Disturbances.thrust_noise_std``: N on thrust, or rad/s on rotor speed
+THRUST_NOISE_READINGS = ("thrust", "rotor-speed")
+
+
 def _finite(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -23,7 +27,12 @@ class Disturbances:
     Attributes:
         thrust_noise_std: N, zero-mean Gaussian added to each rotor's thrust, resampled every
             sim step (paper: "zero-mean Gaussian noise with 1 standard deviation on the rotor
-            thrusts").  White at the sim rate: its effect scales with 1/sqrt(sim_rate).
+            thrusts").  White at the sim rate: its effect scales with 1/sqrt(sim_rate).  Its
+            unit depends on ``thrust_noise_reading``.
+        thrust_noise_reading: how that std is read. ``"thrust"``: N added to each rotor's
+            thrust.  ``"rotor-speed"``: rad/s added to each rotor's speed
+            ``omega = sqrt(T / c)`` (c the airframe's rotor constant), thrust ``c * omega^2``
+            (RotorS commands rotor speeds; 1 rad/s at hover is about 0.008 N).
         drag_linear: (k1x, k1y, k1z) N/(m/s), body axes (rotor drag).
         drag_quadratic: (k2x, k2y, k2z) N/(m/s)^2, body axes (parasitic drag).  The drag force
             in body axes is ``-(k1 * vb + k2 * vb * |vb|)`` per axis, ``vb`` the air-relative
@@ -41,6 +50,7 @@ class Disturbances:
     """
 
     thrust_noise_std: float = 0.0
+    thrust_noise_reading: str = "thrust"
     drag_linear: tuple[float, float, float] = (0.0, 0.0, 0.0)
     drag_quadratic: tuple[float, float, float] = (0.0, 0.0, 0.0)
     motor_efficiency: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
@@ -70,7 +80,10 @@ class Disturbances:
                 raise ConfigError(f"Disturbances.{name}", value, f"{n} numbers, {allowed}")
             object.__setattr__(self, name, tuple(float(v) for v in items))
 
-        scalar("thrust_noise_std", lambda v: v >= 0, "a finite number >= 0 (N)")
+        scalar("thrust_noise_std", lambda v: v >= 0, "a finite number >= 0 (N or rad/s)")
+        if self.thrust_noise_reading not in THRUST_NOISE_READINGS:
+            raise ConfigError("Disturbances.thrust_noise_reading", self.thrust_noise_reading,
+                              " or ".join(map(repr, THRUST_NOISE_READINGS)))
         vector("drag_linear", 3, lambda v: v >= 0, "each finite and >= 0 (N/(m/s))")
         vector("drag_quadratic", 3, lambda v: v >= 0, "each finite and >= 0 (N/(m/s)^2)")
         vector("motor_efficiency", 4, lambda v: 0 < v <= 1.5, "each in (0, 1.5]")
@@ -149,6 +162,12 @@ _PRESETS: dict[str, dict] = {
     # paper with 10x less thrust noise (0.1 N): the regime of the paper's Table II, where the
     # oracle tracks far better than nominal, i.e. structured disturbances dominate the noise
     "paper-low-noise": {**_PAPER, "thrust_noise_std": 0.1},
+    # `rampnet calibrate` (docs/calibration.md): the setting whose Nominal-vs-Ideal rows come
+    # closest to the paper's Table II nominal row - 0.1 N white thrust noise, the paper drag,
+    # no wind, no gusts, no voltage noise, symmetric motors
+    "calibrated": {**_PAPER, "thrust_noise_std": 0.1, "wind_gust_std": 0.0,
+                   "voltage_noise_std": 0.0, "wind_mean": (0.0, 0.0, 0.0),
+                   "motor_efficiency": (1.0, 1.0, 1.0, 1.0)},
 }
 
 PRESETS: tuple[str, ...] = tuple(_PRESETS)

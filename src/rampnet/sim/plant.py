@@ -17,6 +17,9 @@ Per sim step of length h = 1/sim_rate, the rotor thrusts held over that step are
     T_i    = clip(eff_i * (1 + nu_i) * T_lag_i + n_i, 0, T_max)
 
 with ``nu`` the voltage OU process, ``n ~ N(0, thrust_noise_std^2)`` drawn anew each step.
+With ``thrust_noise_reading = "rotor-speed"`` the noise is added to the rotor speed instead:
+``T_i = clip(c * max(sqrt(eff_i (1 + nu_i) T_lag_i / c) + n_i, 0)^2, 0, T_max)``, c the
+rotor constant, n in rad/s (a spinning rotor's speed cannot go negative).
 The final clip is physical (a rotor cannot push down nor exceed its maximum); near hover with
 std 1 N it clips about 4 % of the samples at 0 and biases the mean thrust by about +0.016 N
 per rotor (truncated-normal mean), see docs/deviations-sim.md.  The OU processes are advanced
@@ -335,7 +338,13 @@ class Plant:
         else:
             thrust = base * self._eff
         if d.thrust_noise_std > 0:
-            thrust = thrust + d.thrust_noise_std * self._rng_thrust.standard_normal((n, NU))
+            noise = d.thrust_noise_std * self._rng_thrust.standard_normal((n, NU))
+            if d.thrust_noise_reading == "rotor-speed":   # rad/s on omega = sqrt(T / c)
+                c = self.airframe.rotor_constant
+                omega = np.sqrt(np.maximum(thrust, 0.0) / c) + noise
+                thrust = c * np.square(np.maximum(omega, 0.0))
+            else:
+                thrust = thrust + noise
         thrust = np.clip(thrust, 0.0, self._t_max)
         if d.wind_gust_std > 0:
             gust = self._ou(self._rng_gust, self._gust, self._a_gust, d.wind_gust_std, n)
