@@ -214,6 +214,8 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
     :class:`rampnet.control.pid.PidController` (same ``__call__(t, x)``, ``reset()``,
     ``last_fallback``, ``describe()``) fed the oracle ``disturbances`` and the gains file
     ``model_file`` (or ``gains=PidGains(...)``; default: the committed ``pid_gains.json``).
+    ``"ideal-mpc"`` tracks the oracle's reference (:class:`rampnet.control.oracle.
+    OracleReference`) unless ``oracle_feedforward=False``.
     """
     # lazy: the table above is read by light modules (sweep, report) that fly nothing
     from rampnet.control.mpc import MpcController
@@ -231,6 +233,12 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
         # the paper's "oracle of the uncertainties": the plant's mean drag, wind, efficiencies
         return PidController(airframe, trajectory, gains, oracle=disturbances)
     settings = settings or MpcSettings()
+    # Ideal MPC's oracle also shapes its reference (docs/deviations.md, "What the oracle
+    # knows"); oracle_feedforward=False keeps the nominal flatness reference
+    if kwargs.pop("oracle_feedforward", True) and name == "ideal-mpc" and disturbances is not None:
+        from rampnet.control.oracle import OracleReference
+
+        trajectory = OracleReference(trajectory, disturbances)
     model = make_model(name, airframe, settings.dt, model_file, disturbances)
     controller = MpcController(model, trajectory, settings, **kwargs)
     controller.name = name

@@ -7,9 +7,9 @@ Per control call at time t, with the flatness reference (p_r, v_r, a_r, q_r, w_r
 * desired force (world)
   ``F = m (a_r + g e3 + Kp e_p + Kv e_v + Ki int e_p) - D_oracle``, ``e_p = p_r - p``,
   ``e_v = v_r - v``, gains diagonal (xy, xy, z); ``D_oracle`` is the plant's mean drag at the
-  reference: ``R_r (-(k1 vb + k2 vb |vb|))`` with ``vb = R_r^T (v_r - wind_mean)`` (zero
-  without an oracle). The integral is clamped so that ``|Ki int e_p| <= i_max`` per axis
-  (anti-windup);
+  reference state (:func:`rampnet.control.oracle.oracle_drag_force`, the drag of
+  ``plant_ode`` with the mean wind; zero without an oracle), the same oracle as Ideal MPC's.
+  The integral is clamped so that ``|Ki int e_p| <= i_max`` per axis (anti-windup);
 * collective thrust ``T = F . b3`` (b3 the current body z), desired attitude from
   ``b3_d = F / |F|`` and the reference heading ``b1_r = R_r e1``;
 * attitude error ``e_R = vee(R_d^T R - R^T R_d) / 2``, rate error ``e_w = w - R^T R_d w_r``,
@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rampnet.control.oracle import oracle_drag_force
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
@@ -156,12 +157,11 @@ class PidController:
             self._eff = np.asarray(oracle.motor_efficiency, dtype=np.float64)
             self._k1 = np.asarray(oracle.drag_linear, dtype=np.float64)
             self._k2 = np.asarray(oracle.drag_quadratic, dtype=np.float64)
-            self._wind = np.asarray(oracle.wind_mean, dtype=np.float64)
             self._mass_true = airframe.mass * oracle.mass_scale
             self.J = self.J * oracle.inertia_scale
         else:
             self._eff = np.ones(NU)
-            self._k1 = self._k2 = self._wind = np.zeros(3)
+            self._k1 = self._k2 = np.zeros(3)
             self._mass_true = airframe.mass
         self._table: _RefTable | None = None
         self.reset()
@@ -175,11 +175,11 @@ class PidController:
         return {"controller": self.name, "gains": self.gains.to_dict(),
                 "oracle": None if self.oracle is None else self.oracle.to_dict()}
 
-    def _oracle_drag(self, v_r: np.ndarray, R_r: np.ndarray) -> np.ndarray:
-        if not (self._k1.any() or self._k2.any()):
+    def _oracle_drag(self, ref_state: np.ndarray) -> np.ndarray:
+        """Mean drag force (world, N) at the reference state (13,): the shared oracle."""
+        if self.oracle is None or not (self._k1.any() or self._k2.any()):
             return np.zeros(3)
-        vb = R_r.T @ (v_r - self._wind)
-        return R_r @ (-(self._k1 * vb + self._k2 * vb * np.abs(vb)))
+        return oracle_drag_force(ref_state, self.airframe, self.oracle)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
@@ -204,7 +204,7 @@ class PidController:
         R = quat_to_matrix(q)
         acc = a_r + np.array([0.0, 0.0, self.airframe.gravity]) + self._kp * e_p + \
             self._kv * e_v + self._ki * self._integral
-        F = self._mass_true * acc - self._oracle_drag(v_r, R_r)
+        F = self._mass_true * acc - self._oracle_drag(np.concatenate([p_r, q_r, v_r, w_r]))
         b3 = R[:, 2]
         thrust = float(F @ b3)
         nF = np.linalg.norm(F)
