@@ -129,20 +129,51 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _preset_list(text: str) -> tuple[str, ...]:
+    from rampnet.sim import PRESETS
+
+    names = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [n for n in names if n not in PRESETS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"--regimes: {bad[0] if bad else text!r} is not a plant preset; one or more of "
+            + ", ".join(PRESETS))
+    return names
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
     if args.report_only:
         path, line = write_report(args.out), ""
     else:
+        # plant regimes: every experiment but table3 and the generalization suite in each
+        overrides = {"regimes": list(args.regimes)} if args.regimes else None
         result, path = reproduce("full" if args.full else "quick", args.only, args.seeds,
                                  out=args.out, executor=args.executor, workers=args.workers,
-                                 address=args.address, progress=sys.stderr.isatty())
+                                 address=args.address, progress=sys.stderr.isatty(),
+                                 overrides=overrides)
         line = f"{result.line()}\nresults: {args.out / 'results.jsonl'}\n"
     headline = path.parent / "headline.md"  # the key tables, ours beside the paper's
     if headline.exists():
         sys.stdout.write(headline.read_text() + "\n")
     sys.stdout.write(f"{line}report:  {path}\n")
+    return EXIT_OK
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from rampnet.experiments.calibrate import CalibrationConfig, calibrate, quick_config
+
+    opts = {"seed": args.seed, "method": args.method, "backend": args.backend,
+            "max_passes": args.max_passes}
+    cfg = quick_config(**opts) if args.quick else CalibrationConfig(**opts)
+    result = calibrate(cfg, out=args.out, progress=sys.stderr.isatty())
+    best = result.best
+    row = ", ".join(f"{t} {best['row'][t]:.2f} ({cfg.target[t]:g})" for t in cfg.trajectories)
+    sys.stdout.write((args.out / "calibration.md").read_text() + "\n")
+    sys.stdout.write(f"calibrate: {len(result.evaluations)} settings ({result.flown} flown) in "
+                     f"{result.wall_s:.1f} s; chosen distance {best['distance']:.3f}; nominal "
+                     f"row (paper) {row}\n-> {args.out / 'calibration.json'}\n")
     return EXIT_OK
 
 
@@ -212,9 +243,26 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--workers", type=int, help="tasks at once (default: CPUs, at most 8; "
                                                 "0 = in this process)")
     rp.add_argument("--out", type=Path, default=Path("runs/reproduce"))
+    rp.add_argument("--regimes", type=_preset_list,
+                    help="comma-separated plant presets, each experiment run in each (default: "
+                         "paper; e.g. paper,calibrated - docs/calibration.md)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
+
+    from rampnet.experiments.calibrate import METHODS
+
+    ca = sub.add_parser("calibrate", help="search the plant quantities the paper leaves open "
+                                          "against its Nominal-vs-Ideal rows (Nominal and Ideal "
+                                          "MPC only; resumable)")
+    ca.add_argument("--quick", action="store_true", help="two axes, one circle, short flights "
+                                                         "(a smoke test, ~1 min)")
+    ca.add_argument("--method", default="coordinate", choices=METHODS)
+    ca.add_argument("--seed", type=int, default=0, help="plant and random-trajectory seed")
+    ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
+    ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
+    ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
+    ca.set_defaults(func=_cmd_calibrate)
     return parser
 
 
