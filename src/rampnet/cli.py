@@ -256,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
                                           "against its Nominal-vs-Ideal rows (Nominal and Ideal "
                                           "MPC only; resumable)")
     ca.add_argument("--quick", action="store_true", help="two axes, one circle, short flights "
-                                                         "(a smoke test, ~1 min)")
+                                                         "(a smoke test, ~15 s)")
     ca.add_argument("--method", default="coordinate", choices=METHODS)
     ca.add_argument("--seed", type=int, default=0, help="plant and random-trajectory seed")
     ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
