@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from rampnet.errors import RampnetError
+from rampnet.errors import ConfigError, RampnetError
 from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
@@ -33,21 +33,45 @@ def _positive_float(name: str):
     return parse
 
 
+def _seed(name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {value}")
+        return value
+
+    return parse
+
+
+def _trajectory_help() -> str:
+    from rampnet.trajectories import TRAJECTORIES
+
+    return (f"{', '.join(TRAJECTORIES)}, or your own as an import spec 'module:Class' / "
+            "'module:function' (importable: installed or on PYTHONPATH; it gets speed, "
+            "height, radius, duration and, if it takes one, seed)")
+
+
 def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     from rampnet.sim import PRESETS
-    from rampnet.trajectories import TRAJECTORIES
 
     p.add_argument("--controller", default="nominal-mpc", choices=CONTROLLERS)
     p.add_argument("--model", type=Path, help="model file of a learned controller (ramp-net, "
                    "knode-mpc, gp-mpc: rampnet train ... --out FILE); for pid a gains JSON "
                    "(default: the committed pid_gains.json)")
-    p.add_argument("--trajectory", default="circle", choices=TRAJECTORIES)
+    p.add_argument("--trajectory", default="circle", help=_trajectory_help())
     p.add_argument("--radius", type=_positive_float("--radius"), default=3.0, help="m")
     p.add_argument("--speed", type=_positive_float("--speed"), default=1.0, help="max speed, m/s")
     p.add_argument("--height", type=_positive_float("--height"), default=1.0, help="m")
     p.add_argument("--duration", type=_positive_float("--duration"), help="s (default: the trajectory's)")
     p.add_argument("--disturbances", default="paper", choices=PRESETS)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed("--seed"), default=0,
+                   help="seed of the plant's noise (default 0)")
+    p.add_argument("--trajectory-seed", type=_seed("--trajectory-seed"),
+                   help="seed of a seeded reference (random): default --seed, as before; "
+                        "refused for a reference without a seed")
     p.add_argument("--control-rate", type=_positive_float("--control-rate"), default=100.0, help="Hz")
     p.add_argument("--sim-rate", type=_positive_float("--sim-rate"), default=500.0, help="Hz")
     p.add_argument("--horizon", type=_positive_float("--horizon"), default=1.0, help="s")
@@ -66,9 +90,10 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         disturbances=args.disturbances, seed=args.seed, control_rate=args.control_rate,
         sim_rate=args.sim_rate, horizon=args.horizon, N=args.nodes, backend=args.backend,
         model_file=str(args.model) if args.model else None,
-        allow_infeasible=args.allow_infeasible,
+        allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
     )
-    out = args.out or Path("runs") / f"fly-{spec.controller}-{spec.trajectory}"
+    folder = spec.trajectory.replace(":", "-").replace(".", "-")
+    out = args.out or Path("runs") / f"fly-{spec.controller}-{folder}"
     result = run_flight(spec, out_dir=out, progress=not args.json and sys.stderr.isatty())
     if args.json:
         sys.stdout.write(json.dumps(result.summary) + "\n")
@@ -92,19 +117,47 @@ def _cmd_collect(args: argparse.Namespace) -> int:
     config = CollectConfig.named(args.dataset, trajectory=args.trajectory, **given,
                                  disturbances=args.disturbances,
                                  excitation_std=args.excitation, seed=args.seed,
-                                 backend=args.backend)
-    data = collect(config, progress=sys.stderr.isatty())
+                                 backend=args.backend, trajectory_seed=args.trajectory_seed)
+    factory = None
+    if args.plant:
+        from rampnet.importspec import load_object
+
+        factory = load_object(args.plant, "--plant")
+        if not callable(factory):
+            raise ConfigError("--plant", args.plant, "a function or class: seed -> plant")
+    data = collect(config, progress=sys.stderr.isatty(), plant_factory=factory)
     path = data.save(args.out)
     sys.stdout.write(f"{len(data)} transitions over T = {config.dt:g} s from "
                      f"{len(data.meta['flights'])} flights -> {path}\n")
     return EXIT_OK
 
 
+def _train_settings(args: argparse.Namespace) -> tuple[dict, dict]:
+    """(train() keywords, config fields) from --seed/--threads and the --set assignments."""
+    from rampnet.presets import parse_assignments
+    from rampnet.registry import train_config
+
+    cls, _ = train_config(args.kind)
+    sets = parse_assignments(cls, args.set or [])
+    keywords = {"seed": 0 if args.seed is None else args.seed, "threads": args.threads,
+                "progress": sys.stderr.isatty()}
+    for name in ("seed", "threads", "progress"):
+        if name in sets:
+            flag = getattr(args, name, None)
+            if flag is not None and flag != sets[name]:
+                raise ConfigError(f"--set {name}", sets[name], f"the value of --{name} "
+                                  f"({flag}), or only one of them")
+            keywords[name] = sets.pop(name)
+    # validated here, before the data is read: an unknown field or bad value stops at once
+    cls.preset(args.preset, **sets, **({"seed": keywords["seed"]}))
+    return keywords, sets
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from rampnet.registry import train
 
-    trained = train(args.kind, args.data, args.out, preset=args.preset, seed=args.seed,
-                    threads=args.threads, progress=sys.stderr.isatty())
+    keywords, sets = _train_settings(args)
+    trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords, **sets)
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
     if trained.curves is not None:
         from rampnet.plots import plot_loss_curves
@@ -115,6 +168,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
             sys.stdout.write(f"loss curves: {png}\n")
         except ValueError as exc:
             log.warning("no loss-curve plot: %s", exc)
+    return EXIT_OK
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from rampnet.learning.dataset import TransitionDataset, read_log_csv
+
+    t, x, u = read_log_csv(args.csv)
+    data = TransitionDataset.from_log(t, x, u, args.dt, time_tol=args.time_tol,
+                                      max_gap=args.max_gap, meta={"csv": str(args.csv)})
+    path = data.save(args.out)
+    sys.stdout.write(f"{len(data)} transitions over T = {args.dt:g} s from {len(t)} log rows "
+                     f"-> {path}\n")
     return EXIT_OK
 
 
@@ -177,6 +242,36 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+_IMPORT_EPILOG = """\
+CSV layout: a header line naming these 18 columns (any order, nothing else), then one row
+per sample; lines starting with # are comments:
+  t                 time, s (strictly increasing; gaps up to --max-gap)
+  px,py,pz          position, m, world frame, z up
+  qw,qx,qy,qz       attitude, unit quaternion [w, x, y, z], body to world
+  vx,vy,vz          velocity, m/s, world frame
+  wx,wy,wz          body rates, rad/s, body frame
+  T0,T1,T2,T3       rotor thrusts, N, applied from this row's t to the next (zero-order hold)
+Every grid time t0 + k T needs a row within --time-tol; its state and held thrusts make
+transition k, (x_k, u_k) -> x_{k+1}. The airframe is the Hummingbird (paper Table I)."""
+
+
+class _FieldsHelpParser(argparse.ArgumentParser):
+    """``--help`` of ``rampnet train KIND``: the fields of KIND's training config, read only
+    when help is asked for (importing the trainers costs a second)."""
+
+    fields_kind: str | None = None
+
+    def format_help(self) -> str:
+        if self.fields_kind is not None and self.epilog is None:
+            from rampnet.presets import describe_fields
+            from rampnet.registry import train_config
+
+            cls, presets = train_config(self.fields_kind)
+            self.epilog = (f"fields of {cls.__name__} (--set FIELD=VALUE; --preset gives "
+                           f"the values after ';'):\n" + describe_fields(cls, presets))
+        return super().format_help()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rampnet", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0)
@@ -188,12 +283,18 @@ def build_parser() -> argparse.ArgumentParser:
     fly.set_defaults(func=_cmd_fly)
 
     from rampnet.sim import PRESETS
-    from rampnet.trajectories import TRAJECTORIES
 
     col = sub.add_parser("collect", help="fly training flights on the disturbed plant and save "
                                          "the transition dataset D")
     col.add_argument("--out", type=Path, default=Path("runs/data/D.npz"))
-    col.add_argument("--trajectory", default="circle", choices=TRAJECTORIES)
+    col.add_argument("--trajectory", default="circle", help=_trajectory_help())
+    col.add_argument("--trajectory-seed", type=_seed("--trajectory-seed"),
+                     help="seeded references (random): flight i flies seed "
+                          "TRAJECTORY_SEED + i (default: the reference's own default seed)")
+    col.add_argument("--plant", help="your own plant: an import spec 'module:factory' of a "
+                                     "function seed -> plant with reset(x0), step(u, duration), "
+                                     "x and airframe (rampnet.sim.PlantProtocol); default "
+                                     "rampnet's plant with --disturbances")
     from rampnet.learning.collect import DATASETS
 
     col.add_argument("--dataset", default="D", choices=DATASETS,
@@ -210,15 +311,41 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     col.set_defaults(func=_cmd_collect)
 
-    tr = sub.add_parser("train", help="train a learned model (pinn, knode, gp) on dataset D")
-    tr.add_argument("kind", choices=KINDS)
-    tr.add_argument("--data", type=Path, required=True, help="dataset D (rampnet collect)")
-    tr.add_argument("--out", type=Path, required=True, help="model file to write (.safetensors)")
-    tr.add_argument("--preset", default="paper",
-                    help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--threads", type=int, help="torch threads (pinn, knode)")
-    tr.set_defaults(func=_cmd_train)
+    tr = sub.add_parser("train", help="train a learned model (pinn, knode, gp) on dataset D",
+                        description="train a learned model on dataset D; "
+                                    "rampnet train KIND --help lists KIND's settings")
+    kinds = tr.add_subparsers(dest="kind", required=True, metavar="KIND",
+                              parser_class=_FieldsHelpParser)
+    for kind in KINDS:
+        k = kinds.add_parser(kind, help=f"train a {kind} model",
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        k.fields_kind = kind
+        k.add_argument("--data", type=Path, required=True, help="dataset D (rampnet collect "
+                                                                "or rampnet import)")
+        k.add_argument("--out", type=Path, required=True,
+                       help="model file to write (.safetensors)")
+        k.add_argument("--preset", default="paper",
+                       help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
+        k.add_argument("--seed", type=_seed("--seed"), help="default 0")
+        k.add_argument("--threads", type=int, help="torch threads (pinn, knode)")
+        k.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                       help="set one field of the training config (repeatable; see below): "
+                            "numbers, true/false, none, comma-separated tuples")
+        k.set_defaults(func=_cmd_train)
+
+    im = sub.add_parser("import", help="turn a CSV flight log into a dataset D over step T",
+                        formatter_class=argparse.RawDescriptionHelpFormatter,
+                        epilog=_IMPORT_EPILOG)
+    im.add_argument("--csv", type=Path, required=True, help="the flight log (layout below)")
+    im.add_argument("--dt", type=_positive_float("--dt"), required=True,
+                    help="the model step T, s (0.05 for the paper's MPC): a multiple of the "
+                         "log's step")
+    im.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
+    im.add_argument("--time-tol", type=float, help="s a row may lie off a grid time "
+                                                   "(default 0.01 T)")
+    im.add_argument("--max-gap", type=_positive_float("--max-gap"),
+                    help="longest allowed interval between rows, s (default T)")
+    im.set_defaults(func=_cmd_import)
 
     from rampnet.control.pid import GAINS_FILE
 

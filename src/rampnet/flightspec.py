@@ -8,7 +8,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from rampnet.errors import ConfigError, InfeasibleReferenceError
@@ -19,9 +19,14 @@ from rampnet.fileio import atomic_write_text
 class FlightSpec:
     """Everything that defines one flight (units: m, m/s, s, Hz).
 
-    ``seed`` seeds the plant's noise and, unless ``trajectory_seed`` is given, the random
-    reference; ``trajectory_params`` are extra parameters of the trajectory (e.g. an
-    ellipse's ``centre`` and ``aspect``), checked against its signature.
+    ``trajectory``: a built-in or registered name
+    (:func:`rampnet.trajectories.register_trajectory`) or an import spec ``"module:Class"`` /
+    ``"module:function"`` of your own (imported in the process that flies; never evaluated).
+    ``seed`` seeds the plant's noise; ``trajectory_seed`` seeds a seeded reference (one whose
+    factory takes ``seed``, e.g. ``random``): None (the default) = the plant's ``seed``, as
+    before trajectory seeds existed; given for a reference without a seed, it is refused.
+    ``trajectory_params`` are extra parameters of the trajectory (e.g. an ellipse's
+    ``centre`` and ``aspect``), checked against its signature.
     """
 
     controller: str = "nominal-mpc"
@@ -45,12 +50,11 @@ class FlightSpec:
     def __post_init__(self) -> None:
         from rampnet.registry import CONTROLLERS
         from rampnet.sim import PRESETS
-        from rampnet.trajectories import TRAJECTORIES
+        from rampnet.trajectories import trajectory_factory
 
         if self.controller not in CONTROLLERS:
             raise ConfigError("controller", self.controller, f"one of {', '.join(CONTROLLERS)}")
-        if self.trajectory not in TRAJECTORIES:
-            raise ConfigError("trajectory", self.trajectory, f"one of {', '.join(TRAJECTORIES)}")
+        trajectory_factory(self.trajectory)  # a known name or an importable spec
         if self.disturbances not in PRESETS:
             raise ConfigError("disturbances", self.disturbances, f"one of {', '.join(PRESETS)}")
         for name in ("radius", "speed", "height", "control_rate", "sim_rate", "horizon"):
@@ -78,15 +82,32 @@ class FlightSpec:
         blob = json.dumps(self.to_dict(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 
-    def build_trajectory(self):
-        from rampnet.trajectories import make_trajectory
+    def reference_seed(self) -> int:
+        """The seed of a seeded reference: ``trajectory_seed``, else the plant's ``seed``."""
+        return self.seed if self.trajectory_seed is None else self.trajectory_seed
 
-        params = {"speed": self.speed, "height": self.height, "radius": self.radius,
-                  "duration": self.duration, **(self.trajectory_params or {})}
-        if self.trajectory == "random":
-            # the reference's seed: ``trajectory_seed``, else (the default) the plant's seed
-            params["seed"] = self.seed if self.trajectory_seed is None else self.trajectory_seed
-        return make_trajectory(self.trajectory, **params)
+    def build_trajectory(self):
+        """The reference: ``speed``, ``height``, ``radius``, ``duration`` go to the factory's
+        parameters of those names (one it lacks must keep FlightSpec's default, else
+        ConfigError), ``seed`` to a factory that takes one, then ``trajectory_params``."""
+        from rampnet.trajectories import make_trajectory, trajectory_parameters
+
+        named, any_kw = trajectory_parameters(self.trajectory)
+        params = {}
+        defaults = {f.name: f.default for f in fields(FlightSpec)}
+        for name in ("speed", "height", "radius", "duration"):
+            value = getattr(self, name)
+            if name in named or any_kw:
+                params[name] = value
+            elif value != defaults[name]:
+                raise ConfigError(name, value, f"its default {defaults[name]!r}: trajectory "
+                                  f"{self.trajectory!r} has no parameter {name!r}")
+        if "seed" in named:
+            params["seed"] = self.reference_seed()
+        elif self.trajectory_seed is not None:
+            raise ConfigError("trajectory_seed", self.trajectory_seed,
+                              f"None: trajectory {self.trajectory!r} takes no seed")
+        return make_trajectory(self.trajectory, **{**params, **(self.trajectory_params or {})})
 
 
 @dataclass

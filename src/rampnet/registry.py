@@ -131,6 +131,24 @@ def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progre
     return Trained("gp", Path(path), summary, line)
 
 
+def _pinn_config():
+    from rampnet.learning.pinn_train import PRESETS, TrainConfig
+
+    return TrainConfig, PRESETS
+
+
+def _knode_config():
+    from rampnet.learning.knode_train import PRESETS, KnodeTrainConfig
+
+    return KnodeTrainConfig, PRESETS
+
+
+def _gp_config():
+    from rampnet.learning.gp_fit import PRESETS, GpConfig
+
+    return GpConfig, PRESETS
+
+
 # ------------------------------------------------------------------ the table
 @dataclass(frozen=True)
 class Method:
@@ -145,6 +163,8 @@ class Method:
             controller, None for the PID (it has no model).
         train: ``(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
             **opts) -> Trained`` for a learned method.
+        config: ``() -> (config dataclass, its presets)`` of the trainer (``rampnet train
+            KIND --set field=value`` sets that dataclass's fields).
     """
 
     name: str
@@ -154,14 +174,17 @@ class Method:
     suffix: str | None = None
     make_model: Callable | None = None
     train: Callable | None = None
+    config: Callable | None = None
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
     Method("ideal-mpc", "Ideal", "black", make_model=_ideal),
-    Method("ramp-net", "RAMP-Net", "tab:red", "pinn", ".pinn", _pinn, _train_pinn),
-    Method("knode-mpc", "KNODE-MPC", "tab:blue", "knode", ".knode", _knode, _train_knode),
-    Method("gp-mpc", "GP-MPC", "tab:green", "gp", ".gp", _gp, _fit_gp),
+    Method("ramp-net", "RAMP-Net", "tab:red", "pinn", ".pinn", _pinn, _train_pinn,
+           _pinn_config),
+    Method("knode-mpc", "KNODE-MPC", "tab:blue", "knode", ".knode", _knode,
+           _train_knode, _knode_config),
+    Method("gp-mpc", "GP-MPC", "tab:green", "gp", ".gp", _gp, _fit_gp, _gp_config),
     Method("pid", "PID", "tab:orange"),
 )}
 
@@ -183,6 +206,11 @@ def method_of_kind(kind: str) -> Method:
         if m.kind == kind:
             return m
     raise ConfigError("kind", kind, f"one of {', '.join(KINDS)}")
+
+
+def train_config(kind: str):
+    """(config dataclass, presets) of the trainer of model ``kind``."""
+    return method_of_kind(kind).config()
 
 
 # ------------------------------------------------------------------ controllers
@@ -277,5 +305,5 @@ def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) 
 
 
 __all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
-           "LABEL", "COLOR", "Trained", "method_of_kind", "make_model", "make_controller",
+           "LABEL", "COLOR", "Trained", "method_of_kind", "train_config", "make_model", "make_controller",
            "train", "train_model"]

@@ -269,14 +269,14 @@ def _run_train(task: Task, out_dir: Path) -> dict:
 
 
 def _feasibility(spec: dict):
+    from rampnet.flightspec import FlightSpec
     from rampnet.quadrotor.params import hummingbird
-    from rampnet.trajectories import check_feasibility, make_trajectory
+    from rampnet.trajectories import check_feasibility
 
-    params = {"speed": spec["speed"], "height": spec["height"], "radius": spec["radius"],
-              "duration": spec["duration"]}
-    if spec["trajectory"] == "random":
-        params["seed"] = spec["seed"]
-    return check_feasibility(make_trajectory(spec["trajectory"], **params), hummingbird())
+    # the reference exactly as the flight builds it (trajectory_seed, trajectory_params, a
+    # user's trajectory); the controller and model are checked when flying
+    reference = FlightSpec(**{**spec, "controller": "nominal-mpc", "model_file": None})
+    return check_feasibility(reference.build_trajectory(), hummingbird())
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:

@@ -6,6 +6,10 @@ to the thrust commands so the data also span inputs away from the tracking feed-
 The controller runs at 1/T (T = the model step, 0.05 s), so each command is held for exactly
 one model step and every consecutive pair of logged states is a transition
 ``(x_k, u_k) -> x_{k+1}`` of the true plant over T.
+
+Any plant that satisfies :class:`rampnet.sim.PlantProtocol` can stand in for rampnet's
+own: ``collect(config, plant_factory=lambda seed: MyPlant(seed=seed))``, or from the CLI
+``rampnet collect --plant mymod:make_plant``.
 """
 from __future__ import annotations
 
@@ -43,13 +47,21 @@ class CollectConfig:
     horizon: float = 1.0
     N: int = 20
     backend: str = "auto"
+    trajectory_seed: int | None = None
 
     def __post_init__(self) -> None:
         from rampnet.sim import PRESETS
-        from rampnet.trajectories import TRAJECTORIES
+        from rampnet.trajectories import trajectory_factory, trajectory_parameters
 
-        if self.trajectory not in TRAJECTORIES:
-            raise ConfigError("trajectory", self.trajectory, f"one of {', '.join(TRAJECTORIES)}")
+        trajectory_factory(self.trajectory)  # a known name or an importable spec
+        if self.trajectory_seed is not None:
+            if (isinstance(self.trajectory_seed, bool) or not isinstance(self.trajectory_seed, int)
+                    or self.trajectory_seed < 0):
+                raise ConfigError("trajectory_seed", self.trajectory_seed,
+                                  "None or an integer >= 0")
+            if "seed" not in trajectory_parameters(self.trajectory)[0]:
+                raise ConfigError("trajectory_seed", self.trajectory_seed,
+                                  f"None: trajectory {self.trajectory!r} takes no seed")
         if self.disturbances not in PRESETS:
             raise ConfigError("disturbances", self.disturbances, f"one of {', '.join(PRESETS)}")
         for name in ("radii", "speeds"):
@@ -72,11 +84,24 @@ class CollectConfig:
         return self.horizon / self.N
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings; ``trajectory_seed`` only when set (so the keys of sweeps stored before
+        it existed still match)."""
+        d = asdict(self)
+        if d["trajectory_seed"] is None:
+            del d["trajectory_seed"]
+        return d
 
 
-class _Excited:
-    """Wraps a controller, adding seeded Gaussian noise to its thrusts (clipped to [0, T_max])."""
+class ExcitedController:
+    """Wraps a controller, adding seeded Gaussian noise to its thrusts (clipped to [0, T_max]).
+
+    Args:
+        controller: ``(t [s], x (13,)) -> u (4,)`` thrusts in N, with ``reset()`` and
+            ``last_fallback`` (an :class:`rampnet.control.MpcController`, a PID, ...).
+        std: standard deviation of the added noise per rotor, N (drawn anew at every call).
+        max_thrust: clip limit, N (``airframe.max_thrust``).
+        seed: seed of the noise (``reset`` does not restart it: a flight's calls are one stream).
+    """
 
     def __init__(self, controller, std: float, max_thrust: float, seed: int) -> None:
         self.controller, self.std, self.max_thrust = controller, std, max_thrust
@@ -94,19 +119,40 @@ class _Excited:
         return np.clip(u, 0.0, self.max_thrust)
 
 
-def collect(config: CollectConfig = CollectConfig(), progress: bool = False) -> TransitionDataset:
-    """Fly every (radius, speed) of ``config`` and return all transitions over T."""
+def default_plant_factory(config: CollectConfig):
+    """``seed -> Plant``: rampnet's plant with ``config.disturbances``, at 500 Hz."""
+    from rampnet.quadrotor.params import hummingbird
+    from rampnet.sim import Disturbances, Plant
+
+    airframe, disturbances = hummingbird(), Disturbances.preset(config.disturbances)
+    return lambda seed: Plant(airframe, disturbances, seed=seed)
+
+
+def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
+            plant_factory=None) -> TransitionDataset:
+    """Fly every (radius, speed) of ``config`` and return all transitions over T.
+
+    Flight i of the grid (radii outer, speeds inner) flies a nominal MPC on
+    ``plant.airframe`` with excitation seeded ``config.seed + i`` on the plant
+    ``plant_factory(config.seed + 1000 + i)``; a seeded reference gets seed
+    ``config.trajectory_seed + i`` (None: the factory's own default).
+
+    Args:
+        plant_factory: ``seed (int) -> plant`` satisfying :class:`rampnet.sim.PlantProtocol`
+            (default: :func:`default_plant_factory`, rampnet's plant with
+            ``config.disturbances``; with your own, ``config.disturbances`` is unused and the
+            dataset's meta says ``"plant": "custom"``).
+    """
     from rampnet.control.mpc import MpcController
     from rampnet.control.settings import MpcSettings
     from rampnet.flight import fly
     from rampnet.models.nominal import NominalModel
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Disturbances, Plant
+    from rampnet.sim import Disturbances, PlantProtocol
     from rampnet.trajectories import make_trajectory
 
-    airframe = hummingbird()
+    custom = plant_factory is not None
+    plant_factory = plant_factory if custom else default_plant_factory(config)
     settings = MpcSettings(horizon=config.horizon, N=config.N, backend=config.backend)
-    disturbances = Disturbances.preset(config.disturbances)
     grid = [(r, v) for r in config.radii for v in config.speeds]
     parts, flights = [], []
     iterator = enumerate(grid)
@@ -114,11 +160,21 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False) -> 
         from tqdm import tqdm
 
         iterator = tqdm(iterator, total=len(grid), desc="collect", unit="flight")
+    airframe = None
     for i, (radius, speed) in iterator:
-        trajectory = make_trajectory(config.trajectory, radius=radius, speed=speed)
+        plant = plant_factory(config.seed + 1000 + i)
+        if not isinstance(plant, PlantProtocol):
+            raise ConfigError("plant_factory", plant_factory, "a function seed -> plant with "
+                              "reset(x0), step(u, duration), x and airframe (PlantProtocol)")
+        if airframe is None:
+            airframe = plant.airframe
+        elif plant.airframe != airframe:
+            raise ConfigError("plant_factory", plant_factory, "plants of one airframe")
+        seeded = {} if config.trajectory_seed is None else {"seed": config.trajectory_seed + i}
+        trajectory = make_trajectory(config.trajectory, radius=radius, speed=speed, **seeded)
         mpc = MpcController(NominalModel(airframe, config.dt), trajectory, settings)
-        controller = _Excited(mpc, config.excitation_std, airframe.max_thrust, config.seed + i)
-        plant = Plant(airframe, disturbances, seed=config.seed + 1000 + i)
+        controller = ExcitedController(mpc, config.excitation_std, airframe.max_thrust,
+                                       config.seed + i)
         flight = fly(controller, plant, trajectory, control_rate=1.0 / config.dt)
         if flight.status != "ok":
             log.warning("training flight r=%g v=%g %s (%s); keeping the %d steps before it",
@@ -133,6 +189,10 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False) -> 
     if not parts:
         raise ConfigError("collect", config.to_dict(), "settings that give at least one transition")
     data = TransitionDataset.concatenate(parts)
-    data.meta = {"collect": config.to_dict(), "flights": flights,
-                 "disturbance_config": disturbances.to_dict()}
+    data.meta = {"collect": config.to_dict(), "flights": flights}
+    if custom:
+        data.meta["plant"] = "custom"
+        data.meta["plant_type"] = f"{type(plant).__module__}.{type(plant).__qualname__}"
+    else:
+        data.meta["disturbance_config"] = Disturbances.preset(config.disturbances).to_dict()
     return data

@@ -139,6 +139,110 @@ class TransitionDataset:
                                  np.concatenate([p.x_next for p in parts]),
                                  first.dt, first.airframe, {"concatenated": len(parts)})
 
+    # ------------------------------------------------------------------ from a log
+    @classmethod
+    def from_log(cls, t, x, u, T: float, airframe: Airframe | None = None, *,
+                 time_tol: float | None = None, max_gap: float | None = None,
+                 meta: dict | None = None) -> "TransitionDataset":
+        """Transitions over step ``T`` from one recorded flight at its own rate.
+
+        The log's row i is the state ``x[i]`` at time ``t[i]`` and the thrusts ``u[i]``
+        applied from ``t[i]`` until ``t[i+1]`` (a zero-order hold). The grid is
+        ``t[0] + k T``; at each grid time the log must have a row within ``time_tol``
+        (default ``0.01 T``), whose state is x_k and whose thrusts, held, are u_k (rows in
+        between only feed the hold: a log recorded at a multiple of 1/T of a controller
+        running at 1/T gives its transitions exactly). Every pair of consecutive grid points
+        is one transition ``(x_k, u_k) -> x_{k+1}``.
+
+        Args:
+            t: (K,) times, s, strictly increasing.
+            x: (K, 13) states [p (world, m), q ([w, x, y, z], body to world, unit),
+               v (world, m/s), w (body, rad/s)].
+            u: (K, 4) rotor thrusts T0..T3, N, in [0, airframe.max_thrust].
+            T: the model step, s (the MPC step the model learns; 0.05 s in the paper).
+            airframe: the airframe that flew (default: the Hummingbird).
+            time_tol: s, how far a row may lie from a grid time (default 0.01 T).
+            max_gap: s, the longest allowed interval between rows (default T).
+
+        Raises:
+            ConfigError / ShapeError naming the rule: shapes, non-finite values, time not
+            strictly increasing, a gap longer than ``max_gap``, no row near a grid time
+            (``T`` not a multiple of the log's step, or jitter beyond ``time_tol``), a
+            quaternion that is not unit (``[x, y, z, w]`` order is caught only when it
+            breaks that), thrusts outside [0, T_max], fewer than two grid points.
+        """
+        from rampnet.quadrotor.params import hummingbird
+
+        airframe = airframe or hummingbird()
+        if not (isinstance(T, (int, float)) and not isinstance(T, bool) and math.isfinite(T)
+                and T > 0):
+            raise ConfigError("T", T, "a finite step > 0 s")
+        T = float(T)
+        t = np.asarray(t, dtype=np.float64)
+        x = np.asarray(x, dtype=np.float64)
+        u = np.asarray(u, dtype=np.float64)
+        if t.ndim != 1 or t.shape[0] < 2:
+            raise ShapeError("t", t.shape, "(K,) with K >= 2 rows")
+        k = t.shape[0]
+        if x.shape != (k, NX):
+            raise ShapeError("x", x.shape, f"({k}, {NX}): one state per time, {STATE_LAYOUT}")
+        if u.shape != (k, NU):
+            raise ShapeError("u", u.shape, f"({k}, {NU}): rotor thrusts T0..T3 per time")
+        for name, arr in (("t", t), ("x", x), ("u", u)):
+            bad = ~np.isfinite(arr.reshape(k, -1)).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise ConfigError(f"log {name}", f"NaN/inf at row {i} (t = {t[i]!r})",
+                                  "finite values in every row")
+        dts = np.diff(t)
+        if (dts <= 0).any():
+            i = int(np.flatnonzero(dts <= 0)[0])
+            raise ConfigError("log t", f"t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r}",
+                              "strictly increasing times")
+        step = float(np.median(dts))
+        if T < step * (1 - 1e-6):
+            raise ConfigError("T", T, f"a step >= the log's step ({step:.6g} s), a multiple "
+                                      "of it")
+        max_gap = T if max_gap is None else float(max_gap)
+        if not (math.isfinite(max_gap) and max_gap > 0):
+            raise ConfigError("max_gap", max_gap, "a finite time > 0 s")
+        if dts.max() > max_gap + 1e-12:
+            i = int(np.argmax(dts))
+            raise ConfigError("log t", f"a gap of {dts[i]:.6g} s after t = {t[i]:.6g} s",
+                              f"rows at most max_gap = {max_gap:g} s apart")
+        norms = np.linalg.norm(x[:, 3:7], axis=1)
+        if np.abs(norms - 1.0).max() > 1e-3:
+            i = int(np.argmax(np.abs(norms - 1.0)))
+            raise ConfigError("log x", f"|q| = {norms[i]:.6g} at row {i}",
+                              "unit quaternions [w, x, y, z] in columns 3..6 (|q| = 1 +- 1e-3)")
+        if (u < 0).any() or (u > airframe.max_thrust + 1e-9).any():
+            i = int(np.flatnonzero(((u < 0) | (u > airframe.max_thrust + 1e-9)).any(axis=1))[0])
+            raise ConfigError("log u", f"{u[i].tolist()} at row {i}",
+                              f"rotor thrusts in [0, {airframe.max_thrust:g}] N")
+        time_tol = 0.01 * T if time_tol is None else float(time_tol)
+        if not (0 <= time_tol < 0.5 * T):
+            raise ConfigError("time_tol", time_tol, f"a time in [0, T/2) = [0, {T / 2:g}) s")
+        n = int(math.floor((t[-1] - t[0]) / T + time_tol / T)) + 1
+        grid = t[0] + T * np.arange(n)
+        rows = np.clip(np.searchsorted(t, grid), 0, k - 1)
+        prev = np.clip(rows - 1, 0, k - 1)
+        rows = np.where(np.abs(t[prev] - grid) < np.abs(t[rows] - grid), prev, rows)
+        off = np.abs(t[rows] - grid)
+        if (off > time_tol).any():
+            j = int(np.flatnonzero(off > time_tol)[0])
+            raise ConfigError("T", T, f"a multiple of the log's step ({step:.6g} s): no row "
+                              f"within time_tol = {time_tol:g} s of the grid time "
+                              f"{grid[j]:.6g} s")
+        if n < 2:
+            raise ConfigError("log t", f"{t[-1] - t[0]:g} s long", f"at least one step T = {T:g} s")
+        # how much the held thrusts vary inside a step (0 when the controller ran at 1/T)
+        spread = max((float(np.ptp(u[a:b], axis=0).max()) for a, b in zip(rows[:-1], rows[1:])),
+                     default=0.0)
+        info = {"source": "log", "log_rows": k, "log_step_median_s": step,
+                "time_tol_s": time_tol, "max_gap_s": max_gap,
+                "u_spread_within_step_N": spread, **(meta or {})}
+        return cls(x[rows[:-1]], u[rows[:-1]], x[rows[1:]], T, airframe, info)
+
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``path`` (.npz) atomically; returns the path."""
@@ -230,3 +334,62 @@ def synthetic_dataset(n: int, dt: float, airframe: Airframe, seed: int = 0,
     meta = {"plant": "synthetic", "drag": drag, "wind_accel": list(map(float, wind)),
             "seed": seed, "substeps": substeps}
     return TransitionDataset(x, u, x_next, dt, airframe, meta)
+
+
+# ---------------------------------------------------------------------- CSV flight logs
+#: columns of a CSV flight log (``rampnet import``): time s; position m (world); quaternion
+#: [w, x, y, z] body to world; velocity m/s (world); body rates rad/s; rotor thrusts N
+LOG_COLUMNS: tuple[str, ...] = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz",
+                                "vx", "vy", "vz", "wx", "wy", "wz", "T0", "T1", "T2", "T3")
+
+
+def read_log_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (K,), x (K, 13), u (K, 4)) from a CSV flight log with a header of :data:`LOG_COLUMNS`.
+
+    The header names every column of :data:`LOG_COLUMNS` exactly once, in any order, and
+    nothing else; then one row per sample, comma-separated numbers. Lines starting with ``#``
+    are comments. ConfigError names a missing, unknown or repeated column, or the first line
+    that is not numbers.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("--csv", str(path), f"a readable text file ({exc})") from None
+    body = [(i + 1, line) for i, line in enumerate(lines)
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not body:
+        raise ConfigError("--csv", str(path), "a header line and rows")
+    header = [c.strip() for c in body[0][1].split(",")]
+    missing = [c for c in LOG_COLUMNS if c not in header]
+    unknown = [c for c in header if c not in LOG_COLUMNS]
+    repeated = sorted({c for c in header if header.count(c) > 1})
+    if missing or unknown or repeated:
+        what = "; ".join(f"{label} {cols}" for label, cols in
+                         (("missing", missing), ("unknown", unknown), ("repeated", repeated))
+                         if cols)
+        raise ConfigError("CSV columns", what, f"exactly the columns {','.join(LOG_COLUMNS)}")
+    order = [header.index(c) for c in LOG_COLUMNS]
+    rows = np.empty((len(body) - 1, len(LOG_COLUMNS)))
+    for r, (lineno, line) in enumerate(body[1:]):
+        cells = line.split(",")
+        if len(cells) != len(header):
+            raise ConfigError(f"CSV line {lineno}", line[:80],
+                              f"{len(header)} comma-separated values")
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            raise ConfigError(f"CSV line {lineno}", line[:80], "numbers only") from None
+        rows[r] = [values[j] for j in order]
+    return rows[:, 0], rows[:, 1:1 + NX], rows[:, 1 + NX:]
+
+
+def write_log_csv(path: str | os.PathLike, t, x, u) -> Path:
+    """Write a CSV flight log in the :data:`LOG_COLUMNS` layout (the inverse of read_log_csv)."""
+    path = Path(path)
+    data = np.column_stack([np.asarray(t, dtype=np.float64), np.asarray(x, dtype=np.float64),
+                            np.asarray(u, dtype=np.float64)])
+    with atomic_write(path) as fh:
+        fh.write((",".join(LOG_COLUMNS) + "\n").encode())
+        np.savetxt(fh, data, delimiter=",", fmt="%.17g")
+    return path

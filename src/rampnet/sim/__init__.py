@@ -1,6 +1,8 @@
-"""The true plant: Eq. (8) rigid body + seeded, switchable disturbances (see plant.py)."""
+"""The true plant: Eq. (8) rigid body + seeded, switchable disturbances (see plant.py), and
+:class:`PlantProtocol`, what any plant must offer to be flown (protocol.py)."""
 from rampnet.sim.disturbances import PRESETS, Disturbances
 from rampnet.sim.plant import DRAG_ABS_EPS, Plant, PlantDivergedError, plant_airframe, plant_ode
+from rampnet.sim.protocol import PlantProtocol
 
 __all__ = ["PRESETS", "Disturbances", "Plant", "PlantDivergedError", "plant_ode",
-           "plant_airframe", "DRAG_ABS_EPS"]
+           "plant_airframe", "DRAG_ABS_EPS", "PlantProtocol"]

@@ -1,5 +1,9 @@
 """Reference trajectories: circle, lemniscate, ellipse, seeded random, with full flatness references.
 
+Open registry: :func:`register_trajectory` adds your own (e.g. a :class:`PathTrajectory` with
+:func:`speed_profile`, the built-ins' ramp/cruise rules); :func:`make_trajectory` also takes an
+import spec ``"module:Class"``.
+
 Shapes, units, frames (the conventions of docs/architecture.md):
   * time t in s; ``Trajectory.sample(t, airframe)`` takes a scalar or (K,) and clips t to
     [0, duration]; it returns a :class:`ReferenceSample` with
@@ -38,15 +42,25 @@ from rampnet.trajectories.library import (
     RandomTrajectory,
     SpeedProfile,
     circle,
+    default_cruise_time,
+    default_ramp_time,
     ellipse,
     lemniscate,
     make_trajectory,
     random_trajectory,
+    register_trajectory,
+    speed_profile,
+    trajectory_factory,
+    trajectory_names,
+    trajectory_parameters,
+    unregister_trajectory,
 )
 
 __all__ = [
     "ReferenceSample", "Trajectory", "Feasibility", "check_feasibility", "require_feasible",
     "ATTITUDES", "flat_to_reference", "mixer_matrix", "TRAJECTORIES", "Circle", "Ellipse", "Lemniscate",
     "RandomTrajectory", "PathTrajectory", "FourierPath", "SpeedProfile", "circle", "lemniscate",
-    "random_trajectory", "ellipse", "make_trajectory",
+    "random_trajectory", "ellipse", "make_trajectory", "register_trajectory",
+    "unregister_trajectory", "trajectory_names", "trajectory_factory", "trajectory_parameters",
+    "speed_profile", "default_ramp_time", "default_cruise_time",
 ]

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numpy.polynomial import Polynomial
 
 from rampnet.errors import ConfigError, ShapeError
+from rampnet.importspec import is_import_spec, load_object
 from rampnet.quadrotor.params import Airframe
 from rampnet.trajectories.base import ReferenceSample, Trajectory
 from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference, tilt_yaw_rate
@@ -100,16 +103,38 @@ class SpeedProfile:
         return out
 
 
+def default_ramp_time(speed: float) -> float:
+    """The default ramp time, s: ``max(MIN_RAMP_TIME, speed / RAMP_ACCEL)`` (2 s up to 2 m/s)."""
+    return max(MIN_RAMP_TIME, _number("speed", speed) / RAMP_ACCEL)
+
+
+def default_cruise_time(lap_time: float) -> float:
+    """The default cruise time, s: one lap (``lap_time`` s at cruise speed) clipped to
+    [CRUISE_MIN, CRUISE_MAX] = [10, 15] s."""
+    return min(max(_number("lap_time", lap_time), CRUISE_MIN), CRUISE_MAX)
+
+
 def _ramp(speed: float, ramp_time) -> float:
     if ramp_time is None:
-        return max(MIN_RAMP_TIME, speed / RAMP_ACCEL)
+        return default_ramp_time(speed)
     return _number("ramp_time", ramp_time)
 
 
-def _profile(speed: float, ramp_time, duration, lap_time_at_speed: float) -> SpeedProfile:
+def speed_profile(speed: float, lap_time: float, ramp_time: float | None = None,
+                  duration: float | None = None) -> SpeedProfile:
+    """The rules every built-in reference uses, for your own trajectory too.
+
+    Args:
+        speed: cruise (peak) speed, m/s.
+        lap_time: time of one lap of the path at ``speed``, s (sets the default cruise).
+        ramp_time: s; None -> :func:`default_ramp_time` (``max(2 s, speed / 1 m/s^2)``).
+        duration: total flight time, s; None -> 2 ramps + :func:`default_cruise_time` + the
+            1 s hold; given, it must be at least 2 ramps + the hold (ConfigError otherwise).
+    """
+    speed = _number("speed", speed)
     ramp = _ramp(speed, ramp_time)
     if duration is None:
-        cruise = min(max(lap_time_at_speed, CRUISE_MIN), CRUISE_MAX)
+        cruise = default_cruise_time(lap_time)
     else:
         duration = _number("duration", duration)
         least = 2 * ramp + HOLD_TIME
@@ -254,7 +279,7 @@ class Circle(PathTrajectory):
         self.height = _number("height", height, MIN_HEIGHT, strict=False)
         path = FourierPath(np.array([0.0, 0.0, self.height]), np.array([1.0]),
                            np.array([[self.radius, 0.0, 0.0]]), np.array([[0.0, self.radius, 0.0]]))
-        profile = _profile(speed, ramp_time, duration, 2 * math.pi * self.radius / speed)
+        profile = speed_profile(speed, 2 * math.pi * self.radius / speed, ramp_time, duration)
         super().__init__("circle", path, self.radius, profile, attitude)
 
     @property
@@ -288,7 +313,7 @@ class Lemniscate(PathTrajectory):
         path = FourierPath(np.array([0.0, 0.0, self.height]), np.array([1.0, 2.0]),
                            np.zeros((2, 3)), np.array([[r, 0.0, 0.0], [0.0, r / 2, 0.0]]))
         length = math.sqrt(2.0) * r  # max |dp/dth|^2 = r^2 cos^2 th + r^2 cos^2 2th = 2 r^2
-        profile = _profile(speed, ramp_time, duration, 2 * math.pi * length / speed)
+        profile = speed_profile(speed, 2 * math.pi * length / speed, ramp_time, duration)
         super().__init__("lemniscate", path, length, profile, attitude)
 
     @property
@@ -326,7 +351,7 @@ class Ellipse(PathTrajectory):
         path = FourierPath(np.array([cx, cy, self.height]), np.array([1.0]),
                            np.array([[r, 0.0, 0.0]]), np.array([[0.0, b, 0.0]]))
         length = r  # max |dp/dth| = max(r, b) = r
-        profile = _profile(speed, ramp_time, duration, 2 * math.pi * length / speed)
+        profile = speed_profile(speed, 2 * math.pi * length / speed, ramp_time, duration)
         super().__init__("ellipse", path, length, profile, attitude)
 
     @property
@@ -391,7 +416,7 @@ class RandomTrajectory(PathTrajectory):
         offset = np.array([-(hi[0] + lo[0]) / 2 * scale[0], -(hi[1] + lo[1]) / 2 * scale[1],
                            self.height - start[2]])
         path = FourierPath(offset, n, path.A, path.B)
-        profile = _profile(speed, ramp, duration, 2 * math.pi * length / speed)
+        profile = speed_profile(speed, 2 * math.pi * length / speed, ramp, duration)
         super().__init__("random", path, length, profile, attitude)
 
     @property
@@ -435,20 +460,89 @@ def ellipse(radius: float = 3.0, speed: float = 1.0, height: float = 1.0, aspect
     return Ellipse(radius, speed, height, aspect, centre, duration, ramp_time, attitude)
 
 
-_REGISTRY = {"circle": circle, "lemniscate": lemniscate, "random": random_trajectory,
-             "ellipse": ellipse}
+_REGISTRY: dict[str, Callable[..., Trajectory]] = {
+    "circle": circle, "lemniscate": lemniscate, "random": random_trajectory, "ellipse": ellipse}
+#: the built-in trajectories (:func:`trajectory_names` also lists the registered ones)
 TRAJECTORIES: tuple[str, ...] = tuple(_REGISTRY)
+_BUILTIN = frozenset(_REGISTRY)
+_NAME = re.compile(r"^[A-Za-z][\w.-]*$")
+
+
+def register_trajectory(name: str, factory: Callable[..., Trajectory], *,
+                        replace: bool = False) -> None:
+    """Make ``factory`` (a :class:`Trajectory` subclass or a function returning one) known as
+    ``name`` to :func:`make_trajectory`, ``FlightSpec`` and ``rampnet fly`` in this process.
+
+    ``FlightSpec.build_trajectory`` calls it with keyword arguments ``speed`` (m/s),
+    ``height`` (m), ``radius`` (m) and ``duration`` (s or None) - those of its parameters it
+    has (a parameter it lacks may not be set away from its default, see there) -, ``seed``
+    when it has one (the reference's seed), and the spec's ``trajectory_params``. For sweeps
+    run in other processes, name it by its import spec (``"mymod:MyTrajectory"``) instead:
+    each process imports it itself. Built-in names cannot be replaced; another registered
+    name only with ``replace=True``.
+    """
+    if not (isinstance(name, str) and _NAME.match(name)):
+        raise ConfigError("name", name, "a name of letters, digits, '_', '-', '.' starting "
+                                        "with a letter (no ':', which marks an import spec)")
+    if not callable(factory):
+        raise ConfigError("factory", factory, "a Trajectory subclass or a function returning "
+                                              "a Trajectory")
+    if name in _BUILTIN or (name in _REGISTRY and not replace):
+        raise ConfigError("name", name, "a name not yet registered (built-ins: "
+                          f"{', '.join(TRAJECTORIES)}; replace=True for your own)")
+    _REGISTRY[name] = factory
+
+
+def unregister_trajectory(name: str) -> None:
+    """Forget a trajectory registered with :func:`register_trajectory`."""
+    if name in _BUILTIN or name not in _REGISTRY:
+        raise ConfigError("name", name, "a name registered with register_trajectory")
+    del _REGISTRY[name]
+
+
+def trajectory_names() -> tuple[str, ...]:
+    """Every name :func:`make_trajectory` knows now: built-ins, then registered ones."""
+    return tuple(_REGISTRY)
+
+
+def trajectory_factory(name: str) -> Callable[..., Trajectory]:
+    """The factory behind ``name``: a registered name or an import spec ``"module:attr"``."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if is_import_spec(name):
+        factory = load_object(name, "trajectory")
+        if not callable(factory):
+            raise ConfigError("trajectory", name, "a Trajectory subclass or a function")
+        return factory
+    raise ConfigError("trajectory.name", name,
+                      f"one of {', '.join(map(repr, trajectory_names()))} or an import spec "
+                      "'module:Class' / 'module:function'")
+
+
+def trajectory_parameters(name: str) -> tuple[list[str], bool]:
+    """(named parameters, accepts ``**kwargs``) of the factory behind ``name``."""
+    sig = inspect.signature(trajectory_factory(name))
+    named = [p.name for p in sig.parameters.values()
+             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return named, any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
 
 
 def make_trajectory(name: str, **params) -> Trajectory:
-    """Build a trajectory by registry name (:data:`TRAJECTORIES`) from keyword parameters."""
-    if name not in _REGISTRY:
-        raise ConfigError("trajectory.name", name,
-                          f"one of {', '.join(map(repr, TRAJECTORIES))}")
-    factory = _REGISTRY[name]
-    allowed = list(inspect.signature(factory).parameters)
+    """Build trajectory ``name`` from keyword parameters.
+
+    ``name``: a built-in (:data:`TRAJECTORIES`), a name given to :func:`register_trajectory`,
+    or an import spec ``"module:Class"`` / ``"module:function"`` (imported, never evaluated).
+    A parameter the factory does not take is refused (ConfigError naming it), and so is a
+    result that is not a :class:`Trajectory`.
+    """
+    factory = trajectory_factory(name)
+    allowed, any_kw = trajectory_parameters(name)
     for key, value in params.items():
-        if key not in allowed:
+        if key not in allowed and not any_kw:
             raise ConfigError(f"trajectory.{key}", value,
                               f"a parameter of {name!r}: one of {', '.join(allowed)}")
-    return factory(**params)
+    trajectory = factory(**params)
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError("trajectory", name, "a factory that returns a rampnet.trajectories."
+                          f"Trajectory (got {type(trajectory).__name__})")
+    return trajectory
