@@ -157,7 +157,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from rampnet.registry import train
 
     keywords, sets = _train_settings(args)
-    trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords, **sets)
+    trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
+                    config=sets)
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
     if trained.curves is not None:
         from rampnet.plots import plot_loss_curves

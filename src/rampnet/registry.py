@@ -80,13 +80,14 @@ def _epochs_summary(result) -> dict:
 
 
 def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-                **opts) -> Trained:
+                config=None, **opts) -> Trained:
     from rampnet.learning.pinn_train import TrainConfig, train_pinn
     from rampnet.models.pinn import PinnModel
 
     sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
              if v is not None}
-    cfg = TrainConfig.preset(preset, progress=progress, **common, **sizes, **opts)
+    cfg = TrainConfig.preset(preset, **{"progress": progress, **common, **sizes, **opts,
+                                        **(config or {})})
     result = train_pinn(cfg, airframe, data)
     path = PinnModel.from_training(result, airframe).save(out)
     h = result.history
@@ -98,11 +99,12 @@ def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, pr
 
 
 def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-                 **opts) -> Trained:
+                 config=None, **opts) -> Trained:
     from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
 
-    cfg = KnodeTrainConfig.preset(preset, progress=progress, **common,
-                                  **_knode_n_data(n_points, data_ratio), **opts)
+    cfg = KnodeTrainConfig.preset(preset, **{"progress": progress, **common,
+                                             **_knode_n_data(n_points, data_ratio), **opts,
+                                             **(config or {})})
     result = train_knode(cfg, data, airframe)
     path = result.model.save(out)
     h = result.history
@@ -113,10 +115,11 @@ def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, p
 
 
 def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-            **opts) -> Trained:
+            config=None, **opts) -> Trained:
     from rampnet.learning.gp_fit import GpConfig, fit_gp
 
-    result = fit_gp(GpConfig.preset(preset, seed=common["seed"], **opts), data)
+    result = fit_gp(GpConfig.preset(preset, **{"seed": common["seed"], **opts,
+                                              **(config or {})}), data)
     path = result.model.save(out)
 
     def fmt(v):
@@ -162,7 +165,8 @@ class Method:
         make_model: ``(airframe, dt, model_file, disturbances) -> DynamicsModel`` for an MPC
             controller, None for the PID (it has no model).
         train: ``(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-            **opts) -> Trained`` for a learned method.
+            config=None, **opts) -> Trained`` for a learned method (``config``: fields of its
+            config dataclass, applied last).
         config: ``() -> (config dataclass, its presets)`` of the trainer (``rampnet train
             KIND --set field=value`` sets that dataclass's fields).
     """
@@ -276,7 +280,8 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
 # ------------------------------------------------------------------ training
 def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str = "paper",
           seed: int = 0, n_points: int | None = None, data_ratio: float | None = None,
-          threads: int | None = None, progress: bool = False, **opts) -> Trained:
+          threads: int | None = None, progress: bool = False, config: dict | None = None,
+          **opts) -> Trained:
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
 
     Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
@@ -287,6 +292,9 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
         n_points, data_ratio: |P| + |D| and |D|/|P| (paper Fig. 4); KNODE gets the same |D|,
             GP ignores them (it selects ~20 support points per axis).
         opts: further settings of the kind's config (e.g. ``sigma``, ``mode`` for ablations).
+        config: fields of the kind's config dataclass (:func:`train_config`), applied after
+            everything else (``rampnet train KIND --set FIELD=VALUE``); e.g. the GP's own
+            ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not.
     """
     from rampnet.learning.dataset import TransitionDataset
     from rampnet.quadrotor.params import hummingbird
@@ -296,7 +304,8 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     data = TransitionDataset.load(data_path, airframe=airframe)
     common = {"seed": seed, **({} if threads is None else {"threads": threads})}
     return method.train(data, airframe, Path(out_path), preset=preset, common=common,
-                        n_points=n_points, data_ratio=data_ratio, progress=progress, **opts)
+                        n_points=n_points, data_ratio=data_ratio, progress=progress,
+                        config=config, **opts)
 
 
 def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) -> dict:

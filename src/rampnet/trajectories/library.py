@@ -19,7 +19,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 
 from rampnet.errors import ConfigError, ShapeError
-from rampnet.importspec import is_import_spec, load_object
+from rampnet.importspec import load_object
 from rampnet.quadrotor.params import Airframe
 from rampnet.trajectories.base import ReferenceSample, Trajectory
 from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference, tilt_yaw_rate
@@ -509,7 +509,7 @@ def trajectory_factory(name: str) -> Callable[..., Trajectory]:
     """The factory behind ``name``: a registered name or an import spec ``"module:attr"``."""
     if name in _REGISTRY:
         return _REGISTRY[name]
-    if is_import_spec(name):
+    if isinstance(name, str) and ":" in name:  # an import spec (load_object checks its form)
         factory = load_object(name, "trajectory")
         if not callable(factory):
             raise ConfigError("trajectory", name, "a Trajectory subclass or a function")
