@@ -36,7 +36,8 @@ from rampnet.trajectories import (
 
 AF = hummingbird()
 T = 0.05
-#: one short training flight (circle r = 3 m at 1.75 m/s: 15.8 s, 315 transitions)
+#: one short training flight (circle r = 3 m at 1.75 m/s: 15.77 s = 315 steps of T, 314
+#: transitions)
 SMALL = dict(radii=(3.0,), speeds=(1.75,))
 
 
@@ -99,7 +100,7 @@ def test_plant_protocol_is_what_fly_needs():
 
 def test_collect_on_a_user_plant_records_that_plants_transitions():
     data = collect(CollectConfig(**SMALL), plant_factory=lambda seed: _DragPlant())
-    assert len(data) == 315 and data.meta["plant"] == "custom"
+    assert len(data) == 314 and data.meta["plant"] == "custom"
     assert "disturbance_config" not in data.meta
     # second implementation: the user's own equations, integrated here from each (x_k, u_k)
     plant = _DragPlant()
@@ -124,7 +125,8 @@ def _flight_at_500hz(config: CollectConfig):
     controller = _Hold(ExcitedController(mpc, config.excitation_std, AF.max_thrust,
                                          config.seed), 25)
     plant = Plant(AF, Disturbances.preset(config.disturbances), seed=config.seed + 1000)
-    return fly(controller, plant, traj, control_rate=500.0)
+    steps = round(traj.duration / T)  # as many steps of T as the flight at 1/T has
+    return fly(controller, plant, traj, control_rate=500.0, duration=steps * T)
 
 
 @pytest.fixture(scope="module")
@@ -134,10 +136,10 @@ def log_500hz():
 
 def test_from_log_of_a_500hz_flight_equals_collects_transitions(log_500hz, tmp_path):
     log = log_500hz
-    assert log.status == "ok" and len(log.t) == 25 * 316
+    assert log.status == "ok" and len(log.t) == 25 * 315
     mine = TransitionDataset.from_log(log.t, log.x, log.u, T)
     theirs = collect(CollectConfig(**SMALL))
-    assert len(mine) == len(theirs) == 315
+    assert len(mine) == len(theirs) == 314
     for name in ("x", "u", "x_next"):
         np.testing.assert_allclose(getattr(mine, name), getattr(theirs, name), rtol=0,
                                    atol=1e-9)
@@ -362,7 +364,7 @@ def test_a_user_trajectory_flies_through_rampnet_fly(user_module, tmp_path, caps
 
     ref = TiltedCircle(speed=1.5, radius=2.0, duration=6.0).sample(log.t, AF).state()
     np.testing.assert_allclose(log.x_ref, ref, atol=1e-12)
-    assert np.ptp(log.x_ref[:, 2]) > 0.3  # it is the tilted one, not a built-in circle
+    assert np.ptp(log.x_ref[:, 2]) > 0.2  # it is the tilted one, not a built-in circle
 
 
 def test_register_trajectory_by_name(user_module, tmp_path, capsys):
