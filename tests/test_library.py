@@ -539,3 +539,29 @@ def test_set_reaches_the_trainer(tmp_path, capsys):
     assert main(["train", "gp", "--data", str(data), "--out", str(gp), "--seed", "1",
                  "--set", "seed=2"]) == 2
     assert "--set seed" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ the example
+@pytest.mark.slow
+def test_example_own_plant_runs(tmp_path):
+    """examples/own_plant.py as a user runs it: collect on a user plant, train 3, fly 4."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "own_plant.py"
+    run = subprocess.run([sys.executable, str(example), "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=1500)
+    assert run.returncode == 0, run.stderr[-2000:]
+    rows = {}
+    for line in run.stdout.splitlines():
+        cells = line.split()
+        if len(cells) == 5 and cells[0] in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+            rows[cells[0]] = (float(cells[1]), float(cells[2]), cells[4])
+    assert set(rows) == {"nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"}, run.stdout
+    assert all(status == "ok" for _, _, status in rows.values())
+    # the user's drag is learned: every learned model beats the nominal one on that plant
+    # (measured 14-18 % of nominal's RMSE with the quick presets)
+    for name in ("ramp-net", "knode-mpc", "gp-mpc"):
+        assert rows[name][1] < 60.0, rows
+    assert (tmp_path / "D.npz").exists() and (tmp_path / "pinn.safetensors").exists()
