@@ -12,6 +12,7 @@ on a laptop. Prints one row per controller, flown on the user's plant.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 from pathlib import Path
 
@@ -65,6 +66,12 @@ class QuadraticDragPlant:
         return self.x.copy()
 
 
+def say(line: str) -> None:
+    """The example's output (a table for the reader, not logging)."""
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, help="folder for D and the models (default: a "
@@ -79,14 +86,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
     config = CollectConfig(radii=(3.0,), speeds=(1.0, 1.75))
     data = collect(config, plant_factory=lambda seed: QuadraticDragPlant(seed=seed))
     data_path = data.save(out / "D.npz")
-    print(f"D: {len(data)} transitions over T = {data.dt:g} s -> {data_path}")
+    say(f"D: {len(data)} transitions over T = {data.dt:g} s -> {data_path}")
 
     # 2. the three learned models, quick presets
     models = {}
     for controller, kind in (("ramp-net", "pinn"), ("knode-mpc", "knode"), ("gp-mpc", "gp")):
         trained = train(kind, data_path, out / f"{kind}.safetensors", preset=args.preset,
                         threads=1)
-        print(trained.line)
+        say(trained.line)
         models[controller] = trained.path
 
     # 3. fly each controller on the user's plant, same reference, same plant seed
@@ -97,10 +104,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
                                      model_file=models.get(name))
         log = fly(controller, QuadraticDragPlant(seed=7), trajectory)
         rows.append({"controller": name, **flight_metrics(log), "status": log.status})
-    print(f"\n{'controller':>12}  {'RMSE m':>8}  {'% nominal':>9}  {'solve ms':>8}  status")
+    say(f"\n{'controller':>12}  {'RMSE m':>8}  {'% nominal':>9}  {'solve ms':>8}  status")
     for r in rows:
         pct = 100 * r["rmse"] / rows[0]["rmse"]
-        print(f"{r['controller']:>12}  {r['rmse']:8.4f}  {pct:9.1f}  "
+        say(f"{r['controller']:>12}  {r['rmse']:8.4f}  {pct:9.1f}  "
               f"{r['solve_ms_median']:8.3f}  {r['status']}")
     return rows
 
