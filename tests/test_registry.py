@@ -15,7 +15,7 @@ def test_table_is_consistent():
     assert registry.MODEL_OF_CONTROLLER["ramp-net"] == "pinn"
     for name, m in registry.METHODS.items():
         assert m.name == name and m.label and m.color
-        assert (m.kind is None) == (m.suffix is None) == (m.train is None)
+        assert (m.kind is None) == (m.suffix is None) == (m.train is None) == (m.config is None)
         assert (m.make_model is None) == (name == "pid")
     assert len(set(registry.MODEL_SUFFIX.values())) == len(registry.KINDS)
 
