@@ -111,6 +111,51 @@ def test_collect_on_a_user_plant_records_that_plants_transitions():
     assert np.abs(data.x_next[:, 7:10] - nominal[:, 7:10]).max() > 1e-3
 
 
+PLANT_MODULE = '''
+import numpy as np
+from rampnet.integrators import rk4
+from rampnet.quadrotor import hummingbird, nominal_ode
+
+
+class DragPlant:
+    def __init__(self, seed):
+        self.airframe, self.seed, self.x = hummingbird(), seed, None
+
+    def f(self, x, u):
+        d = nominal_ode(x, u, self.airframe)
+        d[..., 7:10] -= 0.4 * x[..., 7:10]
+        return d
+
+    def reset(self, x0):
+        self.x = np.array(x0, dtype=float)
+
+    def step(self, u, duration):
+        self.x = rk4(self.f, self.x, u, duration, int(round(duration * 500)))
+        return self.x.copy()
+
+
+def make_plant(seed):
+    return DragPlant(seed)
+'''
+
+
+def test_rampnet_collect_with_a_user_plant(tmp_path, monkeypatch, capsys):
+    (tmp_path / "my_plants.py").write_text(PLANT_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "D.npz"
+    assert main(["collect", "--plant", "my_plants:make_plant", "--radii", "3", "--speeds",
+                 "1.75", "--out", str(out)]) == 0
+    data = TransitionDataset.load(out, airframe=AF, dt=T)
+    assert len(data) == 314 and data.meta["plant_type"] == "my_plants.DragPlant"
+    from my_plants import DragPlant
+
+    np.testing.assert_allclose(data.x_next, rk4(DragPlant(0).f, data.x, data.u, T, 25),
+                               rtol=0, atol=1e-9)
+    capsys.readouterr()
+    assert main(["collect", "--plant", "my_plants:nothing", "--out", str(out)]) == 2
+    assert "no attribute 'nothing'" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------ 2. bring your own data
 def _flight_at_500hz(config: CollectConfig):
     """Flight 0 of ``collect(config)`` rebuilt by hand, logged at 500 Hz (its command held
@@ -413,6 +458,20 @@ def test_a_user_trajectory_in_a_sweep(user_module, tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "results.jsonl").read_text().splitlines()]
     assert result.statuses == {"ok": 1}
     assert rows[-1]["status"] == "ok" and rows[-1]["rmse"] < 0.05
+
+
+def test_reproduce_configs_take_a_user_trajectory(user_module):
+    from rampnet.experiments.paper import build_plan, make_config
+
+    case = {"name": "mine", "trajectory": f"{user_module}:TiltedCircle", "radius": 2.0,
+            "speed": 1.0, "height": 1.0}
+    cfg = make_config("quick", "generalization", overrides={"generalization": {
+        "regimes": ["paper"], "methods": ["nominal-mpc"], "cases": [case]}})
+    flights = [t for t in build_plan(cfg)["generalization"] if t.kind == "fly"]
+    assert [t.params["spec"]["trajectory"] for t in flights] == [case["trajectory"]]
+    # what the sweep then flies is the user's reference (FlightSpec builds it)
+    spec = FlightSpec(**flights[0].params["spec"])
+    assert type(spec.build_trajectory()).__name__ == "TiltedCircle"
 
 
 def test_collect_takes_a_user_trajectory_spec(user_module):
