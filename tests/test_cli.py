@@ -76,7 +76,8 @@ def test_collect_named_datasets_and_overrides(monkeypatch, tmp_path):
 
     seen = []
 
-    def fake_collect(config, progress=False):
+    def fake_collect(config, progress=False, plant_factory=None):
+        assert plant_factory is None  # no --plant: rampnet's own plant
         seen.append(config)
         raise SystemExit(0)
 
