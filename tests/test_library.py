@@ -624,3 +624,24 @@ def test_example_own_plant_runs(tmp_path):
     for name in ("ramp-net", "knode-mpc", "gp-mpc"):
         assert rows[name][1] < 60.0, rows
     assert (tmp_path / "D.npz").exists() and (tmp_path / "pinn.safetensors").exists()
+
+
+def test_rampnet_reproduce_flies_a_user_trajectory(user_module, tmp_path, capsys):
+    overrides = tmp_path / "mine.json"
+    overrides.write_text(json.dumps({
+        "collect": {"radii": [3.0], "speeds": [1.75]},  # a small D: only the baseline flies
+        "generalization": {"regimes": ["paper"], "methods": ["nominal-mpc"], "cases": [
+            {"name": "tilted", "trajectory": f"{user_module}:TiltedCircle", "radius": 2.0,
+             "speed": 1.0, "duration": 6.0}]}}))
+    out = tmp_path / "sweep"
+    assert main(["reproduce", "--only", "generalization", "--overrides", str(overrides),
+                 "--workers", "0", "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    flights = [r for r in rows if r.get("kind") == "fly"]
+    assert [(r["trajectory"], r["status"]) for r in flights] == [
+        (f"{user_module}:TiltedCircle", "ok")]
+    assert flights[0]["rmse"] < 0.3  # nominal MPC under the paper's disturbances (~0.11 m)
+    capsys.readouterr()
+    overrides.write_text("[1, 2]")
+    assert main(["reproduce", "--overrides", str(overrides), "--out", str(out)]) == 2
+    assert "a JSON object" in capsys.readouterr().err

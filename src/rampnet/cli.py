@@ -213,8 +213,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.report_only:
         path, line = write_report(args.out), ""
     else:
+        overrides = None
+        if args.overrides is not None:
+            try:
+                overrides = json.loads(args.overrides.read_text())
+            except (OSError, ValueError) as exc:
+                raise ConfigError("--overrides", str(args.overrides),
+                                  f"a readable JSON file ({exc})") from None
+            if not isinstance(overrides, dict):
+                raise ConfigError("--overrides", str(args.overrides), "a JSON object")
         # plant regimes: every experiment but table3 and the generalization suite in each
-        overrides = {"regimes": list(args.regimes)} if args.regimes else None
+        if args.regimes:
+            overrides = {**(overrides or {}), "regimes": list(args.regimes)}
         result, path = reproduce("full" if args.full else "quick", args.only, args.seeds,
                                  out=args.out, executor=args.executor, workers=args.workers,
                                  address=args.address, progress=sys.stderr.isatty(),
@@ -374,6 +384,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--regimes", type=_preset_list,
                     help="comma-separated plant presets, each experiment run in each (default: "
                          "paper; e.g. paper,calibrated - docs/calibration.md)")
+    rp.add_argument("--overrides", type=Path,
+                    help="JSON object merged into the grids (docs/reproduce.md), e.g. "
+                         '{"generalization": {"cases": [{"name": "mine", "trajectory": '
+                         '"mymodule:MyTrajectory", "speed": 2.0}]}}')
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
