@@ -98,19 +98,6 @@ def test_plant_protocol_is_what_fly_needs():
         collect(CollectConfig(**SMALL), plant_factory=lambda seed: NoStep())
 
 
-def test_collect_on_a_user_plant_records_that_plants_transitions():
-    data = collect(CollectConfig(**SMALL), plant_factory=lambda seed: _DragPlant())
-    assert len(data) == 314 and data.meta["plant"] == "custom"
-    assert "disturbance_config" not in data.meta
-    # second implementation: the user's own equations, integrated here from each (x_k, u_k)
-    plant = _DragPlant()
-    expected = rk4(plant.f, data.x, data.u, T, 25)
-    assert np.abs(data.x_next - expected).max() < 1e-9
-    # ... and not the nominal plant's: the drag is visible in the data
-    nominal = rk4(lambda x, u: nominal_ode(x, u, AF), data.x, data.u, T, 25)
-    assert np.abs(data.x_next[:, 7:10] - nominal[:, 7:10]).max() > 1e-3
-
-
 PLANT_MODULE = '''
 import numpy as np
 from rampnet.integrators import rk4
@@ -146,11 +133,17 @@ def test_rampnet_collect_with_a_user_plant(tmp_path, monkeypatch, capsys):
     assert main(["collect", "--plant", "my_plants:make_plant", "--radii", "3", "--speeds",
                  "1.75", "--out", str(out)]) == 0
     data = TransitionDataset.load(out, airframe=AF, dt=T)
-    assert len(data) == 314 and data.meta["plant_type"] == "my_plants.DragPlant"
+    assert len(data) == 314 and data.meta["plant"] == "custom"
+    assert data.meta["plant_type"] == "my_plants.DragPlant"
+    assert "disturbance_config" not in data.meta  # --disturbances is not what flew
     from my_plants import DragPlant
 
+    # second implementation: the user's own equations, integrated here from each (x_k, u_k)
     np.testing.assert_allclose(data.x_next, rk4(DragPlant(0).f, data.x, data.u, T, 25),
                                rtol=0, atol=1e-9)
+    # ... and not the nominal plant's: the drag is visible in the data
+    nominal = rk4(lambda x, u: nominal_ode(x, u, AF), data.x, data.u, T, 25)
+    assert np.abs(data.x_next[:, 7:10] - nominal[:, 7:10]).max() > 1e-3
     capsys.readouterr()
     assert main(["collect", "--plant", "my_plants:nothing", "--out", str(out)]) == 2
     assert "no attribute 'nothing'" in capsys.readouterr().err
