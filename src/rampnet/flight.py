@@ -52,7 +52,8 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
     Args:
         controller: callable (t [s], x (13,)) -> u (4,) thrusts in N; may expose
             ``last_fallback`` (int) and ``reset()``.
-        plant: object with ``reset(x0)``, ``step(u, duration) -> x``, ``x`` and ``airframe``.
+        plant: object with ``reset(x0)``, ``step(u, duration) -> x``, ``x`` and ``airframe``
+            (:class:`rampnet.sim.PlantProtocol`: rampnet's ``Plant`` or your own).
         trajectory: reference with ``sample(t, airframe)``, ``duration`` and ``metric_start``.
         control_rate: controller calls per second (Hz); 1/control_rate must be a multiple of
             the plant's sim step.
