@@ -210,9 +210,11 @@ def test_physics_only_pinn_matches_rk4():
     points, mean |error| per group; measured with the "taylor" ansatz: position 2.2e-5 m,
     attitude 5.6e-5, velocity 7.8e-5 m/s, rates 3.9e-5 rad/s, max position error 1.8e-4 m
     (the "increment" ansatz, same settings: 5.3e-4, 1.7e-4, 1.0e-3, 5.8e-3, max 3.3e-3)."""
+    # the "taylor" ansatz must learn the nominal second-order term from the physics loss
+    # alone (the "nominal" ansatz starts there: see the envelope test below)
     cfg = TrainConfig.preset("quick", mode="physics", n_points=2000, hidden=(64, 64),
                              position_input=False, max_epochs=300, patience=300, sigma=0.0,
-                             seed=0)
+                             seed=0, ansatz="taylor", envelope_fraction=0.0)
     res = train_pinn(cfg, AF, T=T, ranges=SMALL_RANGES)
     assert res.n_colloc == 2000 and res.n_data == 0
     assert res.history["physics"][-1] < 1e-2 * res.history["physics"][0]

@@ -106,6 +106,7 @@ FULL: dict = {
                                "data only": {"mode": "data"},
                                "position input": {"position_input": True},
                                "D's box only": {"envelope_fraction": 0.0},
+                               "w_physics = 1 (paper)": {"w_physics": 1.0},
                                "taylor ansatz": {"ansatz": "taylor"}},
                   "trajectory": "circle", "radius": 3.0, "speed": 1.0},
     # plant regimes of every experiment but table3 and generalization (each: its own D)

@@ -96,15 +96,16 @@ class TrainConfig:
         ansatz: "nominal" (RK4_t(x0, u) + t^2/T N, default: N = 0 is the nominal model),
             "taylor" (x0 + t f + t^2/T N) or "increment" (x0 + t/T N).
         max_eval: most loss evaluations per L-BFGS epoch (line search included).
-        w_physics, w_data: loss weights (paper 1, 1; here 0.1, 1: with P over the whole
-            envelope the physics loss, which knows only the nominal ODE, pulls the learned
-            correction toward zero inside D's box too; measured in docs/pinn.md).
+        w_physics, w_data: loss weights (paper 1, 1; here 0.01, 1: the physics loss knows
+            only the nominal ODE and pulls the learned correction toward zero where the data
+            are too; outside D it is the only term; measured in docs/pinn.md).
         residual_scaling: "normalised" (per-component scales, default) or "none" (raw).
         val_fraction: share of D held out for validation (val loss = data loss there;
             physics-only: physics loss without noise on extra held-out collocation points).
         collocation_method: "lhs" or "sobol"; collocation_margin: widening of D's ranges.
         envelope_fraction: share of P drawn over the flight envelope (the rest over D's box);
-            0 = D's box only (the first implementation).
+            1 (default): all of P over the envelope, which contains D's box; 0 = D's box only
+            (the first implementation). Dense points in D's box fight the data there.
         envelope_speed, envelope_rate, envelope_tilt: the envelope's bounds (m/s per axis,
             rad/s per axis, rad; None = the largest level-flight tilt), see
             :class:`rampnet.learning.collocation.Envelope`.
@@ -138,13 +139,13 @@ class TrainConfig:
     noise_scale: str = "relative"
     ansatz: str = "nominal"
     max_eval: int = MAX_EVAL
-    w_physics: float = 0.1
+    w_physics: float = 0.01
     w_data: float = 1.0
     residual_scaling: str = "normalised"
     val_fraction: float = 0.2
     collocation_method: str = "lhs"
     collocation_margin: float = 0.1
-    envelope_fraction: float = 0.5
+    envelope_fraction: float = 1.0
     envelope_speed: float = 10.0
     envelope_rate: float = 5.0
     envelope_tilt: float | None = None
@@ -245,17 +246,17 @@ class TrainConfig:
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
     # epochs, patience 500, sigma = 1 (here: x the remainder scale, redrawn every epoch; ~2
-    # loss evaluations per epoch); loss weights 0.1 / 1 (paper 1 / 1, docs/pinn.md)
+    # loss evaluations per epoch); loss weights 0.01 / 1 (paper 1 / 1, docs/pinn.md)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                  lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=0.1,
+                  lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=0.01,
                   w_data=1.0, dtype="float32", threads=1),
     # the paper's settings without f_hat (sigma = 0): one loss evaluation per epoch; measured
     # the most accurate and ~5x faster (docs/pinn.md)
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                 lr=1.0, max_epochs=2000, patience=500, sigma=0.0, w_physics=0.1,
+                 lr=1.0, max_epochs=2000, patience=500, sigma=0.0, w_physics=0.01,
                  w_data=1.0, dtype="float32", threads=1),
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
-                  lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=0.1,
+                  lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=0.01,
                   w_data=1.0, progress=False),
 }
 
