@@ -210,7 +210,7 @@ def test_plan_shares_models_and_only_validates():
     # regime's own D; every learned flight of a dataset/regime uses a model of that data
     collects = {t.key: t for t in plan_tasks(plan) if t.kind == "collect"}
     wide = [t for t in plan["fig6"] if t.kind == "collect" and t.labels.get("dataset") == "D-wide"]
-    assert len(wide) == 1 and 7.5 in wide[0].params["config"]["speeds"]
+    assert len(wide) == len(cfg["regimes"]) and 7.5 in wide[0].params["config"]["speeds"]
     models = {t.key: t for ts in plan.values() for t in ts if t.kind == "train"}
     for exp, label in (("fig6", "dataset"), ("generalization", "regime")):
         for t in plan[exp]:
@@ -296,7 +296,7 @@ def test_report_runs_every_experiment_in_each_regime(tmp_path):
             if t.kind == "collect":
                 assert t.params["config"]["disturbances"] == t.labels["regime"]
         assert {t.labels["regime"] for t in plan[exp]} == set(regimes)
-    one = build_plan(make_config("quick", only="fig5"))
+    one = build_plan(make_config("quick", only="fig5", overrides={"regimes": ["paper"]}))
     assert {t.key for t in one["fig5"]} < {t.key for t in plan["fig5"]}  # paper tasks shared
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     store = ResultStore(tmp_path)

@@ -110,8 +110,11 @@ FULL: dict = {
                                "taylor ansatz": {"ansatz": "taylor"}},
                   "trajectory": "circle", "radius": 3.0, "speed": 1.0},
     # plant regimes of every experiment but table3 and generalization (each: its own D)
-    "regimes": ["paper"],
-    "generalization": {"regimes": ["paper", "paper-deterministic"],
+    # the literal plant (the paper's words: 1 N thrust noise) and the calibrated one
+    # (docs/calibration.md: the plant quantities the paper leaves open, searched on the
+    # Nominal-vs-Ideal rows only); the report's headline is the calibrated one
+    "regimes": ["paper", "calibrated"],
+    "generalization": {"regimes": ["paper", "paper-deterministic", "calibrated"],
                        "methods": list(CONTROLLERS), "cases": GENERALIZATION_CASES},
 }
 QUICK: dict = copy.deepcopy(FULL)

@@ -46,6 +46,12 @@ REPRODUCE_NOTES = [
     "Table III: one step over T = 0.05 s on one CPU thread in NumPy float64 (the paper times "
     "RAMP-Net with TensorFlow on an RTX 2080 Ti); the PINN has the paper's 4 x 128 size.",
     "Mean +- std are over seeds; one seed sets the dataset D, the training and the plant.",
+    "Plant regimes: `paper` is the literal reading (1 N white thrust noise, which dominates "
+    "every MPC's error, so the dynamics models can hardly differ); `calibrated` is the plant "
+    "whose Nominal-vs-Ideal rows come closest to the paper's (`rampnet calibrate`, "
+    "docs/calibration.md; learned models and PID never enter the calibration). The "
+    "calibrated regime is the headline: it is the one in which the paper's comparison can "
+    "tell models apart. Each regime has its own dataset D and its own trained models.",
 ]
 
 
