@@ -40,9 +40,9 @@ def test_pinn_beats_nominal_on_synthetic_plant():
     assert e_p["v"] < 0.3 * e_n["v"], (e_p, e_n)
     assert e_p["p"] < 0.5 * e_n["p"], (e_p, e_n)
     # and not lose much of what the nominal model gets right (q, w are undisturbed here):
-    # within 5 % of the RMS one-step increment of the group (measured, "nominal" ansatz:
-    # v 13 %, p 12 % of nominal's error, q and w ~1e-6 absolute; "taylor": q 3 %, w 0.1 % of
-    # the increment; the old "increment" ansatz: q 8 %, w 4 %)
+    # within 5 % of the RMS one-step increment of the group ("nominal" ansatz: q and w errors
+    # ~1e-6 absolute; "taylor": q 3 %, w 0.1 % of the increment; the old "increment" ansatz:
+    # q 8 %, w 4 %)
     inc = test.x_next - test.x
     for g, sl in (("q", slice(3, 7)), ("w", slice(10, 13))):
         rms_inc = np.sqrt(np.mean(np.sum(inc[:, sl] ** 2, axis=1)))
@@ -95,7 +95,7 @@ def test_pinn_beats_nominal_on_held_out_flights(tmp_path):
 def test_pinn_trained_in_a_small_box_does_not_lose_to_nominal_outside_it():
     """~7 s: trained on slow, level states (|v| <= 1.5 m/s, tilt <= 0.2 rad, |w| <= 0.5 rad/s),
     tested one step ahead on states far outside that box (some |v| > 3 m/s, tilts to 0.9 rad,
-    rates to 3 rad/s, thrusts 0.2-1.8 x hover). Measured: p 0.80, v 0.80 of nominal's error;
+    rates to 3 rad/s, thrusts 0.2-1.8 x hover). Measured: p 0.56, v 0.59 of nominal's error;
     q, w ~1e-5 absolute. The previous default (taylor ansatz, position input, P = D's box,
     w_physics 1) lost here: p 1.8x nominal, q and w errors ~1e-2."""
     from rampnet.learning import TransitionDataset
