@@ -1,6 +1,7 @@
 """The one table of methods (rampnet.registry) and the places that read it."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from rampnet import registry
@@ -58,3 +59,36 @@ def test_gp_presets_like_the_other_trainers():
         GpConfig.preset("fast")
     with pytest.raises(ConfigError, match="GpConfig"):
         GpConfig.preset("paper", no_such_field=1)
+
+
+@pytest.mark.parametrize("name", registry.CONTROLLERS)
+def test_no_controller_is_built_on_a_silent_default(name):
+    """Every controller needs what it cannot work without, or says so: an oracle controller
+    (Ideal MPC, PID) without ``disturbances=`` raises (``NO_ORACLE`` flies it knowingly
+    without one); a learned one without its model file raises; the rest build."""
+    from rampnet.sim import Disturbances
+    from rampnet.trajectories import circle
+
+    af, traj = hummingbird(), circle(radius=3.0, speed=1.0)
+    method = registry.METHODS[name]
+    if method.oracle:
+        with pytest.raises(ConfigError, match="oracle"):
+            registry.make_controller(name, af, traj)
+        with pytest.raises(ConfigError):
+            registry.make_controller(name, af, traj, disturbances="storm")
+        blind = registry.make_controller(name, af, traj, disturbances=registry.NO_ORACLE)
+        told = registry.make_controller(name, af, traj, disturbances=Disturbances.preset("paper"))
+        x = traj.sample(5.0, af).state()[0]
+        if name == "pid":  # the feed-forward of the oracle changes the command
+            assert blind.oracle is None and told.oracle is not None
+            assert not np.allclose(blind(5.0, x), told(5.0, x))
+        else:  # NO_ORACLE: the nominal model; told: the plant's deterministic part
+            u = np.full(4, af.hover_thrust)
+            nominal = registry.make_model("nominal-mpc", af, 0.05)
+            assert np.allclose(blind.model.step(x, u), nominal.step(x, u), atol=1e-12)
+            assert not np.allclose(told.model.step(x, u), nominal.step(x, u), atol=1e-9)
+    elif method.kind is not None:
+        with pytest.raises(ConfigError, match="model file"):
+            registry.make_controller(name, af, traj)
+    else:
+        assert registry.make_controller(name, af, traj) is not None

@@ -26,7 +26,7 @@ def _ideal(airframe, dt, model_file, disturbances):
     from rampnet.models.ideal import IdealModel
     from rampnet.sim import Disturbances
 
-    return IdealModel(airframe, dt, disturbances or Disturbances())
+    return IdealModel(airframe, dt, Disturbances() if disturbances is None else disturbances)
 
 
 def _pinn(airframe, dt, model_file, disturbances):
@@ -169,6 +169,8 @@ class Method:
             config dataclass, applied last).
         config: ``() -> (config dataclass, its presets)`` of the trainer (``rampnet train
             KIND --set field=value`` sets that dataclass's fields).
+        oracle: the controller needs to be told what its oracle knows of the plant
+            (``disturbances=``; ``NO_ORACLE`` to fly it without one, explicitly).
     """
 
     name: str
@@ -179,18 +181,41 @@ class Method:
     make_model: Callable | None = None
     train: Callable | None = None
     config: Callable | None = None
+    oracle: bool = False
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
-    Method("ideal-mpc", "Ideal", "black", make_model=_ideal),
+    Method("ideal-mpc", "Ideal", "black", make_model=_ideal, oracle=True),
     Method("ramp-net", "RAMP-Net", "tab:red", "pinn", ".pinn", _pinn, _train_pinn,
            _pinn_config),
     Method("knode-mpc", "KNODE-MPC", "tab:blue", "knode", ".knode", _knode,
            _train_knode, _knode_config),
     Method("gp-mpc", "GP-MPC", "tab:green", "gp", ".gp", _gp, _fit_gp, _gp_config),
-    Method("pid", "PID", "tab:orange"),
+    Method("pid", "PID", "tab:orange", oracle=True),
 )}
+
+#: ``disturbances=NO_ORACLE``: fly an oracle controller knowing nothing of the plant (Ideal MPC
+#: is then the nominal model, the PID has no feed-forward) - said explicitly, never a default
+NO_ORACLE = "none"
+
+
+def _oracle(method: Method, disturbances):
+    """What ``method``'s oracle knows: refuses a silent default (None) for an oracle method."""
+    if not method.oracle:
+        return None if isinstance(disturbances, str) else disturbances
+    if disturbances is None:
+        raise ConfigError("disturbances", None,
+                          f"what the oracle of {method.name!r} knows of the plant: a "
+                          "rampnet.sim.Disturbances (e.g. Disturbances.preset('paper')), or "
+                          f"disturbances={NO_ORACLE!r} to fly it without an oracle")
+    if isinstance(disturbances, str):
+        if disturbances != NO_ORACLE:
+            raise ConfigError("disturbances", disturbances,
+                              f"a rampnet.sim.Disturbances or {NO_ORACLE!r}")
+        return None
+    return disturbances
+
 
 #: the controller names, in the paper's order
 CONTROLLERS = tuple(METHODS)
@@ -234,7 +259,7 @@ def make_model(name: str, airframe: Airframe, dt: float, model_file: str | Path 
     if method.kind is not None and model_file is None:
         raise ConfigError("model", None, f"a {method.kind.upper()} model file (rampnet train "
                           f"{method.kind} --out FILE)")
-    return method.make_model(airframe, dt, model_file, disturbances)
+    return method.make_model(airframe, dt, model_file, _oracle(method, disturbances))
 
 
 def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
@@ -255,6 +280,7 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
 
     if name not in CONTROLLERS:
         raise ConfigError("controller", name, f"one of {', '.join(CONTROLLERS)}")
+    oracle = _oracle(METHODS[name], disturbances)
     if name == "pid":
         from rampnet.control.pid import PidController, PidGains
 
@@ -263,15 +289,16 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
         if isinstance(gains, (str, Path)):
             gains = PidGains.load(gains)
         # the paper's "oracle of the uncertainties": the plant's mean drag, wind, efficiencies
-        return PidController(airframe, trajectory, gains, oracle=disturbances)
+        return PidController(airframe, trajectory, gains, oracle=oracle)
     settings = settings or MpcSettings()
     # Ideal MPC's oracle also shapes its reference (docs/deviations.md, "What the oracle
     # knows"); oracle_feedforward=False keeps the nominal flatness reference
-    if kwargs.pop("oracle_feedforward", True) and name == "ideal-mpc" and disturbances is not None:
+    if kwargs.pop("oracle_feedforward", True) and name == "ideal-mpc" and oracle is not None:
         from rampnet.control.oracle import OracleReference
 
-        trajectory = OracleReference(trajectory, disturbances)
-    model = make_model(name, airframe, settings.dt, model_file, disturbances)
+        trajectory = OracleReference(trajectory, oracle)
+    model = make_model(name, airframe, settings.dt, model_file,
+                       NO_ORACLE if METHODS[name].oracle and oracle is None else oracle)
     controller = MpcController(model, trajectory, settings, **kwargs)
     controller.name = name
     return controller

@@ -54,7 +54,7 @@ def fly_variant(v: Variant, regime, trajectory: str, speed: float, seed: int = 0
     """RMSE (m) of one flight of variant ``v`` on plant ``regime`` (a preset name or a
     :class:`rampnet.sim.Disturbances`)."""
     from rampnet.control.settings import MpcSettings
-    from rampnet.registry import make_controller
+    from rampnet.registry import NO_ORACLE, make_controller
     from rampnet.flight import fly
     from rampnet.metrics import flight_metrics
     from rampnet.quadrotor.params import hummingbird
@@ -65,7 +65,8 @@ def fly_variant(v: Variant, regime, trajectory: str, speed: float, seed: int = 0
     dist = Disturbances.preset(regime) if isinstance(regime, str) else regime
     traj = make_trajectory(trajectory, speed=speed, radius=3.0, height=1.0)
     if v.controller == "pid":
-        ctrl = make_controller("pid", af, traj, disturbances=dist if v.oracle_feedforward else None)
+        ctrl = make_controller("pid", af, traj,
+                               disturbances=dist if v.oracle_feedforward else NO_ORACLE)
     else:
         ctrl = make_controller(v.controller, af, traj, MpcSettings(Q=v.Q, N=v.N),
                                disturbances=dist, oracle_feedforward=v.oracle_feedforward)
