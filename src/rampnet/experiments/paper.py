@@ -123,11 +123,11 @@ QUICK.update({
     "n_points": 1000,
     "fig4": {**FULL["fig4"], "ratios": [1 / 16, 1 / 4, 1.0], "radii": [3.0]},
     "fig5": {**FULL["fig5"], "radii": [3.0], "speeds": [0.5, 1.75]},
-    "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5, 12.5]},
+    "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5]},
     "table3": {**FULL["table3"], "repeats": 200},
 })
-QUICK["generalization"] = {**FULL["generalization"],
-                           "cases": [GENERALIZATION_CASES[i] for i in (0, 2, 4, 6)]}
+QUICK["generalization"] = {**FULL["generalization"], "regimes": ["paper", "calibrated"],
+                           "cases": [GENERALIZATION_CASES[i] for i in (2, 4, 6)]}
 MODES = {"quick": QUICK, "full": FULL}
 
 
