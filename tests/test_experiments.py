@@ -23,7 +23,8 @@ from rampnet.experiments.sweep import collect_task, fly_task, train_task
 
 #: fields that depend on the machine's timing, not on the computation
 TIMING = {"wall_s", "flight_wall_s", "solve_ms_median", "solve_ms_p99", "solve_ms_mean",
-          "train_s", "error"}
+          "train_s", "error",
+          "row_sha256", "files"}  # checksums over rows and files that hold timings
 
 
 def tiny_flights(n: int = 4) -> list:

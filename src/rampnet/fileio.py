@@ -29,20 +29,70 @@ def arrays_sha256(*arrays: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (owned by anyone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def current_umask() -> int:
+    """The process's umask (read without changing it where /proc allows)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def remove_stale_temps(path: str | os.PathLike) -> int:
+    """Remove the temporary files of :func:`atomic_write` for ``path`` left by processes
+    that no longer exist (killed mid-write: ``.NAME.PID.XXXX.tmp``); returns how many."""
+    path = Path(path)
+    n = 0
+    head = f".{path.name}."
+    try:
+        candidates = [p for p in path.parent.iterdir()
+                      if p.name.startswith(head) and p.name.endswith(".tmp")]
+    except OSError:
+        return 0
+    for p in candidates:
+        pid = p.name[len(head):].split(".", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+            p.unlink(missing_ok=True)
+            n += 1
+    return n
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success it replaces ``path`` in one rename.
 
     ``mode`` "wb" or "w" (text: UTF-8 unless ``encoding`` is given; ``open_kwargs`` go to
     ``open``, e.g. ``newline=""`` for csv). A process killed mid-write leaves ``path`` as it
-    was (never half a file) and no temporary file behind on an exception.
+    was (never half a file) and no temporary file behind on an exception; the temporary file
+    of a process killed mid-write (named with its pid) is removed by the next write of
+    ``path``. The file gets the permissions of the umask (0666 & ~umask), as ``open`` would
+    give it.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if "b" not in mode:
         open_kwargs.setdefault("encoding", "utf-8")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remove_stale_temps(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.",
+                               suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~current_umask())
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()

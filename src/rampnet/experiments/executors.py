@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rampnet.errors import ConfigError, RampnetError
-from rampnet.experiments.store import ResultStore, SweepLock, is_final
+from rampnet.experiments.store import ResultStore, SweepLock, is_final, verify_files
 from rampnet.experiments.sweep import Task, run_task
 
 log = logging.getLogger(__name__)
@@ -188,6 +188,33 @@ class _RayBackend:
             self.ray.shutdown()
 
 
+def trusted_results(previous: dict[str, dict], out: Path) -> dict[str, dict]:
+    """The stored rows a re-run may skip: final, their recorded files intact, and every
+    dependency trusted too (a task downstream of one that runs again runs again)."""
+    cache: dict = {}
+    results, stale = {}, []
+    for k, r in previous.items():
+        if not is_final(r):
+            continue
+        why = verify_files(r, out, cache)
+        if why is not None:
+            stale.append(f"{r.get('kind', '?')} {k}: {why}")
+            continue
+        results[k] = r
+    changed = True
+    while changed:  # drop rows whose dependencies are not trusted (transitively)
+        changed = False
+        for k, r in list(results.items()):
+            if any(d not in results for d in r.get("deps") or ()):
+                del results[k]
+                stale.append(f"{r.get('kind', '?')} {k}: a task it depends on runs again")
+                changed = True
+    if stale:
+        log.warning("%d finished task(s) run again because their files changed or vanished: "
+                    "%s", len(stale), "; ".join(stale[:5]) + (" ..." if len(stale) > 5 else ""))
+    return results
+
+
 def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = None,
               address: str | None = None, threads: int | None = None, progress: bool = True,
               limit: int | None = None, on_row=None, lock: bool = True) -> SweepResult:
@@ -221,8 +248,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
     started = time.perf_counter()
     with SweepLock(out) if lock else contextlib.nullcontext():
         store = ResultStore(out)
-        previous = store.by_key()
-        results = {k: r for k, r in previous.items() if is_final(r)}
+        results = trusted_results(store.by_key(), out)
         pending = [t for t in tasks if t.key not in results]
         summary = SweepResult(total=len(tasks), already_done=len(tasks) - len(pending), ran=0)
         if not pending:
@@ -274,7 +300,8 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
                     except Exception as exc:  # noqa: BLE001 - a dead worker, a lost ray task
                         row = {"key": task.key, "kind": task.kind,
                                "status": f"error: worker failed: {exc.__class__.__name__}: "
-                                         f"{exc}", "error": repr(exc), "wall_s": float("nan")}
+                                         f"{exc}", "error": repr(exc), "wall_s": float("nan"),
+                               "stop_reason": "worker_failed"}
                         if isinstance(exc, cf.process.BrokenProcessPool):
                             backend.restart()
                             for f2, t2 in list(in_flight.items()):  # lost with the pool

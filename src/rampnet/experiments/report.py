@@ -21,7 +21,7 @@ from rampnet.fileio import atomic_write, atomic_write_text
 from rampnet.experiments.paper import (
     PAPER_FIG4, PAPER_FIG5_MEAN, PAPER_FIG5_STD, PAPER_FIG6_TEXT, PAPER_TABLE2, PAPER_TABLE3,
     build_plan)
-from rampnet.experiments.store import load_results
+from rampnet.experiments.store import ended_normally, load_results
 from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
 
 CONFIG_JSON = "config.json"
@@ -57,8 +57,8 @@ REPRODUCE_NOTES = [
 
 # ------------------------------------------------------------------ small helpers
 def _num(row: dict | None, name: str) -> float:
-    if not row or row.get("status") != "ok":
-        return float("nan")
+    if not row or row.get("status") != "ok" or not ended_normally(row):
+        return float("nan")  # a row whose task did not end normally is never a number
     v = row.get(name)
     try:
         v = float(v)
@@ -644,9 +644,26 @@ def _status_section(ctx: _Ctx) -> str:
                 reasons[st[:200]] += 1
         body.append([exp, str(len(keys))] + [str(cnt.get(s, 0)) for s in
                                              ("ok", "infeasible", "crashed", "skipped", "error",
-                                              "not run")])
+                                              "refused", "not run")])
     lines += [_table(["experiment", "tasks", "ok", "infeasible", "crashed", "skipped", "error",
-                      "not run"], body), ""]
+                      "refused", "not run"], body), ""]
+    if any(cnt for cnt in body if cnt[7] != "0"):
+        lines += ["**Refused rows** (checksum mismatch, implausible values, or a task that did "
+                  "not end normally) are not used in any number below; the next "
+                  "`rampnet reproduce` runs them again.", ""]
+    worse = sorted({k for tasks in ctx.plan.values() for t in tasks
+                    for k in [t.key] if (ctx.rows.get(k) or {}).get("worse_than_nominal")})
+    if worse:
+        lines += [f"**WARNING: {len(worse)} trained model(s) predict their validation split "
+                  "worse than the nominal model** (one-step velocity RMSE above nominal's, or "
+                  "a state group beyond 2x); their flights are in the tables below:", ""]
+        for k in worse:
+            info = ctx.rows[k].get("train_info", {})
+            ratios = ", ".join(f"{g} x{info[f'val_rmse_ratio_{g}']:.3g}" for g in "pqvw"
+                               if isinstance(info.get(f"val_rmse_ratio_{g}"), (int, float)))
+            lines.append(f"- `{k}` {ctx.rows[k].get('method', '')} "
+                         f"{json.dumps(ctx.rows[k].get('opts', {}), sort_keys=True)}: {ratios}")
+        lines.append("")
     if reasons:
         lines += ["Reasons of skipped / failed tasks (count x reason):", ""]
         lines += [f"- {n} x `{r}`" for r, n in reasons.most_common(15)]

@@ -1,9 +1,18 @@
 """The results table of a sweep: one JSON line per finished task, and a lock on the folder.
 
-* ``results.jsonl`` -- one row (a flat-ish dict) per finished task, appended with one
-  ``write`` + ``fsync`` each, so a killed sweep loses nothing that finished. A torn last line
-  (the process died mid-write) is ignored on read. Rows are keyed by the task's config hash;
-  :func:`load_results` keeps the last row of each key, so a re-run never duplicates a row.
+* ``results.jsonl`` -- one row (a flat-ish dict) per finished task, appended with one checked
+  ``write`` + ``fsync`` each, so a killed sweep loses nothing that finished. A write that
+  stores less than the whole row (a full disk) is undone (the file truncated back) and raises
+  ``OSError``; a torn last line left by a killed process is moved to ``results.jsonl.torn``
+  before the next append (so the next row never lands on it) and ignored on read. Rows are
+  keyed by the task's config hash; :func:`load_results` keeps the last row of each key, so a
+  re-run never duplicates a row.
+* Every row carries ``row_sha256`` (sha256 of its canonical JSON without that field): a row
+  edited by hand, or with implausible numbers (negative or non-finite metrics), is read back
+  as ``refused: ...`` -- never a number in the report, and re-run by the next sweep. A row also
+  lists the files it wrote (``files``) and read (``inputs``) with their sha256;
+  :func:`verify_files` finds a model swapped for another, or deleted, so that the sweep
+  re-runs the tasks concerned instead of trusting them.
 * ``results.csv`` -- the same rows as a table, rewritten at the end of a sweep.
 * ``.lock`` -- ``pid hostname`` of the sweep that owns the folder. A second sweep on the same
   folder is refused (:class:`SweepLocked`); the lock of a process that no longer exists (same
@@ -12,6 +21,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import math
@@ -19,12 +29,18 @@ import os
 import socket
 from pathlib import Path
 
-from rampnet.errors import RampnetError
-from rampnet.fileio import atomic_write
+from rampnet.errors import NORMAL_STOPS, RampnetError
+from rampnet.fileio import atomic_write, pid_alive
 
 log = logging.getLogger(__name__)
 
 RESULTS_JSONL = "results.jsonl"
+TORN_SUFFIX = ".torn"
+ROW_CHECKSUM = "row_sha256"
+#: metrics that, in an ``ok`` row, must be finite numbers in [0, METRIC_MAX] (else the row
+#: is refused): m, m s, s
+CHECKED_METRICS = ("rmse", "dtw", "train_s")
+METRIC_MAX = 1e9
 RESULTS_CSV = "results.csv"
 LOCK_FILE = ".lock"
 
@@ -33,8 +49,20 @@ LOCK_FILE = ".lock"
 FINAL_STATUSES = ("ok", "crashed", "infeasible")
 
 
+def normal_stops() -> tuple[str, ...]:
+    """``stop_reason`` values of a task that ended normally: ``completed`` (it returned) or
+    a trainer's own stop rule (:data:`rampnet.errors.NORMAL_STOPS`)."""
+    return ("completed",) + NORMAL_STOPS
+
+
+def ended_normally(row: dict) -> bool:
+    """The row says how its task ended (``stop_reason``) and that was normally."""
+    return str(row.get("stop_reason", "")) in normal_stops()
+
+
 def is_final(row: dict) -> bool:
-    return str(row.get("status", "")) in FINAL_STATUSES
+    """A row a re-run may skip: a final status, reached by a task that ended normally."""
+    return str(row.get("status", "")) in FINAL_STATUSES and ended_normally(row)
 
 
 class SweepLocked(RampnetError):
@@ -56,6 +84,31 @@ def _jsonable(value):
     return value
 
 
+def row_checksum(row: dict) -> str:
+    """sha256 of the row's canonical JSON (sorted keys, no spaces), ``row_sha256`` left out."""
+    body = {k: v for k, v in row.items() if k != ROW_CHECKSUM}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"))
+                          .encode()).hexdigest()
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_digests(out_dir: str | os.PathLike, paths) -> dict[str, str]:
+    """``{path relative to out_dir: sha256}`` of the regular files among ``paths``."""
+    out = Path(out_dir)
+    return {os.path.relpath(p, out): file_sha256(p) for p in map(Path, paths) if p.is_file()}
+
+
+def _write_all(fd: int, data: bytes) -> int:
+    return os.write(fd, data)
+
+
 class ResultStore:
     """Append-only, crash-safe results of the sweep in ``out_dir``."""
 
@@ -64,17 +117,54 @@ class ResultStore:
         self.path = self.dir / RESULTS_JSONL
 
     def append(self, row: dict) -> None:
-        """Write one row durably (one ``write`` and ``fsync``)."""
+        """Write one row durably: checksummed, one checked ``write``, ``fsync``. A torn tail
+        is repaired first; a short write is undone and raises ``OSError``."""
         if "key" not in row:
             raise ValueError("a result row needs a 'key'")
         self.dir.mkdir(parents=True, exist_ok=True)
-        line = json.dumps(_jsonable(row), sort_keys=True) + "\n"
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        row = _jsonable(row)
+        row[ROW_CHECKSUM] = row_checksum(row)
+        data = (json.dumps(row, sort_keys=True) + "\n").encode()
+        fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o666)
         try:
-            os.write(fd, line.encode())
-            os.fsync(fd)
+            size = self._repair_tail(fd)
+            try:
+                n = _write_all(fd, data)
+                if n != len(data):
+                    raise OSError(28, f"only {n} of {len(data)} bytes of a result row were "
+                                      f"written to {self.path} (disk full?); the row is not "
+                                      "stored")
+                os.fsync(fd)
+            except BaseException:
+                try:  # never leave part of a row behind
+                    os.ftruncate(fd, size)
+                except OSError:
+                    pass
+                raise
         finally:
             os.close(fd)
+
+    def _repair_tail(self, fd: int) -> int:
+        """Cut a torn last line (no final newline) off, saving it to ``.torn``; new size."""
+        size = os.fstat(fd).st_size
+        if size == 0 or os.pread(fd, 1, size - 1) == b"\n":
+            return size
+        pos, tail = size, b""
+        while pos > 0:
+            start = max(0, pos - 65536)
+            chunk = os.pread(fd, pos - start, start)
+            nl = chunk.rfind(b"\n")
+            if nl >= 0:
+                tail = chunk[nl + 1:] + tail
+                pos = start + nl + 1
+                break
+            tail, pos = chunk + tail, start
+        with open(self.path.with_name(self.path.name + TORN_SUFFIX), "ab") as fh:
+            fh.write(tail + b"\n")
+        os.ftruncate(fd, pos)
+        log.warning("%s ended in a torn line (%d bytes, an interrupted write): moved to %s",
+                    self.path, len(tail), self.path.name + TORN_SUFFIX)
+        return pos
 
     def load(self) -> list[dict]:
         return load_results(self.dir)
@@ -86,14 +176,38 @@ class ResultStore:
         return write_csv(self.load(), self.dir / RESULTS_CSV)
 
 
+def check_row(row: dict) -> str | None:
+    """Why a stored row cannot be trusted (None: it can)."""
+    if row.get(ROW_CHECKSUM) is None:
+        return "no row checksum (written by an older rampnet, or edited)"
+    if row.get(ROW_CHECKSUM) != row_checksum(row):
+        return "row checksum mismatch (edited after it was written?)"
+    if row.get("status") == "ok":
+        for name in CHECKED_METRICS:
+            v = row.get(name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                      and math.isfinite(v) and 0 <= v <= METRIC_MAX):
+                return f"implausible {name} = {v!r}"
+    return None
+
+
+def refused(row: dict, why: str) -> dict:
+    """The row as the sweep and the report see an untrusted one: not final, no numbers."""
+    keep = {k: row[k] for k in ("key", "kind", "deps", "experiments", "method", "trajectory",
+                                "radius", "speed", "seed") if k in row}
+    return {**keep, "status": f"refused: {why}", "stop_reason": "refused", "error": why}
+
+
 def load_results(out_dir: str | os.PathLike) -> list[dict]:
     """All result rows of the sweep in ``out_dir``, one per key (the last one written wins),
-    in the order their keys first appeared. Undecodable lines (a torn write) are skipped."""
+    in the order their keys first appeared. Undecodable lines (a torn write) are skipped; a
+    row that fails :func:`check_row` comes back as a ``refused: ...`` row."""
     path = Path(out_dir) / RESULTS_JSONL
     if not path.exists():
         return []
     rows: dict[str, dict] = {}
-    with path.open("r", encoding="utf-8") as fh:
+    bad = 0
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
         for n, line in enumerate(fh, 1):
             line = line.strip()
             if not line:
@@ -104,9 +218,33 @@ def load_results(out_dir: str | os.PathLike) -> list[dict]:
                 log.warning("%s line %d is not valid JSON (an interrupted write?): skipped",
                             path, n)
                 continue
-            if isinstance(row, dict) and "key" in row:
+            if isinstance(row, dict) and isinstance(row.get("key"), str):
+                why = check_row(row)
+                if why is not None:
+                    bad += 1
+                    row = refused(row, why)
                 rows[row["key"]] = row
+    if bad:
+        log.warning("%s: %d row(s) refused (checksum or values); their tasks run again",
+                    path, bad)
     return list(rows.values())
+
+
+def verify_files(row: dict, out_dir: str | os.PathLike, cache: dict | None = None
+                 ) -> str | None:
+    """Why the files a row wrote or read are not the ones it recorded (None: they are)."""
+    out = Path(out_dir)
+    cache = {} if cache is None else cache
+    for field in ("files", "inputs"):
+        for rel, digest in (row.get(field) or {}).items():
+            p = out / rel
+            if rel not in cache:
+                cache[rel] = file_sha256(p) if p.is_file() else None
+            if cache[rel] is None:
+                return f"{rel} is missing"
+            if cache[rel] != digest:
+                return f"{rel} is not the file this task {'wrote' if field == 'files' else 'used'}"
+    return None
 
 
 def _cell(value) -> str:
@@ -132,22 +270,13 @@ def write_csv(rows: list[dict], path: str | os.PathLike) -> Path:
     return path
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, owned by someone else
-        return True
-    return True
-
-
 class SweepLock:
-    """Exclusive ownership of a sweep folder (``with SweepLock(dir): ...``)."""
+    """Exclusive ownership of a sweep (or flight) folder (``with SweepLock(dir): ...``)."""
 
-    def __init__(self, out_dir: str | os.PathLike) -> None:
+    def __init__(self, out_dir: str | os.PathLike, what: str = "sweep") -> None:
         self.path = Path(out_dir) / LOCK_FILE
         self.held = False
+        self.what = what
 
     def acquire(self) -> "SweepLock":
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -162,12 +291,12 @@ class SweepLock:
                 else:
                     pid, host = owner
                 if (pid is not None and pid != os.getpid() and host == socket.gethostname()
-                        and not _pid_alive(pid)):
+                        and not pid_alive(pid)):
                     self._take_over(pid)
                     continue
                 who = f"process {pid} on {host}" if pid is not None else "another process"
                 raise SweepLocked(
-                    f"another sweep ({who}) is running on {self.path.parent}: wait for it, "
+                    f"another {self.what} ({who}) is running on {self.path.parent}: wait for it, "
                     f"or use another --out; if it is dead, remove {self.path}") from None
             with os.fdopen(fd, "w") as fh:
                 fh.write(me)

@@ -29,6 +29,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rampnet.experiments.store import file_digests
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
 
 log = logging.getLogger(__name__)
@@ -225,11 +226,13 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         log.debug("task %s failed", task.key, exc_info=True)
         row["status"] = f"error: {exc.__class__.__name__}: {exc}"
         row["error"] = traceback.format_exc(limit=8)
+        row["stop_reason"] = getattr(exc, "reason", None) or "error"
     finally:
         if limiter is not None:
             limiter.restore()
     row["wall_s"] = time.perf_counter() - started
     row.setdefault("error", "")
+    row.setdefault("stop_reason", "completed")
     if "status" not in row:
         row["status"] = "error: task produced no status"
     return row
@@ -245,7 +248,8 @@ def _run_collect(task: Task, out_dir: Path) -> dict:
     path = data_path(out_dir, task.key)
     path.parent.mkdir(parents=True, exist_ok=True)
     data.save(path)
-    return {"status": "ok", "transitions": len(data), "path": str(path.relative_to(out_dir))}
+    return {"status": "ok", "transitions": len(data), "path": str(path.relative_to(out_dir)),
+            "files": file_digests(out_dir, [path])}
 
 
 def _run_train(task: Task, out_dir: Path) -> dict:
@@ -255,14 +259,20 @@ def _run_train(task: Task, out_dir: Path) -> dict:
         return {"status": f"skipped: {reason}"}
     out = model_path(out_dir, task.key, p["model"])
     out.parent.mkdir(parents=True, exist_ok=True)
+    inputs = file_digests(out_dir, [data_path(out_dir, p["data"])])
     t0 = time.perf_counter()
     info = fn(p["model"], str(data_path(out_dir, p["data"])), str(out), preset=p["preset"],
               **p["opts"])
     train_s = time.perf_counter() - t0
-    row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir))}
+    row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir)),
+           "inputs": inputs, "files": file_digests(out_dir, [out])}
     if isinstance(info, dict):
         row["train_info"] = {k: v for k, v in info.items()
                              if isinstance(v, (int, float, str, bool, type(None)))}
+        # how the training ended: a trainer that returned without a stop reason finished
+        row["stop_reason"] = str(info.get("stopped_reason") or "completed")
+        if info.get("worse_than_nominal"):
+            row["worse_than_nominal"] = True
     if not out.exists():
         row["status"] = f"error: train_model wrote no model file at {out}"
     return row
@@ -295,9 +305,11 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
         return {"status": f"skipped: model {k} "
                           f"{'not trained' if missing else bad_deps[k]}"}
     model = task.params["model"]
+    inputs = {}
     if model is not None:
         kind = MODEL_OF_CONTROLLER.get(spec["controller"], "model")
         spec["model_file"] = str(model_path(out_dir, model, kind))
+        inputs = file_digests(out_dir, [spec["model_file"]])
     try:
         flight = FlightSpec(**spec)
     except ConfigError as exc:
@@ -316,4 +328,6 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
     row = {k: s.get(k) for k in keep}
     row["flight_wall_s"] = s.get("wall_s")
     row["path"] = os.path.relpath(out, out_dir)
+    row["inputs"] = inputs
+    row["files"] = file_digests(out_dir, [result.log_path, out / "summary.json"])
     return row
