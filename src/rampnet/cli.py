@@ -1,23 +1,106 @@
 """The ``rampnet`` command line.
 
-Exit codes: 0 success; 2 bad input or an unflyable reference (message on stderr, no
-traceback); 3 a flight that crashed or was aborted (its log and plot are still written).
+Exit codes: 0 success; 2 bad input, an unflyable reference or an unusable environment
+(message on stderr, no traceback); 3 work that failed: a flight that crashed or was aborted
+(its log and plot are still written), a training that did not finish by its stop rule, a
+sweep with failed tasks, an unexpected internal error (one line; ``-vv`` logs the
+traceback); 128 + N a run stopped by signal N (130 SIGINT, 143 SIGTERM).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
 
-from rampnet.errors import ConfigError, RampnetError
+from rampnet.errors import ConfigError, RampnetError, TrainingIncomplete
 from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_CRASHED = 0, 2, 3
+
+#: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
+MAX_INPUT_BYTES = 4 << 30
+
+
+# ------------------------------------------------------------------ checks before any work
+def _package_dir() -> Path:
+    import rampnet
+
+    return Path(rampnet.__file__).resolve().parent
+
+
+def check_output(path: Path, flag: str, *, folder: bool) -> None:
+    """Refuse, before any work, an output ``path`` that cannot be written: inside the
+    installed package (package data is read-only), under a regular file, a file where a
+    folder is needed (or the reverse), or in a location where no file can be created."""
+    import tempfile
+
+    p = Path(path).expanduser().absolute()
+    pkg = _package_dir()
+    real = p.resolve()
+    if real == pkg or pkg in real.parents:
+        raise ConfigError(flag, str(path), f"a path outside the installed package {pkg} "
+                                           "(package data is read-only)")
+    if p.exists() and folder != p.is_dir():
+        raise ConfigError(flag, str(path), "a folder (it is a file)" if folder else
+                          "a file name (it is a folder)")
+    anc = p if folder else p.parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ConfigError(flag, str(path), f"a path whose folders can be made ({anc} is not "
+                                           "a folder)")
+    try:
+        fd, probe = tempfile.mkstemp(dir=anc, prefix=".rampnet-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(flag, str(path), f"a writable location ({anc}: "
+                                           f"{exc.strerror or exc})") from None
+
+
+def check_input(path: Path, flag: str, max_bytes: int = MAX_INPUT_BYTES) -> None:
+    """Refuse, before opening it, an input that is not a regular file of bounded size (a FIFO
+    would block for ever, a device such as /dev/zero would be read without end)."""
+    import stat
+
+    try:
+        st = Path(path).stat()
+    except OSError as exc:
+        raise ConfigError(flag, str(path), f"an existing, readable file "
+                                           f"({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(flag, str(path), "a regular file (this is a folder, FIFO, socket or "
+                                           "device)")
+    if st.st_size > max_bytes:
+        raise ConfigError(flag, str(path), f"a file of at most {max_bytes} bytes "
+                                           f"(it has {st.st_size})")
+
+
+def check_solver_cache(backend: str) -> str:
+    """The backend to use given the acados cache folder: ``backend`` when the cache (and the
+    home folder it defaults to) is writable; ``casadi`` with a warning for ``auto`` when not;
+    a ConfigError for ``acados``."""
+    if backend == "casadi":
+        return backend
+    from rampnet.control.acados_backend import default_cache_root
+
+    try:
+        root = default_cache_root()
+        check_output(root, "acados cache ($RAMPNET_CACHE or ~/.cache)", folder=True)
+    except (ConfigError, RuntimeError, KeyError) as exc:  # Path.home() raises without HOME
+        if backend == "acados":
+            raise ConfigError("--backend", backend, f"a backend that can work here: {exc}; "
+                              "set RAMPNET_CACHE to a writable folder") from None
+        log.warning("the acados solver cache is not usable (%s); using the casadi backend",
+                    exc)
+        return "casadi"
+    return backend
 
 
 def _positive_float(name: str):
@@ -34,13 +117,15 @@ def _positive_float(name: str):
 
 
 def _seed(name: str):
+    from rampnet.errors import SEED_MAX
+
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {value}")
+        if not 0 <= value <= SEED_MAX:  # derived seeds stay below 2**32 (issue 14)
+            raise argparse.ArgumentTypeError(f"{name} must be in [0, {SEED_MAX}], got {text}")
         return value
 
     return parse
@@ -84,6 +169,12 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
 def _cmd_fly(args: argparse.Namespace) -> int:
     from rampnet.flightspec import FlightSpec, run_flight, summary_table
 
+    folder = args.trajectory.replace(":", "-").replace(".", "-")
+    out = args.out or Path("runs") / f"fly-{args.controller}-{folder}"
+    check_output(out, "--out", folder=True)
+    if args.model:
+        check_input(args.model, "--model")
+    args.backend = check_solver_cache(args.backend)
     spec = FlightSpec(
         controller=args.controller, trajectory=args.trajectory, radius=args.radius,
         speed=args.speed, height=args.height, duration=args.duration,
@@ -92,9 +183,11 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         model_file=str(args.model) if args.model else None,
         allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
     )
-    folder = spec.trajectory.replace(":", "-").replace(".", "-")
-    out = args.out or Path("runs") / f"fly-{spec.controller}-{folder}"
-    result = run_flight(spec, out_dir=out, progress=not args.json and sys.stderr.isatty())
+    from rampnet.experiments.store import SweepLock
+
+    with SweepLock(out, "flight"):  # a second flight into --out is refused, not mixed in
+        result = run_flight(spec, out_dir=out,
+                            progress=not args.json and sys.stderr.isatty())
     if args.json:
         sys.stdout.write(json.dumps(result.summary) + "\n")
     else:
@@ -113,6 +206,8 @@ def _float_list(name: str):
 def _cmd_collect(args: argparse.Namespace) -> int:
     from rampnet.learning.collect import CollectConfig, collect
 
+    check_output(args.out, "--out", folder=False)
+    args.backend = check_solver_cache(args.backend)
     given = {k: v for k, v in (("radii", args.radii), ("speeds", args.speeds)) if v is not None}
     config = CollectConfig.named(args.dataset, trajectory=args.trajectory, **given,
                                  disturbances=args.disturbances,
@@ -156,6 +251,8 @@ def _train_settings(args: argparse.Namespace) -> tuple[dict, dict]:
 def _cmd_train(args: argparse.Namespace) -> int:
     from rampnet.registry import train
 
+    check_input(args.data, "--data")
+    check_output(args.out, "--out", folder=False)
     keywords, sets = _train_settings(args)
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
                     config=sets)
@@ -175,6 +272,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_import(args: argparse.Namespace) -> int:
     from rampnet.learning.dataset import TransitionDataset, read_log_csv
 
+    check_input(args.csv, "--csv")
+    check_output(args.out, "--out", folder=False)
     t, x, u = read_log_csv(args.csv)
     data = TransitionDataset.from_log(t, x, u, args.dt, time_tol=args.time_tol,
                                       max_gap=args.max_gap, meta={"csv": str(args.csv)})
@@ -187,6 +286,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
     from rampnet.learning.pid_tune import tune_pid
 
+    check_output(args.out, "--out", folder=False)
     result = tune_pid(budget=args.budget, seed=args.seed, out=args.out,
                       progress=sys.stderr.isatty())
     sys.stdout.write(f"pid: {result.evaluations} evaluations in {result.wall_s:.1f} s; mean "
@@ -210,6 +310,12 @@ def _preset_list(text: str) -> tuple[str, ...]:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
+    check_output(args.out, "--out", folder=True)
+    if args.report_only and not (args.out / "config.json").is_file():
+        raise ConfigError("--out", str(args.out), "the folder of a sweep (it has no "
+                                                  "config.json: run rampnet reproduce first)")
+    if not args.report_only:
+        check_solver_cache("auto")  # warns now, not after the first training
     if args.report_only:
         path, line = write_report(args.out), ""
     else:
@@ -234,6 +340,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if headline.exists():
         sys.stdout.write(headline.read_text() + "\n")
     sys.stdout.write(f"{line}report:  {path}\n")
+    if not args.report_only and result.statuses.get("error"):
+        sys.stderr.write(f"rampnet reproduce: {result.statuses['error']} task(s) failed (see "
+                         "'Task status' in the report); a re-run tries them again\n")
+        return EXIT_CRASHED
     return EXIT_OK
 
 
@@ -318,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--disturbances", default="paper", choices=PRESETS)
     col.add_argument("--excitation", type=float, default=0.25,
                      help="std of Gaussian thrust excitation, N")
-    col.add_argument("--seed", type=int, default=0)
+    col.add_argument("--seed", type=_seed("--seed"), default=0)
     col.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     col.set_defaults(func=_cmd_collect)
 
@@ -358,13 +468,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="longest allowed interval between rows, s (default T)")
     im.set_defaults(func=_cmd_import)
 
-    from rampnet.control.pid import GAINS_FILE
-
     tp = sub.add_parser("tune-pid", help="tune the PID gains on the training circles")
-    tp.add_argument("--out", type=Path, default=GAINS_FILE, help="gains JSON to write")
+    tp.add_argument("--out", type=Path, default=Path("pid_gains.json"),
+                    help="gains JSON to write (default: pid_gains.json in the working folder; "
+                         "the package's own gains file is read-only; fly them with "
+                         "--controller pid --model FILE)")
     tp.add_argument("--budget", type=int, default=40,
                     help="evaluations (each flies the 8 training circles, ~5 s)")
-    tp.add_argument("--seed", type=int, default=0)
+    tp.add_argument("--seed", type=_seed("--seed"), default=0)
     tp.set_defaults(func=_cmd_tune_pid)
 
     rp = sub.add_parser("reproduce", help="run every experiment of the paper (resumable) and "
@@ -408,23 +519,57 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that every ``finally`` runs (workers stopped,
+    locks released, finished rows kept) as for Ctrl-C."""
+
+    signum = 15
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(levelname)s %(name)s: %(message)s")
     started = time.perf_counter()
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         code = args.func(args)
+    except TrainingIncomplete as exc:
+        sys.stderr.write(f"rampnet {args.command}: error: {exc}\n")
+        return 128 + exc.signum if exc.signum else EXIT_CRASHED
     except RampnetError as exc:
         sys.stderr.write(f"rampnet {args.command}: error: {exc}\n")
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        sys.stderr.write(f"rampnet {args.command}: interrupted\n")
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)
+        sys.stderr.write(f"rampnet {args.command}: interrupted "
+                         f"({'SIGTERM' if signum == 15 else 'SIGINT'}); finished work is kept\n")
+        return 128 + signum
     except BrokenPipeError:  # output piped into e.g. `head`, which closed early
         sys.stderr.close()
         return EXIT_OK
+    except OSError as exc:  # the environment: a full disk, a file that vanished, permissions
+        log.debug("rampnet %s failed", args.command, exc_info=True)
+        sys.stderr.write(f"rampnet {args.command}: error: {exc}\n")
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - a bug: one line, the traceback with -vv
+        log.debug("rampnet %s failed", args.command, exc_info=True)
+        sys.stderr.write(f"rampnet {args.command}: internal error: {type(exc).__name__}: {exc} "
+                         "(rampnet -vv ... logs the traceback)\n")
+        return EXIT_CRASHED
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
     log.info("done in %.1f s", time.perf_counter() - started)
     return code
 

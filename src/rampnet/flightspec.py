@@ -11,8 +11,13 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from rampnet.errors import ConfigError, InfeasibleReferenceError
+from rampnet.errors import ConfigError, InfeasibleReferenceError, check_seed
 from rampnet.fileio import atomic_write_text
+
+
+#: largest radius / hover height (m) and speed (m/s) of a flight
+MAX_EXTENT_M = 1e4
+MAX_SPEED = 100.0
 
 
 @dataclass(frozen=True)
@@ -61,15 +66,23 @@ class FlightSpec:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(name, value, "a finite number > 0")
+        # beyond these, float64 positions lose the mm resolution a tracking error needs
+        # (--height 1e300 flew "ok" with a z error of exactly 0)
+        for name, top, unit in (("radius", MAX_EXTENT_M, "m"), ("height", MAX_EXTENT_M, "m"),
+                                ("speed", MAX_SPEED, "m/s")):
+            if getattr(self, name) > top:
+                raise ConfigError(name, getattr(self, name), f"a number in (0, {top:g}] {unit}")
+        substeps = self.sim_rate / self.control_rate
+        if abs(substeps - round(substeps)) > 1e-9 * substeps or round(substeps) < 1:
+            raise ConfigError("control_rate", self.control_rate,
+                              f"a rate that divides sim_rate = {self.sim_rate:g} Hz (the plant "
+                              f"takes whole sim steps per control step; got "
+                              f"{substeps:.6g} steps)")
         if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
             raise ConfigError("duration", self.duration, "None or a time > 0 s")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ConfigError("seed", self.seed, "an integer >= 0")
-        if self.trajectory_seed is not None and (
-                isinstance(self.trajectory_seed, bool) or not isinstance(self.trajectory_seed, int)
-                or self.trajectory_seed < 0):
-            raise ConfigError("trajectory_seed", self.trajectory_seed,
-                              "None (the plant's seed) or an integer >= 0")
+        check_seed("seed", self.seed)
+        if self.trajectory_seed is not None:
+            check_seed("trajectory_seed", self.trajectory_seed)
         if self.trajectory_params is not None and not isinstance(self.trajectory_params, dict):
             raise ConfigError("trajectory_params", self.trajectory_params,
                               "None or a dict of the trajectory's own parameters")
@@ -133,6 +146,8 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     from rampnet.sim import Disturbances, Plant
     from rampnet.trajectories import check_feasibility
 
+    if out_dir is not None:  # the summary marks a finished flight: written last, gone first
+        (Path(out_dir) / "summary.json").unlink(missing_ok=True)
     started = time.perf_counter()
     airframe = hummingbird()
     trajectory = spec.build_trajectory()

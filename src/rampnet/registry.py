@@ -89,13 +89,15 @@ def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, pr
     cfg = TrainConfig.preset(preset, **{"progress": progress, **common, **sizes, **opts,
                                         **(config or {})})
     result = train_pinn(cfg, airframe, data)
-    path = PinnModel.from_training(result, airframe).save(out)
+    model = PinnModel.from_training(result, airframe)
+    path = _save_complete("pinn", result, model, out)
     h = result.history
     curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
     final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
              f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
-    return Trained("pinn", Path(path), _epochs_summary(result),
-                   _epochs_line("pinn", result, final), curves)
+    return _judged(Trained("pinn", Path(path), _epochs_summary(result),
+                           _epochs_line("pinn", result, final), curves),
+                   model, data, cfg.val_fraction, cfg.seed)
 
 
 def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
@@ -106,20 +108,21 @@ def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, p
                                              **_knode_n_data(n_points, data_ratio), **opts,
                                              **(config or {})})
     result = train_knode(cfg, data, airframe)
-    path = result.model.save(out)
+    path = _save_complete("knode", result, result.model, out)
     h = result.history
     curves = {"total": h["loss"], "val": h["val"]}
     final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
-    return Trained("knode", Path(path), _epochs_summary(result),
-                   _epochs_line("knode", result, final), curves)
+    return _judged(Trained("knode", Path(path), _epochs_summary(result),
+                           _epochs_line("knode", result, final), curves),
+                   result.model, data, cfg.val_fraction, cfg.seed)
 
 
 def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
             config=None, **opts) -> Trained:
     from rampnet.learning.gp_fit import GpConfig, fit_gp
 
-    result = fit_gp(GpConfig.preset(preset, **{"seed": common["seed"], **opts,
-                                              **(config or {})}), data)
+    cfg = GpConfig.preset(preset, **{"seed": common["seed"], **opts, **(config or {})})
+    result = fit_gp(cfg, data)
     path = result.model.save(out)
 
     def fmt(v):
@@ -130,8 +133,40 @@ def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progre
             f"residual RMSE x/y/z {fmt(result.val_rmse)} m/s^2 (nominal "
             f"{fmt(result.nominal_val_rmse)})")
     summary = {"wall_s": result.wall_s, "val_rmse": list(map(float, result.val_rmse)),
-               "nominal_val_rmse": list(map(float, result.nominal_val_rmse))}
-    return Trained("gp", Path(path), summary, line)
+               "nominal_val_rmse": list(map(float, result.nominal_val_rmse)),
+               "stopped_reason": "converged"}
+    return _judged(Trained("gp", Path(path), summary, line), result.model, data,
+                   cfg.val_fraction, cfg.seed)
+
+
+def _save_complete(kind: str, result, model, out: Path) -> Path:
+    """Save ``model`` to ``out`` if its training ended by its stop rule; else its best
+    weights go to ``NAME.partial.SUFFIX`` and TrainingIncomplete is raised."""
+    from rampnet.learning.loop import check_complete, partial_path
+
+    check_complete(kind, result, lambda: model.save(partial_path(out)))
+    path = model.save(out)
+    partial_path(out).unlink(missing_ok=True)  # a finished run replaces an old partial
+    return path
+
+
+def _judged(trained: Trained, model, data, val_fraction: float, seed: int) -> Trained:
+    """``trained`` with the verdict against the nominal model on the validation split in its
+    summary; a model worse than nominal is said loudly (log and line)."""
+    import logging
+
+    from rampnet.learning.validate import versus_nominal
+
+    cmp = versus_nominal(model, data, val_fraction, seed)
+    trained.summary.update(cmp)
+    if cmp["worse_than_nominal"]:
+        ratios = ", ".join(f"{g} x{cmp[f'val_rmse_ratio_{g}']:.3g}" for g in "pqvw")
+        logging.getLogger(__name__).warning(
+            "the trained %s model is WORSE than the nominal model on the validation split "
+            "(one-step RMSE over nominal's: %s); check the data and settings", trained.kind,
+            ratios)
+        trained.line = f"WARNING: worse than the nominal model on validation; {trained.line}"
+    return trained
 
 
 def _pinn_config():
@@ -312,7 +347,11 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
 
     Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
-    CLI and one trained inside ``rampnet reproduce`` go through the same code.
+    CLI and one trained inside ``rampnet reproduce`` go through the same code: the dataset's
+    content is validated first (:func:`rampnet.learning.validate.validate_dataset`), a
+    training that did not end by its stop rule raises TrainingIncomplete (best weights only
+    in ``NAME.partial.SUFFIX``), and the summary says whether the model predicts the
+    validation split worse than the nominal model.
 
     Args:
         preset: training preset of that kind ("paper", "quick").
@@ -324,11 +363,13 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
             ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not.
     """
     from rampnet.learning.dataset import TransitionDataset
+    from rampnet.learning.validate import validate_dataset
     from rampnet.quadrotor.params import hummingbird
 
     method = method_of_kind(kind)
     airframe = hummingbird()
     data = TransitionDataset.load(data_path, airframe=airframe)
+    validate_dataset(data, airframe, source=f"dataset {data_path}")
     common = {"seed": seed, **({} if threads is None else {"threads": threads})}
     return method.train(data, airframe, Path(out_path), preset=preset, common=common,
                         n_points=n_points, data_ratio=data_ratio, progress=progress,

@@ -53,10 +53,15 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
         if ok:
             from rampnet.control.acados_rti import AcadosRtiBackend
 
-            return AcadosRtiBackend(problem, model)
-        if backend == "acados":
+            try:
+                return AcadosRtiBackend(problem, model)
+            except Exception as exc:  # noqa: BLE001 - "auto": any build/load failure falls back
+                if backend == "acados":
+                    raise
+                why = f"the solver could not be built or loaded: {type(exc).__name__}: {exc}"
+        elif backend == "acados":
             raise ConfigError("backend", backend, f"a backend that loads here (acados: {why})")
-        log.warning("acados unavailable (%s); using the casadi backend", why)
+        log.warning("acados unusable (%s); using the casadi backend", why)
     from rampnet.control.casadi_backend import CasadiRtiBackend
 
     return CasadiRtiBackend(problem, settings.qp_solver)

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 
 log = logging.getLogger(__name__)
@@ -71,6 +71,7 @@ class CollectConfig:
             object.__setattr__(self, name, tuple(float(v) for v in values))
         if not (math.isfinite(self.excitation_std) and self.excitation_std >= 0):
             raise ConfigError("excitation_std", self.excitation_std, "a finite std >= 0 N")
+        check_seed("seed", self.seed)
 
     @classmethod
     def named(cls, name: str, **overrides) -> "CollectConfig":

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
@@ -36,6 +36,7 @@ class GpConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ConfigError(f"GpConfig.{name}", v, f"an integer >= {lo}")
+        check_seed("GpConfig.seed", self.seed)
         if not (0 <= self.quantile < 0.5):
             raise ConfigError("GpConfig.quantile", self.quantile, "a number in [0, 0.5)")
         if not (0 <= self.val_fraction <= 0.9):

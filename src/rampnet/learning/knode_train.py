@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
     MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step, progress_bar,
@@ -62,6 +62,7 @@ class KnodeTrainConfig:
                          ("max_epochs", 0),
                          ("patience", 1), ("seed", 0)):
             integer(name, lo)
+        check_seed("KnodeTrainConfig.seed", self.seed)
         if self.optimizer not in ("lbfgs", "adam"):
             raise ConfigError("KnodeTrainConfig.optimizer", self.optimizer, "'lbfgs' or 'adam'")
         if not (math.isfinite(self.lr) and self.lr > 0):
@@ -245,6 +246,7 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
                 break
         except KeyboardInterrupt:
             stopped = "interrupted"
+            flag.signum = flag.signum or 2  # SIGINT
         finally:
             if bar is not None:
                 bar.close()
@@ -255,7 +257,7 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
         model=None, config=cfg, history=history, best_epoch=best.epoch,
         best_val=best.val, stopped_reason=stopped, epochs_run=epochs_run, wall_s=wall,
         n_data=len(train_ds), n_val=len(val_ds), data_sha256=dataset.sha256,
-        loss_evals=closure.evals)
+        loss_evals=closure.evals, extra={"signal": flag.signum})
     header = {"training": {"config": cfg.to_dict(), **result.summary()},
               "data_sha256": dataset.sha256}
     result.model = KnodeModel(airframe, T, net.weights(), header=header)

@@ -5,7 +5,9 @@ most ``MAX_EVAL`` loss evaluations) or one Adam step. :class:`CachedClosure` avo
 re-evaluating the loss at a point already evaluated by the line search (torch's L-BFGS
 re-evaluates the accepted point at the start of each ``step``). :class:`BestWeights` keeps the
 best validation epoch's weights, :func:`stop_reason` decides when to stop and
-:class:`StopFlag` turns SIGINT/SIGTERM into a stop after the current epoch.
+:class:`StopFlag` turns SIGINT/SIGTERM into a stop after the current epoch, and
+:func:`check_complete` refuses a result that did not end by its stop rule (an interrupted
+training is never saved under the asked name nor reported as done).
 """
 from __future__ import annotations
 
@@ -13,9 +15,12 @@ import math
 import signal
 import sys
 import threading
+from pathlib import Path
 from typing import Callable
 
 import torch
+
+from rampnet.errors import NORMAL_STOPS, TrainingIncomplete
 
 #: loss evaluations per L-BFGS line search (one epoch), for every trainer
 MAX_EVAL = 25
@@ -130,6 +135,7 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.reason: str | None = None
+        self.signum: int | None = None  # the signal that asked to stop (SIGINT: 2)
         self._old: dict = {}
 
     def __enter__(self):
@@ -144,7 +150,7 @@ class StopFlag:
     def _handle(self, signum, frame):
         if self.reason is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
-        self.reason = "interrupted"
+        self.reason, self.signum = "interrupted", int(signum)
 
     def __exit__(self, *exc):
         for sig, old in self._old.items():
@@ -167,5 +173,34 @@ def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
     return "converged" if converged else None
 
 
+def partial_path(out) -> Path:
+    """Where the best weights of an incomplete training go: ``NAME.partial.SUFFIX``."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.partial{out.suffix}")
+
+
+def check_complete(kind: str, result, save: Callable[[], Path]) -> None:
+    """Raise :class:`~rampnet.errors.TrainingIncomplete` unless ``result`` (a trainer's
+    result: ``stopped_reason``, ``best_epoch``, ``epochs_run``, ``extra["signal"]``) ended by
+    its stop rule (:data:`rampnet.errors.NORMAL_STOPS`) with an improving epoch. The best
+    weights so far, if any, are first saved by ``save()`` (to :func:`partial_path`)."""
+    reason = result.stopped_reason
+    if reason in NORMAL_STOPS and result.best_epoch >= 0:
+        return
+    if reason in NORMAL_STOPS:
+        reason = "no_improving_epoch"
+    signum = (getattr(result, "extra", None) or {}).get("signal")
+    saved = save() if result.best_epoch >= 0 else None
+    how = (f"interrupted by {signal.Signals(signum).name}" if reason == "interrupted" and signum
+           else {"non_finite": "the loss became non-finite",
+                 "no_improving_epoch": "no epoch improved the validation loss (the weights "
+                                       "are the untrained initial ones)"}.get(reason, reason))
+    raise TrainingIncomplete(
+        reason, f"{kind} training did not finish: {how} after {result.epochs_run} epochs"
+        + (f"; best weights so far (epoch {result.best_epoch}) saved as {saved}" if saved
+           else "; nothing saved"), signum=signum, partial_path=saved)
+
+
 __all__ = ["MAX_EVAL", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
-           "make_optimizer", "optimizer_step", "progress_bar", "stop_reason"]
+           "make_optimizer", "optimizer_step", "progress_bar", "stop_reason", "partial_path",
+           "check_complete"]

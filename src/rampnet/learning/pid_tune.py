@@ -8,7 +8,9 @@ scores ``CRASH_SCORE``): a seeded (1+1) evolution strategy in log-gain space (mu
 Gaussian steps of std ``sigma`` per gain, accepted when the score improves; ``sigma`` grows
 x1.5 after a success and shrinks x0.8 after a failure, floored at 0.05), starting from the
 hand-set ``PidGains()`` defaults. ``rampnet tune-pid --budget N`` runs it (N flights sets,
-each ~2-3 s on one core); the committed file records the budget, the score and the time.
+each ~2-3 s on one core) and writes ``./pid_gains.json`` (the CLI never writes inside the
+installed package; a developer updating the committed file copies it over); the committed
+file records the budget, the score and the time.
 """
 from __future__ import annotations
 

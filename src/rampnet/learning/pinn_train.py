@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import time
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 import torch
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.collocation import (
     Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
@@ -183,6 +184,7 @@ class TrainConfig:
         integer("patience", 1)
         integer("adam_epochs", 0)
         integer("seed", 0)
+        check_seed("TrainConfig.seed", self.seed)
         number("data_ratio", 0, lo_open=True)
         number("lr", 0, lo_open=True)
         number("adam_lr", 0, lo_open=True)
@@ -607,6 +609,7 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
                     break
         except KeyboardInterrupt:
             stopped = "interrupted"
+            flag.signum = flag.signum or int(signal.SIGINT)
         finally:
             if bar is not None:
                 bar.close()
@@ -619,7 +622,8 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         data_sha256=None if dataset is None else dataset.sha256, ranges=ranges,
         loss_evals=closure.evals,
         extra={"val_n": (len(data_val) if data_val is not None else
-                         (len(colloc_val) if colloc_val is not None else 0))})
+                         (len(colloc_val) if colloc_val is not None else 0)),
+               "signal": flag.signum})
 
 
 def quick_config(**overrides) -> TrainConfig:
