@@ -280,14 +280,15 @@ def test_incomplete_cache_entry_is_rebuilt(tmp_path):
     again = ab.build_solver(_tiny_ocp(2.0), tmp_path)
     assert not again.rampnet_cache_hit and again.rampnet_cache_dir == first.rampnet_cache_dir
     assert _tiny_u0(again) == u0
-    assert sorted(p.name for p in tmp_path.iterdir()) == [first.rampnet_cache_dir.name]
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == [
+        first.rampnet_cache_dir.name]  # (the entry's build lock file is kept)
 
 
 def test_compile_failure_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "/bin/false")
     with pytest.raises(ab.AcadosUnavailableError, match="compiling the acados solver 'tiny'"):
         ab.build_solver(_tiny_ocp(1.0), tmp_path)
-    assert list(tmp_path.iterdir()) == []  # the temporary build folder is gone
+    assert [p for p in tmp_path.iterdir() if not p.name.endswith(".lock")] == []  # build folder gone
 
 
 def test_default_cache_root(monkeypatch, tmp_path):
@@ -375,7 +376,7 @@ def test_concurrent_builds_of_one_ocp(tmp_path):
     assert infos[0]["dir"] == infos[1]["dir"]
     assert infos[0]["status"] == infos[1]["status"] == 0
     assert infos[0]["u0"] == infos[1]["u0"] < 0
-    entries = sorted(p.name for p in tmp_path.iterdir())
+    entries = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".lock"))
     assert entries == [Path(infos[0]["dir"]).name]  # no half-built or temporary folders left
 
 

@@ -29,6 +29,13 @@ bin}``). Using it from a plain ``pip install`` takes a few tricks, all hidden he
   generated and compiled in a temporary folder next to the cache entry and moved into place with
   one atomic ``rename``, so two processes building the same OCP at once cannot see a half-built
   entry (the loser discards its copy). A cache hit skips generation and compilation entirely.
+* **Self-healing cache.** The entry's marker records the sha256 of the solver library and of
+  its JSON at build time; each load verifies both *before* ``dlopen`` (a truncated library
+  would raise SIGBUS, garbage bytes SIGILL, and take the process down with no message). A
+  damaged, incomplete or older entry is moved aside and rebuilt, under a per-entry build lock
+  (``fcntl.flock`` on ``.<entry>.lock``), so concurrent processes rebuild it once. The stored
+  JSON names its folders relative to the entry (``code``); the absolute paths acados wants are
+  filled in at load time, so a copied or moved cache keeps working.
 
 :func:`make_tracking_ocp` is the recipe the MPC uses: discrete dynamics (either a CasADi
 ``Function`` compiled into the solver, or an affine per-stage parametric model fed with batched
@@ -65,7 +72,7 @@ if TYPE_CHECKING:  # pragma: no cover
 log = logging.getLogger(__name__)
 
 #: Bump when the way solvers are generated here changes (invalidates the cache).
-RECIPE_VERSION = 1
+RECIPE_VERSION = 2  # 2: checksummed entries, JSON paths relative to the entry
 ACADOS_DISTRIBUTION = "comma-deps-acados"
 _LIBS = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1", "libacados.so")
 _MARKER = "rampnet_build.json"
@@ -332,11 +339,114 @@ def _generate_and_compile(ocp: "AcadosOcp", workdir: Path, final: Path) -> None:
             f"compiling the acados solver '{ocp.model.name}' failed (build folder {code}, "
             "removed):\n"
             f"{build_log}\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}")
-    # the JSON stores absolute paths; point them at the final location before the rename
+    # the JSON stores absolute paths; keep them relative to the entry (filled in at load)
     data = json.loads(json_file.read_text())
-    data["code_export_directory"] = str(final / "code")
-    data["json_file"] = str(final / "acados_ocp_nlp.json")
+    data["code_export_directory"] = "code"
+    data["json_file"] = "acados_ocp_nlp.json"
     json_file.write_text(json.dumps(data))
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+_JSON = "acados_ocp_nlp.json"
+
+
+def verify_entry(entry: Path, name: str) -> str | None:
+    """Why the cache ``entry`` cannot be loaded safely (None: its library and JSON are the
+    files recorded at build, by sha256). Reads files only; nothing is loaded."""
+    marker, lib, js = entry / _MARKER, _lib_path(entry, name), entry / _JSON
+    if not entry.is_dir():
+        return "missing"
+    try:
+        info = json.loads(marker.read_text())
+    except (OSError, ValueError) as exc:
+        return f"marker {marker.name} unreadable ({type(exc).__name__})"
+    if not isinstance(info, dict) or "so_sha256" not in info or "json_sha256" not in info:
+        return "marker without checksums (an older cache entry)"
+    for path, key in ((lib, "so_sha256"), (js, "json_sha256")):
+        if not path.is_file():
+            return f"{path.name} missing"
+        if _sha256_file(path) != info[key]:
+            return f"{path.name} does not match its build checksum (damaged)"
+    return None
+
+
+@contextlib.contextmanager
+def _build_lock(root: Path, entry_name: str) -> Iterator[None]:
+    """Exclusive lock of one cache entry across processes (blocks until free)."""
+    import fcntl
+
+    fd = os.open(root / f".{entry_name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+
+def _move_aside(root: Path, entry: Path, name: str) -> None:
+    """Remove ``entry`` (atomically renamed away first, so no reader sees it half deleted)."""
+    if not entry.exists():
+        return
+    stale = Path(tempfile.mkdtemp(prefix=f".stale-{name}-", dir=root))
+    try:
+        os.rename(entry, stale / "entry")
+    except OSError:
+        pass
+    shutil.rmtree(stale, ignore_errors=True)
+
+
+def _load(ocp: "AcadosOcp", entry: Path) -> "AcadosOcpSolver":
+    """Load a verified entry: its JSON with the absolute paths of here and now."""
+    from acados.acados_template import AcadosOcpSolver
+
+    root = setup_environment()
+    data = json.loads((entry / _JSON).read_text())
+    data["code_export_directory"] = str(entry / "code")
+    data["acados_lib_path"] = str(root / "lib")
+    data["acados_include_path"] = str(root / "include")
+    ocp.code_export_directory = str(entry / "code")
+    fd, tmp = tempfile.mkstemp(prefix="rampnet-acados-", suffix=".json")  # entry may be read-only
+    try:
+        data["json_file"] = tmp
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh)
+        with _quiet("acados solver load"):
+            return AcadosOcpSolver(ocp, json_file=tmp, build=False, generate=False,
+                                   verbose=False)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _build_entry(ocp: "AcadosOcp", root: Path, entry: Path, digest: str, name: str,
+                 t0: float) -> None:
+    """Generate and compile ``ocp`` in a temporary folder and move it to ``entry`` (a
+    damaged entry there is moved aside first). Call with the entry's build lock held."""
+    work = Path(tempfile.mkdtemp(prefix=f".build-{name}-{digest[:8]}-", dir=root))
+    try:
+        _generate_and_compile(ocp, work, entry)
+        (work / _MARKER).write_text(json.dumps({
+            "hash": digest, "model": name, "acados": acados_version(),
+            "built_at": time.time(), "build_s": time.perf_counter() - t0,
+            "so_sha256": _sha256_file(_lib_path(work, name)),
+            "json_sha256": _sha256_file(work / _JSON)}))
+        _move_aside(root, entry, name)
+        try:
+            os.rename(work, entry)
+        except OSError as exc:
+            raise AcadosUnavailableError(f"cannot store the acados solver in {entry}: {exc}; "
+                                         "delete that folder and retry") from exc
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "AcadosOcpSolver":
@@ -345,9 +455,9 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
     The cache entry is ``cache_root/<model name>-<sha256 prefix>``; default ``cache_root`` is
     ``$RAMPNET_CACHE/acados`` or ``~/.cache/rampnet/acados``. The returned solver carries
     ``rampnet_cache_dir`` (Path), ``rampnet_cache_hit`` (bool) and ``rampnet_build_s`` (s).
-    Build and load output goes to ``logging`` (DEBUG), none to stdout.
+    Build and load output goes to ``logging`` (DEBUG), none to stdout. The entry is verified
+    (checksums) before its library is loaded, and rebuilt when damaged or incomplete.
     """
-    from acados.acados_template import AcadosOcpSolver
     from acados.acados_template.acados_ocp_solver import make_ocp_dims_consistent
 
     t0 = time.perf_counter()
@@ -361,43 +471,20 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
     root = Path(cache_root).expanduser() if cache_root is not None else default_cache_root()
     root.mkdir(parents=True, exist_ok=True)
     entry = root / f"{name}-{digest[:24]}"
-    hit = (entry / _MARKER).is_file() and _lib_path(entry, name).is_file()
     ocp = copy.deepcopy(ocp)  # acados mutates the OCP it generates; keep the caller's intact
+    hit = verify_entry(entry, name) is None
     if not hit:
-        work = Path(tempfile.mkdtemp(prefix=f".build-{name}-{digest[:8]}-", dir=root))
-        try:
-            _generate_and_compile(ocp, work, entry)
-            (work / _MARKER).write_text(json.dumps({
-                "hash": digest, "model": name, "acados": acados_version(),
-                "built_at": time.time(), "build_s": time.perf_counter() - t0}))
-            try:
-                os.rename(work, entry)
-            except OSError:
-                if not (entry / _MARKER).is_file():
-                    # an incomplete entry (deleted files?): move it aside, then retry once
-                    stale = Path(tempfile.mkdtemp(prefix=f".stale-{name}-", dir=root))
-                    try:
-                        os.rename(entry, stale / "entry")
-                    except OSError:
-                        pass
-                    shutil.rmtree(stale, ignore_errors=True)
-                    try:
-                        os.rename(work, entry)
-                    except OSError as exc:
-                        if not (entry / _MARKER).is_file():
-                            raise AcadosUnavailableError(
-                                f"cannot store the acados solver in {entry}: {exc}; "
-                                "delete that folder and retry") from exc
-                else:
-                    log.debug("another process built %s first; using its copy", entry)
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
+        with _build_lock(root, entry.name):
+            why = verify_entry(entry, name)  # another process may have built it meanwhile
+            if why is not None:
+                if why != "missing":
+                    log.warning("acados cache entry %s: %s; rebuilding it", entry, why)
+                _build_entry(ocp, root, entry, digest, name, t0)
+            else:
+                make_ocp_dims_consistent(ocp)
     else:
         make_ocp_dims_consistent(ocp)
-        ocp.code_export_directory = str(entry / "code")
-    with _quiet("acados solver load"):
-        solver = AcadosOcpSolver(ocp, json_file=str(entry / "acados_ocp_nlp.json"),
-                                 build=False, generate=False, verbose=False)
+    solver = _load(ocp, entry)
     solver.rampnet_cache_dir = entry
     solver.rampnet_cache_hit = hit
     solver.rampnet_build_s = time.perf_counter() - t0
