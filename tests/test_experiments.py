@@ -242,7 +242,8 @@ def test_plan_shares_models_and_only_validates():
 def _fake_rows(cfg: dict, rng) -> list[dict]:
     rows = []
     for t in plan_tasks(build_plan(cfg)):
-        row = {"key": t.key, "kind": t.kind, "status": "ok", "wall_s": 1.0}
+        row = {"key": t.key, "kind": t.kind, "status": "ok", "wall_s": 1.0,
+               "stop_reason": "completed"}  # rows of tasks that ended normally
         if t.kind == "fly":
             s = t.params["spec"]
             if s["speed"] >= 10:
