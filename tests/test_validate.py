@@ -120,6 +120,16 @@ def test_worse_than_nominal_is_detected_and_said_loudly(good, tmp_path, capsys, 
     same = validate.versus_nominal(NominalModel(AF, DT), good, 0.2, 0)
     assert not same["worse_than_nominal"] and same["val_rmse_ratio_q"] == 1.0
 
+    class AlmostNominal(NominalModel):  # what a physics-only PINN is: nominal within 1e-4
+        def step(self, x, u):
+            out = super().step(x, u)
+            out[:, 7:10] += 1e-5
+            return out
+
+    near = validate.versus_nominal(AlmostNominal(AF, DT), good, 0.2, 0)
+    assert 1.0 < near["val_rmse_ratio_v"] < 1.0 + validate.WORSE_TOL
+    assert not near["worse_than_nominal"]
+
     class BadAttitude(Plant):
         def step(self, x, u):
             out = super().step(x, u)

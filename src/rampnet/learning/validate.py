@@ -124,7 +124,9 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
 
 #: a trained model is "worse than nominal" when its one-step velocity error (the group every
 #: learned model corrects: drag, wind, motor efficiency) on the validation split exceeds the
-#: nominal model's, or when any state group's error is more than GROSS_RATIO times nominal's
+#: nominal model's by more than WORSE_TOL (a physics-only PINN equals nominal to ~1e-4), or
+#: when any state group's error is more than GROSS_RATIO times nominal's
+WORSE_TOL = 0.01
 GROSS_RATIO = 2.0
 
 
@@ -145,9 +147,9 @@ def versus_nominal(model, data, val_fraction: float, seed: int) -> dict:
     nominal = group_rmse(NominalModel(data.airframe, data.dt).step(val.x, val.u), val.x_next)
     ratio = {g: (mine[g] / nominal[g] if nominal[g] > 0 else
                  (1.0 if mine[g] == 0 else math.inf)) for g in mine}
-    worse = not (ratio["v"] <= 1.0 and max(ratio.values()) <= GROSS_RATIO)
+    worse = not (ratio["v"] <= 1.0 + WORSE_TOL and max(ratio.values()) <= GROSS_RATIO)
     return {**{f"val_rmse_ratio_{g}": float(r) for g, r in ratio.items()},
             "worse_than_nominal": bool(worse)}
 
 
-__all__ = ["DataRules", "validate_dataset", "versus_nominal", "GROSS_RATIO"]
+__all__ = ["DataRules", "validate_dataset", "versus_nominal", "GROSS_RATIO", "WORSE_TOL"]
