@@ -120,15 +120,21 @@ def test_worse_than_nominal_is_detected_and_said_loudly(good, tmp_path, capsys, 
     same = validate.versus_nominal(NominalModel(AF, DT), good, 0.2, 0)
     assert not same["worse_than_nominal"] and same["val_rmse_ratio_q"] == 1.0
 
-    class AlmostNominal(NominalModel):  # what a physics-only PINN is: nominal within 1e-4
-        def step(self, x, u):
-            out = super().step(x, u)
-            out[:, 7:10] += 1e-5
-            return out
+    truth = {row.tobytes(): nxt for row, nxt in zip(good.x, good.x_next)}
 
-    near = validate.versus_nominal(AlmostNominal(AF, DT), good, 0.2, 0)
-    assert 1.0 < near["val_rmse_ratio_v"] < 1.0 + validate.WORSE_TOL
-    assert not near["worse_than_nominal"]
+    class ScaledError(NominalModel):  # nominal's one-step error times (1 + k), exactly
+        def __init__(self, k):
+            super().__init__(AF, DT)
+            self.k = k
+
+        def step(self, x, u):
+            nom = super().step(x, u)
+            target = np.stack([truth[row.tobytes()] for row in x])
+            return nom + self.k * (nom - target)
+
+    near = validate.versus_nominal(ScaledError(0.005), good, 0.2, 0)  # a physics-only PINN
+    assert abs(near["val_rmse_ratio_v"] - 1.005) < 1e-9 and not near["worse_than_nominal"]
+    assert validate.versus_nominal(ScaledError(0.02), good, 0.2, 0)["worse_than_nominal"]
 
     class BadAttitude(Plant):
         def step(self, x, u):
