@@ -27,8 +27,11 @@ def no_work(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("work started before the checks refused")
 
+    import rampnet.experiments.calibrate as calibrate
+
     for mod, name in ((registry, "train"), (pid_tune, "tune_pid"), (collect, "collect"),
-                      (flightspec, "run_flight"), (experiments, "reproduce")):
+                      (flightspec, "run_flight"), (experiments, "reproduce"),
+                      (calibrate, "calibrate")):
         monkeypatch.setattr(mod, name, boom)
 
 
@@ -68,6 +71,7 @@ def test_tune_pid_writes_its_default_file_in_the_working_folder(tmp_path, monkey
     ["reproduce", "--out", "{f}/sweep"],
     ["reproduce", "--out", "{f}"],
     ["tune-pid", "--out", "{f}/g.json"],
+    ["calibrate", "--quick", "--out", "{f}/cal"],
 ])
 def test_unwritable_outputs_are_refused_before_any_work(argv, tmp_path, no_work, capsys):
     f = tmp_path / "regular_file"

@@ -63,7 +63,8 @@ def test_large_seeds_are_refused_with_a_clear_error(tmp_path, capsys):
     synthetic_dataset(300, 0.05, hummingbird(), seed=1).save(data)
     big = str(10**20)
     for argv in (["train", "knode", "--data", str(data), "--out", str(tmp_path / "m")],
-                 ["collect", "--out", str(tmp_path / "c.npz")], ["fly"], ["tune-pid"]):
+                 ["collect", "--out", str(tmp_path / "c.npz")], ["fly"], ["tune-pid"],
+                 ["calibrate"]):
         with pytest.raises(SystemExit) as exc:
             main([*argv, "--seed", big])
         assert exc.value.code == 2

@@ -350,6 +350,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from rampnet.experiments.calibrate import CalibrationConfig, calibrate, quick_config
 
+    check_output(args.out, "--out", folder=True)
+    args.backend = check_solver_cache(args.backend)
     opts = {"seed": args.seed, "method": args.method, "backend": args.backend,
             "max_passes": args.max_passes}
     cfg = quick_config(**opts) if args.quick else CalibrationConfig(**opts)
@@ -511,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--quick", action="store_true", help="two axes, one circle, short flights "
                                                          "(a smoke test, ~15 s)")
     ca.add_argument("--method", default="coordinate", choices=METHODS)
-    ca.add_argument("--seed", type=int, default=0, help="plant and random-trajectory seed")
+    ca.add_argument("--seed", type=_seed, default=0, help="plant and random-trajectory seed")
     ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
     ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
