@@ -203,7 +203,9 @@ def test_bad_calibration_config_is_refused(kwargs, field):
 def test_cli_calibrate_bad_input_exits_2(tmp_path, capsys):
     from rampnet.cli import main
 
-    assert main(["calibrate", "--quick", "--seed", "-1", "--out", str(tmp_path)]) == 2
+    with pytest.raises(SystemExit) as exc:  # --seed is range-checked by the parser (issue 14)
+        main(["calibrate", "--quick", "--seed", "-1", "--out", str(tmp_path)])
+    assert exc.value.code == 2
     assert "seed" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", "--method", "anneal"])
