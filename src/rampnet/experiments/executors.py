@@ -139,6 +139,11 @@ class _LocalBackend:
         for p in procs:  # an interrupted sweep does not wait for the tasks in flight
             if p.is_alive():
                 p.terminate()
+        for p in procs:  # ... but for them to be gone, so that nothing outlives the sweep
+            p.join(timeout=10)
+        manager = getattr(self.pool, "_executor_manager_thread", None)
+        if cancel and manager is not None:  # let the pool's thread finish before exit: it
+            manager.join(timeout=10)        # otherwise races the interpreter's shutdown
 
 
 def _ray_module():
