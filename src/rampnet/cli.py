@@ -513,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--quick", action="store_true", help="two axes, one circle, short flights "
                                                          "(a smoke test, ~15 s)")
     ca.add_argument("--method", default="coordinate", choices=METHODS)
-    ca.add_argument("--seed", type=_seed, default=0, help="plant and random-trajectory seed")
+    ca.add_argument("--seed", type=_seed("--seed"), default=0, help="plant and random-trajectory seed")
     ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
     ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
