@@ -514,8 +514,10 @@ def _section_ablations(ctx: _Ctx) -> tuple[str, list[Path]]:
     text = ["## Ablations",
             f"{c['trajectory']} r = {c['radius']:g} m at {c['speed']:g} m/s. Variants of the "
             "RAMP-Net training: sigma = 0 (no parametric uncertainty f_hat), physics loss only "
-            "(no data), data loss only (no collocation points). The paper reports no ablation "
-            "numbers.", "",
+            "(no data), data loss only (no collocation points), the paper's literal network "
+            "input with the position, collocation points in D's box only (no flight envelope), "
+            "the paper's loss weights 1 / 1, and the `taylor` ansatz x0 + t f + t^2/T N instead "
+            "of the nominal RK4 base (docs/pinn.md). The paper reports no ablation numbers.", "",
             _table(["variant", "DTW % of nominal", "DTW", "RMSE m", "train s"], body), ""]
     return "\n".join(text), []
 
