@@ -704,6 +704,8 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
             continue
         for i, regime in enumerate(regimes):
             sub = ctx.for_regime(regime, "" if i == 0 else f"_{regime}")
+            if len(regimes) > 1:
+                ctx.headline += [f"`{regime}` plant:", ""]
             text, _ = SECTIONS[exp](sub)
             if len(regimes) > 1:  # say the regime in the section's title
                 first, _, rest = text.partition("\n")
