@@ -32,8 +32,8 @@ def test_ruff_is_clean():
     ruff = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
     if not Path(ruff).exists():
         pytest.fail("ruff is not installed (pip install -e '.[test]')")
-    run = subprocess.run([ruff, "check", "--no-cache", "src", "tests", "bench"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
+    run = subprocess.run([ruff, "check", "--no-cache", "src", "tests", "bench", "examples",
+                          "scripts"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
 
 
