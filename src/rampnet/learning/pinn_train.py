@@ -304,7 +304,7 @@ class _Problem:
         T = net.T
         self.ansatz = net.ansatz
         # "taylor" and "nominal": N is a remainder over a nominal base, in derivative units
-        self.taylor = net.ansatz in ("taylor", "nominal")
+        self.remainder = net.ansatz in ("taylor", "nominal")
         scale = net.out_scale.detach().to(dtype)
         # std of f_hat per component: sigma in ODE units ("raw", the paper's literal reading)
         # or sigma x the typical one-step remainder of each component ("relative")
@@ -312,7 +312,7 @@ class _Problem:
                 else torch.ones(13, dtype=dtype))
         self.noise_std = cfg.sigma * unit
         if cfg.residual_scaling == "normalised":
-            if self.taylor:
+            if self.remainder:
                 # N's scale s_j is a derivative scale: the physics residual (~ 2 N + t dN/dt
                 # - (f(phi) - f(x0))) and the data residual / T are both measured in it
                 self.phys_w = 1.0 / scale
@@ -324,7 +324,7 @@ class _Problem:
                 self.data_w = 1.0 / scale
         else:
             self.phys_w = torch.ones_like(scale)
-            self.data_w = torch.full_like(scale, T) if self.taylor else torch.ones_like(scale)
+            self.data_w = torch.full_like(scale, T) if self.remainder else torch.ones_like(scale)
 
         def tens(a):
             return torch.as_tensor(np.asarray(a, dtype=np.float64)).to(dtype)
@@ -347,7 +347,7 @@ class _Problem:
         def dat(d):
             if d is None:
                 return None
-            if self.taylor:
+            if self.remainder:
                 target = remainder_targets(d.x, d.u, d.x_next, T, airframe, self.ansatz)
             else:
                 target = d.x_next - d.x
@@ -394,22 +394,8 @@ class _Problem:
             zP = net.features(P[0], P[1], P[2])
             zD = net.features(torch.full((nD,), net.T, dtype=self.dtype), D[0], D[1])
             rawP, draw, rawD = net.raw_and_dt(zP, zD)
-            tP = P[0]
-            nP_out = net.out_mean + net.out_scale * rawP
-            s = (tP / net.T).unsqueeze(-1)
-            dn = net.out_scale * draw
-            if self.ansatz == "nominal":
-                tt = tP.unsqueeze(-1)
-                base, dbase = P[3]
-                phi = base + tt * s * nP_out
-                dphi = dbase + s * (2.0 * nP_out + tt * dn)
-            elif self.taylor:
-                tt = tP.unsqueeze(-1)
-                phi = P[1] + tt * (P[3] + s * nP_out)
-                dphi = P[3] + s * (2.0 * nP_out + tt * dn)
-            else:
-                phi = P[1] + s * nP_out
-                dphi = nP_out / net.T + s * dn
+            phi, dphi = net.compose_and_dt(P[0], P[1], P[2], net.out_mean + net.out_scale * rawP,
+                                           net.out_scale * draw, f0=P[3])
             p = self._phys_terms(P, phi, dphi, self.f_hat)
             d = self._data_terms(D, net.out_mean + net.out_scale * rawD)
         else:
@@ -533,11 +519,8 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         net = PinnNet(T, cfg.hidden, cfg.position_input, dtype=torch.float64,
                       ansatz=cfg.ansatz, airframe=airframe)
         x_all, u_all = np.concatenate(xs), np.concatenate(us)
-        targets = None
-        if cfg.ansatz == "taylor":
-            targets = remainders
-        elif cfg.ansatz == "nominal":
-            targets = remainders  # D's remainders when there are data (see above)
+        # "taylor"/"nominal": output statistics of the remainders above; "increment": default
+        targets = None if cfg.ansatz == "increment" else remainders
         net.fit_normalisation(np.concatenate(ts), x_all, u_all, airframe, targets=targets)
     else:
         net = PinnNet(T, init_net.hidden, init_net.position_input, dtype=torch.float64,

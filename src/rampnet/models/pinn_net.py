@@ -85,18 +85,22 @@ def remainder_targets(x0: np.ndarray, u: np.ndarray, x_next: np.ndarray, T: floa
     return (np.asarray(x_next) - base) / T
 
 
+def nominal_rk4(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe
+                ) -> torch.Tensor:
+    """The base of the "nominal" ansatz, ``RK4_t(x0, u)``: (n,), (n, 13), (n, 4) -> (n, 13)."""
+    return rk4(lambda x, uu: nominal_ode(x, uu, airframe), x0, u, t.unsqueeze(-1),
+               NOMINAL_SUBSTEPS)
+
+
 def nominal_flow(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe
                  ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The nominal flow of the "nominal" ansatz, ``RK4_t(x0, u)``, and its derivative in t.
+    """:func:`nominal_rk4` and its derivative in t, (n, 13) each.
 
-    Shapes (n,), (n, 13), (n, 4) -> (n, 13), (n, 13). The derivative is forward mode in the
-    step size t (the exact derivative of the RK4 map, not f at its output): with it the
-    physics residual of N = 0 is the RK4 truncation error, O(t^4).
+    The derivative is forward mode in the step size t (the exact derivative of the RK4 map,
+    not f at its output): with it the physics residual of N = 0 is the RK4 truncation error,
+    O(t^4).
     """
-    def phi(tt):
-        return rk4(lambda x, uu: nominal_ode(x, uu, airframe), x0, u, tt.unsqueeze(-1),
-                   NOMINAL_SUBSTEPS)
-    return jvp(phi, (t,), (torch.ones_like(t),))
+    return jvp(lambda tt: nominal_rk4(tt, x0, u, airframe), (t,), (torch.ones_like(t),))
 
 
 class PinnNet(torch.nn.Module):
@@ -177,11 +181,14 @@ class PinnNet(torch.nn.Module):
         return np.concatenate([t[..., None], xs, np.asarray(u, dtype=np.float64)], axis=-1)
 
     # --------------------------------------------------------------------- forward
-    def _ode(self, x, u):
+    def _require_airframe(self) -> Airframe:
         if self.airframe is None:
             raise ConfigError("PinnNet.airframe", None,
-                              "an Airframe (the nominal ODE of the 'taylor' ansatz)")
-        return nominal_ode(x, u, self.airframe)
+                              f"an Airframe (the nominal ODE of the {self.ansatz!r} ansatz)")
+        return self.airframe
+
+    def _ode(self, x, u):
+        return nominal_ode(x, u, self._require_airframe())
 
     def features(self, t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         xs = x0 if self.position_input else x0[..., 3:]
@@ -206,11 +213,7 @@ class PinnNet(torch.nn.Module):
         if self.ansatz == "increment":
             return x0 + s * n
         if self.ansatz == "nominal":
-            if self.airframe is None:
-                self._ode(x0, u)  # raises the missing-airframe error
-            base = rk4(lambda x, uu: nominal_ode(x, uu, self.airframe), x0, u,
-                       t.unsqueeze(-1), NOMINAL_SUBSTEPS)
-            return base + (t.unsqueeze(-1) * s) * n
+            return nominal_rk4(t, x0, u, self._require_airframe()) + (t.unsqueeze(-1) * s) * n
         if f0 is None:
             f0 = self._ode(x0, u)
         tt = t.unsqueeze(-1)
@@ -261,28 +264,29 @@ class PinnNet(torch.nn.Module):
         z = self.features(t, x0, u)
         raw_t, draw, raw_v = self.raw_and_dt(z[:n_dt], z[n_dt:] if n_dt < n else None)
         raw = raw_t if raw_v is None else torch.cat([raw_t, raw_v])
-        nn_ = self.out_mean + self.out_scale * raw
-        dn = self.out_scale * draw
+        return self.compose_and_dt(t, x0, u, self.out_mean + self.out_scale * raw,
+                                   self.out_scale * draw, f0)
+
+    def compose_and_dt(self, t, x0, u, n, dn, f0=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """phi (all n rows) and dphi/dt (the first ``len(dn)`` rows) from the scaled network
+        output ``n`` = N and its time derivative ``dn`` = dN/dt; ``f0`` as in
+        :meth:`phi_and_dt`. The one place each ansatz's flow map and its derivative are
+        written (used by :meth:`phi_and_dt` and by the trainer's fused loss pass)."""
+        n_dt = dn.shape[0]
         s = (t / self.T).unsqueeze(-1)
         sd = s[:n_dt]
         if self.ansatz == "increment":
-            phi = x0 + s * nn_
-            dphi = nn_[:n_dt] / self.T + sd * dn
-            return phi, dphi
+            return x0 + s * n, n[:n_dt] / self.T + sd * dn
         tt = t.unsqueeze(-1)
         if self.ansatz == "nominal":
-            if f0 is None:
-                self._ode(x0[:0], u[:0])  # raises the missing-airframe error
-                f0 = nominal_flow(t, x0, u, self.airframe)
-            base, dbase = f0
-            phi = base + tt * s * nn_
-            dphi = dbase[:n_dt] + sd * (2.0 * nn_[:n_dt] + tt[:n_dt] * dn)
-            return phi, dphi
+            base, dbase = (nominal_flow(t, x0, u, self._require_airframe()) if f0 is None
+                           else f0)
+            return (base + tt * s * n,
+                    dbase[:n_dt] + sd * (2.0 * n[:n_dt] + tt[:n_dt] * dn))
         if f0 is None:
             f0 = self._ode(x0, u)
-        phi = x0 + tt * (f0 + s * nn_)
-        dphi = f0[:n_dt] + sd * (2.0 * nn_[:n_dt] + tt[:n_dt] * dn)
-        return phi, dphi
+        return (x0 + tt * (f0 + s * n),
+                f0[:n_dt] + sd * (2.0 * n[:n_dt] + tt[:n_dt] * dn))
 
     def n_params(self) -> int:
         return sum(p.numel() for p in self.parameters())
