@@ -118,8 +118,8 @@ def main(argv=None) -> dict:
                                                       args.repeats),
         f"pinn linearize N={N} (increment, numpy f64)": time_call(
             lambda: model_inc.linearize(xs, us), args.repeats),
-        f"nominal f Jacobian N={N} (casadi map)": time_call(
-            lambda: model._nominal_jac(xs, us), args.repeats),
+        f"nominal base Jacobian N={N} (casadi map)": time_call(
+            lambda: model._base_jac(xs, us), args.repeats),
         f"pinn linearize N={N} (torch.func autograd)": time_call(
             lambda: model.linearize_autograd(xs, us), max(20, args.repeats // 20)),
         f"pinn step N={N} (numpy)": time_call(lambda: model.step(xs, us), args.repeats),

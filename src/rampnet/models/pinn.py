@@ -36,7 +36,7 @@ import torch
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
-from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, rk4_np, save_pinn
+from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, save_pinn
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -88,7 +88,7 @@ class PinnModel(DynamicsModel):
         # the nominal base increment b(x, u) that the network output adds to:
         # T f(x, u) ("taylor"), RK4_T(x, u) - x ("nominal"), none ("increment")
         self.ansatz = getattr(net, "ansatz", "increment")
-        self.taylor = self.ansatz in ("taylor", "nominal")
+        self.has_base = self.ansatz in ("taylor", "nominal")
         self._f_only: dict = {}
         self.header = header or {}
         self._fold()
@@ -113,7 +113,7 @@ class PinnModel(DynamicsModel):
             w_in[:, 3:NX] = cols[:, :NX - 3]
             w_in[:, NX:] = cols[:, NX - 3:]
         wo, bo = lins[-1]
-        c = net.T if self.taylor else 1.0
+        c = net.T if self.has_base else 1.0
         osc = c * net.out_scale.numpy().astype(np.float64)
         omu = c * net.out_mean.numpy().astype(np.float64)
         self._w_in = np.ascontiguousarray(w_in.T)            # (17, H1): z @ w_in
@@ -126,8 +126,9 @@ class PinnModel(DynamicsModel):
         self._w_out_rows = np.ascontiguousarray(osc[:, None] * wo, dtype=jd)  # (13, H_L)
         self._w_in_rows = np.ascontiguousarray(w_in, dtype=jd)              # (H1, 17)
 
-    def _base_expr(self, x, u):
-        """The nominal base increment b(x, u) (see ``__init__``) as a CasADi expression."""
+    def _base(self, x, u):
+        """The nominal base increment b(x, u) (see ``__init__``); NumPy (n, 13), (n, 4) or
+        CasADi symbols."""
         if self.ansatz == "nominal":
             return rk4(lambda xx, uu: nominal_ode(xx, uu, self.airframe), x, u, self.dt,
                        NOMINAL_SUBSTEPS) - x
@@ -141,12 +142,12 @@ class PinnModel(DynamicsModel):
 
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
-        f = self._base_expr(x, u)
+        f = self._base(x, u)
         fn = ca.Function("f_jac", [x, u], [f, ca.densify(ca.jacobian(f, x)),
                                            ca.densify(ca.jacobian(f, u))])
         return fn, {}
 
-    def _nominal_jac(self, x: np.ndarray, u: np.ndarray, copy: bool = True):
+    def _base_jac(self, x: np.ndarray, u: np.ndarray, copy: bool = True):
         """b (n, 13), db/dx (n, 13, 13), db/du (n, 13, 4) of the base increment at n stages.
 
         ``copy=False`` returns views of the shared output buffers (valid until the next call).
@@ -210,27 +211,22 @@ class PinnModel(DynamicsModel):
         z = np.concatenate([x.reshape(-1, NX), u.reshape(-1, NU)], axis=1)
         n, _ = self._forward(z)
         out = z[:, :NX] + n
-        if self.taylor:
-            out += self._nominal_f(z[:, :NX], z[:, NX:])
+        if self.has_base:
+            out += self._base_value(z[:, :NX], z[:, NX:])
         return out.reshape(shape)
 
-    def _base_np(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        if self.ansatz == "nominal":
-            return rk4_np(x, u, self.airframe, self.dt, NOMINAL_SUBSTEPS) - x
-        return self.dt * nominal_ode(x, u, self.airframe)
-
-    def _nominal_f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _base_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The base increment b(x, u) at (n, 13), (n, 4): a CasADi buffer call for small n
         (~10 us for one state against ~45 us for the NumPy expression), NumPy otherwise."""
         n = x.shape[0]
         if n > 64:
-            return self._base_np(x, u)
+            return self._base(x, u)
         entry = self._f_only.get(n)
         if entry is None:
             import casadi as ca
 
             xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-            fn = ca.Function("f", [xs, us], [self._base_expr(xs, us)]).map(n)
+            fn = ca.Function("f", [xs, us], [self._base(xs, us)]).map(n)
             io = {"x": np.zeros(n * NX), "u": np.zeros(n * NU), "f": np.zeros(n * NX)}
             try:
                 buf, trig = fn.buffer()
@@ -242,7 +238,7 @@ class PinnModel(DynamicsModel):
                 entry = False
             self._f_only[n] = entry
         if entry is False:
-            return self._base_np(x, u)
+            return self._base(x, u)
         buf, trig, io = entry
         io["x"][:] = x.ravel()
         io["u"][:] = u.ravel()
@@ -270,8 +266,8 @@ class PinnModel(DynamicsModel):
         else:
             with self._blas_limit():
                 F, A, B = self._linearize_numpy(x, u)
-        if self.taylor:
-            f, jx, ju = self._nominal_jac(x, u, copy=False)
+        if self.has_base:
+            f, jx, ju = self._base_jac(x, u, copy=False)
             F += f
             A += jx
             B += ju
