@@ -194,73 +194,80 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
     regimes = list(cfg.get("regimes") or [flight.get("disturbances", "paper")])
     for exp in cfg["experiments"]:
         tasks: list[Task] = []
-        current: dict = {}  # the regime label of the tasks being added
 
         def add(t: Task, **labels) -> Task:
-            tasks.append(_labelled(t, exp, **{**current, **labels}))  # noqa: B023
+            tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 
-        for seed, regime in ((s, r) for s in cfg["seeds"] for r in regimes):
+        for seed in cfg["seeds"]:
             if exp == "table3":
-                if regime == regimes[0]:
-                    add(latency_task(**cfg["table3"], seed=seed), seed=seed)
+                add(latency_task(**cfg["table3"], seed=seed), seed=seed)
                 continue
-            if exp == "generalization":
-                if regime == regimes[0]:
-                    current.clear()
-                    _plan_generalization(cfg, seed, add, model, fly)
+            if exp == "generalization":  # its own regimes, labelled per task
+                _plan_generalization(cfg, seed, add, model, fly)
                 continue
-            # every other experiment runs in each plant regime: D collected, models trained
-            # and flights flown in that regime
-            current["regime"] = regime
-            flight["disturbances"] = regime
-            data = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
-                       role="data")
-            if exp == "fig4":
-                c = cfg["fig4"]
-                for ratio in c["ratios"]:
-                    for method in c["methods"]:
-                        m = add(model(method, data, seed, data_ratio=float(ratio)),
-                                role="model", ratio=float(ratio))
-                        for r in c["radii"]:
-                            add(fly(method, data, seed, m, trajectory=c["trajectory"], radius=r,
-                                    speed=c["speed"]), role="flight", ratio=float(ratio))
-                for r in c["radii"]:
-                    add(fly("nominal-mpc", data, seed, trajectory=c["trajectory"], radius=r,
-                            speed=c["speed"]), role="baseline")
-            elif exp == "fig5":
-                c = cfg["fig5"]
-                for method in c["methods"]:
-                    add(model(method, data, seed), role="model")
-                for traj in c["trajectories"]:
-                    for r in c["radii"]:
-                        for v in c["speeds"]:
-                            for method in ["nominal-mpc", *c["methods"]]:
-                                add(fly(method, data, seed, trajectory=traj, radius=r, speed=v),
-                                    role="baseline" if method == "nominal-mpc" else "flight")
-            elif exp == "fig6":
-                c = cfg["fig6"]
-                for ds_name, ds_opts in c.get("datasets", {"D": {}}).items():
-                    d = data if not ds_opts else add(
-                        collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime,
-                                                   **ds_opts}), role="data", dataset=ds_name)
-                    for method in c["methods"]:
-                        if method in MODEL_OF_CONTROLLER:
-                            add(model(method, d, seed), role="model", dataset=ds_name)
-                    for traj in c["trajectories"]:
-                        for v in c["speeds"]:
-                            for method in c["methods"]:
-                                add(fly(method, d, seed, trajectory=traj, radius=c["radius"],
-                                        speed=v), role="flight", dataset=ds_name)
-            elif exp == "ablations":
-                c = cfg["ablations"]
-                geo = dict(trajectory=c["trajectory"], radius=c["radius"], speed=c["speed"])
-                for variant, opts in c["variants"].items():
-                    m = add(model("ramp-net", data, seed, **opts), role="model", variant=variant)
-                    add(fly("ramp-net", data, seed, m, **geo), role="flight", variant=variant)
-                add(fly("nominal-mpc", data, seed, **geo), role="baseline")
+            for regime in regimes:
+                _plan_in_regime(exp, cfg, seed, regime, add, model, fly)
         plan[exp] = tasks
     return plan
+
+
+def _plan_in_regime(exp: str, cfg: dict, seed: int, regime: str, add_task, model, fly_in
+                    ) -> None:
+    """The tasks of experiment ``exp`` (fig4, fig5, fig6, ablations) for one seed in plant
+    regime ``regime``: D collected, models trained and flights flown in that regime (every
+    task labelled with it)."""
+    def add(t: Task, **labels) -> Task:
+        return add_task(t, regime=regime, **labels)
+
+    def fly(*args, **spec) -> Task:
+        return fly_in(*args, **{"disturbances": regime, **spec})
+
+    data = add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
+               role="data")
+    if exp == "fig4":
+        c = cfg["fig4"]
+        for ratio in c["ratios"]:
+            for method in c["methods"]:
+                m = add(model(method, data, seed, data_ratio=float(ratio)),
+                        role="model", ratio=float(ratio))
+                for r in c["radii"]:
+                    add(fly(method, data, seed, m, trajectory=c["trajectory"], radius=r,
+                            speed=c["speed"]), role="flight", ratio=float(ratio))
+        for r in c["radii"]:
+            add(fly("nominal-mpc", data, seed, trajectory=c["trajectory"], radius=r,
+                    speed=c["speed"]), role="baseline")
+    elif exp == "fig5":
+        c = cfg["fig5"]
+        for method in c["methods"]:
+            add(model(method, data, seed), role="model")
+        for traj in c["trajectories"]:
+            for r in c["radii"]:
+                for v in c["speeds"]:
+                    for method in ["nominal-mpc", *c["methods"]]:
+                        add(fly(method, data, seed, trajectory=traj, radius=r, speed=v),
+                            role="baseline" if method == "nominal-mpc" else "flight")
+    elif exp == "fig6":
+        c = cfg["fig6"]
+        for ds_name, ds_opts in c.get("datasets", {"D": {}}).items():
+            d = data if not ds_opts else add(
+                collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime,
+                                           **ds_opts}), role="data", dataset=ds_name)
+            for method in c["methods"]:
+                if method in MODEL_OF_CONTROLLER:
+                    add(model(method, d, seed), role="model", dataset=ds_name)
+            for traj in c["trajectories"]:
+                for v in c["speeds"]:
+                    for method in c["methods"]:
+                        add(fly(method, d, seed, trajectory=traj, radius=c["radius"],
+                                speed=v), role="flight", dataset=ds_name)
+    elif exp == "ablations":
+        c = cfg["ablations"]
+        geo = dict(trajectory=c["trajectory"], radius=c["radius"], speed=c["speed"])
+        for variant, opts in c["variants"].items():
+            m = add(model("ramp-net", data, seed, **opts), role="model", variant=variant)
+            add(fly("ramp-net", data, seed, m, **geo), role="flight", variant=variant)
+        add(fly("nominal-mpc", data, seed, **geo), role="baseline")
 
 
 def _plan_generalization(cfg: dict, seed: int, add, model, fly) -> None:
