@@ -23,7 +23,7 @@ from rampnet.learning.evaluate import compare_models, format_table
 from rampnet.models.ideal import IdealModel
 from rampnet.models.nominal import NominalModel
 from rampnet.quadrotor.params import hummingbird
-from rampnet.registry import make_model, train
+from rampnet.registry import make_model, method_of_kind, train
 from rampnet.sim import Disturbances
 
 
@@ -55,8 +55,7 @@ def main(argv=None) -> int:
                 m_path = Path(tmp) / f"{regime}.{kind}"
                 train(kind, d_path, m_path, preset=args.preset, seed=args.seed, threads=1,
                       progress=False)
-                models[name] = make_model({"pinn": "ramp-net", "knode": "knode-mpc",
-                                           "gp": "gp-mpc"}[kind], af, data.dt, m_path)
+                models[name] = make_model(method_of_kind(kind).name, af, data.dt, m_path)
             out += [f"### `{regime}` plant: D {len(data)} transitions, held out {len(test)} "
                     f"(preset `{args.preset}`, seed {args.seed})", "",
                     format_table(compare_models(models, test, horizons=(1, 20))), ""]
