@@ -86,3 +86,39 @@ def test_stop_reasons_and_flag():
         signal.raise_signal(signal.SIGTERM)
         assert flag.reason == "interrupted"
     assert stop_reason(1.0, 1.0, 0, 5, 0.0, None, False, flag.reason) == "interrupted"
+
+
+def _replay_patience(val, patience):
+    """(best epoch, best val, epochs run) that early stopping with ``patience`` gives on the
+    validation history ``val`` of a longer run."""
+    best, best_val = -1, float("inf")
+    for epoch, v in enumerate(val):
+        if v < best_val:
+            best, best_val = epoch, v
+        if epoch - best >= patience:
+            return best, best_val, epoch + 1
+    return best, best_val, len(val)
+
+
+def test_shorter_patience_is_the_longer_run_cut_short():
+    """Early stopping is a cut of the same deterministic run (docs/deviations.md P12: the
+    patience only decides when to stop looking): a run with patience p stops where the
+    replay of a longer run's history says, with the same best epoch and validation loss."""
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+    from rampnet.quadrotor import hummingbird
+
+    af = hummingbird()
+    ds = synthetic_dataset(600, 0.05, af, seed=3)
+    base = dict(n_points=400, hidden=(16, 16), max_epochs=80, sigma=1.0, progress=False,
+                threads=1, seed=1)
+    long = train_pinn(TrainConfig.preset("quick", **base, patience=1000), af, ds)
+    val = long.history["val"]
+    patience = 6
+    best, best_val, run = _replay_patience(val, patience)
+    assert run < len(val), "the history has no gap of the patience: pick a smaller one"
+    short = train_pinn(TrainConfig.preset("quick", **base, patience=patience), af, ds)
+    assert (short.best_epoch, short.epochs_run, short.stopped_reason) == (
+        best, run, "early_stopping")
+    assert short.best_val == best_val
+    assert short.history["val"] == val[:run]

@@ -11,7 +11,7 @@ Optimiser and budget as :mod:`rampnet.learning.pinn_train`, through the same loo
 evaluations per line search), ``max_epochs`` and early stopping with ``patience`` on the
 held-out split (``val_fraction`` of D, the same random split the PINN trainer draws for the same
 seed), best-validation weights kept, an optional wall-time budget. Presets ``paper`` (2000
-epochs, patience 500) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps the training
+epochs, patience 200: the paper's 500 changed nothing but the time, P12) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps the training
 transitions at the PINN's |D| (2500 of the paper's |P| + |D| = 5000).
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ class KnodeTrainConfig:
     history_size: int = 100
     max_eval: int = MAX_EVAL
     max_epochs: int = 2000
-    patience: int = 500
+    patience: int = 200
     val_fraction: float = 0.2
     time_budget_s: float | None = None
     threads: int | None = None
@@ -85,7 +85,7 @@ class KnodeTrainConfig:
 
 
 PRESETS = {
-    "paper": dict(max_epochs=2000, patience=500),
+    "paper": dict(max_epochs=2000, patience=200),
     "quick": dict(max_epochs=200, patience=100, progress=False),
 }
 

@@ -87,7 +87,8 @@ class TrainConfig:
         lr: learning rate of the main optimiser (paper 1 for L-BFGS).
         history_size: L-BFGS memory.
         max_epochs: epochs of the main optimiser (paper 2000).
-        patience: early-stopping patience in epochs on the validation loss (paper 500).
+        patience: early-stopping patience in epochs on the validation loss (paper 500; 200 by
+            default: the same best epoch in every training measured, docs/deviations.md P12).
         adam_epochs, adam_lr: optional full-batch Adam warm-up before the main optimiser.
         sigma: std of the additive uncertainty f_hat (paper 1; 0 = ablation), in units of
             ``noise_scale``.
@@ -132,7 +133,7 @@ class TrainConfig:
     lr: float = 1.0
     history_size: int = 100
     max_epochs: int = 2000
-    patience: int = 500
+    patience: int = 200
     adam_epochs: int = 0
     adam_lr: float = 1e-3
     sigma: float = 1.0
@@ -247,15 +248,15 @@ class TrainConfig:
 
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
-    # epochs, patience 500, sigma = 1 (here: x the remainder scale, redrawn every epoch; ~2
-    # loss evaluations per epoch); loss weights 0.01 / 1 (paper 1 / 1, docs/pinn.md)
+    # epochs, patience 500 (here 200, P12), sigma = 1 (here: x the remainder scale, redrawn
+    # every epoch; ~2 loss evaluations per epoch); loss weights 0.01 / 1 (paper 1 / 1)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                  lr=1.0, max_epochs=2000, patience=500, sigma=1.0, w_physics=0.01,
+                  lr=1.0, max_epochs=2000, patience=200, sigma=1.0, w_physics=0.01,
                   w_data=1.0, dtype="float32", threads=1),
     # the paper's settings without f_hat (sigma = 0): one loss evaluation per epoch; measured
     # the most accurate and ~5x faster (docs/pinn.md)
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                 lr=1.0, max_epochs=2000, patience=500, sigma=0.0, w_physics=0.01,
+                 lr=1.0, max_epochs=2000, patience=200, sigma=0.0, w_physics=0.01,
                  w_data=1.0, dtype="float32", threads=1),
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
                   lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=0.01,
