@@ -393,6 +393,47 @@ def test_phi_and_dt_matches_torch_func_jvp(ansatz):
     assert torch.allclose(g1, g2, rtol=1e-9, atol=1e-9)
 
 
+def _reference_loss(prob):
+    """The trainer's loss by plain autograd: d/dt by torch.func.jvp through net.forward, the
+    data term through net.correction (no hand-written tangent, no fused pass)."""
+    net, (t, x0, u, _), D = prob.net, prob.P, prob.D
+    phi, dphi = time_jvp(net, t, x0, u)
+    r = physics_residual(phi, dphi, u, AF, prob.f_hat) * prob.phys_w
+    p = (r * r).sum(dim=-1).mean()
+    tD = torch.full(D[0].shape[:1], net.T, dtype=prob.dtype)
+    r = (net.correction(tD, D[0], D[1]) - D[2]) * prob.data_w
+    d = (r * r).sum(dim=-1).mean()
+    return prob.cfg.w_physics * p + prob.cfg.w_data * d, p, d
+
+
+@pytest.mark.parametrize("ansatz,dtype", [("nominal", "float64"), ("taylor", "float64"),
+                                          ("increment", "float64"), ("nominal", "float32")])
+def test_fused_loss_and_gradient_match_plain_autograd(ansatz, dtype):
+    """One training loss evaluation (fused pass, hand-written tangent and backward) gives the
+    loss and the gradient of every parameter of the plain autograd formulation."""
+    from rampnet.learning.pinn_train import build_problem
+
+    ds = synthetic_dataset(400, T, AF, seed=3)
+    cfg = TrainConfig.preset("quick", n_points=300, hidden=(24, 24, 24), ansatz=ansatz,
+                             dtype=dtype)
+    prob = build_problem(cfg, AF, ds)
+    with torch.no_grad():  # off the initial weights: non-zero biases everywhere
+        for lin in prob.net.linears:
+            lin.bias.normal_(0.0, 0.2, generator=torch.Generator().manual_seed(1))
+    params = list(prob.net.parameters())
+    total, lp, ld = prob.loss()
+    grads = torch.autograd.grad(total, params)
+    ref, p_ref, d_ref = _reference_loss(prob)
+    grads_ref = torch.autograd.grad(ref, params)
+    tol = 1e-10 if dtype == "float64" else 2e-5
+    assert prob.z_fused is not None and math.isfinite(lp) and math.isfinite(ld)
+    assert abs(lp - float(p_ref.detach())) <= tol * abs(float(p_ref.detach()))
+    assert abs(ld - float(d_ref.detach())) <= tol * abs(float(d_ref.detach()))
+    assert abs(float(total) - float(ref.detach())) <= tol * abs(float(ref.detach()))
+    for g, gr in zip(grads, grads_ref):
+        assert float((g - gr).norm()) <= tol * 10 * float(gr.norm()) + 1e-30
+
+
 def test_taylor_ansatz_first_order_term_is_exact():
     """phi(0) = x0 and dphi/dt(0) = f(x0, u) for any weights: the residual vanishes at t = 0."""
     net = _random_net(seed=7, ansatz="taylor")

@@ -355,6 +355,13 @@ class _Problem:
 
         self.P, self.Pval = pts(colloc), pts(colloc_val)
         self.D, self.Dval = dat(data), dat(data_val)
+        # the network inputs of the fused pass (P then D) do not depend on the weights
+        self.z_fused = None
+        if self.P is not None and self.D is not None:
+            nD = self.D[0].shape[0]
+            self.z_fused = torch.cat([
+                net.features(self.P[0], self.P[1], self.P[2]),
+                net.features(torch.full((nD,), T, dtype=dtype), self.D[0], self.D[1])])
         self.f_hat = None
         self.resample_noise()
 
@@ -389,11 +396,10 @@ class _Problem:
         total = torch.zeros((), dtype=self.dtype)
         lp = ld = float("nan")
         if P is not None and D is not None:
-            # one pass: values and tangents at P, values at D (shared weight transposes)
-            nD = D[0].shape[0]
-            zP = net.features(P[0], P[1], P[2])
-            zD = net.features(torch.full((nD,), net.T, dtype=self.dtype), D[0], D[1])
-            rawP, draw, rawD = net.raw_and_dt(zP, zD)
+            # one pass: values at P and D, then the tangents at P (one GEMM per layer)
+            nP, n = P[0].shape[0], self.z_fused.shape[0]
+            out = net.raw_and_dt_stacked(self.z_fused, nP)
+            rawP, rawD, draw = out[:nP], out[nP:n], out[n:]
             phi, dphi = net.compose_and_dt(P[0], P[1], P[2], net.out_mean + net.out_scale * rawP,
                                            net.out_scale * draw, f0=P[3])
             p = self._phys_terms(P, phi, dphi, self.f_hat)
@@ -468,8 +474,10 @@ def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDatas
         torch.set_num_threads(old_threads)
 
 
-def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, callback):
-    t_start = time.perf_counter()
+def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
+    """The network and the :class:`_Problem` of one run (split, collocation, normalisation),
+    before any optimiser step; returns ``(net, prob, data, data_val, colloc, colloc_val,
+    ranges)``."""
     gen = torch.Generator().manual_seed(cfg.seed)
     # ---- data
     data = data_val = None
@@ -529,6 +537,21 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
     net = net.to(dtype)
     prob = _Problem(net, airframe, cfg, dtype, colloc, colloc_val, data, data_val, gen,
                     noise_unit)
+    return net, prob, data, data_val, colloc, colloc_val, ranges
+
+
+def build_problem(cfg: TrainConfig, airframe: Airframe, dataset: TransitionDataset,
+                  dtype=None) -> "_Problem":
+    """The loss of a run of ``cfg`` on ``dataset`` at its initial weights (benchmarks, tests)."""
+    if dtype is None:
+        dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
+    return _setup(cfg, airframe, dataset, float(dataset.dt), None, None, None, dtype)[1]
+
+
+def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, callback):
+    t_start = time.perf_counter()
+    net, prob, data, data_val, colloc, colloc_val, ranges = _setup(
+        cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype)
     params = [p for p in net.parameters()]
 
     def evaluate():

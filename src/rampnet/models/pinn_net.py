@@ -226,29 +226,28 @@ class PinnNet(torch.nn.Module):
                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """MLP and d MLP / dt at the rows ``z_t``, MLP alone at the rows ``z_v`` (or None).
 
-        Forward mode by hand: the tangent enters through column 0 (t) of the first layer
-        and follows ``dh = (1 - h^2) W dh_prev``; values and tangents of the two row blocks
-        are separate tensors (no cat/split copies in forward or backward), biases fused
-        into ``addmm``.
+        Forward mode by hand (:class:`_TangentMLP`): the tangent enters through column 0 (t)
+        of the first layer and follows ``dh = (1 - h^2) W dh_prev``, stacked under the values
+        so each layer is one GEMM forward and two backward, with a hand-written backward.
         """
+        z = z_t if z_v is None else torch.cat([z_t, z_v])
+        out = self.raw_and_dt_stacked(z, z_t.shape[0])
+        n, nt = z.shape[0], z_t.shape[0]
+        return out[:nt], out[n:], None if z_v is None else out[nt:n]
+
+    def raw_and_dt_stacked(self, z: torch.Tensor, n_dt: int) -> torch.Tensor:
+        """MLP at the rows of ``z`` and d MLP / dt at its first ``n_dt`` rows, stacked:
+        (len(z) + n_dt, 13), the values then the tangents. Differentiable in the parameters
+        (not in ``z``)."""
         lins = self.linears
         w0 = lins[0].weight
         # fold the input normalisation into the first layer (differentiable in w0, b0)
         w0s = w0 / self.in_std
         b0s = lins[0].bias - w0s @ self.in_mean
-        h = torch.tanh(torch.addmm(b0s, z_t, w0s.T))
-        dh = (1.0 - h * h) * w0s[:, 0]
-        hv = None if z_v is None else torch.tanh(torch.addmm(b0s, z_v, w0s.T))
-        for lin in lins[1:-1]:
-            wt = lin.weight.T
-            a = torch.tanh(torch.addmm(lin.bias, h, wt))
-            dh = (1.0 - a * a) * (dh @ wt)
-            h = a
-            if hv is not None:
-                hv = torch.tanh(torch.addmm(lin.bias, hv, wt))
-        wt, b = lins[-1].weight.T, lins[-1].bias
-        return (torch.addmm(b, h, wt), dh @ wt,
-                None if hv is None else torch.addmm(b, hv, wt))
+        flat = [w0s, b0s]
+        for lin in lins[1:]:
+            flat += [lin.weight, lin.bias]
+        return _TangentMLP.apply(z.detach(), int(n_dt), *flat)
 
     def phi_and_dt(self, t, x0, u, n_dt: int | None = None, f0=None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -295,6 +294,77 @@ class PinnNet(torch.nn.Module):
         return {"kind": "mlp", "activation": "tanh", "hidden": list(self.hidden),
                 "n_in": self.n_in, "n_out": NX, "position_input": self.position_input,
                 "T": self.T, "ansatz": self.ansatz, "flow_map": FLOW_MAPS[self.ansatz]}
+
+
+class _TangentMLP(torch.autograd.Function):
+    """tanh MLP values at all rows of z and their derivative in input column 0 at the first
+    ``n_dt`` rows, with the backward written out.
+
+    Layout of every layer's activations: ``[values (n rows); tangents (n_dt rows)]`` in one
+    tensor, so a layer is one GEMM forward (the bias added to the value rows) and one GEMM
+    per gradient backward. With ``h = tanh(a)``, ``s = 1 - h^2`` and the tangent
+    ``dh = s * da``, the chain rule gives ``g_da = s * g_dh`` and
+    ``g_a = s * g_h - 2 h dh g_dh`` (``tanh_backward(g, h)`` is ``g * (1 - h^2)`` in one
+    pass, ``s`` is never stored).
+    """
+
+    @staticmethod
+    def forward(ctx, z, n_dt, w0, b0, *wb):
+        n = z.shape[0]
+        ws, bs = [w0, *wb[0::2]], [b0, *wb[1::2]]
+        tb = torch.ops.aten.tanh_backward
+        # first layer: the input tangent is e_0, so the pre-activation tangent is w0[:, 0]
+        a = torch.empty(n + n_dt, w0.shape[0], dtype=z.dtype)
+        torch.addmm(b0, z, w0.T, out=a[:n])
+        torch.tanh(a[:n], out=a[:n])
+        a[n:] = tb(w0[:, 0].expand(n_dt, -1), a[:n_dt])
+        acts = [a]
+        for w, b in zip(ws[1:-1], bs[1:-1]):
+            h = acts[-1]
+            a = torch.mm(h, w.T)
+            a[:n] += b
+            torch.tanh(a[:n], out=a[:n])
+            a[n:] = tb(a[n:], a[:n_dt])
+            acts.append(a)
+        out = torch.mm(acts[-1], ws[-1].T)
+        out[:n] += bs[-1]
+        ctx.n, ctx.n_dt = n, n_dt
+        ctx.save_for_backward(z, *ws, *acts)
+        return out
+
+    @staticmethod
+    def backward(ctx, g_out):
+        n, n_dt = ctx.n, ctx.n_dt
+        z, *rest = ctx.saved_tensors
+        nl = (len(rest) + 1) // 2
+        ws, acts = rest[:nl], rest[nl:]
+        tbo = torch.ops.aten.tanh_backward.grad_input
+        g_out = g_out.contiguous()
+        grads = [None] * (2 * nl)
+        grads[-2] = g_out.T @ acts[-1]
+        grads[-1] = g_out[:n].sum(0)
+        g = g_out @ ws[-1]  # gradient of the last activations, [values; tangents]
+        for i in range(nl - 2, -1, -1):
+            h = acts[i]
+            hv, dh = h[:n_dt], h[n:]
+            g_dh = g[n:]
+            t = g_dh * dh
+            t *= hv
+            ga = torch.empty_like(g)  # [g_a on the value rows; g_da]
+            gv = ga[:n]
+            tbo(g[:n], h[:n], grad_input=gv)
+            gv[:n_dt].add_(t, alpha=-2.0)
+            g_da = tbo(g_dh, hv, grad_input=ga[n:])
+            if i > 0:
+                grads[2 * i] = ga.T @ acts[i - 1]
+                grads[2 * i + 1] = gv.sum(0)
+                g = ga @ ws[i]
+            else:
+                gw0 = gv.T @ z
+                gw0[:, 0] += g_da.sum(0)
+                grads[0] = gw0
+                grads[1] = gv.sum(0)
+        return (None, None, *grads)
 
 
 FlowMap = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
