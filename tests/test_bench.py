@@ -15,6 +15,8 @@ SMOKE_ARGS = {
     "bench_latency.py": ["--repeats", "5", "--hidden", "8", "8", "--json", "{tmp}/lat.json",
                          "--write", "{tmp}/perf.md"],
     "bench_mpc.py": ["--repeats", "1", "--write", "{tmp}/perf.md"],
+    "bench_train.py": ["--repeats", "2", "--n-points", "120", "--hidden", "8", "8", "--lbfgs",
+                       "--lbfgs-epochs", "1", "--write", "{tmp}/perf.md"],
 }
 
 

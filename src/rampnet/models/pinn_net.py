@@ -312,19 +312,19 @@ class _TangentMLP(torch.autograd.Function):
     def forward(ctx, z, n_dt, w0, b0, *wb):
         n = z.shape[0]
         ws, bs = [w0, *wb[0::2]], [b0, *wb[1::2]]
-        tb = torch.ops.aten.tanh_backward
+        tbo = torch.ops.aten.tanh_backward.grad_input  # tbo(g, h) = g * (1 - h^2)
         # first layer: the input tangent is e_0, so the pre-activation tangent is w0[:, 0]
         a = torch.empty(n + n_dt, w0.shape[0], dtype=z.dtype)
         torch.addmm(b0, z, w0.T, out=a[:n])
         torch.tanh(a[:n], out=a[:n])
-        a[n:] = tb(w0[:, 0].expand(n_dt, -1), a[:n_dt])
+        tbo(w0[:, 0].expand(n_dt, -1), a[:n_dt], grad_input=a[n:])
         acts = [a]
         for w, b in zip(ws[1:-1], bs[1:-1]):
             h = acts[-1]
             a = torch.mm(h, w.T)
             a[:n] += b
             torch.tanh(a[:n], out=a[:n])
-            a[n:] = tb(a[n:], a[:n_dt])
+            tbo(a[n:], a[:n_dt], grad_input=a[n:])
             acts.append(a)
         out = torch.mm(acts[-1], ws[-1].T)
         out[:n] += bs[-1]
