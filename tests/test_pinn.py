@@ -429,7 +429,7 @@ def test_fused_loss_and_gradient_match_plain_autograd(ansatz, dtype):
     assert prob.z_fused is not None and math.isfinite(lp) and math.isfinite(ld)
     assert abs(lp - float(p_ref.detach())) <= tol * abs(float(p_ref.detach()))
     assert abs(ld - float(d_ref.detach())) <= tol * abs(float(d_ref.detach()))
-    assert abs(float(total) - float(ref.detach())) <= tol * abs(float(ref.detach()))
+    assert abs(float(total.detach()) - float(ref.detach())) <= tol * abs(float(ref.detach()))
     for g, gr in zip(grads, grads_ref):
         assert float((g - gr).norm()) <= tol * 10 * float(gr.norm()) + 1e-30
 

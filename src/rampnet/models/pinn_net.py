@@ -344,24 +344,24 @@ class _TangentMLP(torch.autograd.Function):
         grads[-2] = g_out.T @ acts[-1]
         grads[-1] = g_out[:n].sum(0)
         g = g_out @ ws[-1]  # gradient of the last activations, [values; tangents]
+        ga = torch.empty_like(g)  # [g_a on the value rows; g_da]; g and ga are reused
+        gv, gt = ga[:n], ga[n:]
         for i in range(nl - 2, -1, -1):
             h = acts[i]
             hv, dh = h[:n_dt], h[n:]
             g_dh = g[n:]
-            t = g_dh * dh
-            t *= hv
-            ga = torch.empty_like(g)  # [g_a on the value rows; g_da]
-            gv = ga[:n]
+            torch.mul(g_dh, dh, out=gt)  # h dh g_dh, parked in the g_da rows
+            gt *= hv
             tbo(g[:n], h[:n], grad_input=gv)
-            gv[:n_dt].add_(t, alpha=-2.0)
-            g_da = tbo(g_dh, hv, grad_input=ga[n:])
+            gv[:n_dt].add_(gt, alpha=-2.0)
+            tbo(g_dh, hv, grad_input=gt)
             if i > 0:
                 grads[2 * i] = ga.T @ acts[i - 1]
                 grads[2 * i + 1] = gv.sum(0)
-                g = ga @ ws[i]
+                torch.mm(ga, ws[i], out=g)
             else:
                 gw0 = gv.T @ z
-                gw0[:, 0] += g_da.sum(0)
+                gw0[:, 0] += gt.sum(0)
                 grads[0] = gw0
                 grads[1] = gv.sum(0)
         return (None, None, *grads)
