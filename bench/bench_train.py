@@ -189,7 +189,7 @@ def main(argv=None) -> dict:
     print(text)
     if args.write:
         update_section(args.write, "bench_train",
-                       "## PINN training: one loss evaluation (bench)\n\n" + text)
+                       "## PINN training: one loss evaluation\n\n" + text)
     return res
 
 

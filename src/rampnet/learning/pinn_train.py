@@ -29,8 +29,9 @@ TensorFlow L-BFGS counts the same way) or one Adam step. A closure cache avoids 
 the loss at a point already evaluated by the line search (torch's L-BFGS re-evaluates the
 accepted point at the start of each ``step``), so an epoch costs ~1.0-1.1 loss+gradient
 evaluations without noise redraws, ~2 with them. One evaluation (paper sizes, float32, one
-thread) is a single pass of P and D through the network with the time tangent of P by hand
-(:meth:`PinnNet.raw_and_dt`): ~45-70 ms here against ~230 ms with ``torch.func.jvp``.
+thread) is a single pass of P and D through the network with the time tangent of P and its
+backward by hand (:meth:`PinnNet.raw_and_dt_stacked`): ~45-50 ms here (0.8x the same pass
+through autograd, ~230 ms with ``torch.func.jvp``; ``docs/performance.md``).
 """
 from __future__ import annotations
 
@@ -293,8 +294,8 @@ class _Problem:
     """Tensors and loss terms of one training run.
 
     Physics and data points go through the network in one pass (value rows of P and D, then
-    the tangent rows of P; :meth:`PinnNet.phi_and_dt`), so every layer is one GEMM per
-    loss evaluation.
+    the tangent rows of P; :meth:`PinnNet.raw_and_dt_stacked`), so every layer is one GEMM
+    forward and two backward per loss evaluation.
     """
 
     def __init__(self, net: PinnNet, airframe: Airframe, cfg: TrainConfig, dtype,
