@@ -44,8 +44,10 @@ def model_zoo(af):
     """One model per MPC controller, with the architectures the experiments train.
 
     Step cost depends on the architecture, not on the weights: the PINN is an untrained
-    4 x 128 network, KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
+    4 x 128 network with the trainer's default layout (``TrainConfig``: "nominal" ansatz, no
+    position input), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
     """
+    from rampnet.learning.pinn_train import TrainConfig
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.models.pinn_net import PinnNet
     from rampnet.models import NominalModel
@@ -56,10 +58,12 @@ def model_zoo(af):
     from rampnet.sim import Disturbances
 
     gp = fit_gp(GpConfig(n_restarts=0), synthetic_dataset(2000, 0.05, af)).model
+    cfg = TrainConfig()
     return {
         "nominal-mpc": NominalModel(af, 0.05),
         "ideal-mpc": IdealModel(af, 0.05, Disturbances.preset("paper")),
-        "ramp-net": PinnModel(PinnNet(0.05, airframe=af), af, 0.05),
+        "ramp-net": PinnModel(PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz,
+                                      airframe=af), af, 0.05),
         "knode-mpc": KnodeModel(af, 0.05, zero_weights(64)),
         "gp-mpc": gp,
     }

@@ -65,6 +65,37 @@ def test_acados_and_casadi_backends_give_the_same_controls():
                                    atol=1e-5)
 
 
+@needs_acados
+@pytest.mark.parametrize("ansatz,position_input", [("nominal", False), ("taylor", True)])
+def test_ramp_net_hybrid_solver_gives_the_controls_of_the_affine_one(ansatz, position_input):
+    """RAMP-Net's hybrid acados model (compiled nominal base + the network's per-stage affine
+    correction) against the old path (the whole step as per-stage affine models): the same
+    RTI QP, so the same controls and plans (1e-9) over 40 calls with a visible correction."""
+    import torch
+
+    from rampnet.models.pinn import PinnModel
+    from rampnet.models.pinn_net import PinnNet
+
+    torch.manual_seed(0)
+    net = PinnNet(0.05, (64, 64, 64, 64), position_input, ansatz=ansatz, airframe=AF)
+    with torch.no_grad():
+        net.out_scale.fill_(0.5)
+        net.out_mean.normal_(0.0, 0.5)
+    hybrid, affine = PinnModel(net, AF, 0.05), PinnModel(net, AF, 0.05)
+    affine.casadi_base_step = lambda: None  # force the old path
+    traj = circle(radius=3.0, speed=1.0)
+    ch, ca = MpcController(hybrid, traj), MpcController(affine, traj)
+    assert (ch.backend.linearization, ca.backend.linearization) == ("correction", "full")
+    rng = np.random.default_rng(1)
+    times = 2.0 + 0.01 * np.arange(40)
+    for t, x in zip(times, traj.sample(times, AF).state()):
+        x = x + np.concatenate([rng.normal(0, 0.05, 3), np.zeros(4), rng.normal(0, 0.1, 6)])
+        u_h, u_a = ch(float(t), x), ca(float(t), x)
+        assert ch.last_fallback == ca.last_fallback == FALLBACK_NONE
+        np.testing.assert_allclose(u_h, u_a, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ch.last_solution.X, ca.last_solution.X, rtol=0, atol=1e-9)
+
+
 def test_casadi_backend_tracks_too():
     traj = circle(radius=3.0, speed=1.0, duration=8.0)
     model = NominalModel(AF, 0.05)

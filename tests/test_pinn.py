@@ -557,6 +557,90 @@ def test_solver_stage_model_equals_network():
         assert np.abs(B_s - B_net[k]).max() < 1e-6, k
 
 
+@pytest.mark.parametrize("ansatz,position_input",
+                         [("nominal", False), ("nominal", True), ("taylor", False)])
+def test_correction_plus_compiled_base_is_the_full_linearization(ansatz, position_input):
+    """linearize_correction (network part) + the CasADi base step and its CasADi Jacobians
+    == linearize (old path, 1e-12); both backends and dtypes; position columns exactly zero
+    without position input; the base step is x + _base (one definition)."""
+    import casadi as ca
+
+    net = _random_net(seed=21, hidden=(64, 64, 64), position_input=position_input,
+                      ansatz=ansatz)
+    ds = synthetic_dataset(20, T, AF, seed=22)
+    for backend in ("numpy", "torch"):
+        for jd in ("float32", "float64"):
+            model = PinnModel(net, AF, T, backend=backend, jacobian_dtype=jd)
+            full, corr = model.linearize(ds.x, ds.u), model.linearize_correction(ds.x, ds.u)
+            base = model.casadi_base_step()
+            x, u = ca.SX.sym("x", 13), ca.SX.sym("u", 4)
+            bj = ca.Function("bj", [x, u], [base(x, u), ca.jacobian(base(x, u), x),
+                                            ca.jacobian(base(x, u), u)])
+            for k in range(20):
+                F_b, A_b, B_b = (np.asarray(v) for v in bj(ds.x[k], ds.u[k]))
+                assert np.abs(F_b.ravel() + corr.F[k] - full.F[k]).max() < 1e-12
+                assert np.abs(A_b + corr.A[k] - full.A[k]).max() < 1e-12
+                assert np.abs(B_b + corr.B[k] - full.B[k]).max() < 1e-12
+            np.testing.assert_allclose(np.asarray(bj(ds.x[0], ds.u[0])[0]).ravel(),
+                                       ds.x[0] + model._base(ds.x[:1], ds.u[:1])[0],
+                                       rtol=0, atol=1e-14)
+            if not position_input:
+                assert not corr.A[:, :, :3].any()
+                assert list(model.correction_x_cols) == list(range(3, 13))
+    with pytest.raises(ConfigError):
+        PinnModel(_random_net(seed=23, ansatz="increment"), AF, T).linearize_correction(
+            ds.x, ds.u)
+    assert PinnModel(_random_net(seed=23, ansatz="increment"), AF, T).casadi_base_step() is None
+
+
+@pytest.mark.skipif(not acados_available()[0], reason="acados does not load here")
+@pytest.mark.parametrize("ansatz,position_input", [("nominal", False), ("taylor", True)])
+def test_hybrid_solver_stage_model_equals_network(ansatz, position_input):
+    """The hybrid stage model the acados solver is given (compiled base step + F0 + A (x[cols]
+    - x_bar) + B (u - u_bar), parameters from linearize_correction packed by
+    ``pack_affine_params``) equals the torch network's value and autograd Jacobians (1e-6)."""
+    import casadi as ca
+
+    import rampnet.control.acados_backend as ab
+    from torch.func import jacrev, vmap
+
+    from rampnet.quadrotor.dynamics import NU, NX
+
+    net = _random_net(seed=24, hidden=(64, 64, 64, 64), position_input=position_input,
+                      ansatz=ansatz)
+    model = PinnModel(net, AF, T)
+    N = 20
+    ds = synthetic_dataset(N, T, AF, seed=25)
+    lin = model.linearize_correction(ds.x, ds.u)
+    cols = model.correction_x_cols
+    P = ab.pack_affine_params(lin.F, lin.A, lin.B, ds.x, ds.u, cols)
+    assert P.shape == (N, ab.affine_param_size(NX, NU, len(cols)))
+    ocp = ab.make_tracking_ocp("hyb_check", NX, NU, N, 1.0, np.eye(NX), np.eye(NU),
+                               np.eye(NX), np.zeros(NU), np.full(NU, AF.max_thrust),
+                               base_dyn=model.casadi_base_step(), x_cols=cols)
+    m = ocp.model
+    expr = m.disc_dyn_expr
+    stage = ca.Function("stage", [m.x, m.u, m.p],
+                        [expr, ca.jacobian(expr, m.x), ca.jacobian(expr, m.u)])
+    xt, ut = torch.as_tensor(ds.x), torch.as_tensor(ds.u)
+    tT = torch.full((N,), T, dtype=torch.float64)
+
+    def one(xx, uu):
+        return net(tT[:1], xx[None], uu[None])[0]
+
+    with torch.no_grad():
+        F_net = net(tT, xt, ut).numpy()
+    A_net, B_net = (a.detach().numpy() for a in vmap(jacrev(one, argnums=(0, 1)))(xt, ut))
+    for k in range(N):
+        F_s, A_s, B_s = (np.asarray(v) for v in stage(ds.x[k], ds.u[k], P[k]))
+        assert np.abs(F_s.ravel() - F_net[k]).max() < 1e-10
+        assert np.abs(A_s - A_net[k]).max() < 1e-6, k
+        assert np.abs(B_s - B_net[k]).max() < 1e-6, k
+    with pytest.raises(ConfigError):
+        ab.make_tracking_ocp("hyb_bad", NX, NU, N, 1.0, np.eye(NX), np.eye(NU), np.eye(NX),
+                             np.zeros(NU), np.full(NU, AF.max_thrust), x_cols=[5, 3])
+
+
 def test_model_files_keep_the_ansatz_and_old_files_load_as_increment(tmp_path, monkeypatch):
     ds = synthetic_dataset(20, T, AF, seed=16)
     for ansatz in ("nominal", "taylor", "increment"):

@@ -496,38 +496,50 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
 # --------------------------------------------------------------------------------------------
 # the MPC recipe
 # --------------------------------------------------------------------------------------------
-def affine_param_size(nx: int, nu: int) -> int:
-    """Length of the per-stage parameter vector of the affine model: nx + nx^2 + nx nu + nx + nu."""
-    return nx + nx * nx + nx * nu + nx + nu
+def affine_param_size(nx: int, nu: int, nk: int | None = None) -> int:
+    """Length of the per-stage parameter vector of the affine model: nx + nx nk + nx nu + nk + nu
+    (nk = nx, or the number of ``x_cols``)."""
+    nk = nx if nk is None else nk
+    return nx + nx * nk + nx * nu + nk + nu
 
 
 def pack_affine_params(F0: np.ndarray, A: np.ndarray, B: np.ndarray, x_bar: np.ndarray,
-                       u_bar: np.ndarray) -> np.ndarray:
+                       u_bar: np.ndarray, x_cols: np.ndarray | None = None) -> np.ndarray:
     """Stage parameters (N, np) of the affine model from batched linearisations.
 
-    Layout of one row: ``[F0 (nx), vec(A) (nx*nx), vec(B) (nx*nu), x_bar (nx), u_bar (nu)]`` with
+    Layout of one row: ``[F0 (nx), vec(A) (nx*nk), vec(B) (nx*nu), x_bar (nk), u_bar (nu)]`` with
     ``vec`` **column-major** (Fortran order, CasADi's ``reshape`` convention):
     ``vec(A)[i + nx*j] = A[i, j]``. Inputs: F0 (N, nx), A (N, nx, nx), B (N, nx, nu),
-    x_bar (N, nx), u_bar (N, nu).
+    x_bar (N, nx), u_bar (N, nu). ``x_cols`` (nk,): only these columns of A and entries of
+    x_bar (the model's other columns are zero); None = all.
     """
     F0, A, B = np.asarray(F0, float), np.asarray(A, float), np.asarray(B, float)
     x_bar, u_bar = np.asarray(x_bar, float), np.asarray(u_bar, float)
     n = F0.shape[0]
-    return np.concatenate([F0, A.transpose(0, 2, 1).reshape(n, -1),
-                           B.transpose(0, 2, 1).reshape(n, -1), x_bar, u_bar], axis=1)
+    At = A.transpose(0, 2, 1)
+    if x_cols is not None:
+        At, x_bar = At[:, x_cols], x_bar[:, x_cols]
+    return np.concatenate([F0, At.reshape(n, -1), B.transpose(0, 2, 1).reshape(n, -1), x_bar,
+                           u_bar], axis=1)
 
 
 def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np.ndarray,
                       R: np.ndarray, Q_terminal: np.ndarray, u_min: np.ndarray,
                       u_max: np.ndarray, disc_dyn: "casadi.Function | None" = None,
                       qp_solver_cond_N: int | None = None,
-                      nlp_solver_type: str = "SQP_RTI") -> "AcadosOcp":
+                      nlp_solver_type: str = "SQP_RTI",
+                      base_dyn: "casadi.Function | None" = None,
+                      x_cols: np.ndarray | None = None) -> "AcadosOcp":
     """The MPC's OCP: discrete dynamics, LINEAR_LS tracking of [x; u], bounds on u, SQP-RTI.
 
     Dynamics: ``x_{k+1} = disc_dyn(x_k, u_k[, theta])`` compiled into the solver when ``disc_dyn`` (a CasADi
     Function x, u -> x_next) is given; otherwise the affine per-stage parametric model
     ``x_{k+1} = F0 + A (x - x_bar) + B (u - u_bar)`` with parameters laid out as in
-    :func:`pack_affine_params` (set them with :func:`set_stage_params`).
+    :func:`pack_affine_params` (set them with :func:`set_stage_params`); with ``x_cols`` only
+    those columns of A (and entries of x_bar) are parameters. ``base_dyn`` (an SX Function
+    x, u -> x_next) makes it the hybrid model ``x_{k+1} = base_dyn(x, u) + F0 + A (x - x_bar)
+    + B (u - u_bar)``: the base compiled (acados linearises it in generated code), the
+    affine part the per-stage linearisation of a model's correction.
 
     Cost: ``y_k = [x_k; u_k]``, ``W = blockdiag(Q, R)`` on stages 0..N-1 (acados multiplies stage
     costs by dt = horizon / N), ``y_N = x_N`` with ``Q_terminal``; references are set per stage
@@ -585,16 +597,28 @@ def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np
             model.disc_dyn_expr = disc_dyn(x, u)
     else:
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
-        n_p = affine_param_size(nx, nu)
+        cols = list(range(nx)) if x_cols is None else [int(c) for c in x_cols]
+        if not cols or sorted(set(cols)) != cols or cols[0] < 0 or cols[-1] >= nx:
+            raise ConfigError("x_cols", x_cols, f"increasing distinct state indices in [0, {nx})")
+        nk = len(cols)
+        n_p = affine_param_size(nx, nu, nk)
         p = ca.SX.sym("p", n_p)
         i = 0
         F0 = p[i:i + nx]; i += nx  # noqa: E702
-        A = ca.reshape(p[i:i + nx * nx], nx, nx); i += nx * nx  # noqa: E702
+        A = ca.reshape(p[i:i + nx * nk], nx, nk); i += nx * nk  # noqa: E702
         B = ca.reshape(p[i:i + nx * nu], nx, nu); i += nx * nu  # noqa: E702
-        x_bar = p[i:i + nx]; i += nx  # noqa: E702
+        x_bar = p[i:i + nk]; i += nk  # noqa: E702
         u_bar = p[i:i + nu]
         model.x, model.u, model.p = x, u, p
-        model.disc_dyn_expr = F0 + ca.mtimes(A, x - x_bar) + ca.mtimes(B, u - u_bar)
+        affine = F0 + ca.mtimes(A, x[cols] - x_bar) + ca.mtimes(B, u - u_bar)
+        if base_dyn is not None:
+            if not base_dyn.is_a("SXFunction") or base_dyn.n_in() != 2 \
+                    or base_dyn.size1_in(0) != nx or base_dyn.size1_in(1) != nu \
+                    or base_dyn.size1_out(0) != nx:
+                raise ConfigError("base_dyn", base_dyn,
+                                  f"an SX casadi Function (x[{nx}], u[{nu}]) -> x[{nx}]")
+            affine = base_dyn(x, u) + affine
+        model.disc_dyn_expr = affine
     model.xdot = ca.SX.sym("xdot", 0) if isinstance(x, ca.SX) else ca.MX.sym("xdot", 0)
     model.z = ca.SX.sym("z", 0) if isinstance(x, ca.SX) else ca.MX.sym("z", 0)
     model.f_expl_expr = None

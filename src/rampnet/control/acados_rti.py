@@ -2,9 +2,12 @@
 
 Models with a cheap symbolic step (``model.casadi_step()``) are compiled into the solver -
 with their constants (trained weights) as runtime parameters when the model offers
-``casadi_step_parametric()``, so one build serves every retrained model; all others enter as
-per-stage affine models whose values and Jacobians the controller computes
-batched and passes as parameters (see :mod:`rampnet.control.acados_backend`).
+``casadi_step_parametric()``, so one build serves every retrained model. A model with a
+symbolic base step and a learned correction (``casadi_base_step()``, RAMP-Net's nominal
+base) enters as a hybrid: the base compiled, the correction as per-stage affine parameters
+(``linearize_correction``). All others enter as per-stage affine models whose values and
+Jacobians the controller computes batched and passes as parameters (see
+:mod:`rampnet.control.acados_backend`).
 
 Cost scaling: acados multiplies stage costs by dt but not the terminal cost; the terminal
 weight is passed as ``dt * Q_terminal`` so that the problem equals the CasADi backend's
@@ -38,12 +41,18 @@ class AcadosRtiBackend:
         parametric = model.casadi_step_parametric()
         step, theta = parametric if parametric is not None else (model.casadi_step(), None)
         self.needs_linearization = step is None
-        kind = "aff" if step is None else ("par" if theta is not None else "sym")
+        base = model.casadi_base_step() if step is None else None
+        #: which of the model's linearisations the solver takes: "full" (F, A, B of the whole
+        #: step, affine model) or "correction" (of F minus the compiled base step, hybrid model)
+        self.linearization = "correction" if base is not None else "full"
+        self.x_cols = np.asarray(model.correction_x_cols) if base is not None else None
+        kind = ("hyb" if base is not None else "aff") if step is None else (
+            "par" if theta is not None else "sym")
         name = re.sub(r"\W", "_", f"rampnet_{model.name}_{kind}")
         Q, R = np.diag(problem.Q), np.diag(problem.R)
         ocp = make_tracking_ocp(name, NX, NU, problem.N, problem.N * problem.dt, Q, R,
                                 problem.dt * np.diag(problem.Q_terminal), problem.u_min,
-                                problem.u_max, disc_dyn=step)
+                                problem.u_max, disc_dyn=step, base_dyn=base, x_cols=self.x_cols)
         self.solver = build_solver(ocp)
         if theta is not None:  # the same theta on every stage
             set_stage_params(self.solver, np.tile(theta, (problem.N + 1, 1)))
@@ -53,7 +62,8 @@ class AcadosRtiBackend:
         solver, n = self.solver, self.problem.N
         set_tracking_data(solver, x0, np.hstack([Yx[:n], Yu]), Yx[n])
         if self.needs_linearization:
-            set_stage_params(solver, pack_affine_params(lin.F, lin.A, lin.B, X_guess[:n], U_guess))
+            set_stage_params(solver, pack_affine_params(lin.F, lin.A, lin.B, X_guess[:n], U_guess,
+                                                        self.x_cols))
         set_iterate(solver, X_guess, U_guess)
         status = int(solver.solve())
         X, U = get_iterate(solver)

@@ -149,7 +149,10 @@ class MpcController:
             fault = "nonfinite_state"
         lin = None
         if fault is None and (self.backend.needs_linearization or injected == "model"):
-            lin = self.model.linearize(X_guess[:-1], U_guess)
+            linearize = (self.model.linearize_correction
+                         if getattr(self.backend, "linearization", "full") == "correction"
+                         else self.model.linearize)
+            lin = linearize(X_guess[:-1], U_guess)
             if injected == "model":
                 lin = Linearization(lin.F * np.nan, lin.A, lin.B)
             if not lin.is_finite() or max(np.abs(lin.A).max(), np.abs(lin.B).max()) > MAX_JACOBIAN:

@@ -6,7 +6,10 @@ Two ways to reach the MPC:
   * ``linearize(xs, us)`` returns batched values and Jacobians at N stage points; the MPC passes
     them as per-stage parameters (F0, A, B) of an affine model, the "Real-time Neural MPC" way,
     so a large network (the PINN) is never turned into generated C code.
-Every model provides ``linearize``; ``casadi_step`` may return None.
+  * hybrid: ``casadi_base_step()`` (a symbolic base B, compiled) plus a learned correction
+    c = F - B entered as per-stage affine parameters from ``linearize_correction`` (RAMP-Net:
+    the nominal base of its flow map compiled, only the network linearised outside).
+Every model provides ``linearize``; ``casadi_step`` and ``casadi_base_step`` may return None.
 """
 from __future__ import annotations
 
@@ -81,6 +84,18 @@ class DynamicsModel(ABC):
         """(F(x, u, theta), theta value) with the model's constants as a parameter vector, so a
         compiled solver serves every model of one architecture; None if not offered."""
         return None
+
+    def casadi_base_step(self):
+        """A CasADi SX Function B(x[13], u[4]) -> x+[13] with F = B + c, c a learned correction
+        that :meth:`linearize_correction` linearises; None if the model has no such split."""
+        return None
+
+    #: states the correction of :meth:`linearize_correction` depends on (others: zero columns)
+    correction_x_cols = tuple(range(NX))
+
+    def linearize_correction(self, x: np.ndarray, u: np.ndarray) -> Linearization:
+        """Values and Jacobians of c = F - B at (N, 13), (N, 4) (see :meth:`casadi_base_step`)."""
+        raise NotImplementedError(f"{type(self).__name__} has no base step / correction split")
 
     def describe(self) -> dict:
         """Metadata stored with flight logs."""

@@ -124,7 +124,14 @@ class PinnModel(DynamicsModel):
         jd = np.float32 if self.jacobian_dtype == "float32" else np.float64
         self._hidden_w = [np.ascontiguousarray(w, dtype=jd) for w, _ in lins[1:-1]]
         self._w_out_rows = np.ascontiguousarray(osc[:, None] * wo, dtype=jd)  # (13, H_L)
-        self._w_in_rows = np.ascontiguousarray(w_in, dtype=jd)              # (H1, 17)
+        # the network's (x, u) inputs: without position input its position columns are zero,
+        # so the reverse pass skips them (the last GEMM has 14 columns instead of 17)
+        self._x_cols = np.arange(NX) if net.position_input else np.arange(3, NX)
+        z_cols = np.concatenate([self._x_cols, NX + np.arange(NU)])
+        self._z_cols = None if net.position_input else z_cols
+        self._w_in_sel = np.ascontiguousarray(w_in[:, z_cols].T)           # (k + 4, H1)
+        self._w_in_rows = np.ascontiguousarray(w_in[:, z_cols], dtype=jd)  # (H1, k + 4)
+        self._work: dict = {}
 
     def _base(self, x, u):
         """The nominal base increment b(x, u) (see ``__init__``); NumPy (n, 13), (n, 4) or
@@ -266,6 +273,8 @@ class PinnModel(DynamicsModel):
         else:
             with self._blas_limit():
                 F, A, B = self._linearize_numpy(x, u)
+            F += x
+            A[:, np.arange(NX), np.arange(NX)] += 1.0
         if self.has_base:
             f, jx, ju = self._base_jac(x, u, copy=False)
             F += f
@@ -273,22 +282,94 @@ class PinnModel(DynamicsModel):
             B += ju
         return Linearization(F, A, B)
 
-    def _linearize_numpy(self, x: np.ndarray, u: np.ndarray):
+    def _workspace(self, m: int) -> dict:
+        """Preallocated buffers of the batched pass for m stages (reused: not thread-safe)."""
+        ws = self._work.get(m)
+        if ws is None:
+            jd = self._w_out_rows.dtype
+            widths = [w.shape[1] for w in [self._w_in_sel, *(w for w, _ in self._hidden)]]
+            k = len(self._x_cols) + NU
+            ws = {"h": [np.empty((m, h)) for h in widths], "sq": [np.empty((m, h)) for h in widths],
+                  "d": [np.empty((m, h), dtype=jd) for h in widths],
+                  "g": [np.empty((m, NX, h), dtype=jd) for h in widths],
+                  "jz": np.empty((m, NX, k), dtype=jd), "out": np.empty((m, NX))}
+            self._work[m] = ws
+        return ws
+
+    def _network_jac(self, x: np.ndarray, u: np.ndarray):
+        """The network part N(x, u) (m, 13) (float64, folded output scale) and its Jacobian
+        (m, 13, k + 4) (``jacobian_dtype``) in the network's inputs: the state columns
+        ``self._x_cols`` (k = 13, or 10 without position input), then u. Views of reused
+        buffers (valid until the next call)."""
         m = x.shape[0]
-        z = np.concatenate([x, u], axis=1)
-        n_out, acts = self._forward(z, keep=True)
-        F = x + n_out
-        jd = self._w_out_rows.dtype
+        ws = self._workspace(m)
+        z = np.concatenate([x[:, self._x_cols] if self._z_cols is not None else x, u], axis=1)
+        # forward (float64), keeping the activations
+        layers = [(self._w_in_sel, self._b_in), *self._hidden]
+        h = z
+        for (w, b), hb in zip(layers, ws["h"]):
+            np.matmul(h, w, out=hb)
+            hb += b
+            np.tanh(hb, out=hb)
+            h = hb
+        out = ws["out"]
+        np.matmul(h, self._w_out, out=out)
+        out += self._b_out
         # reverse mode: G = dN/dh_l for all stages, rows (stage, output) stacked
-        d = [(1.0 - a * a).astype(jd, copy=False) for a in acts]
-        g = self._w_out_rows[None, :, :] * d[-1][:, None, :]   # (m, 13, H)
-        for w, dl in zip(reversed(self._hidden_w), reversed(d[:-1])):
-            g = (g.reshape(m * NX, -1) @ w).reshape(m, NX, -1)
-            g *= dl[:, None, :]
-        jz = (g.reshape(m * NX, -1) @ self._w_in_rows).reshape(m, NX, NX + NU)
-        A = jz[:, :, :NX].astype(np.float64)
-        A[:, np.arange(NX), np.arange(NX)] += 1.0
-        return F, A, jz[:, :, NX:].astype(np.float64)
+        for a, sq, dl in zip(ws["h"], ws["sq"], ws["d"]):
+            np.multiply(a, a, out=sq)
+            np.subtract(1.0, sq, out=dl, casting="same_kind")   # tanh' = 1 - tanh^2
+        g = ws["g"][-1]
+        np.multiply(self._w_out_rows[None, :, :], ws["d"][-1][:, None, :], out=g)
+        for w, dl, gn in zip(reversed(self._hidden_w), reversed(ws["d"][:-1]),
+                             reversed(ws["g"][:-1])):
+            np.matmul(g.reshape(m * NX, -1), w, out=gn.reshape(m * NX, -1))
+            gn *= dl[:, None, :]
+            g = gn
+        jz = ws["jz"]
+        np.matmul(g.reshape(m * NX, -1), self._w_in_rows, out=jz.reshape(m * NX, -1))
+        return out, jz
+
+    def _linearize_numpy(self, x: np.ndarray, u: np.ndarray):
+        n_out, jz = self._network_jac(x, u)
+        m, k = x.shape[0], len(self._x_cols)
+        A = np.zeros((m, NX, NX))
+        A[:, :, self._x_cols] = jz[:, :, :k]
+        B = jz[:, :, k:].astype(np.float64)
+        return n_out.copy(), A, B
+
+    # ------------------------------------------------------- hybrid MPC model
+    def casadi_base_step(self):
+        """CasADi Function (x[13], u[4]) -> x + b(x, u) (the nominal base of the flow map,
+        the same expression as :meth:`_base`), or None for the "increment" ansatz."""
+        if not self.has_base:
+            return None
+        import casadi as ca
+
+        x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        return ca.Function("base_step", [x, u], [x + self._base(x, u)], ["x", "u"], ["x_next"])
+
+    @property
+    def correction_x_cols(self) -> np.ndarray:
+        """The states the correction depends on (its other Jacobian columns are zero)."""
+        return self._x_cols
+
+    def linearize_correction(self, x: np.ndarray, u: np.ndarray) -> Linearization:
+        """Values and Jacobians of the correction c = F - (x + b), (N, 13), (N, 13, 13),
+        (N, 13, 4): the network part alone, for a solver that compiles the base
+        (:meth:`casadi_base_step`). Zero columns outside :attr:`correction_x_cols`."""
+        x, u = check_state_input(x, u)
+        if x.ndim != 2 or u.shape != (x.shape[0], NU):
+            raise ShapeError("x/u", (x.shape, u.shape), f"(N, {NX}) and (N, {NU})")
+        if not self.has_base:
+            raise ConfigError("ansatz", self.ansatz, "'nominal' or 'taylor' (a model with a base)")
+        x, u = np.ascontiguousarray(x), np.ascontiguousarray(u)
+        if self.backend == "torch":
+            F, A, B = self._linearize_torch(x, u)
+            A[:, np.arange(NX), np.arange(NX)] -= 1.0
+            return Linearization(F - x, A, B)
+        with self._blas_limit():
+            return Linearization(*self._linearize_numpy(x, u))
 
     def _linearize_torch(self, x: np.ndarray, u: np.ndarray):
         """The same analytic pass as the NumPy one on torch matmuls."""
@@ -298,7 +379,8 @@ class PinnModel(DynamicsModel):
                              [torch.from_numpy(w) for w in self._hidden_w],
                              torch.from_numpy(self._w_out), torch.from_numpy(self._b_out),
                              torch.from_numpy(self._w_out_rows),
-                             torch.from_numpy(self._w_in_rows))
+                             torch.from_numpy(np.ascontiguousarray(
+                                 self._w_in.T, dtype=self._w_out_rows.dtype)))
         w_in, b_in, hid, hid_w, w_out, b_out, w_out_rows, w_in_rows = self._torch_w
         jd = w_out_rows.dtype
         with torch.inference_mode():
