@@ -9,6 +9,7 @@ the same run (the machine is shared and noisy: compare ratios, not absolute numb
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
 import time
@@ -136,6 +137,12 @@ def main() -> None:
     from rampnet.quadrotor import hummingbird
 
     zoo = model_zoo(hummingbird())
+    # the path RAMP-Net took before the hybrid model (whole step as affine models), for the
+    # before/after ratio in the same run
+    old = copy.copy(zoo["ramp-net"])
+    old.casadi_base_step = lambda: None
+    zoo = {**{k: v for k, v in zoo.items() if k != "gp-mpc"}, "ramp-net (affine)": old,
+           "gp-mpc": zoo["gp-mpc"]}
     for model in zoo.values():  # warm-up: build or load each cached solver
         open_loop_step_times(model, calls=20)
     steps = {}
@@ -152,13 +159,17 @@ def main() -> None:
         "|---|---|---|---|---|",
     ]
     how = {"nominal-mpc": "compiled (RK4 of Eq. 8)", "ideal-mpc": "compiled (RK4 of the plant)",
-           "ramp-net": "batched values + Jacobians as per-stage affine models",
+           "ramp-net": "hybrid: nominal base compiled, network correction as per-stage "
+                       "affine parameters",
+           "ramp-net (affine)": "old path: whole step (network + base Jacobian) as per-stage "
+                                "affine models",
            "knode-mpc": "compiled, weights as runtime parameters",
            "gp-mpc": "compiled, GP constants as runtime parameters"}
     for name, (med, p99) in steps.items():
         lines.append(f"| {name} | {how[name]} | {med:.3f} ms | {p99:.3f} ms | "
                      f"{med / nominal:.2f} |")
-    lines += ["", "Goals: GP and KNODE <= 0.5 ms (issue 4); RAMP-Net <= 1.0 ms (issue 3)."]
+    lines += ["", "Goals: RAMP-Net <= 0.5 ms and KNODE <= 0.6 ms (issue 13); GP <= 0.5 ms "
+              "(issue 4). See the notes below for why the first two are not reached."]
     text = "\n".join(lines)
     print(text)
     if args.write:

@@ -37,10 +37,11 @@ bin}``). Using it from a plain ``pip install`` takes a few tricks, all hidden he
   JSON names its folders relative to the entry (``code``); the absolute paths acados wants are
   filled in at load time, so a copied or moved cache keeps working.
 
-:func:`make_tracking_ocp` is the recipe the MPC uses: discrete dynamics (either a CasADi
-``Function`` compiled into the solver, or an affine per-stage parametric model fed with batched
-linearisations), linear least-squares tracking cost on ``[x; u]``, input bounds, SQP-RTI with
-partially condensed HPIPM and a Gauss-Newton Hessian.
+:func:`make_tracking_ocp` is the recipe the MPC uses: discrete dynamics (a CasADi
+``Function`` compiled into the solver, an affine per-stage parametric model fed with batched
+linearisations, or a compiled base step plus such an affine correction), linear
+least-squares tracking cost on ``[x; u]``, input bounds, SQP-RTI with partially condensed
+HPIPM and a Gauss-Newton Hessian.
 
 acados cost convention (this version, checked in tests): stage ``k < N`` costs
 ``dt_k * 0.5 * ||y_k - yref_k||^2_W`` (acados scales stage costs by the shooting interval), the

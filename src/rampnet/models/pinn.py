@@ -21,8 +21,12 @@ to 1e-6), at ~half the cost; values F always come from the float64 forward pass.
 ``"float64"`` gives the reference numbers ("auto" picks it for "increment", whose network
 part of A is ~1/T larger, measured 4e-6 off in float32). The result is
 checked against torch autograd (``linearize_autograd``) and finite differences in the tests;
-``casadi_step`` returns None: the MPC passes (F, A, B) as per-stage parameters (the
-"Real-time Neural MPC" way).
+``casadi_step`` returns None: the network never becomes generated solver code (the
+"Real-time Neural MPC" way). With a base ("nominal", "taylor") the acados MPC is a hybrid:
+``casadi_base_step()`` (x + b(x, u), the same ``_base`` expression) is compiled into the
+solver, which linearises it in C, and ``linearize_correction`` gives only the network part
+(values + Jacobians, position columns skipped without position input) as per-stage affine
+parameters; ``linearize`` (base Jacobian through a CasADi buffer) serves the other paths.
 """
 from __future__ import annotations
 
