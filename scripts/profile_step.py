@@ -5,7 +5,7 @@ Jacobian, parameter packing and setting, tracking data, iterate copies, the acad
 and reports per-call medians over open-loop calls near a circle reference; the remainder of
 the whole call is "Python overhead".
 
-    python bench/profile_step.py [--calls 600] [--repeats 3]
+    python scripts/profile_step.py [--calls 600] [--repeats 3]
 """
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def main() -> None:
     import os
     import sys
 
-    sys.path.insert(0, os.path.dirname(__file__))
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "bench"))
     from bench_mpc import _pin_one_core, model_zoo
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -91,11 +91,11 @@ def main() -> None:
     for name in args.models.split(","):
         runs = [profile(zoo[name], args.calls) for _ in range(args.repeats)]
         keys = list(runs[0])
-        print(f"\n{name}: median of {args.repeats} runs x {args.calls} calls (ms per call)")
+        sys.stdout.write(f"\n{name}: median of {args.repeats} runs x {args.calls} calls "
+                         "(ms per call)\n")
         for k in keys:
             med = statistics.median(r[k] for r in runs)
-            print(f"  {k:40s} {med:.3f}")
-        print()
+            sys.stdout.write(f"  {k:40s} {med:.3f}\n")
 
 
 if __name__ == "__main__":
