@@ -9,6 +9,7 @@ the same run (the machine is shared and noisy: compare ratios, not absolute numb
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
 import time
@@ -44,8 +45,10 @@ def model_zoo(af):
     """One model per MPC controller, with the architectures the experiments train.
 
     Step cost depends on the architecture, not on the weights: the PINN is an untrained
-    4 x 128 network, KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
+    4 x 128 network with the trainer's default layout (``TrainConfig``: "nominal" ansatz, no
+    position input), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
     """
+    from rampnet.learning.pinn_train import TrainConfig
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.models.pinn_net import PinnNet
     from rampnet.models import NominalModel
@@ -56,10 +59,12 @@ def model_zoo(af):
     from rampnet.sim import Disturbances
 
     gp = fit_gp(GpConfig(n_restarts=0), synthetic_dataset(2000, 0.05, af)).model
+    cfg = TrainConfig()
     return {
         "nominal-mpc": NominalModel(af, 0.05),
         "ideal-mpc": IdealModel(af, 0.05, Disturbances.preset("paper")),
-        "ramp-net": PinnModel(PinnNet(0.05, airframe=af), af, 0.05),
+        "ramp-net": PinnModel(PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz,
+                                      airframe=af), af, 0.05),
         "knode-mpc": KnodeModel(af, 0.05, zero_weights(64)),
         "gp-mpc": gp,
     }
@@ -132,6 +137,12 @@ def main() -> None:
     from rampnet.quadrotor import hummingbird
 
     zoo = model_zoo(hummingbird())
+    # the path RAMP-Net took before the hybrid model (whole step as affine models), for the
+    # before/after ratio in the same run
+    old = copy.copy(zoo["ramp-net"])
+    old.casadi_base_step = lambda: None
+    zoo = {**{k: v for k, v in zoo.items() if k != "gp-mpc"}, "ramp-net (affine)": old,
+           "gp-mpc": zoo["gp-mpc"]}
     for model in zoo.values():  # warm-up: build or load each cached solver
         open_loop_step_times(model, calls=20)
     steps = {}
@@ -148,13 +159,17 @@ def main() -> None:
         "|---|---|---|---|---|",
     ]
     how = {"nominal-mpc": "compiled (RK4 of Eq. 8)", "ideal-mpc": "compiled (RK4 of the plant)",
-           "ramp-net": "batched values + Jacobians as per-stage affine models",
+           "ramp-net": "hybrid: nominal base compiled, network correction as per-stage "
+                       "affine parameters",
+           "ramp-net (affine)": "old path: whole step (network + base Jacobian) as per-stage "
+                                "affine models",
            "knode-mpc": "compiled, weights as runtime parameters",
            "gp-mpc": "compiled, GP constants as runtime parameters"}
     for name, (med, p99) in steps.items():
         lines.append(f"| {name} | {how[name]} | {med:.3f} ms | {p99:.3f} ms | "
                      f"{med / nominal:.2f} |")
-    lines += ["", "Goals: GP and KNODE <= 0.5 ms (issue 4); RAMP-Net <= 1.0 ms (issue 3)."]
+    lines += ["", "Goals: RAMP-Net <= 0.5 ms and KNODE <= 0.6 ms (issue 13); GP <= 0.5 ms "
+              "(issue 4). See the notes below for why the first two are not reached."]
     text = "\n".join(lines)
     print(text)
     if args.write:
