@@ -315,6 +315,55 @@ def test_report_runs_every_experiment_in_each_regime(tmp_path):
     assert text.count("## Generalization") == 1 and text.count("## Table III") == 1
 
 
+def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
+    """The prior section counts, over Fig. 5, Fig. 6 and the generalization suite in every
+    regime, the references where RAMP-Net's seed-mean DTW / RMSE exceeds nominal's; the
+    expected counts are computed here from the plan directly (a second grouping)."""
+    cfg = make_config("quick", seeds=2)
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    rows = _fake_rows(cfg, np.random.default_rng(2))
+    plan = build_plan(cfg)
+    by_key = {r["key"]: r for r in rows}
+    # make RAMP-Net worse than nominal on two references, one only in RMSE
+    flights = [t for exp in ("fig5", "fig6", "generalization") for t in plan[exp]
+               if t.kind == "fly" and t.params["spec"]["controller"] == "ramp-net"
+               and by_key[t.key]["status"] == "ok"]
+    by_key[flights[0].key]["dtw"] *= 10
+    by_key[flights[0].key]["rmse"] *= 10
+    by_key[flights[-1].key]["rmse"] *= 10
+    groups = {}
+    for exp in ("fig5", "fig6", "generalization"):
+        for t in plan[exp]:
+            if t.kind != "fly":
+                continue
+            spec = dict(t.params["spec"])
+            ctrl, seed = spec.pop("controller"), spec.pop("seed")
+            g = groups.setdefault((exp, t.labels.get("regime"), t.labels.get("dataset"),
+                                   json.dumps(spec, sort_keys=True)), {})
+            row = by_key[t.key]
+            if row["status"] == "ok":
+                g.setdefault(ctrl, {})[seed] = (row["dtw"], row["rmse"])
+    n = above_dtw = above_rmse = 0
+    for g in groups.values():
+        seeds = set(g.get("ramp-net", {})) & set(g.get("nominal-mpc", {}))
+        if not seeds:
+            continue
+        n += 1
+        mean = {m: np.mean([[g[m][sd][i] for sd in seeds] for i in (0, 1)], axis=1)
+                for m in ("ramp-net", "nominal-mpc")}
+        above_dtw += mean["ramp-net"][0] > mean["nominal-mpc"][0]
+        above_rmse += mean["ramp-net"][1] > mean["nominal-mpc"][1]
+    assert above_dtw >= 1 and above_rmse >= 2 and n > 30
+    store = ResultStore(tmp_path)
+    for r in rows:
+        store.append(r)
+    text = write_report(tmp_path).read_text()
+    assert "## RAMP-Net against its nominal prior" in text
+    assert (f"DTW is above nominal's on **{above_dtw} of {n}** references, its RMSE on "
+            f"**{above_rmse} of {n}**") in text
+    assert (tmp_path / "prior.png").stat().st_size > 10_000
+
+
 def test_report_of_a_partial_sweep(tmp_path):
     cfg = make_config("quick", only="fig4,table3")
     (tmp_path / "config.json").write_text(json.dumps(cfg))
