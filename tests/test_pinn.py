@@ -559,14 +559,39 @@ def test_prediction_errors_by_hand():
 
 # ------------------------------------------------------------ the solver sees the network
 @pytest.mark.skipif(not acados_available()[0], reason="acados does not load here")
+def _assert_stage_is_the_network(ocp, net, ds, P, T, f_tol):
+    """The acados stage model with parameters ``P`` (values and Jacobians in x, u) equals the
+    torch network's at the dataset's states (autograd Jacobians)."""
+    import casadi as ca
+    from torch.func import jacrev, vmap
+
+    m = ocp.model
+    expr = m.disc_dyn_expr
+    stage = ca.Function("stage", [m.x, m.u, m.p],
+                        [expr, ca.jacobian(expr, m.x), ca.jacobian(expr, m.u)])
+    n = ds.x.shape[0]
+    xt, ut = torch.as_tensor(ds.x), torch.as_tensor(ds.u)
+    tT = torch.full((n,), T, dtype=torch.float64)
+
+    def one(xx, uu):
+        return net(tT[:1], xx[None], uu[None])[0]
+
+    with torch.no_grad():
+        F_net = net(tT, xt, ut).numpy()
+    A_net, B_net = (a.detach().numpy() for a in vmap(jacrev(one, argnums=(0, 1)))(xt, ut))
+    for k in range(n):
+        F_s, A_s, B_s = (np.asarray(v) for v in stage(ds.x[k], ds.u[k], P[k]))
+        assert np.abs(F_s.ravel() - F_net[k]).max() < f_tol
+        assert np.abs(A_s - A_net[k]).max() < 1e-6, k
+        assert np.abs(B_s - B_net[k]).max() < 1e-6, k
+
+
 def test_solver_stage_model_equals_network():
     """The affine stage model the acados solver is given (F0 + A (x - x_bar) + B (u - u_bar),
     parameters packed by ``pack_affine_params``, expression from ``make_tracking_ocp``) equals
     the torch network's value and autograd Jacobians at the linearisation points (1e-6)."""
-    import casadi as ca
 
     import rampnet.control.acados_backend as ab
-    from torch.func import jacrev, vmap
 
     from rampnet.quadrotor.dynamics import NU, NX
 
@@ -578,24 +603,7 @@ def test_solver_stage_model_equals_network():
     P = ab.pack_affine_params(lin.F, lin.A, lin.B, ds.x, ds.u)
     ocp = ab.make_tracking_ocp("stage_check", NX, NU, N, 1.0, np.eye(NX), np.eye(NU),
                                np.eye(NX), np.zeros(NU), np.full(NU, AF.max_thrust))
-    m = ocp.model
-    expr = m.disc_dyn_expr
-    stage = ca.Function("stage", [m.x, m.u, m.p],
-                        [expr, ca.jacobian(expr, m.x), ca.jacobian(expr, m.u)])
-    xt, ut = torch.as_tensor(ds.x), torch.as_tensor(ds.u)
-    tT = torch.full((N,), T, dtype=torch.float64)
-
-    def one(xx, uu):
-        return net(tT[:1], xx[None], uu[None])[0]
-
-    with torch.no_grad():
-        F_net = net(tT, xt, ut).numpy()
-    A_net, B_net = (a.detach().numpy() for a in vmap(jacrev(one, argnums=(0, 1)))(xt, ut))
-    for k in range(N):
-        F_s, A_s, B_s = (np.asarray(v) for v in stage(ds.x[k], ds.u[k], P[k]))
-        assert np.abs(F_s.ravel() - F_net[k]).max() < 1e-6
-        assert np.abs(A_s - A_net[k]).max() < 1e-6, k
-        assert np.abs(B_s - B_net[k]).max() < 1e-6, k
+    _assert_stage_is_the_network(ocp, net, ds, P, T, f_tol=1e-6)
 
 
 @pytest.mark.parametrize("ansatz,position_input",
@@ -640,10 +648,8 @@ def test_hybrid_solver_stage_model_equals_network(ansatz, position_input):
     """The hybrid stage model the acados solver is given (compiled base step + F0 + A (x[cols]
     - x_bar) + B (u - u_bar), parameters from linearize_correction packed by
     ``pack_affine_params``) equals the torch network's value and autograd Jacobians (1e-6)."""
-    import casadi as ca
 
     import rampnet.control.acados_backend as ab
-    from torch.func import jacrev, vmap
 
     from rampnet.quadrotor.dynamics import NU, NX
 
@@ -659,24 +665,7 @@ def test_hybrid_solver_stage_model_equals_network(ansatz, position_input):
     ocp = ab.make_tracking_ocp("hyb_check", NX, NU, N, 1.0, np.eye(NX), np.eye(NU),
                                np.eye(NX), np.zeros(NU), np.full(NU, AF.max_thrust),
                                base_dyn=model.casadi_base_step(), x_cols=cols)
-    m = ocp.model
-    expr = m.disc_dyn_expr
-    stage = ca.Function("stage", [m.x, m.u, m.p],
-                        [expr, ca.jacobian(expr, m.x), ca.jacobian(expr, m.u)])
-    xt, ut = torch.as_tensor(ds.x), torch.as_tensor(ds.u)
-    tT = torch.full((N,), T, dtype=torch.float64)
-
-    def one(xx, uu):
-        return net(tT[:1], xx[None], uu[None])[0]
-
-    with torch.no_grad():
-        F_net = net(tT, xt, ut).numpy()
-    A_net, B_net = (a.detach().numpy() for a in vmap(jacrev(one, argnums=(0, 1)))(xt, ut))
-    for k in range(N):
-        F_s, A_s, B_s = (np.asarray(v) for v in stage(ds.x[k], ds.u[k], P[k]))
-        assert np.abs(F_s.ravel() - F_net[k]).max() < 1e-10
-        assert np.abs(A_s - A_net[k]).max() < 1e-6, k
-        assert np.abs(B_s - B_net[k]).max() < 1e-6, k
+    _assert_stage_is_the_network(ocp, net, ds, P, T, f_tol=1e-10)
     with pytest.raises(ConfigError):
         ab.make_tracking_ocp("hyb_bad", NX, NU, N, 1.0, np.eye(NX), np.eye(NU), np.eye(NX),
                              np.zeros(NU), np.full(NU, AF.max_thrust), x_cols=[5, 3])
