@@ -1,5 +1,6 @@
 """Calibration of the open plant quantities (rampnet.experiments.calibrate), the rotor-speed
 thrust-noise reading and the shared oracle (rampnet.control.oracle)."""
+import json
 import math
 from dataclasses import replace
 
@@ -12,6 +13,7 @@ from rampnet.control.oracle import (
     oracle_reference,
 )
 from rampnet.errors import ConfigError
+from rampnet.experiments.store import SweepLock, SweepLocked
 from rampnet.experiments.calibrate import (
     PAPER_SETTING,
     SPACE,
@@ -176,6 +178,20 @@ def test_search_recovers_a_known_setting_from_its_own_nominal_row(tmp_path):
     assert coord.best["setting"]["asymmetry"] == 0.0
     assert coord.best["distance"] == 0.0
     assert coord.flown == 0  # every setting came from evaluations.jsonl
+    # the stored evaluations are a checksummed store: an edited row is refused and flown
+    # again, a torn last line (a killed run) is cut off, and a second search is locked out
+    jsonl = tmp_path / "evaluations.jsonl"
+    lines = jsonl.read_text().splitlines()
+    edited = json.loads(lines[0])
+    edited["distance"] = -1.0  # a number that was not measured
+    jsonl.write_text("\n".join([json.dumps(edited), *lines[1:]]) + "\n" + '{"key": "torn')
+    again = calibrate(CalibrationConfig(space=space, start=start, target=target, **flights),
+                      out=tmp_path)
+    assert again.flown == 1 and all(r["distance"] >= 0 for r in again.evaluations)
+    assert (tmp_path / "evaluations.jsonl.torn").exists()
+    with SweepLock(tmp_path), pytest.raises(SweepLocked):
+        calibrate(CalibrationConfig(space=space, start=start, target=target, **flights),
+                  out=tmp_path)
 
 
 @pytest.mark.parametrize("kwargs, field", [

@@ -21,8 +21,10 @@ says which and why); a setting is one value per axis, applied on top of the ``pa
 (each axis: every value, the others held; repeated until a pass changes nothing or
 ``max_passes``), or the full grid (``method="grid"``).  Every flight of a setting uses the same
 seeds (common random numbers), so two settings differ only by the plant.  Each evaluated
-setting is appended to ``evaluations.jsonl`` in the output folder as it finishes; a re-run with
-the same search configuration reuses them (resumable).
+setting is appended to ``evaluations.jsonl`` in the output folder as it finishes, as the sweep's
+results are (:class:`~rampnet.experiments.store.ResultStore`: checksummed, fsynced rows, a torn
+tail repaired); a re-run with the same search configuration reuses them (resumable), flies
+again any row that fails its checksum, and a second search on the same folder is locked out.
 """
 from __future__ import annotations
 
@@ -36,7 +38,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from rampnet.errors import ConfigError
+from rampnet.fileio import atomic_write_text
 from rampnet.experiments.paper import PAPER_TABLE2
+from rampnet.experiments.store import ROW_CHECKSUM, ResultStore, SweepLock
 
 _logger = logging.getLogger(__name__)
 
@@ -288,18 +292,15 @@ class CalibrationResult:
     flown: int                 # evaluations flown in this run (the rest came from the cache)
 
 
-def _load_cache(path: Path) -> dict[str, dict]:
-    cache: dict[str, dict] = {}
-    if not path.exists():
-        return cache
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:  # a torn last line of a killed run
-            continue
-        if isinstance(rec, dict) and "key" in rec:
-            cache[rec["key"]] = rec
-    return cache
+#: the search's evaluations, one checksummed row per setting (a ResultStore file)
+EVALUATIONS_JSONL = "evaluations.jsonl"
+
+
+def _load_cache(store: ResultStore) -> dict[str, dict]:
+    """The evaluations already stored, by setting key; refused rows (checksum mismatch: edited
+    or torn) are left out, so they are flown again."""
+    return {rec["key"]: {k: v for k, v in rec.items() if k != ROW_CHECKSUM}
+            for rec in store.load() if not str(rec.get("status", "")).startswith("refused")}
 
 
 def _finite_distance(rec: dict) -> float:
@@ -314,13 +315,21 @@ def calibrate(cfg: CalibrationConfig | None = None, out: str | Path | None = Non
     cfg = cfg or CalibrationConfig()
     started = time.perf_counter()
     out_dir = Path(out) if out is not None else None
+    if out_dir is None:
+        return _search(cfg, None, progress, started)
+    with SweepLock(out_dir, "calibration"):
+        return _search(cfg, out_dir, progress, started)
+
+
+def _search(cfg: CalibrationConfig, out_dir: Path | None, progress: bool, started: float
+            ) -> CalibrationResult:
     cache: dict[str, dict] = {}
-    jsonl = None
+    store = None
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-        jsonl = out_dir / "evaluations.jsonl"
-        cache = _load_cache(jsonl)
-        (out_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+        store = ResultStore(out_dir, EVALUATIONS_JSONL)
+        cache = _load_cache(store)
+        atomic_write_text(out_dir / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
     fkey = cfg.flights_key()
     order: list[dict] = []
     flown = 0
@@ -340,9 +349,8 @@ def calibrate(cfg: CalibrationConfig | None = None, out: str | Path | None = Non
             rec = {"key": key, **evaluate(setting, cfg)}
             flown += 1
             cache[key] = rec
-            if jsonl is not None:
-                with jsonl.open("a") as fh:
-                    fh.write(json.dumps(rec) + "\n")
+            if store is not None:
+                store.append(rec)  # checksummed, fsynced; a torn tail is repaired
         else:  # same flights; the target may differ: re-score from the stored RMSE
             rec = cache[key] = {**rec, **score(rec["rmse"], cfg)}
         if all(r["key"] != key for r in order):
@@ -378,10 +386,10 @@ def calibrate(cfg: CalibrationConfig | None = None, out: str | Path | None = Non
     result = CalibrationResult(best=best, evaluations=order, config=cfg,
                                wall_s=time.perf_counter() - started, flown=flown)
     if out_dir is not None:
-        (out_dir / "calibration.json").write_text(json.dumps(
+        atomic_write_text(out_dir / "calibration.json", json.dumps(
             {"best": best, "config": cfg.to_dict(), "wall_s": result.wall_s,
              "evaluations": len(order), "flown": flown}, indent=1) + "\n")
-        (out_dir / "calibration.md").write_text(result_markdown(result))
+        atomic_write_text(out_dir / "calibration.md", result_markdown(result))
     return result
 
 

@@ -112,9 +112,10 @@ def _write_all(fd: int, data: bytes) -> int:
 class ResultStore:
     """Append-only, crash-safe results of the sweep in ``out_dir``."""
 
-    def __init__(self, out_dir: str | os.PathLike) -> None:
+    def __init__(self, out_dir: str | os.PathLike, name: str = RESULTS_JSONL) -> None:
         self.dir = Path(out_dir)
-        self.path = self.dir / RESULTS_JSONL
+        self.name = name
+        self.path = self.dir / name
 
     def append(self, row: dict) -> None:
         """Write one row durably: checksummed, one checked ``write``, ``fsync``. A torn tail
@@ -167,7 +168,7 @@ class ResultStore:
         return pos
 
     def load(self) -> list[dict]:
-        return load_results(self.dir)
+        return load_results(self.dir, self.name)
 
     def by_key(self) -> dict[str, dict]:
         return {row["key"]: row for row in self.load()}
@@ -198,11 +199,11 @@ def refused(row: dict, why: str) -> dict:
     return {**keep, "status": f"refused: {why}", "stop_reason": "refused", "error": why}
 
 
-def load_results(out_dir: str | os.PathLike) -> list[dict]:
-    """All result rows of the sweep in ``out_dir``, one per key (the last one written wins),
-    in the order their keys first appeared. Undecodable lines (a torn write) are skipped; a
-    row that fails :func:`check_row` comes back as a ``refused: ...`` row."""
-    path = Path(out_dir) / RESULTS_JSONL
+def load_results(out_dir: str | os.PathLike, name: str = RESULTS_JSONL) -> list[dict]:
+    """All result rows of the sweep in ``out_dir`` (file ``name``), one per key (the last one
+    written wins), in the order their keys first appeared. Undecodable lines (a torn write)
+    are skipped; a row that fails :func:`check_row` comes back as a ``refused: ...`` row."""
+    path = Path(out_dir) / name
     if not path.exists():
         return []
     rows: dict[str, dict] = {}
