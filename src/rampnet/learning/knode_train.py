@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -27,8 +27,8 @@ import torch
 from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step, progress_bar,
-    stop_reason)
+    MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer, optimizer_step,
+    progress_bar, stop_reason)
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
@@ -139,28 +139,18 @@ def residual_targets(data: TransitionDataset) -> np.ndarray:
     return np.concatenate([r[:, 7:10], r[:, 10:13]], axis=1)
 
 
-@dataclass
-class KnodeTrainResult:
+@dataclass(kw_only=True)
+class KnodeTrainResult(TrainingRun):
+    """A trained KNODE model (best validation epoch's weights) and how it got there."""
+
     model: KnodeModel
     config: KnodeTrainConfig
-    history: dict
-    best_epoch: int
-    best_val: float
-    stopped_reason: str
-    epochs_run: int
-    wall_s: float
-    n_data: int
     n_val: int
     data_sha256: str
-    loss_evals: int = 0
-    extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        return {"best_epoch": self.best_epoch, "best_val": self.best_val,
-                "final_loss": self.history["loss"][-1] if self.history["loss"] else math.nan,
-                "stopped_reason": self.stopped_reason, "epochs_run": self.epochs_run,
-                "wall_s": self.wall_s, "n_data": self.n_data, "n_val": self.n_val,
-                "loss_evals": self.loss_evals}
+        return {**super().summary(), "n_val": self.n_val,
+                "final_loss": self.history["loss"][-1] if self.history["loss"] else math.nan}
 
 
 def train_knode(config: KnodeTrainConfig, dataset: TransitionDataset,

@@ -15,6 +15,7 @@ import math
 import signal
 import sys
 import threading
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -24,6 +25,30 @@ from rampnet.errors import NORMAL_STOPS, TrainingIncomplete
 
 #: loss evaluations per L-BFGS line search (one epoch), for every trainer
 MAX_EVAL = 25
+
+
+@dataclass(kw_only=True)
+class TrainingRun:
+    """How one training went, the part every trainer's result shares: the settings, the
+    per-epoch ``history``, the best validation epoch (its weights are the result's), why it
+    stopped, and its size and cost (``wall_s`` seconds, ``loss_evals`` loss evaluations)."""
+
+    config: object
+    history: dict
+    best_epoch: int
+    best_val: float
+    stopped_reason: str
+    epochs_run: int
+    wall_s: float
+    n_data: int
+    loss_evals: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The numbers a results row keeps."""
+        return {"best_epoch": self.best_epoch, "best_val": self.best_val,
+                "stopped_reason": self.stopped_reason, "epochs_run": self.epochs_run,
+                "wall_s": self.wall_s, "n_data": self.n_data, "loss_evals": self.loss_evals}
 
 
 def flat_params(params: list[torch.Tensor]) -> torch.Tensor:
@@ -201,6 +226,6 @@ def check_complete(kind: str, result, save: Callable[[], Path]) -> None:
            else "; nothing saved"), signum=signum, partial_path=saved)
 
 
-__all__ = ["MAX_EVAL", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
+__all__ = ["MAX_EVAL", "TrainingRun", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
            "make_optimizer", "optimizer_step", "progress_bar", "stop_reason", "partial_path",
            "check_complete"]

@@ -39,7 +39,7 @@ import logging
 import math
 import signal
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import torch
@@ -49,8 +49,8 @@ from rampnet.learning.collocation import (
     Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, StopFlag, make_optimizer, optimizer_step,
-    progress_bar, stop_reason)
+    MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer,
+    optimizer_step, progress_bar, stop_reason)
 from rampnet.models.pinn_net import (
     PinnNet, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.presets import from_preset
@@ -265,30 +265,18 @@ PRESETS: dict[str, dict] = {
 }
 
 
-@dataclass
-class TrainResult:
+@dataclass(kw_only=True)
+class TrainResult(TrainingRun):
     """A trained network (float64, best validation epoch's weights) and how it got there."""
 
     net: PinnNet
     config: TrainConfig
-    history: dict
-    best_epoch: int
-    best_val: float
-    stopped_reason: str
-    epochs_run: int
-    wall_s: float
-    n_data: int
     n_colloc: int
     data_sha256: str | None
     ranges: StateRanges | None
-    loss_evals: int = 0
-    extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        return {"best_epoch": self.best_epoch, "best_val": self.best_val,
-                "stopped_reason": self.stopped_reason, "epochs_run": self.epochs_run,
-                "wall_s": self.wall_s, "n_data": self.n_data, "n_colloc": self.n_colloc,
-                "loss_evals": self.loss_evals}
+        return {**super().summary(), "n_colloc": self.n_colloc}
 
 
 class _Problem:
