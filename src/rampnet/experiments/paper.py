@@ -125,6 +125,9 @@ QUICK.update({
     "fig5": {**FULL["fig5"], "radii": [3.0], "speeds": [0.5, 1.75]},
     "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5]},
     "table3": {**FULL["table3"], "repeats": 200},
+    # every flight capped at 10 s (a full lap at 0.5 m/s is 38-50 s): the quick run is a
+    # smoke reproduction of every section, not the paper's numbers (issue 13: <= 3 min)
+    "flight": {**FULL["flight"], "duration": 10.0},
 })
 QUICK["generalization"] = {**FULL["generalization"], "regimes": ["paper", "calibrated"],
                            "cases": [GENERALIZATION_CASES[i] for i in (2, 4, 6)]}
