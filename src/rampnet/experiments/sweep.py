@@ -168,7 +168,7 @@ def _base_row(task: Task) -> dict:
 class limit_threads:
     """Cap torch's and the BLAS/OpenMP pools' threads until :meth:`restore` (or the ``with``
     block's end). The small matrix products of a model step get much slower with more threads
-    than free cores: measured 57 ms vs 2 ms per PINN linearisation on 2 busy cores."""
+    than free cores (docs/performance.md, Notes)."""
 
     def __init__(self, threads: int) -> None:
         import numpy  # noqa: F401 - load the BLAS before limiting it

@@ -30,8 +30,7 @@ the loss at a point already evaluated by the line search (torch's L-BFGS re-eval
 accepted point at the start of each ``step``), so an epoch costs ~1.0-1.1 loss+gradient
 evaluations without noise redraws, ~2 with them. One evaluation (paper sizes, float32, one
 thread) is a single pass of P and D through the network with the time tangent of P and its
-backward by hand (:meth:`PinnNet.raw_and_dt_stacked`): ~45-50 ms here (0.8x the same pass
-through autograd, ~230 ms with ``torch.func.jvp``; ``docs/performance.md``).
+backward by hand (:meth:`PinnNet.raw_and_dt_stacked`; timings in ``docs/performance.md``).
 """
 from __future__ import annotations
 
@@ -113,13 +112,11 @@ class TrainConfig:
             rad/s per axis, rad; None = the largest level-flight tilt), see
             :class:`rampnet.learning.collocation.Envelope`.
         dtype: arithmetic of training; the trained model is float64 either way. The paper
-            preset trains in float32: on the 2-core dev box an epoch took ~100 ms in float32
-            (2 threads) against ~260-380 ms in float64, and reached a 2x lower validation loss
-            in the same 30 s; the class default stays float64 (small, accurate runs).
-        threads: torch threads during training (None: leave torch's setting). On the
-            shared 2-core box one thread was faster than two (an evaluation took 75 ms with
-            one, 170-1400 ms with two while other jobs ran: the second thread waits for a
-            core); the paper preset sets 1.
+            preset trains in float32 (measured 2.5-4x faster per epoch than float64 and no
+            less accurate, docs/pinn.md); the class default stays float64 (small runs).
+        threads: torch threads during training (None: leave torch's setting). One thread
+            per training: a second thread stalls waiting for a core on a busy machine (measured
+            in docs/pinn.md, Training time); the paper preset sets 1.
         time_budget_s: stop after this wall time (best weights kept); None = no limit.
         seed: seeds the split, the collocation design, f_hat and the initial weights.
         progress: show a tqdm bar with each loss term.

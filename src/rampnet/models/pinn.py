@@ -58,10 +58,9 @@ class PinnModel(DynamicsModel):
     """x+ = phi(T; x, u) of a trained :class:`rampnet.models.pinn_net.PinnNet` (T = dt).
 
     ``blas_threads`` (default 1): BLAS threads during :meth:`linearize` (NumPy backend). The
-    GEMMs of one MPC linearisation are small (260 x 128); with 2 OpenBLAS threads on a busy
-    2-core machine a call intermittently took ~36 ms instead of ~0.4 ms (a worker thread
-    waiting for a core), and the ramp-net MPC step median was 40 ms; one thread is as fast
-    when idle and never stalls. None leaves the process setting alone.
+    GEMMs of one MPC linearisation are small (260 x 128): more threads than free cores stall
+    a call on a busy machine, one thread is as fast when idle (measured: docs/performance.md,
+    Notes). None leaves the process setting alone.
     """
 
     name = "ramp-net"
@@ -163,8 +162,8 @@ class PinnModel(DynamicsModel):
 
         ``copy=False`` returns views of the shared output buffers (valid until the next call).
 
-        Evaluated through a CasADi ``FunctionBuffer`` bound to preallocated arrays (~20 us
-        for n = 20, against ~230 us for a plain call with its DM conversions); where this
+        Evaluated through a CasADi ``FunctionBuffer`` bound to preallocated arrays (an
+        order of magnitude faster than a plain call with its DM conversions); where this
         CasADi has no buffer API, the plain call. Not thread-safe (shared buffers).
         """
         fn, maps = self._f_jac
@@ -228,7 +227,7 @@ class PinnModel(DynamicsModel):
 
     def _base_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The base increment b(x, u) at (n, 13), (n, 4): a CasADi buffer call for small n
-        (~10 us for one state against ~45 us for the NumPy expression), NumPy otherwise."""
+        (about 4x faster than the NumPy expression for one state), NumPy otherwise."""
         n = x.shape[0]
         if n > 64:
             return self._base(x, u)
