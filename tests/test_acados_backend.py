@@ -244,6 +244,55 @@ def test_param_setter_matches_acados_set(solvers):
     np.testing.assert_array_equal(results[0][1], results[1][1])
 
 
+@pytest.mark.parametrize("batched", [True, False])
+def test_fast_copies_match_acados_own_set_and_get(solvers, monkeypatch, batched):
+    """set/get_iterate, set_tracking_data and set_stage_params - through the compiled loops
+    (rampnet.control.acados_batch) or the per-stage ctypes calls - write and read exactly what
+    acados' own ``solver.set`` / ``solver.get`` do."""
+    solver = solvers["aff"]
+    for attr in ("_rampnet_out_access", "_rampnet_in_access", "_rampnet_param_setter"):
+        monkeypatch.delattr(solver, attr, raising=False)  # rebuilt below, batched or not
+    if not batched:
+        monkeypatch.setattr(ab, "batch_lib", lambda root: None)
+    else:
+        assert ab.batch_lib(ab.default_cache_root()) is not None  # gcc is here: it builds
+    rng = np.random.default_rng(5)
+    X, U = rng.normal(size=(N + 1, NX)), rng.normal(size=(N, 4))
+    ab.set_iterate(solver, X, U)
+    for k in range(N + 1):
+        np.testing.assert_array_equal(solver.get(k, "x"), X[k])
+    for k in range(N):
+        np.testing.assert_array_equal(solver.get(k, "u"), U[k])
+    X2, U2 = rng.normal(size=(N + 1, NX)), rng.normal(size=(N, 4))
+    for k in range(N + 1):
+        solver.set(k, "x", X2[k])
+    for k in range(N):
+        solver.set(k, "u", U2[k])
+    got = ab.get_iterate(solver)
+    np.testing.assert_array_equal(got[0], X2)
+    np.testing.assert_array_equal(got[1], U2)
+    # references and parameters: the same solve as with acados' own setters
+    x0, guess = _perturbed_guess(seed=4)
+    lin = MODEL.linearize(guess[0][:N], guess[1])
+    P = ab.pack_affine_params(lin.F, lin.A, lin.B, guess[0][:N], guess[1])
+    Y = np.hstack([rng.normal(scale=0.1, size=(N, NX)) + hover_state(), np.tile(UREF, (N, 1))])
+    results = []
+    for ours in (True, False):
+        setup(solver, x0, guess=guess)
+        if ours:
+            ab.set_tracking_data(solver, x0, Y, Y[-1, :NX])
+            ab.set_stage_params(solver, P)
+        else:
+            for k in range(N):
+                solver.set(k, "yref", Y[k])
+                solver.set(k, "p", P[k])
+            solver.set(N, "yref", Y[-1, :NX])
+        assert solver.solve() == 0
+        results.append(ab.get_iterate(solver))
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
 def _tiny_ocp(r: float, name: str = "tiny"):
     import casadi as ca
 

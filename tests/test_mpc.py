@@ -132,3 +132,26 @@ def test_model_dt_must_match_mpc_step():
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         MpcSettings(**{field: value})
+
+
+def test_reference_table_nodes_are_the_interpolated_lookup():
+    """ReferenceTable.at_nodes (a strided view on the grid) equals ``at`` at the same times,
+    and both equal the trajectory's own samples at grid times; off the grid, and past the
+    table's end, at_nodes falls back to ``at`` (held last sample)."""
+    from rampnet.control.reference import ReferenceTable
+    from rampnet.quadrotor import hummingbird
+    from rampnet.trajectories import lemniscate
+
+    af = hummingbird()
+    traj = lemniscate(radius=2.0, speed=1.5)
+    table = ReferenceTable(traj, af, 0.001, 6.0)
+    for t0, dt, n in [(0.0, 0.05, 21), (1.23, 0.05, 21), (2.0, 0.02, 51), (1.2345, 0.05, 21),
+                      (5.5, 0.05, 21), (0.0, 0.0015, 10)]:
+        times = t0 + dt * np.arange(n)
+        got, ref = table.at_nodes(t0, dt, n), table.at(times)
+        np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-12)
+    times = 1.23 + 0.05 * np.arange(21)
+    sample = traj.sample(times, af)
+    np.testing.assert_allclose(table.at_nodes(1.23, 0.05, 21)[0], sample.state(), atol=1e-9)
+    np.testing.assert_allclose(table.at_nodes(1.23, 0.05, 21)[1], sample.u, atol=1e-9)

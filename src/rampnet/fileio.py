@@ -29,6 +29,31 @@ def arrays_sha256(*arrays: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def file_lock(folder: str | os.PathLike, name: str) -> Iterator[None]:
+    """Exclusive lock ``folder/.name.lock`` across processes (blocks until free)."""
+    import fcntl
+
+    fd = os.open(Path(folder) / f".{name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+
 def pid_alive(pid: int) -> bool:
     """Whether process ``pid`` exists on this host (owned by anyone)."""
     try:

@@ -66,6 +66,9 @@ from typing import TYPE_CHECKING, Any, Iterator
 
 import numpy as np
 
+from rampnet.control.acados_batch import address, batch_lib
+from rampnet.fileio import file_lock, file_sha256
+
 if TYPE_CHECKING:  # pragma: no cover
     import casadi
     from acados.acados_template import AcadosOcp, AcadosOcpSolver
@@ -347,14 +350,6 @@ def _generate_and_compile(ocp: "AcadosOcp", workdir: Path, final: Path) -> None:
     json_file.write_text(json.dumps(data))
 
 
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 _JSON = "acados_ocp_nlp.json"
 
 
@@ -373,25 +368,9 @@ def verify_entry(entry: Path, name: str) -> str | None:
     for path, key in ((lib, "so_sha256"), (js, "json_sha256")):
         if not path.is_file():
             return f"{path.name} missing"
-        if _sha256_file(path) != info[key]:
+        if file_sha256(path) != info[key]:
             return f"{path.name} does not match its build checksum (damaged)"
     return None
-
-
-@contextlib.contextmanager
-def _build_lock(root: Path, entry_name: str) -> Iterator[None]:
-    """Exclusive lock of one cache entry across processes (blocks until free)."""
-    import fcntl
-
-    fd = os.open(root / f".{entry_name}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
-    finally:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-        finally:
-            os.close(fd)
 
 
 def _move_aside(root: Path, entry: Path, name: str) -> None:
@@ -438,8 +417,8 @@ def _build_entry(ocp: "AcadosOcp", root: Path, entry: Path, digest: str, name: s
         (work / _MARKER).write_text(json.dumps({
             "hash": digest, "model": name, "acados": acados_version(),
             "built_at": time.time(), "build_s": time.perf_counter() - t0,
-            "so_sha256": _sha256_file(_lib_path(work, name)),
-            "json_sha256": _sha256_file(work / _JSON)}))
+            "so_sha256": file_sha256(_lib_path(work, name)),
+            "json_sha256": file_sha256(work / _JSON)}))
         _move_aside(root, entry, name)
         try:
             os.rename(work, entry)
@@ -475,7 +454,7 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
     ocp = copy.deepcopy(ocp)  # acados mutates the OCP it generates; keep the caller's intact
     hit = verify_entry(entry, name) is None
     if not hit:
-        with _build_lock(root, entry.name):
+        with file_lock(root, entry.name):
             why = verify_entry(entry, name)  # another process may have built it meanwhile
             if why is not None:
                 if why != "missing":
@@ -669,6 +648,8 @@ class _ParamSetter:
         fn.restype = ctypes.c_int
         self.fn, self.capsule = fn, solver.capsule
         self.np = int(solver.acados_ocp.dims.np)
+        self.batch = batch_lib(default_cache_root())
+        self.fn_address = address(fn)
 
     def __call__(self, P: np.ndarray, first_stage: int = 0) -> None:
         P = np.ascontiguousarray(P, dtype=np.float64)
@@ -677,6 +658,12 @@ class _ParamSetter:
 
             raise ShapeError("P", P.shape, f"(stages, {self.np})")
         base = P.ctypes.data
+        if self.batch is not None:
+            bad = self.batch.rampnet_params(self.fn_address, self.capsule, first_stage,
+                                            P.shape[0], base, self.np)
+            if bad:
+                raise RuntimeError(f"acados update_params failed at stage {bad - 1}")
+            return
         stride = P.strides[0]
         ptr_t = ctypes.POINTER(ctypes.c_double)
         for k in range(P.shape[0]):
@@ -690,7 +677,8 @@ def set_stage_params(solver: "AcadosOcpSolver", P: np.ndarray, first_stage: int 
     """Set per-stage parameters: row k of ``P`` (stages, np) goes to stage ``first_stage + k``.
 
     Same effect as ``solver.set(k, "p", P[k])`` for every k (this acados version has no batched
-    ``set_flat``), with the ctypes binding done once per solver (about 10x less overhead).
+    ``set_flat``): one call of the compiled loop (:mod:`rampnet.control.acados_batch`), or
+    the per-stage calls with the ctypes binding done once per solver.
     """
     setter = getattr(solver, "_rampnet_param_setter", None)
     if setter is None:
@@ -718,6 +706,8 @@ class _OutAccess:
         self.N, self.nx, self.nu = int(solver.N), int(dims.nx), int(dims.nu)
         self.xs = np.zeros((self.N + 1, self.nx))
         self.us = np.zeros((self.N, self.nu))
+        self.batch = batch_lib(default_cache_root())
+        self.get_address, self.set_address = address(self.get), address(self.set)
         xa, ua = self.xs.ctypes.data, self.us.ctypes.data
         self.x_ptrs = [xa + k * self.xs.strides[0] for k in range(self.N + 1)]
         self.u_ptrs = [ua + k * self.us.strides[0] for k in range(self.N)]
@@ -733,12 +723,21 @@ def _out_access(solver: "AcadosOcpSolver") -> _OutAccess:
 def get_iterate(solver: "AcadosOcpSolver") -> tuple[np.ndarray, np.ndarray]:
     """Current primal iterate: states (N+1, nx) and inputs (N, nu) (like ``solver.get`` per stage)."""
     acc = _out_access(solver)
-    get, args = acc.get, acc.args
-    for k, ptr in enumerate(acc.x_ptrs):
-        get(*args, k, b"x", ptr)
-    for k, ptr in enumerate(acc.u_ptrs):
-        get(*args, k, b"u", ptr)
+    _copy_rows(acc, acc.get, acc.get_address)
     return acc.xs.copy(), acc.us.copy()
+
+
+def _copy_rows(acc: _OutAccess, fn, fn_address: int) -> None:
+    """``fn`` (ocp_nlp_out_get or _set) over every stage's x and u, between the solver and
+    ``acc.xs`` / ``acc.us``: one compiled loop each, or the per-stage calls."""
+    if acc.batch is not None:
+        acc.batch.rampnet_rows(fn_address, *acc.args, b"x", 0, acc.N + 1, acc.x_ptrs[0], acc.nx)
+        acc.batch.rampnet_rows(fn_address, *acc.args, b"u", 0, acc.N, acc.u_ptrs[0], acc.nu)
+        return
+    for k, ptr in enumerate(acc.x_ptrs):
+        fn(*acc.args, k, b"x", ptr)
+    for k, ptr in enumerate(acc.u_ptrs):
+        fn(*acc.args, k, b"u", ptr)
 
 
 def set_iterate(solver: "AcadosOcpSolver", xs: np.ndarray, us: np.ndarray) -> None:
@@ -754,11 +753,7 @@ def set_iterate(solver: "AcadosOcpSolver", xs: np.ndarray, us: np.ndarray) -> No
         raise ShapeError(bad, shape, str(want))
     acc.xs[:] = xs
     acc.us[:] = us
-    put, args = acc.set, acc.args
-    for k, ptr in enumerate(acc.x_ptrs):
-        put(*args, k, b"x", ptr)
-    for k, ptr in enumerate(acc.u_ptrs):
-        put(*args, k, b"u", ptr)
+    _copy_rows(acc, acc.set, acc.set_address)
 
 
 class _InAccess:
@@ -779,6 +774,8 @@ class _InAccess:
         self.args = (solver.nlp_config, solver.nlp_dims, solver.nlp_in)
         dims = solver.acados_ocp.dims
         self.N, self.nx, self.ny = int(solver.N), int(dims.nx), int(dims.ny)
+        self.batch = batch_lib(default_cache_root())
+        self.cost_address = address(self.cost)
 
 
 def _in_access(solver: "AcadosOcpSolver") -> _InAccess:
@@ -807,6 +804,9 @@ def set_tracking_data(solver: "AcadosOcpSolver", x0: np.ndarray, Y: np.ndarray,
     acc.constraints(*acc.args, 0, b"lbx", x0.ctypes.data)
     acc.constraints(*acc.args, 0, b"ubx", x0.ctypes.data)
     base, stride = Y.ctypes.data, Y.strides[0]
-    for k in range(acc.N):
-        acc.cost(*acc.args, k, b"yref", base + k * stride)
+    if acc.batch is not None:
+        acc.batch.rampnet_rows(acc.cost_address, *acc.args, b"yref", 0, acc.N, base, acc.ny)
+    else:
+        for k in range(acc.N):
+            acc.cost(*acc.args, k, b"yref", base + k * stride)
     acc.cost(*acc.args, acc.N, b"yref", y_e.ctypes.data)

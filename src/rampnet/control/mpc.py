@@ -111,7 +111,7 @@ class MpcController:
             t_end = getattr(self.trajectory, "duration", t) + (n + 1) * dt
             self._table = ReferenceTable(self.trajectory, self.airframe, dt / REFERENCE_GRID,
                                          max(t_end, t + (n + 1) * dt))
-        Yx, Yu = self._table.at(t + dt * np.arange(n + 1))
+        Yx, Yu = self._table.at_nodes(t, dt, n + 1)
         Yx = Yx.copy()
         # q and -q are the same attitude: take the reference in the measured hemisphere
         flip = Yx[:, 3:7] @ x[3:7] < 0

@@ -36,3 +36,14 @@ class ReferenceTable:
         j = np.minimum(i + 1, len(self.X) - 1)
         w = frac[:, None]
         return (1 - w) * self.X[i] + w * self.X[j], (1 - w) * self.U[i] + w * self.U[j]
+
+    def at_nodes(self, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``at(t0 + dt * arange(n))``; where t0 and dt fall on the grid (the MPC's case) the
+        rows are a strided view of the table (no interpolation arithmetic): read-only use."""
+        s0, m = t0 / self.step, dt / self.step
+        i0, mi = int(np.floor(s0 + 1e-7)), int(round(m))
+        last = i0 + mi * (n - 1)
+        if abs(s0 - i0) < 1e-7 and abs(m - mi) < 1e-9 and mi >= 1 and 0 <= i0 \
+                and last < len(self.X):
+            return self.X[i0:last + 1:mi], self.U[i0:last + 1:mi]
+        return self.at(t0 + dt * np.arange(n))

@@ -30,7 +30,7 @@ import socket
 from pathlib import Path
 
 from rampnet.errors import NORMAL_STOPS, RampnetError
-from rampnet.fileio import atomic_write, pid_alive
+from rampnet.fileio import atomic_write, file_sha256, pid_alive
 
 log = logging.getLogger(__name__)
 
@@ -89,14 +89,6 @@ def row_checksum(row: dict) -> str:
     body = {k: v for k, v in row.items() if k != ROW_CHECKSUM}
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"))
                           .encode()).hexdigest()
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def file_digests(out_dir: str | os.PathLike, paths) -> dict[str, str]:
