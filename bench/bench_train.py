@@ -11,8 +11,11 @@ same run):
 
 ``--lbfgs`` also times the L-BFGS optimiser's own work per epoch (two-loop recursion and line
 search bookkeeping) for several history sizes, on a tiny loss with the same 4 x 128 weights.
+``--train`` also runs whole ``paper``-preset trainings on the data, with the paper's patience
+500 (the old default) and the default 200: wall time, epochs, best epoch and validation loss.
 
-    python bench/bench_train.py [--repeats 30] [--compile] [--lbfgs] [--write docs/performance.md]
+    python bench/bench_train.py [--repeats 30] [--compile] [--lbfgs] [--train]
+        [--data D.npz] [--write docs/performance.md]
 """
 from __future__ import annotations
 
@@ -119,6 +122,14 @@ def _lbfgs_overhead(airframe, dataset, histories, epochs) -> dict:
     return out
 
 
+def _whole_training(af, ds, args, patience: int):
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+
+    cfg = TrainConfig.preset("paper", n_points=args.n_points, hidden=tuple(args.hidden),
+                             progress=False, patience=patience, max_epochs=args.train_epochs)
+    return train_pinn(cfg, af, ds)
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30)
@@ -128,6 +139,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--compile", action="store_true", help="also time torch.compile")
     ap.add_argument("--lbfgs", action="store_true", help="also time L-BFGS's own work")
     ap.add_argument("--lbfgs-epochs", type=int, default=10)
+    ap.add_argument("--train", action="store_true",
+                    help="also time whole paper-preset trainings (patience 500 and default)")
+    ap.add_argument("--train-epochs", type=int, default=2000, help="max epochs of --train")
     ap.add_argument("--write", help="markdown file to update (section bench_train)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -185,6 +199,16 @@ def main(argv=None) -> dict:
                   f"{args.lbfgs_epochs} epochs):", "",
                   "| history_size | per epoch |", "|---|---|"]
         lines += [f"| {m} ({n} stored) | {s * 1e3:.2f} ms |" for m, (s, n, _) in lb.items()]
+    if args.train:
+        lines += ["", "Whole trainings, preset `paper` on the same data (one thread, "
+                  f"{'the given dataset' if args.data else 'synthetic data'}, "
+                  f"{cfg.n_data} data + {cfg.n_colloc} collocation points):", "",
+                  "| patience | wall | epochs | best epoch | best validation loss |",
+                  "|---|---|---|---|---|"]
+        for patience in (500, TrainConfig().patience):
+            r = _whole_training(af, ds, args, patience)
+            lines.append(f"| {patience} | {r.wall_s:.1f} s | {r.epochs_run} | {r.best_epoch} | "
+                         f"{r.best_val:.6g} |")
     text = "\n".join(lines)
     print(text)
     if args.write:

@@ -16,7 +16,8 @@ SMOKE_ARGS = {
                          "--write", "{tmp}/perf.md"],
     "bench_mpc.py": ["--repeats", "1", "--write", "{tmp}/perf.md"],
     "bench_train.py": ["--repeats", "2", "--n-points", "120", "--hidden", "8", "8", "--lbfgs",
-                       "--lbfgs-epochs", "1", "--write", "{tmp}/perf.md"],
+                       "--lbfgs-epochs", "1", "--train", "--train-epochs", "5",
+                       "--write", "{tmp}/perf.md"],
 }
 
 
