@@ -32,7 +32,7 @@ def _timed(obj, attr, acc, label):
 
 def profile(model, calls: int = 600) -> dict[str, float]:
     """Median ms per call of each piece and of the whole call."""
-    import rampnet.control.acados_rti as rti_mod
+    import rampnet.control.acados.backend as rti_mod
     from rampnet.control import MpcController
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rampnet.control import acados_backend as ab
+from rampnet.control import acados as ab
 from rampnet.errors import ConfigError
 from rampnet.models import NominalModel
 from rampnet.quadrotor import hover_input, hover_state, hummingbird
@@ -97,14 +97,18 @@ def test_no_download_of_renderer(monkeypatch):
     import acados.acados_template.utils as utils
 
     ab.setup_environment()
-    assert utils.get_tera is ab._no_download_get_tera
+    from rampnet.control.acados import env
+
+    assert utils.get_tera is env._no_download_get_tera
     monkeypatch.setenv("TERA_PATH", "/nonexistent/t_renderer")
     with pytest.raises(ab.AcadosUnavailableError, match="never downloads"):
         utils.get_tera()
 
 
 def test_available_reports_instead_of_raising(monkeypatch, tmp_path):
-    monkeypatch.setattr(ab, "_package_dir", lambda: tmp_path)
+    from rampnet.control.acados import env
+
+    monkeypatch.setattr(env, "_package_dir", lambda: tmp_path)
     ok, why = ab.acados_available()
     assert not ok and "missing" in why
 
@@ -247,15 +251,17 @@ def test_param_setter_matches_acados_set(solvers):
 @pytest.mark.parametrize("batched", [True, False])
 def test_fast_copies_match_acados_own_set_and_get(solvers, monkeypatch, batched):
     """set/get_iterate, set_tracking_data and set_stage_params - through the compiled loops
-    (rampnet.control.acados_batch) or the per-stage ctypes calls - write and read exactly what
+    (rampnet.control.acados.batch) or the per-stage ctypes calls - write and read exactly what
     acados' own ``solver.set`` / ``solver.get`` do."""
+    from rampnet.control.acados import access
+
     solver = solvers["aff"]
     for attr in ("_rampnet_out_access", "_rampnet_in_access", "_rampnet_param_setter"):
         monkeypatch.delattr(solver, attr, raising=False)  # rebuilt below, batched or not
     if not batched:
-        monkeypatch.setattr(ab, "batch_lib", lambda root: None)
+        monkeypatch.setattr(access, "batch_lib", lambda root: None)
     else:
-        assert ab.batch_lib(ab.default_cache_root()) is not None  # gcc is here: it builds
+        assert access.batch_lib(ab.default_cache_root()) is not None  # gcc is here: it builds
     rng = np.random.default_rng(5)
     X, U = rng.normal(size=(N + 1, NX)), rng.normal(size=(N, 4))
     ab.set_iterate(solver, X, U)
@@ -354,11 +360,12 @@ _QUAD_SCRIPT = """
 import json, sys, time
 t0 = time.perf_counter()
 import numpy as np
-from rampnet.control import acados_backend as ab
+from rampnet.control import acados as ab
+from rampnet.control.acados import build
 def _no_compile(*a, **k):
     raise SystemExit("compiler called")
 if {forbid_compile}:
-    ab._generate_and_compile = _no_compile
+    build._generate_and_compile = _no_compile
 from test_acados_backend import quad_ocp
 t1 = time.perf_counter()
 s = ab.build_solver(quad_ocp({kind!r}), {cache!r})
@@ -401,7 +408,7 @@ def test_concurrent_builds_of_one_ocp(tmp_path):
     """Two processes build the same (tiny) OCP at once: both get one complete entry."""
     code = f"""
     import json, numpy as np, casadi as ca
-    from rampnet.control import acados_backend as ab
+    from rampnet.control import acados as ab
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
     f = ca.Function("f", [x, u], [ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u)])
     ocp = ab.make_tracking_ocp("tiny", 2, 1, 10, 1.0, np.eye(2), np.eye(1), np.eye(2),

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from rampnet.control import acados_backend as ab
+from rampnet.control import acados as ab
 
 OK, WHY = ab.acados_available()
 pytestmark = pytest.mark.skipif(not OK, reason=f"acados unavailable: {WHY}")
 
 SCRIPT = """
 import json, sys
-from rampnet.control import acados_backend as ab
+from rampnet.control import acados as ab
 from test_acados_backend import _tiny_ocp, _tiny_u0
 out = {}
 for r in json.loads(sys.argv[2]):
@@ -90,5 +90,7 @@ def test_entries_of_another_recipe_are_never_shared(monkeypatch):
     from test_acados_backend import _tiny_ocp
 
     now = ab.ocp_hash(_tiny_ocp(1.0))
-    monkeypatch.setattr(ab, "RECIPE_VERSION", ab.RECIPE_VERSION - 1)
+    from rampnet.control.acados import build
+
+    monkeypatch.setattr(build, "RECIPE_VERSION", build.RECIPE_VERSION - 1)
     assert ab.ocp_hash(_tiny_ocp(1.0)) != now

@@ -305,8 +305,8 @@ def test_tune_pid_writes_a_loadable_gains_file(tmp_path):
 
 def test_parametric_step_equals_the_baked_in_step_and_shares_one_build(files):
     """Weights as solver parameters: same numbers, and a second model reuses the build."""
-    from rampnet.control.acados_backend import acados_available
-    from rampnet.control.acados_rti import AcadosRtiBackend
+    from rampnet.control.acados import acados_available
+    from rampnet.control.acados.backend import AcadosRtiBackend
     from rampnet.control.rti import RtiProblem
     from rampnet.control.settings import MpcSettings
 

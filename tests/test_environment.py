@@ -127,8 +127,8 @@ def test_unusable_cache_or_home(tmp_path, monkeypatch, caplog):
 
 
 def test_backend_auto_falls_back_to_casadi_when_acados_cannot_build(monkeypatch, caplog):
-    import rampnet.control.acados_backend as ab
-    import rampnet.control.acados_rti as ar
+    import rampnet.control.acados as ab
+    import rampnet.control.acados.backend as ar
     from rampnet.control.casadi_backend import CasadiRtiBackend
     from rampnet.control.mpc import make_backend
     from rampnet.control.rti import RtiProblem

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from rampnet.control import FALLBACK_HOVER, FALLBACK_NONE, FALLBACK_SHIFTED_PLAN, MpcController, MpcSettings
-from rampnet.control.acados_backend import acados_available
+from rampnet.control.acados import acados_available
 from rampnet.errors import ConfigError
 from rampnet.flightspec import FlightSpec, run_flight
 from rampnet.flight import fly

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from rampnet.control.acados_backend import acados_available
+from rampnet.control.acados import acados_available
 from rampnet.errors import ConfigError, ModelFileError
 from rampnet.integrators import rk4
 from rampnet.learning import (
@@ -591,7 +591,7 @@ def test_solver_stage_model_equals_network():
     parameters packed by ``pack_affine_params``, expression from ``make_tracking_ocp``) equals
     the torch network's value and autograd Jacobians at the linearisation points (1e-6)."""
 
-    import rampnet.control.acados_backend as ab
+    import rampnet.control.acados as ab
 
     from rampnet.quadrotor.dynamics import NU, NX
 
@@ -649,7 +649,7 @@ def test_hybrid_solver_stage_model_equals_network(ansatz, position_input):
     - x_bar) + B (u - u_bar), parameters from linearize_correction packed by
     ``pack_affine_params``) equals the torch network's value and autograd Jacobians (1e-6)."""
 
-    import rampnet.control.acados_backend as ab
+    import rampnet.control.acados as ab
 
     from rampnet.quadrotor.dynamics import NU, NX
 

@@ -88,7 +88,7 @@ def check_solver_cache(backend: str) -> str:
     a ConfigError for ``acados``."""
     if backend == "casadi":
         return backend
-    from rampnet.control.acados_backend import default_cache_root
+    from rampnet.control.acados import default_cache_root
 
     try:
         root = default_cache_root()

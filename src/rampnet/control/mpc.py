@@ -47,11 +47,11 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
     """The RTI backend named by ``settings.backend`` ("auto": acados if it loads, else casadi)."""
     backend = settings.backend
     if backend in ("auto", "acados"):
-        from rampnet.control.acados_backend import acados_available
+        from rampnet.control.acados import acados_available
 
         ok, why = acados_available()
         if ok:
-            from rampnet.control.acados_rti import AcadosRtiBackend
+            from rampnet.control.acados.backend import AcadosRtiBackend
 
             try:
                 return AcadosRtiBackend(problem, model)

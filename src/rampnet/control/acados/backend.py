@@ -7,7 +7,7 @@ symbolic base step and a learned correction (``casadi_base_step()``, RAMP-Net's 
 base) enters as a hybrid: the base compiled, the correction as per-stage affine parameters
 (``linearize_correction``). All others enter as per-stage affine models whose values and
 Jacobians the controller computes batched and passes as parameters (see
-:mod:`rampnet.control.acados_backend`).
+:mod:`rampnet.control.acados`).
 
 Cost scaling: acados multiplies stage costs by dt but not the terminal cost; the terminal
 weight is passed as ``dt * Q_terminal`` so that the problem equals the CasADi backend's
@@ -19,7 +19,7 @@ import re
 
 import numpy as np
 
-from rampnet.control.acados_backend import (
+from rampnet.control.acados import (
     build_solver,
     get_iterate,
     make_tracking_ocp,
