@@ -387,3 +387,18 @@ def test_ray_matches_local(tmp_path):
     run_sweep(tasks, tmp_path / "ray", executor="ray", workers=2, progress=False)
     assert comparable(load_results(tmp_path / "local")) == \
         comparable(load_results(tmp_path / "ray"))
+
+
+@pytest.mark.parametrize("mode", ["quick", "full"])
+def test_every_planned_flight_builds_its_reference(mode):
+    """A planned flight whose spec or reference is refused would only show up as an error row
+    after the sweep (a 10 s quick cap once broke Fig. 6's ramp-limited references): every
+    fly task of the plan validates and builds its trajectory up front."""
+    from rampnet.flightspec import FlightSpec
+
+    specs = {json.dumps(t.params["spec"], sort_keys=True)
+             for t in plan_tasks(build_plan(make_config(mode)))
+             if t.kind == "fly" and t.params["spec"]["controller"] == "nominal-mpc"}
+    assert len(specs) > 20
+    for text in specs:
+        FlightSpec(**json.loads(text)).build_trajectory()

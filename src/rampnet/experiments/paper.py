@@ -125,8 +125,8 @@ QUICK.update({
     "fig5": {**FULL["fig5"], "radii": [3.0], "speeds": [0.5, 1.75]},
     "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5]},
     "table3": {**FULL["table3"], "repeats": 200},
-    # every flight capped at 10 s (a full lap at 0.5 m/s is 38-50 s): the quick run is a
-    # smoke reproduction of every section, not the paper's numbers (issue 13: <= 3 min)
+    # flights capped at 10 s (a full lap at 0.5 m/s is 38-50 s) but Fig. 6's (speed ramps):
+    # the quick run is a smoke reproduction of every section, not the paper's numbers
     "flight": {**FULL["flight"], "duration": 10.0},
 })
 QUICK["generalization"] = {**FULL["generalization"], "regimes": ["paper", "calibrated"],
@@ -262,8 +262,10 @@ def _plan_in_regime(exp: str, cfg: dict, seed: int, regime: str, add_task, model
             for traj in c["trajectories"]:
                 for v in c["speeds"]:
                     for method in c["methods"]:
+                        # the references' own durations: at 2.5-12.5 m/s the speed ramps
+                        # alone take most of them (no cap of the quick run applies)
                         add(fly(method, d, seed, trajectory=traj, radius=c["radius"],
-                                speed=v), role="flight", dataset=ds_name)
+                                speed=v, duration=None), role="flight", dataset=ds_name)
     elif exp == "ablations":
         c = cfg["ablations"]
         geo = dict(trajectory=c["trajectory"], radius=c["radius"], speed=c["speed"])
