@@ -123,7 +123,7 @@ QUICK.update({
     "n_points": 1000,
     "fig4": {**FULL["fig4"], "ratios": [1 / 16, 1 / 4, 1.0], "radii": [3.0]},
     "fig5": {**FULL["fig5"], "radii": [3.0], "speeds": [0.5, 1.75]},
-    "fig6": {**FULL["fig6"], "speeds": [2.5, 7.5]},
+    "fig6": {**FULL["fig6"], "speeds": [2.5, 5.0]},
     "table3": {**FULL["table3"], "repeats": 200},
     # flights capped at 10 s (a full lap at 0.5 m/s is 38-50 s) but Fig. 6's (speed ramps):
     # the quick run is a smoke reproduction of every section, not the paper's numbers
