@@ -22,7 +22,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from rampnet.fileio import file_lock, file_sha256
+from rampnet.fileio import atomic_write, atomic_write_text, file_lock, file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -72,8 +72,9 @@ def _build(root: Path) -> Path:
                                  capture_output=True, text=True)
             if res.returncode != 0 or not out.is_file():
                 raise RuntimeError(f"{cc} failed: {res.stderr[-2000:]}")
-            os.replace(out, lib)
-        sha.write_text(file_sha256(lib) + "\n")
+            with atomic_write(lib) as fh:
+                fh.write(out.read_bytes())
+        atomic_write_text(sha, file_sha256(lib) + "\n")
     return lib
 
 
