@@ -41,6 +41,7 @@ from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, save_pinn
+from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -92,7 +93,6 @@ class PinnModel(DynamicsModel):
         # T f(x, u) ("taylor"), RK4_T(x, u) - x ("nominal"), none ("increment")
         self.ansatz = getattr(net, "ansatz", "increment")
         self.has_base = self.ansatz in ("taylor", "nominal")
-        self._f_only: dict = {}
         self.header = header or {}
         self._fold()
 
@@ -145,63 +145,32 @@ class PinnModel(DynamicsModel):
         return self.dt * nominal_ode(x, u, self.airframe)
 
     @cached_property
-    def _f_jac(self):
-        """CasADi (b, db/dx, db/du) of the nominal base increment (dense), and its maps by
-        stage count."""
+    def _f_jac(self) -> StageMap:
+        """(b, db/dx, db/du) of the nominal base increment, dense, over any stage count."""
         import casadi as ca
 
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
         f = self._base(x, u)
-        fn = ca.Function("f_jac", [x, u], [f, ca.densify(ca.jacobian(f, x)),
-                                           ca.densify(ca.jacobian(f, u))])
-        return fn, {}
+        return StageMap(ca.Function("f_jac", [x, u], [f, ca.densify(ca.jacobian(f, x)),
+                                                      ca.densify(ca.jacobian(f, u))]))
+
+    @cached_property
+    def _f_only(self) -> StageMap:
+        """b(x, u) alone, over any stage count."""
+        import casadi as ca
+
+        x = ca.SX.sym("x", NX)
+        u = ca.SX.sym("u", NU)
+        return StageMap(ca.Function("f", [x, u], [self._base(x, u)]))
 
     def _base_jac(self, x: np.ndarray, u: np.ndarray, copy: bool = True):
         """b (n, 13), db/dx (n, 13, 13), db/du (n, 13, 4) of the base increment at n stages.
 
-        ``copy=False`` returns views of the shared output buffers (valid until the next call).
-
-        Evaluated through a CasADi ``FunctionBuffer`` bound to preallocated arrays (an
-        order of magnitude faster than a plain call with its DM conversions); where this
-        CasADi has no buffer API, the plain call. Not thread-safe (shared buffers).
+        ``copy=False`` returns views of the shared output buffers (valid until the next call;
+        :class:`~rampnet.models.stage_map.StageMap`, not thread-safe).
         """
-        fn, maps = self._f_jac
-        n = x.shape[0]
-        entry = maps.get(n)
-        if entry is None:
-            mf = fn.map(n)
-            entry = {"fn": mf}
-            try:
-                buf, trig = mf.buffer()
-                io = {"x": np.zeros(n * NX), "u": np.zeros(n * NU), "f": np.zeros(n * NX),
-                      "jx": np.zeros(n * NX * NX), "ju": np.zeros(n * NX * NU)}
-                buf.set_arg(0, memoryview(io["x"]))
-                buf.set_arg(1, memoryview(io["u"]))
-                buf.set_res(0, memoryview(io["f"]))
-                buf.set_res(1, memoryview(io["jx"]))
-                buf.set_res(2, memoryview(io["ju"]))
-                entry.update(buf=buf, trig=trig, io=io)
-            except (AttributeError, NotImplementedError, RuntimeError, TypeError):
-                pass
-            maps[n] = entry
-        if "trig" in entry:
-            io = entry["io"]
-            # column-major nonzeros: x (13, n) is the C-order (n, 13) array; the mapped
-            # Jacobian (13, 13 n) is, per stage, the transpose of a C-order (13, 13) block
-            io["x"][:] = x.ravel()
-            io["u"][:] = u.ravel()
-            entry["trig"]()
-            if entry["buf"].ret() != 0:
-                raise RuntimeError("nominal ODE Jacobian evaluation failed")
-            out = (io["f"].reshape(n, NX), io["jx"].reshape(n, NX, NX).transpose(0, 2, 1),
-                   io["ju"].reshape(n, NU, NX).transpose(0, 2, 1))
-            return tuple(a.copy() for a in out) if copy else out
-        f, jx, ju = entry["fn"](x.T, u.T)
-        f = np.asarray(f).T
-        jx = np.asarray(jx).reshape(NX, n, NX).transpose(1, 0, 2)
-        ju = np.asarray(ju).reshape(NX, n, NU).transpose(1, 0, 2)
-        return f, jx, ju
+        return self._f_jac(x, u, copy=copy)
 
     # ----------------------------------------------------------------- values
     def _forward(self, z: np.ndarray, keep: bool = False):
@@ -226,36 +195,11 @@ class PinnModel(DynamicsModel):
         return out.reshape(shape)
 
     def _base_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The base increment b(x, u) at (n, 13), (n, 4): a CasADi buffer call for small n
+        """The base increment b(x, u) at (n, 13), (n, 4): a buffered CasADi map for small n
         (about 4x faster than the NumPy expression for one state), NumPy otherwise."""
-        n = x.shape[0]
-        if n > 64:
+        if x.shape[0] > 64:
             return self._base(x, u)
-        entry = self._f_only.get(n)
-        if entry is None:
-            import casadi as ca
-
-            xs, us = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-            fn = ca.Function("f", [xs, us], [self._base(xs, us)]).map(n)
-            io = {"x": np.zeros(n * NX), "u": np.zeros(n * NU), "f": np.zeros(n * NX)}
-            try:
-                buf, trig = fn.buffer()
-                buf.set_arg(0, memoryview(io["x"]))
-                buf.set_arg(1, memoryview(io["u"]))
-                buf.set_res(0, memoryview(io["f"]))
-                entry = (buf, trig, io)
-            except (AttributeError, NotImplementedError, RuntimeError, TypeError):
-                entry = False
-            self._f_only[n] = entry
-        if entry is False:
-            return self._base(x, u)
-        buf, trig, io = entry
-        io["x"][:] = x.ravel()
-        io["u"][:] = u.ravel()
-        trig()
-        if buf.ret() != 0:
-            raise RuntimeError("nominal ODE evaluation failed")
-        return io["f"].reshape(n, NX).copy()
+        return self._f_only(x, u)[0]
 
     def _blas_limit(self):
         """Context limiting BLAS to ``blas_threads`` (7 us; see the class doc)."""
