@@ -141,8 +141,11 @@ def main() -> None:
     # before/after ratio in the same run
     old = copy.copy(zoo["ramp-net"])
     old.casadi_base_step = lambda: None
+    # and KNODE's path before its analytic linearisation (the RK4 + MLP compiled into acados)
+    knode_compiled = copy.copy(zoo["knode-mpc"])
+    knode_compiled.solver_form = "compiled"
     zoo = {**{k: v for k, v in zoo.items() if k != "gp-mpc"}, "ramp-net (affine)": old,
-           "gp-mpc": zoo["gp-mpc"]}
+           "knode-mpc (compiled)": knode_compiled, "gp-mpc": zoo["gp-mpc"]}
     for model in zoo.values():  # warm-up: build or load each cached solver
         open_loop_step_times(model, calls=20)
     steps = {}
@@ -163,7 +166,10 @@ def main() -> None:
                        "affine parameters",
            "ramp-net (affine)": "old path: whole step (network + base Jacobian) as per-stage "
                                 "affine models",
-           "knode-mpc": "compiled, weights as runtime parameters",
+           "knode-mpc": "per-stage affine models: batched RK4 sensitivities, analytic MLP "
+                        "Jacobian",
+           "knode-mpc (compiled)": "old path: RK4 + MLP compiled, weights as runtime "
+                                   "parameters",
            "gp-mpc": "compiled, GP constants as runtime parameters"}
     for name, (med, p99) in steps.items():
         lines.append(f"| {name} | {how[name]} | {med:.3f} ms | {p99:.3f} ms | "

@@ -21,13 +21,17 @@ from rampnet.learning.knode_train import (
 from rampnet.models.gp import Gp1d, GpModel
 from rampnet.models.ideal import IdealModel
 from rampnet.models.knode import KnodeModel, zero_weights
-from rampnet.models.nominal import NominalModel
+from rampnet.control.acados import acados_available
+from rampnet.errors import ShapeError
+from rampnet.models.nominal import NominalModel, OdeModel
+from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor import hover_input, hummingbird
 from rampnet.sim import Disturbances, Plant
 from rampnet.trajectories import ReferenceSample
 
 AF = hummingbird()
 DT = 0.05
+needs_acados = pytest.mark.skipif(not acados_available()[0], reason="acados does not load here")
 
 
 def random_states(n, rng, speed=2.0):
@@ -140,6 +144,73 @@ def test_knode_casadi_step_equals_torch_forward():
     assert np.max(np.abs(model.linearize(x, u).F - want)) < 1e-10
     # the residual is not trivially zero here
     assert np.max(np.abs(want - NominalModel(AF, DT).step(x, u))) > 1e-3
+
+
+def _random_knode(substeps: int = 1) -> KnodeModel:
+    torch.manual_seed(4)
+    net = KnodeNet(48)
+    with torch.no_grad():
+        for p in (net.l1.weight, net.l1.bias, net.l2.weight, net.l2.bias):
+            p.normal_(0, 0.7)
+        net.in_mean.normal_(0, 0.3)
+        net.in_std.uniform_(0.5, 2.0)
+        net.out_scale.uniform_(0.2, 3.0)
+    return KnodeModel(AF, DT, net.weights(), substeps=substeps)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_knode_analytic_linearization_equals_the_casadi_jacobian_of_its_rk4(substeps):
+    """KnodeModel.linearize (forward sensitivities with the MLP's analytic Jacobian) against
+    CasADi's AD of the same RK4 expression (OdeModel.linearize) and central differences."""
+    model = _random_knode(substeps)
+    x, u = random_states(30, np.random.default_rng(5))
+    got, want = model.linearize(x, u), OdeModel.linearize(model, x, u)
+    assert np.max(np.abs(want.A - NominalModel(AF, DT).linearize(x, u).A)) > 1e-2  # non-trivial
+    for a, b in ((got.F, want.F), (got.A, want.A), (got.B, want.B)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.F, model.step(x, u), rtol=0, atol=1e-12)
+    eps, i = 1e-6, 3
+    for j in range(NX + NU):
+        dx = np.zeros(NX + NU)
+        dx[j] = eps
+        fd = (model.step(x[i] + dx[:NX], u[i] + dx[NX:]) -
+              model.step(x[i] - dx[:NX], u[i] - dx[NX:])) / (2 * eps)
+        col = got.A[i, :, j] if j < NX else got.B[i, :, j - NX]
+        np.testing.assert_allclose(col, fd, rtol=0, atol=1e-6)
+    with pytest.raises(ShapeError):
+        model.linearize(x[0], u[0])
+
+
+@needs_acados
+def test_knode_affine_solver_gives_the_controls_of_the_compiled_one():
+    """KNODE as per-stage affine models (its default) against the same model compiled into
+    acados: the same RTI QP, so the same controls and plans (1e-10) over 40 calls. Both start
+    each call from the same warm start (this random residual makes the RTI iteration amplify
+    rounding ~2x per call when each controller keeps its own plan)."""
+    import copy
+
+    from rampnet.control import FALLBACK_NONE, MpcController
+    from rampnet.trajectories import circle
+
+    affine = _random_knode()
+    compiled = copy.copy(affine)
+    compiled.solver_form = "compiled"
+    traj = circle(radius=3.0, speed=1.0)
+    ca_, cc = MpcController(affine, traj), MpcController(compiled, traj)
+    assert ca_.backend.needs_linearization and not cc.backend.needs_linearization
+    rng = np.random.default_rng(1)
+    times = 2.0 + 0.01 * np.arange(40)
+    for t, x in zip(times, traj.sample(times, AF).state()):
+        x = x + np.concatenate([rng.normal(0, 0.05, 3), np.zeros(4), rng.normal(0, 0.1, 6)])
+        cc._plan = copy.deepcopy(ca_._plan)
+        u_a, u_c = ca_(float(t), x), cc(float(t), x)
+        assert ca_.last_fallback == cc.last_fallback == FALLBACK_NONE
+        np.testing.assert_allclose(u_a, u_c, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ca_.last_solution.X, cc.last_solution.X, rtol=0, atol=1e-10)
+    bad = copy.copy(affine)
+    bad.solver_form = "generated"
+    with pytest.raises(ConfigError, match="solver_form"):
+        MpcController(bad, traj)
 
 
 def test_knode_training_reduces_the_validation_loss(data):

@@ -55,6 +55,8 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
 
             try:
                 return AcadosRtiBackend(problem, model)
+            except ConfigError:  # a bad setting is the caller's, not the machine's
+                raise
             except Exception as exc:  # noqa: BLE001 - "auto": any build/load failure falls back
                 if backend == "acados":
                     raise

@@ -90,6 +90,12 @@ class DynamicsModel(ABC):
         that :meth:`linearize_correction` linearises; None if the model has no such split."""
         return None
 
+    #: how a compiled solver takes a model that offers a symbolic step: "compiled" (the step
+    #: becomes generated solver code, linearised there) or "affine" (the controller's batched
+    #: :meth:`linearize` as per-stage affine models: for models whose batched Jacobian is
+    #: much cheaper than the generated one). Either way the RTI QP is the same.
+    solver_form = "compiled"
+
     #: states the correction of :meth:`linearize_correction` depends on (others: zero columns)
     correction_x_cols = tuple(range(NX))
 

@@ -19,10 +19,17 @@ KNODE-MPC; the hybrid model of its successor TomJZ/Online-KNODE-MPC is
 The last layer starts at zero weights (and a bias equal to the mean residual of the data), so
 an untrained KNODE is the nominal model plus a constant.
 
-In the MPC the model is a CasADi expression (the MLP written with ``mtimes``/``tanh`` from the
-trained weights, folded with the normalisation), compiled into acados through
-``casadi_step()``; ``linearize`` (CasADi ``map``) comes from :class:`OdeModel`. ``step`` runs the
-same ODE in NumPy; ``step_torch`` in torch (training, tests).
+In the MPC the model enters as per-stage affine models (``solver_form = "affine"``):
+``linearize`` propagates the forward sensitivities of the RK4 step through its four stages,
+batched over the N stages, with the nominal ODE's exact Jacobian (a buffered CasADi map) and
+the network's analytic one, ``W2 diag(1 - tanh^2) W1``, as two small GEMMs: the same values and
+Jacobians as differentiating the RK4 map (tested against the CasADi expression), at ~1/30 of
+the CasADi map's cost. Compiled into acados instead (``casadi_step_parametric()``, the MLP
+with its weights as runtime parameters), the generated step Jacobian is ~112k instructions
+per stage (the forward sensitivities of RK4 through the MLP, 4 evaluations with 17
+directions each) and the MPC step several times slower (docs/performance.md); set
+``solver_form = "compiled"`` on a model to take that path. ``step`` runs the same ODE in
+NumPy; ``step_torch`` in torch (training, tests).
 
 Training: :mod:`rampnet.learning.knode_train`. Files: safetensors + JSON header
 (:mod:`rampnet.safefile`, format ``rampnet.knode/1``).
@@ -30,14 +37,17 @@ Training: :mod:`rampnet.learning.knode_train`. Files: safetensors + JSON header
 from __future__ import annotations
 
 import os
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from rampnet.errors import ConfigError, ModelFileError
+from rampnet.errors import ConfigError, ModelFileError, ShapeError
 from rampnet.integrators import rk4
+from rampnet.models.base import Linearization, check_state_input
 from rampnet.models.nominal import OdeModel
+from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, _is_casadi, _is_torch, nominal_ode
 from rampnet.quadrotor.params import Airframe
 from rampnet.safefile import load_model_file, save_model_file
@@ -96,6 +106,7 @@ class KnodeModel(OdeModel):
     """
 
     name = "knode"
+    solver_form = "affine"
 
     def __init__(self, airframe: Airframe, dt: float, weights: dict, substeps: int = 1,
                  header: dict | None = None) -> None:
@@ -108,6 +119,8 @@ class KnodeModel(OdeModel):
         self._b1 = w["b1"] - self._W1 @ w["in_mean"]
         self._W2 = w["out_scale"][:, None] * w["W2"]
         self._b2 = w["out_scale"] * w["b2"]
+        self._W1x_t = np.ascontiguousarray(self._W1[:, :NX - 3].T)  # (10, H): q, v, w
+        self._W1u_t = np.ascontiguousarray(self._W1[:, NX - 3:].T)  # (4, H): u
 
     def parameters(self) -> dict[str, np.ndarray]:
         """The folded layers: compiled solvers take them as parameters (one build per width)."""
@@ -140,6 +153,55 @@ class KnodeModel(OdeModel):
 
             return f + torch.cat([torch.zeros(g.shape[:-1] + (7,), dtype=g.dtype), g], dim=-1)
         return f + np.concatenate([np.zeros(g.shape[:-1] + (7,)), g], axis=-1)
+
+    # ------------------------------------------------------------------ linearisation
+    @cached_property
+    def _nominal_jac(self) -> StageMap:
+        """f_nom (13,) and [df/dx df/du] (13, 17) of the nominal ODE, over any stage count."""
+        x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        f = nominal_ode(x, u, self.airframe)
+        return StageMap(ca.Function("f_nom_jac", [x, u],
+                                    [f, ca.densify(ca.jacobian(f, ca.vertcat(x, u)))]),
+                        compile=True)
+
+    def _ode_jac(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The hybrid ODE's values (n, 13) and Jacobian [d/dx d/du] (n, 13, 17)."""
+        f, jac = self._nominal_jac(x, u, copy=False)  # jac: a view, used before the next call
+        f = f.copy()
+        n, width = x.shape[0], self.width
+        a = np.tanh(x[:, 3:] @ self._W1x_t + u @ self._W1u_t + self._b1)  # (n, H)
+        f[:, 7:] += a @ self._W2.T + self._b2
+        # dg/dz = W2 diag(1 - a^2) W1, z = (q, v, w, u) = columns 3: of (x, u): one GEMM
+        scaled = self._W2[None] * (1.0 - a * a)[:, None, :]  # (n, 6, H)
+        jac[:, 7:, 3:] += (scaled.reshape(n * N_OUT, width) @ self._W1).reshape(n, N_OUT, N_IN)
+        return f, jac
+
+    def linearize(self, x: np.ndarray, u: np.ndarray) -> Linearization:
+        """F, dF/dx, dF/du of the RK4 step at (N, 13), (N, 4), by forward sensitivities."""
+        x, u = check_state_input(x, u)
+        if x.ndim != 2 or u.shape != (x.shape[0], NU):
+            raise ShapeError("x/u", (x.shape, u.shape), f"(N, {NX}) and (N, {NU})")
+        n, h = x.shape[0], self.dt / self.substeps
+        sens = np.zeros((n, NX, NX + NU))  # d(stage state)/d(x0, u)
+        sens[:, :, :NX] = np.eye(NX)
+
+        def stage(xs: np.ndarray, dxs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+            """k = f(xs, u) and dk/d(x0, u) = df/dx dxs + [0, df/du] (dxs None: [I, 0])."""
+            k, jac = self._ode_jac(xs, u)
+            if dxs is None:
+                return k, jac.copy()
+            dk = jac[:, :, :NX] @ dxs
+            dk[:, :, NX:] += jac[:, :, NX:]
+            return k, dk
+
+        for i in range(self.substeps):
+            k1, d1 = stage(x, None if i == 0 else sens)
+            k2, d2 = stage(x + 0.5 * h * k1, sens + 0.5 * h * d1)
+            k3, d3 = stage(x + 0.5 * h * k2, sens + 0.5 * h * d2)
+            k4, d4 = stage(x + h * k3, sens + h * d3)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            sens = sens + (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        return Linearization(x, sens[:, :, :NX].copy(), sens[:, :, NX:].copy())
 
     # ------------------------------------------------------------------ torch
     def torch_residual(self, x, u):

@@ -1,6 +1,7 @@
 """acados SQP-RTI backend (HPIPM, partial condensing) of the tracking MPC.
 
-Models with a cheap symbolic step (``model.casadi_step()``) are compiled into the solver -
+Models with a cheap symbolic step (``model.casadi_step()``, unless the model asks for
+``solver_form = "affine"``) are compiled into the solver -
 with their constants (trained weights) as runtime parameters when the model offers
 ``casadi_step_parametric()``, so one build serves every retrained model. A model with a
 symbolic base step and a learned correction (``casadi_base_step()``, RAMP-Net's nominal
@@ -29,6 +30,7 @@ from rampnet.control.acados import (
     set_tracking_data,
 )
 from rampnet.control.rti import RtiProblem, RtiSolution
+from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel, Linearization
 from rampnet.quadrotor.dynamics import NU, NX
 
@@ -38,8 +40,12 @@ class AcadosRtiBackend:
 
     def __init__(self, problem: RtiProblem, model: DynamicsModel) -> None:
         self.problem = problem
-        parametric = model.casadi_step_parametric()
-        step, theta = parametric if parametric is not None else (model.casadi_step(), None)
+        form = getattr(model, "solver_form", "compiled")
+        if form not in ("compiled", "affine"):
+            raise ConfigError(f"{type(model).__name__}.solver_form", form, '"compiled" or "affine"')
+        parametric = model.casadi_step_parametric() if form == "compiled" else None
+        step, theta = parametric if parametric is not None else (
+            model.casadi_step() if form == "compiled" else None, None)
         self.needs_linearization = step is None
         base = model.casadi_base_step() if step is None else None
         #: which of the model's linearisations the solver takes: "full" (F, A, B of the whole
