@@ -117,3 +117,34 @@ def test_bad_input_is_named():
         NominalModel(AF, 0.0)
     with pytest.raises(ShapeError, match="x"):
         NominalModel(AF, 0.05).step(np.zeros(12), np.zeros(4))
+
+
+# ----------------------------------------------------------------------------- StageMap
+def test_stage_map_equals_casadi_per_stage_calls_with_and_without_jit(monkeypatch):
+    """The buffered map (and its JIT-compiled form) against plain per-stage CasADi calls; a
+    JIT that cannot compile falls back to the virtual machine with the same numbers."""
+    import casadi as ca
+
+    from rampnet.models import stage_map
+
+    af = hummingbird()
+    x, u = ca.SX.sym("x", 13), ca.SX.sym("u", 4)
+    f = nominal_ode(x, u, af)
+    fn = ca.Function("fj", [x, u], [f, ca.densify(ca.jacobian(f, ca.vertcat(x, u)))])
+    rng = np.random.default_rng(0)
+    X, U = rng.normal(size=(7, 13)), rng.normal(size=(7, 4))
+    want_f = np.stack([np.asarray(fn(X[i], U[i])[0]).ravel() for i in range(7)])
+    want_j = np.stack([np.asarray(fn(X[i], U[i])[1]) for i in range(7)])
+    for compile_ in (False, True):
+        got_f, got_j = stage_map.StageMap(fn, compile=compile_)(X, U)
+        assert got_f.shape == (7, 13) and got_j.shape == (7, 13, 17)
+        np.testing.assert_allclose(got_f, want_f, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got_j, want_j, rtol=0, atol=1e-12)
+    monkeypatch.setattr(stage_map, "_compiled", {})
+    monkeypatch.setattr(stage_map, "_jit_state", {})
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    fallback = stage_map.StageMap(fn, compile=True)
+    assert fallback.fn is fn and "failed" in stage_map._jit_state
+    np.testing.assert_allclose(fallback(X, U)[1], want_j, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="sparse"):
+        stage_map.StageMap(ca.Function("s", [x, u], [ca.jacobian(f, x)]))

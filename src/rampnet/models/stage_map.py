@@ -8,7 +8,7 @@ copies only the raw column-major buffers; where this CasADi has no buffer API it
 to the plain call. Written here because CasADi offers no batched NumPy entry point.
 
 ``compile=True`` additionally has CasADi's JIT compile the per-stage function to C (its
-"shell" compiler, ~0.15 s for the nominal ODE's Jacobian, once per process and expression;
+"shell" compiler with ``$CC``, default gcc; ~0.15 s for the nominal ODE's Jacobian, once per process and expression;
 ~3x faster than CasADi's virtual machine); where no C compiler works, the virtual machine
 (the reason logged once).
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 import atexit
 import hashlib
 import logging
+import os
 import shutil
 import tempfile
 
@@ -55,7 +56,8 @@ def jit_compiled(fn):
                 fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(),
                 # the folder is removed at exit (CasADi's own clean-up would run after it)
                 {"jit": True, "compiler": "shell", "jit_cleanup": False,
-                 "jit_options": {"flags": ["-O2"], "directory": _jit_dir(), "cleanup": False}})
+                 "jit_options": {"compiler": os.environ.get("CC", "gcc"), "flags": ["-O2"],
+                                 "directory": _jit_dir(), "cleanup": False}})
         except Exception as exc:  # noqa: BLE001 - any compiler failure: the virtual machine
             _jit_state["failed"] = f"{type(exc).__name__}: {exc}"
             log.info("CasADi JIT unavailable (%s); using CasADi's virtual machine",
