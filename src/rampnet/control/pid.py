@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.control.oracle import oracle_drag_force
+from rampnet.control.reference import ReferenceTable
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
@@ -101,24 +102,6 @@ def _vee(s: np.ndarray) -> np.ndarray:
     return np.array([s[2, 1], s[0, 2], s[1, 0]])
 
 
-class _RefTable:
-    """p, v, a, q, w, u of a trajectory on a uniform grid, linear in between (held at ends)."""
-
-    def __init__(self, trajectory, airframe: Airframe, step: float, t_end: float) -> None:
-        self.step = step
-        n = int(np.ceil(t_end / step)) + 1
-        r = trajectory.sample(np.arange(n) * step, airframe)
-        self.data = np.concatenate([r.p, r.v, r.a, r.q, r.w, r.u], axis=1)
-
-    def at(self, t: float) -> np.ndarray:
-        s = min(max(t / self.step, 0.0), len(self.data) - 1)
-        i = int(math.floor(s + 1e-7))
-        f = s - i
-        if f < 1e-7 or i + 1 >= len(self.data):
-            return self.data[min(i, len(self.data) - 1)]
-        return (1 - f) * self.data[i] + f * self.data[i + 1]
-
-
 class PidController:
     """``u = controller(t, x)``: geometric tracking with position integral and oracle
     feed-forward (see the module docstring).
@@ -163,7 +146,7 @@ class PidController:
             self._eff = np.ones(NU)
             self._k1 = self._k2 = np.zeros(3)
             self._mass_true = airframe.mass
-        self._table: _RefTable | None = None
+        self._table: ReferenceTable | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -187,10 +170,10 @@ class PidController:
             raise ShapeError("x", x.shape, f"({NX},)")
         if self._table is None:
             t_end = max(getattr(self.trajectory, "duration", 0.0), t) + 1.0
-            self._table = _RefTable(self.trajectory, self.airframe, 1e-3, t_end)
-        ref = self._table.at(t)
-        p_r, v_r, a_r, q_r, w_r, u_r = (ref[0:3], ref[3:6], ref[6:9], ref[9:13], ref[13:16],
-                                        ref[16:20])
+            self._table = ReferenceTable(self.trajectory, self.airframe, 1e-3, t_end,
+                                         accelerations=True)
+        x_r, u_r, a_r = self._table.at_time(t)
+        p_r, q_r, v_r, w_r = x_r[0:3], x_r[3:7], x_r[7:10], x_r[10:13]
         p, q, v, w = x[0:3], x[3:7], x[7:10], x[10:13]
         gk = self.gains
         dt = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), 0.1)
@@ -204,7 +187,7 @@ class PidController:
         R = quat_to_matrix(q)
         acc = a_r + np.array([0.0, 0.0, self.airframe.gravity]) + self._kp * e_p + \
             self._kv * e_v + self._ki * self._integral
-        F = self._mass_true * acc - self._oracle_drag(np.concatenate([p_r, q_r, v_r, w_r]))
+        F = self._mass_true * acc - self._oracle_drag(x_r)
         b3 = R[:, 2]
         thrust = float(F @ b3)
         nF = np.linalg.norm(F)

@@ -1,6 +1,8 @@
 """A reference tabulated once per flight, so each control step only looks it up."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rampnet.quadrotor.params import Airframe
@@ -14,17 +16,35 @@ class ReferenceTable:
     table's end the last sample is held (as ``Trajectory.sample`` clips time).
 
     Args:
-        trajectory: object with ``sample(t, airframe)`` returning ``state()`` and ``u``.
+        trajectory: object with ``sample(t, airframe)`` returning ``state()``, ``u`` (and ``a``
+            when ``accelerations``).
         step: grid spacing in s.
         t_end: last tabulated time in s.
+        accelerations: also tabulate the world-frame accelerations ``a`` (K, 3) in m/s^2
+            (the PID's feed-forward), read by :meth:`at_time`.
     """
 
-    def __init__(self, trajectory, airframe: Airframe, step: float, t_end: float) -> None:
+    def __init__(self, trajectory, airframe: Airframe, step: float, t_end: float,
+                 accelerations: bool = False) -> None:
         self.step = float(step)
         n = int(np.ceil(t_end / self.step)) + 1
         ref = trajectory.sample(np.arange(n) * self.step, airframe)
         self.X = np.ascontiguousarray(ref.state(), dtype=float)
         self.U = np.ascontiguousarray(ref.u, dtype=float)
+        self.A = np.ascontiguousarray(ref.a, dtype=float) if accelerations else None
+
+    def at_time(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """State (13,), thrusts (4,) and acceleration (3,) (None if not tabulated) at one time
+        t in s: :meth:`at` for a scalar, without array overhead (a controller's step)."""
+        last = len(self.X) - 1
+        s = min(max(t / self.step, 0.0), last)
+        i = int(math.floor(s + 1e-7))
+        f = s - i
+        if f < 1e-7 or i >= last:
+            i = min(i, last)
+            return self.X[i], self.U[i], None if self.A is None else self.A[i]
+        mix = (lambda a: (1 - f) * a[i] + f * a[i + 1])  # noqa: E731
+        return mix(self.X), mix(self.U), None if self.A is None else mix(self.A)
 
     def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reference states (K, 13) and thrusts (K, 4) at ``times`` (K,) in s."""

@@ -8,9 +8,9 @@ copies only the raw column-major buffers; where this CasADi has no buffer API it
 to the plain call. Written here because CasADi offers no batched NumPy entry point.
 
 ``compile=True`` additionally has CasADi's JIT compile the per-stage function to C (its
-"shell" compiler with ``$CC``, default gcc; ~0.15 s for the nominal ODE's Jacobian, once per process and expression;
-~3x faster than CasADi's virtual machine); where no C compiler works, the virtual machine
-(the reason logged once).
+"shell" compiler with ``$CC``, default gcc; ~0.15 s for the nominal ODE's Jacobian, once per
+process and expression; ~3x faster than CasADi's virtual machine); where no C compiler
+works, the virtual machine (the reason logged once).
 
 Not thread-safe: the buffers are shared between calls.
 """
