@@ -88,22 +88,27 @@ def test_stop_reasons_and_flag():
     assert stop_reason(1.0, 1.0, 0, 5, 0.0, None, False, flag.reason) == "interrupted"
 
 
-def _replay_patience(val, patience):
+def _replay_patience(val, patience, min_delta=0.0):
     """(best epoch, best val, epochs run) that early stopping with ``patience`` gives on the
-    validation history ``val`` of a longer run."""
+    validation history ``val`` of a longer run; with ``min_delta``, only a value below
+    (1 - min_delta) x the last such value restarts the patience."""
     best, best_val = -1, float("inf")
+    mark, mark_val = -1, float("inf")
     for epoch, v in enumerate(val):
         if v < best_val:
             best, best_val = epoch, v
-        if epoch - best >= patience:
+        if v < (1 - min_delta) * mark_val:
+            mark, mark_val = epoch, v
+        if epoch - mark >= patience:
             return best, best_val, epoch + 1
     return best, best_val, len(val)
 
 
-def test_shorter_patience_is_the_longer_run_cut_short():
-    """Early stopping is a cut of the same deterministic run (docs/deviations.md P12: the
-    patience only decides when to stop looking): a run with patience p stops where the
-    replay of a longer run's history says, with the same best epoch and validation loss."""
+@pytest.mark.parametrize("patience,min_delta", [(6, 0.0), (8, 0.03)])
+def test_shorter_patience_is_the_longer_run_cut_short(patience, min_delta):
+    """Early stopping is a cut of the same deterministic run (docs/deviations.md P12, P13: the
+    patience and min_delta only decide when to stop looking): a run stops where the replay
+    of a longer run's history says, with the same best epoch and validation loss."""
     from rampnet.learning.dataset import synthetic_dataset
     from rampnet.learning.pinn_train import TrainConfig, train_pinn
     from rampnet.quadrotor import hummingbird
@@ -114,10 +119,12 @@ def test_shorter_patience_is_the_longer_run_cut_short():
                 threads=1, seed=1)
     long = train_pinn(TrainConfig.preset("quick", **base, patience=1000), af, ds)
     val = long.history["val"]
-    patience = 6
-    best, best_val, run = _replay_patience(val, patience)
+    best, best_val, run = _replay_patience(val, patience, min_delta)
     assert run < len(val), "the history has no gap of the patience: pick a smaller one"
-    short = train_pinn(TrainConfig.preset("quick", **base, patience=patience), af, ds)
+    if min_delta:
+        assert run < _replay_patience(val, patience)[2], "min_delta changes nothing here"
+    short = train_pinn(TrainConfig.preset("quick", **base, patience=patience,
+                                          min_delta=min_delta), af, ds)
     assert (short.best_epoch, short.epochs_run, short.stopped_reason) == (
         best, run, "early_stopping")
     assert short.best_val == best_val

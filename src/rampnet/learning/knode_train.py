@@ -11,8 +11,8 @@ Optimiser and budget as :mod:`rampnet.learning.pinn_train`, through the same loo
 evaluations per line search), ``max_epochs`` and early stopping with ``patience`` on the
 held-out split (``val_fraction`` of D, the same random split the PINN trainer draws for the same
 seed), best-validation weights kept, an optional wall-time budget. Presets ``paper`` (2000
-epochs, patience 200: the paper's 500 changed nothing but the time, P12) and ``quick``
-(200, 100), as the PINN's. ``n_data`` caps the training transitions at the PINN's |D| (2500
+epochs, patience 200: the paper's 500 changed nothing but the time, P12; a gain below 0.1 %
+does not restart the patience, P13) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps the training transitions at the PINN's |D| (2500
 of the paper's |P| + |D| = 5000).
 """
 from __future__ import annotations
@@ -47,6 +47,7 @@ class KnodeTrainConfig:
     max_eval: int = MAX_EVAL
     max_epochs: int = 2000
     patience: int = 200
+    min_delta: float = 0.0
     val_fraction: float = 0.2
     time_budget_s: float | None = None
     threads: int | None = None
@@ -68,6 +69,8 @@ class KnodeTrainConfig:
             raise ConfigError("KnodeTrainConfig.optimizer", self.optimizer, "'lbfgs' or 'adam'")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ConfigError("KnodeTrainConfig.lr", self.lr, "a number > 0")
+        if not (0 <= self.min_delta < 1):
+            raise ConfigError("KnodeTrainConfig.min_delta", self.min_delta, "a number in [0, 1)")
         if not (0 <= self.val_fraction <= 0.9):
             raise ConfigError("KnodeTrainConfig.val_fraction", self.val_fraction,
                               "a number in [0, 0.9]")
@@ -86,8 +89,8 @@ class KnodeTrainConfig:
 
 
 PRESETS = {
-    "paper": dict(max_epochs=2000, patience=200),
-    "quick": dict(max_epochs=200, patience=100, progress=False),
+    "paper": dict(max_epochs=2000, patience=200, min_delta=1e-3),
+    "quick": dict(max_epochs=200, patience=100, min_delta=1e-3, progress=False),
 }
 
 
@@ -210,7 +213,7 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
 
     opt = make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size, cfg.max_eval)
     history = {"epoch": [], "loss": [], "val": [], "time_s": []}
-    best = BestWeights(net)
+    best = BestWeights(net, cfg.min_delta)
     bar = progress_bar(cfg.progress, cfg.max_epochs, "KNODE")
     stopped = "max_epochs"
     epoch = 0
@@ -228,7 +231,7 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
                     bar.update(1)
                     bar.set_postfix_str(f"L={float(loss):.3e} val={v:.3e} "
                                         f"best={best.val:.3e}@{best.epoch}", refresh=False)
-                reason = stop_reason(float(loss), 0.0, epoch - best.epoch, cfg.patience,
+                reason = stop_reason(float(loss), 0.0, epoch - best.progress_epoch, cfg.patience,
                                      time.perf_counter() - t_start, cfg.time_budget_s,
                                      converged, flag.reason)
                 if reason is None:

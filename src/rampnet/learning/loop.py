@@ -122,12 +122,22 @@ def optimizer_step(name: str, opt: torch.optim.Optimizer, closure: CachedClosure
 
 
 class BestWeights:
-    """The weights of ``module`` at its best (lowest) validation value so far."""
+    """The weights of ``module`` at its best (lowest) validation value so far.
 
-    def __init__(self, module: torch.nn.Module) -> None:
+    ``min_delta`` (relative, >= 0) is what counts as progress for early stopping:
+    :attr:`progress_epoch` is the last epoch whose value fell below ``(1 - min_delta)`` times
+    the value at the previous progress epoch (Keras' ``min_delta``, relative). The weights
+    kept are always the best seen, however small the gain; with ``min_delta = 0`` the progress
+    epoch is the best epoch.
+    """
+
+    def __init__(self, module: torch.nn.Module, min_delta: float = 0.0) -> None:
         self.module = module
+        self.min_delta = float(min_delta)
         self.val = math.inf
         self.epoch = -1
+        self.progress_epoch = -1
+        self._progress_val = math.inf
         self.state = self._copy()
 
     def _copy(self) -> dict:
@@ -135,7 +145,12 @@ class BestWeights:
 
     def update(self, val: float, epoch: int) -> bool:
         """Keep the weights if ``val`` is finite and better; returns whether it was."""
-        if math.isfinite(val) and val < self.val:
+        if not math.isfinite(val):
+            return False
+        if self.progress_epoch < 0 or \
+                val < self._progress_val - self.min_delta * abs(self._progress_val):
+            self._progress_val, self.progress_epoch = val, epoch
+        if val < self.val:
             self.val, self.epoch, self.state = val, epoch, self._copy()
             return True
         return False

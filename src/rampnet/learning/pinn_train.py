@@ -89,6 +89,9 @@ class TrainConfig:
         max_epochs: epochs of the main optimiser (paper 2000).
         patience: early-stopping patience in epochs on the validation loss (paper 500; 200 by
             default: the same best epoch in every training measured, docs/deviations.md P12).
+        min_delta: relative gain of the validation loss that counts as progress for
+            ``patience`` (:class:`~rampnet.learning.loop.BestWeights`; 0: any gain; the
+            weights returned are the best seen either way).
         adam_epochs, adam_lr: optional full-batch Adam warm-up before the main optimiser.
         sigma: std of the additive uncertainty f_hat (paper 1; 0 = ablation), in units of
             ``noise_scale``.
@@ -132,6 +135,7 @@ class TrainConfig:
     history_size: int = 100
     max_epochs: int = 2000
     patience: int = 200
+    min_delta: float = 0.0
     adam_epochs: int = 0
     adam_lr: float = 1e-3
     sigma: float = 1.0
@@ -189,6 +193,7 @@ class TrainConfig:
         number("adam_lr", 0, lo_open=True)
         number("sigma", 0)
         number("w_physics", 0)
+        number("min_delta", 0, 1)
         number("w_data", 0)
         number("val_fraction", 0, 0.9)
         number("collocation_margin", 0, 10)
@@ -246,19 +251,20 @@ class TrainConfig:
 
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
-    # epochs, patience 500 (here 200, P12), sigma = 1 (here: x the remainder scale, redrawn
+    # epochs, patience 500 (here 200 and progress >= 0.1 %, P12, P13), sigma = 1 (here: x the
+    # remainder scale, redrawn
     # every epoch; ~2 loss evaluations per epoch); loss weights 0.01 / 1 (paper 1 / 1)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                  lr=1.0, max_epochs=2000, patience=200, sigma=1.0, w_physics=0.01,
-                  w_data=1.0, dtype="float32", threads=1),
+                  lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=1.0,
+                  w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
     # the paper's settings without f_hat (sigma = 0): one loss evaluation per epoch; measured
     # the most accurate and ~5x faster (docs/pinn.md)
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                 lr=1.0, max_epochs=2000, patience=200, sigma=0.0, w_physics=0.01,
-                 w_data=1.0, dtype="float32", threads=1),
+                 lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=0.0,
+                 w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
-                  lr=1.0, max_epochs=200, patience=100, sigma=1.0, w_physics=0.01,
-                  w_data=1.0, progress=False),
+                  lr=1.0, max_epochs=200, patience=100, min_delta=1e-3, sigma=1.0,
+                  w_physics=0.01, w_data=1.0, progress=False),
 }
 
 
@@ -550,7 +556,7 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
 
     history = {k: [] for k in ("epoch", "optimizer", "loss", "physics", "data", "val",
                                "time_s")}
-    best = BestWeights(net)
+    best = BestWeights(net, cfg.min_delta)
     total_epochs = cfg.adam_epochs + cfg.max_epochs
     stopped = "max_epochs"
 
@@ -591,7 +597,8 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
                     loss, converged = optimizer_step(opt_name, opt, closure)
                     v = record(epoch, opt_name, loss)
                     epoch += 1
-                    reason = stop_reason(float(loss), v, epoch - 1 - best.epoch, cfg.patience,
+                    reason = stop_reason(float(loss), v, epoch - 1 - best.progress_epoch,
+                                         cfg.patience,
                                          time.perf_counter() - t_start, cfg.time_budget_s,
                                          converged, flag.reason)
                     if reason is None:
