@@ -238,6 +238,36 @@ def test_plan_shares_models_and_only_validates():
         make_config("quick", seeds=0)
 
 
+def test_a_training_that_reads_no_data_is_keyed_without_it_and_shared_by_regimes():
+    """A physics-only PINN with P from the flight envelope alone reads nothing of D but its
+    step: trained on two different datasets it is the same network, so the plan keys it
+    without the dataset and both plant regimes share one training per seed."""
+    import torch
+
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+    from rampnet.quadrotor import hummingbird
+    from rampnet.registry import reads_data
+
+    af = hummingbird()
+    cfg = TrainConfig.preset("quick", mode="physics", n_points=300, hidden=(8,), max_epochs=5,
+                             threads=1)
+    assert not cfg.reads_data and reads_data("pinn", "quick", mode="physics") is False
+    a, b = (train_pinn(cfg, af, synthetic_dataset(400, 0.05, af, seed=s)) for s in (1, 2))
+    for (k, x), (_, y) in zip(a.net.state_dict().items(), b.net.state_dict().items()):
+        assert torch.equal(x, y), k
+    box = TrainConfig.preset("quick", mode="physics", envelope_fraction=0.5)
+    assert box.reads_data and reads_data("pinn", "quick", mode="physics", envelope_fraction=0.5)
+    assert reads_data("pinn", "paper") and reads_data("knode", "paper") and reads_data("gp")
+
+    cfg = make_config("full", seeds=2)
+    trains = [t for t in plan_tasks(build_plan(cfg)) if t.kind == "train"]
+    free = [t for t in trains if t.params["data"] is None]
+    assert len(cfg["regimes"]) == 2 and len(free) == 2  # one per seed, not one per regime
+    assert all(t.params["opts"].get("mode") == "physics" for t in free)
+    assert all(t.params["data"] is not None for t in trains if t not in free)
+
+
 # ------------------------------------------------------------------ report
 def _fake_rows(cfg: dict, rng) -> list[dict]:
     rows = []

@@ -88,7 +88,8 @@ def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, pr
              if v is not None}
     cfg = TrainConfig.preset(preset, **{"progress": progress, **common, **sizes, **opts,
                                         **(config or {})})
-    result = train_pinn(cfg, airframe, data)
+    # a run that reads nothing of D but its step is recorded as trained on no dataset
+    result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = PinnModel.from_training(result, airframe)
     path = _save_complete("pinn", result, model, out)
     h = result.history
@@ -277,6 +278,16 @@ def train_config(kind: str):
     return method_of_kind(kind).config()
 
 
+def reads_data(kind: str, preset: str = "paper", **opts) -> bool:
+    """Whether training ``kind`` with ``preset`` and ``opts`` reads its dataset beyond the
+    step dt (a config's ``reads_data``; True for configs without one). A training that does
+    not is the same on every dataset: sweeps key it without the dataset."""
+    cls, _ = train_config(kind)
+    if not hasattr(cls, "reads_data"):
+        return True
+    return bool(cls.preset(preset, **opts).reads_data)
+
+
 # ------------------------------------------------------------------ controllers
 def make_model(name: str, airframe: Airframe, dt: float, model_file: str | Path | None = None,
                disturbances=None):
@@ -383,4 +394,4 @@ def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) 
 
 __all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
            "LABEL", "COLOR", "Trained", "method_of_kind", "train_config", "make_model", "make_controller",
-           "train", "train_model"]
+           "train", "train_model", "reads_data"]

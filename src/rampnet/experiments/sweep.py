@@ -103,7 +103,14 @@ def collect_task(seed: int = 0, **config) -> Task:
 
 
 def train_task(model: str, data: Task, preset: str, **opts) -> Task:
-    return Task("train", {"model": model, "data": data.key, "preset": preset,
+    """Training ``model`` on ``data``'s dataset. Keyed by what it reads: a training that
+    reads nothing of the dataset but its step (:func:`rampnet.registry.reads_data`, e.g. a
+    physics-only PINN) has no dataset in its key, so the datasets of several plant regimes
+    share it; it still runs after (and takes dt from) ``data``."""
+    from rampnet.registry import reads_data
+
+    key = data.key if reads_data(model, preset, **opts) else None
+    return Task("train", {"model": model, "data": key, "preset": preset,
                           "opts": dict(sorted(opts.items()))}, deps=(data.key,))
 
 
@@ -259,10 +266,10 @@ def _run_train(task: Task, out_dir: Path) -> dict:
         return {"status": f"skipped: {reason}"}
     out = model_path(out_dir, task.key, p["model"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    inputs = file_digests(out_dir, [data_path(out_dir, p["data"])])
+    data = data_path(out_dir, p["data"] if p["data"] is not None else task.deps[0])
+    inputs = file_digests(out_dir, [data])
     t0 = time.perf_counter()
-    info = fn(p["model"], str(data_path(out_dir, p["data"])), str(out), preset=p["preset"],
-              **p["opts"])
+    info = fn(p["model"], str(data), str(out), preset=p["preset"], **p["opts"])
     train_s = time.perf_counter() - t0
     row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir)),
            "inputs": inputs, "files": file_digests(out_dir, [out])}

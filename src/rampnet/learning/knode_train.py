@@ -12,8 +12,8 @@ evaluations per line search), ``max_epochs`` and early stopping with ``patience`
 held-out split (``val_fraction`` of D, the same random split the PINN trainer draws for the same
 seed), best-validation weights kept, an optional wall-time budget. Presets ``paper`` (2000
 epochs, patience 200: the paper's 500 changed nothing but the time, P12; a gain below 0.1 %
-does not restart the patience, P13) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps the training transitions at the PINN's |D| (2500
-of the paper's |P| + |D| = 5000).
+does not restart the patience, P13) and ``quick`` (200, 100), as the PINN's. ``n_data`` caps
+the training transitions at the PINN's |D| (2500 of the paper's |P| + |D| = 5000).
 """
 from __future__ import annotations
 

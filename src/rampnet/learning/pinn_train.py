@@ -237,6 +237,12 @@ class TrainConfig:
                         tilt=self.envelope_tilt)
 
     @property
+    def reads_data(self) -> bool:
+        """Whether a run reads D beyond its step T: not in mode "physics" with P drawn from
+        the flight envelope alone (D's box unused), so such runs are the same on any D."""
+        return self.mode != "physics" or self.envelope_fraction < 1
+
+    @property
     def n_data(self) -> int:
         if self.mode == "physics":
             return 0
