@@ -121,6 +121,7 @@ class KnodeModel(OdeModel):
         self._b2 = w["out_scale"] * w["b2"]
         self._W1x_t = np.ascontiguousarray(self._W1[:, :NX - 3].T)  # (10, H): q, v, w
         self._W1u_t = np.ascontiguousarray(self._W1[:, NX - 3:].T)  # (4, H): u
+        self._W2W1 = np.einsum("ih,hj->hij", self._W2, self._W1).reshape(self.width, -1)
 
     def parameters(self) -> dict[str, np.ndarray]:
         """The folded layers: compiled solvers take them as parameters (one build per width)."""
@@ -168,12 +169,12 @@ class KnodeModel(OdeModel):
         """The hybrid ODE's values (n, 13) and Jacobian [d/dx d/du] (n, 13, 17)."""
         f, jac = self._nominal_jac(x, u, copy=False)  # jac: a view, used before the next call
         f = f.copy()
-        n, width = x.shape[0], self.width
+        n = x.shape[0]
         a = np.tanh(x[:, 3:] @ self._W1x_t + u @ self._W1u_t + self._b1)  # (n, H)
         f[:, 7:] += a @ self._W2.T + self._b2
-        # dg/dz = W2 diag(1 - a^2) W1, z = (q, v, w, u) = columns 3: of (x, u): one GEMM
-        scaled = self._W2[None] * (1.0 - a * a)[:, None, :]  # (n, 6, H)
-        jac[:, 7:, 3:] += (scaled.reshape(n * N_OUT, width) @ self._W1).reshape(n, N_OUT, N_IN)
+        # dg/dz = W2 diag(1 - a^2) W1, z = (q, v, w, u) = columns 3: of (x, u): one GEMM of
+        # (1 - a^2) (n, H) with the outer products W2[:, h] W1[h, :] stacked as (H, 6 * 14)
+        jac[:, 7:, 3:] += ((1.0 - a * a) @ self._W2W1).reshape(n, N_OUT, N_IN)
         return f, jac
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> Linearization:
