@@ -103,32 +103,32 @@ def check_solver_cache(backend: str) -> str:
     return backend
 
 
-def _positive_float(name: str):
-    def parse(text: str) -> float:
+def _checked(name: str, convert, accept, what: str):
+    """An argparse ``type``: ``convert(text)`` (int or float) if ``accept`` takes it, else an
+    error that names the option and says ``what`` it must be."""
+    kind = "an integer" if convert is int else "a number"
+
+    def parse(text: str):
         try:
-            value = float(text)
+            value = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (value > 0 and value < float("inf")):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text}")
+            raise argparse.ArgumentTypeError(f"{name} must be {kind}, got {text!r}") from None
+        if not accept(value):
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {text}")
         return value
 
     return parse
+
+
+def _positive_float(name: str):
+    return _checked(name, float, lambda v: 0 < v < float("inf"), "a finite number > 0")
 
 
 def _seed(name: str):
     from rampnet.errors import SEED_MAX
 
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if not 0 <= value <= SEED_MAX:  # derived seeds stay below 2**32 (issue 14)
-            raise argparse.ArgumentTypeError(f"{name} must be in [0, {SEED_MAX}], got {text}")
-        return value
-
-    return parse
+    # derived seeds stay below 2**32 (issue 14)
+    return _checked(name, int, lambda v: 0 <= v <= SEED_MAX, f"in [0, {SEED_MAX}]")
 
 
 def _trajectory_help() -> str:
