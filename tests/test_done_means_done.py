@@ -161,11 +161,11 @@ def test_every_row_records_how_its_task_ended(tmp_path, monkeypatch):
 
 
 def test_report_does_not_use_rows_that_did_not_end_normally():
-    from rampnet.experiments.report import _num
+    from rampnet.experiments.report_kit import num
 
-    assert _num({"status": "ok", "stop_reason": "completed", "rmse": 0.1}, "rmse") == 0.1
-    assert np.isnan(_num({"status": "ok", "stop_reason": "interrupted", "rmse": 0.1}, "rmse"))
-    assert np.isnan(_num({"status": "ok", "rmse": 0.1}, "rmse"))
+    assert num({"status": "ok", "stop_reason": "completed", "rmse": 0.1}, "rmse") == 0.1
+    assert np.isnan(num({"status": "ok", "stop_reason": "interrupted", "rmse": 0.1}, "rmse"))
+    assert np.isnan(num({"status": "ok", "rmse": 0.1}, "rmse"))
 
 
 def test_reproduce_with_failed_tasks_exits_non_zero(tmp_path, monkeypatch, capsys):

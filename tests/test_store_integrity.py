@@ -87,9 +87,9 @@ def test_edited_or_implausible_rows_are_refused_and_rerun(tmp_path):
         _rewrite(path, task.key, fix, rmse=value)
         row = load_results(tmp_path)[0]
         assert row["status"].startswith("refused") and not is_final(row), value
-        from rampnet.experiments.report import _num
+        from rampnet.experiments.report_kit import num
 
-        assert _num(row, "rmse") != _num(row, "rmse")  # never a number in the report
+        assert num(row, "rmse") != num(row, "rmse")  # never a number in the report
     res = run_sweep([task], tmp_path, workers=0, progress=False)
     assert res.ran == 1
     again = load_results(tmp_path)[0]

@@ -154,7 +154,8 @@ def test_worse_than_nominal_is_detected_and_said_loudly(good, tmp_path, capsys, 
 
 
 def test_the_report_lists_models_worse_than_nominal(tmp_path):
-    from rampnet.experiments.report import _Ctx, _status_section
+    from rampnet.experiments.report import _status_section
+    from rampnet.experiments.report_kit import Ctx
     from rampnet.experiments.sweep import collect_task, train_task
 
     data = collect_task(seed=0, radii=(3.0,), speeds=(1.0,))
@@ -163,6 +164,6 @@ def test_the_report_lists_models_worse_than_nominal(tmp_path):
             bad.key: {"key": bad.key, "status": "ok", "stop_reason": "early_stopping",
                       "method": "pinn", "worse_than_nominal": True,
                       "train_info": {"val_rmse_ratio_v": 1.7, "val_rmse_ratio_p": 0.9}}}
-    text = _status_section(_Ctx({}, {"fig4": [data, good, bad]}, rows, tmp_path))
+    text = _status_section(Ctx({}, {"fig4": [data, good, bad]}, rows, tmp_path))
     assert "WARNING: 1 trained model(s)" in text and bad.key in text and "v x1.7" in text
     assert good.key not in text

@@ -17,11 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rampnet.fileio import atomic_write, atomic_write_text
+from rampnet.fileio import atomic_write_text
 from rampnet.experiments.paper import (
     PAPER_FIG4, PAPER_FIG5_MEAN, PAPER_FIG5_STD, PAPER_FIG6_TEXT, PAPER_TABLE2, PAPER_TABLE3,
     build_plan)
-from rampnet.experiments.store import ended_normally, load_results
+from rampnet.experiments.report_kit import (
+    Ctx, fmt, mean_std, new_figure, num, pm, ratio_label, save, spec_of, table)
+from rampnet.experiments.store import load_results
 from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
 
 CONFIG_JSON = "config.json"
@@ -55,174 +57,48 @@ REPRODUCE_NOTES = [
 ]
 
 
-# ------------------------------------------------------------------ small helpers
-def _num(row: dict | None, name: str) -> float:
-    if not row or row.get("status") != "ok" or not ended_normally(row):
-        return float("nan")  # a row whose task did not end normally is never a number
-    v = row.get(name)
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return float("nan")
-    return v
-
-
-def _mean_std(values) -> tuple[float, float, int]:
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return float("nan"), float("nan"), 0
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0, int(v.size)
-
-
-def _fmt(value: float, digits: int = 2, sci: bool = False) -> str:
-    if value is None or not math.isfinite(value):
-        return "-"
-    return f"{value:.{digits}e}" if sci else f"{value:.{digits}f}"
-
-
-def _pm(values, digits: int = 2, sci: bool = False) -> str:
-    m, s, n = _mean_std(values)
-    if n == 0:
-        return "-"
-    if n == 1:
-        return _fmt(m, digits, sci)
-    return f"{_fmt(m, digits, sci)} ± {_fmt(s, digits, sci)}"
-
-
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    def esc(c) -> str:
-        return str(c).replace("|", "\\|")
-
-    lines = ["| " + " | ".join(map(esc, header)) + " |",
-             "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def _ratio_label(r: float) -> str:
-    if r >= 1:
-        return f"{r:g}"
-    inv = 1.0 / r
-    return f"1/{inv:.0f}" if abs(inv - round(inv)) < 1e-9 else f"{r:g}"
-
-
-def _new_figure(w_in: float, h_in: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w_in, h_in), dpi=110)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: Path) -> Path:
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi, bbox_inches="tight")
-    return path
-
-
-def _spec(task) -> dict:
-    return task.params["spec"]
-
 
 # ------------------------------------------------------------------ the experiments
-class _Ctx:
-    """What a section reads: the plan, the rows, and (``regime``) which plant regime's tasks.
-
-    ``summary[(regime, quantity)][method]`` collects the key numbers of every section for the
-    side-by-side table at the top of the report.
-    """
-
-    def __init__(self, cfg: dict, plan: dict, rows: dict, out: Path, regime: str | None = None,
-                 suffix: str = "", headline: list | None = None,
-                 summary: dict | None = None) -> None:
-        self.headline: list[str] = [] if headline is None else headline  # printed by the CLI
-        self.summary: dict = {} if summary is None else summary
-        self.cfg, self.plan, self.rows, self.out = cfg, plan, rows, out
-        self.regime, self.suffix = regime, suffix
-
-    def for_regime(self, regime: str, suffix: str) -> "_Ctx":
-        return _Ctx(self.cfg, self.plan, self.rows, self.out, regime, suffix, self.headline,
-                    self.summary)
-
-    def figure(self, name: str) -> Path:
-        """Path of figure ``name`` (e.g. "fig4_skewness.png") for this regime."""
-        name = Path(name)
-        return self.out / f"{name.stem}{self.suffix}{name.suffix}"
-
-    def note(self, quantity: str, method: str, value: float) -> None:
-        self.summary.setdefault((self.regime, quantity), {})[method] = value
-
-    def row(self, task) -> dict | None:
-        return self.rows.get(task.key)
-
-    def tasks(self, exp: str) -> list:
-        """The tasks of ``exp`` in this context's regime (all when no regime is set)."""
-        return [t for t in self.plan.get(exp, [])
-                if self.regime is None or t.labels.get("regime", self.regime) == self.regime]
-
-    def flights(self, exp: str, role: str | None = None):
-        return [t for t in self.tasks(exp) if t.kind == "fly"
-                and (role is None or t.labels.get("role") == role)]
-
-    def baseline(self, exp: str, spec: dict) -> dict | None:
-        """The Nominal MPC row on the same reference, plant and seed as ``spec``."""
-        for t in self.flights(exp, "baseline"):
-            s = _spec(t)
-            if all(s[k] == spec[k] for k in ("trajectory", "radius", "speed", "seed",
-                                              "disturbances", "height", "duration")) and \
-                    all(s.get(k) == spec.get(k) for k in ("trajectory_seed",
-                                                          "trajectory_params")):
-                return self.row(t)
-        return None
-
-    def pct_nominal(self, exp: str, task, metric: str = "dtw") -> float:
-        v, b = _num(self.row(task), metric), _num(self.baseline(exp, _spec(task)), metric)
-        if not (math.isfinite(v) and math.isfinite(b)) or b == 0:
-            return float("nan")
-        return 100.0 * v / b
-
-
-def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_fig4(ctx: Ctx) -> tuple[str, list[Path]]:
     c = ctx.cfg["fig4"]
     ratios, methods, radii = [float(r) for r in c["ratios"]], c["methods"], c["radii"]
     pct = defaultdict(list)     # (method, radius, ratio) -> [per seed]
     train_s = defaultdict(list)  # (method, ratio) -> [per seed]
     for t in ctx.flights("fig4", "flight"):
-        s = _spec(t)
+        s = spec_of(t)
         pct[(s["controller"], float(s["radius"]), t.labels["ratio"])].append(
             ctx.pct_nominal("fig4", t))
     for t in ctx.tasks("fig4"):
         if t.kind == "train" and t.labels.get("role") == "model":
             method = next(m for m in methods if MODEL_OF_CONTROLLER.get(m) == t.params["model"])
-            train_s[(method, t.labels["ratio"])].append(_num(ctx.row(t), "train_s"))
+            train_s[(method, t.labels["ratio"])].append(num(ctx.row(t), "train_s"))
     header = ["|D|/|P|"] + [f"{LABEL[m]} r={r:g} m" for m in methods for r in radii] + \
         [f"{LABEL[m]} train s" for m in methods]
     body = []
     for ratio in ratios:
-        body.append([_ratio_label(ratio)]
-                    + [_pm(pct[(m, float(r), ratio)], 1) for m in methods for r in radii]
-                    + [_pm(train_s[(m, ratio)], 1) for m in methods])
+        body.append([ratio_label(ratio)]
+                    + [pm(pct[(m, float(r), ratio)], 1) for m in methods for r in radii]
+                    + [pm(train_s[(m, ratio)], 1) for m in methods])
     text = ["## Fig. 4 — data skewness |D|/|P|",
             f"Circle at {c['speed']:g} m/s; DTW as % of Nominal MPC's (lower is better) and "
             f"training time; |P| + |D| = {ctx.cfg['n_points']}, train preset "
-            f"`{ctx.cfg['train_preset']}`.", "", _table(header, body), ""]
+            f"`{ctx.cfg['train_preset']}`.", "", table(header, body), ""]
     # paper comparison at |D|/|P| = 1
     if 1.0 in ratios and {"ramp-net", "knode-mpc"} <= set(methods):
         cmp_rows = []
         for r in radii:
-            ramp, _, _ = _mean_std(pct[("ramp-net", float(r), 1.0)])
-            kn, _, _ = _mean_std(pct[("knode-mpc", float(r), 1.0)])
+            ramp, _, _ = mean_std(pct[("ramp-net", float(r), 1.0)])
+            kn, _, _ = mean_std(pct[("knode-mpc", float(r), 1.0)])
             ours = 100.0 * (1 - ramp / kn) if math.isfinite(ramp) and math.isfinite(kn) and kn \
                 else float("nan")
-            cmp_rows.append([f"RAMP-Net lower DTW than KNODE, r = {r:g} m", _fmt(ours, 1) + " %",
+            cmp_rows.append([f"RAMP-Net lower DTW than KNODE, r = {r:g} m", fmt(ours, 1) + " %",
                              f"~{PAPER_FIG4['ramp_vs_knode_lower_error_pct'].get(float(r), float('nan')):g}"
                              " %"])
-        tr, _, _ = _mean_std(train_s[("ramp-net", 1.0)])
-        tk, _, _ = _mean_std(train_s[("knode-mpc", 1.0)])
+        tr, _, _ = mean_std(train_s[("ramp-net", 1.0)])
+        tk, _, _ = mean_std(train_s[("knode-mpc", 1.0)])
         faster = 100.0 * (1 - tr / tk) if math.isfinite(tr) and math.isfinite(tk) and tk \
             else float("nan")
-        cmp_rows.append(["RAMP-Net faster training than KNODE", _fmt(faster, 1) + " %",
+        cmp_rows.append(["RAMP-Net faster training than KNODE", fmt(faster, 1) + " %",
                          f"~{PAPER_FIG4['ramp_faster_training_pct']:g} %"])
         all_t = [v for vals in train_s.values() for v in vals if math.isfinite(v)]
         lo, hi = PAPER_FIG4["training_time_range_s"]
@@ -230,28 +106,28 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
                          f"{min(all_t):.1f}-{max(all_t):.1f} s" if all_t else "-",
                          f"{lo:g}-{hi:g} s (GPU, 2000 epochs)"])
         over = sum(1 for m in methods for r in radii
-                   if _mean_std(pct[(m, float(r), ratios[0])])[0] > 100)
-        cmp_rows.append([f"DTW > 100 % of nominal at |D|/|P| = {_ratio_label(ratios[0])}",
+                   if mean_std(pct[(m, float(r), ratios[0])])[0] > 100)
+        cmp_rows.append([f"DTW > 100 % of nominal at |D|/|P| = {ratio_label(ratios[0])}",
                          f"{over} of {len(methods) * len(radii)}", "3 of 4 (at 1/16)"])
         text += ["At |D|/|P| = 1, ours vs the paper's text:", "",
-                 _table(["quantity", "ours", "paper"], cmp_rows), ""]
+                 table(["quantity", "ours", "paper"], cmp_rows), ""]
     # figure
-    fig = _new_figure(11, 4.2)
+    fig = new_figure(11, 4.2)
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     styles = ["-o", "--s", ":^", "-.d"]
     for m in methods:
         for j, r in enumerate(radii):
-            ms = [_mean_std(pct[(m, float(r), q)]) for q in ratios]
+            ms = [mean_std(pct[(m, float(r), q)]) for q in ratios]
             ax1.errorbar(ratios, [a for a, _, _ in ms], yerr=[s for _, s, _ in ms],
                          fmt=styles[j % len(styles)], color=COLOR.get(m), capsize=3,
                          label=f"{LABEL[m]} r={r:g} m")
-        ts = [_mean_std(train_s[(m, q)]) for q in ratios]
+        ts = [mean_std(train_s[(m, q)]) for q in ratios]
         ax2.errorbar(ratios, [a for a, _, _ in ts], yerr=[s for _, s, _ in ts], fmt="-o",
                      color=COLOR.get(m), capsize=3, label=LABEL[m])
     for ax in (ax1, ax2):
         ax.set_xscale("log", base=2)
         ax.set_xticks(ratios)
-        ax.set_xticklabels([_ratio_label(q) for q in ratios])
+        ax.set_xticklabels([ratio_label(q) for q in ratios])
         ax.set_xlabel("|D| / |P|")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
@@ -260,17 +136,17 @@ def _section_fig4(ctx: _Ctx) -> tuple[str, list[Path]]:
     ax1.set_title("(a) 3-D DTW tracking error")
     ax2.set_ylabel("training time, s")
     ax2.set_title("(b) training time")
-    path = _save(fig, ctx.figure("fig4_skewness.png"))
+    path = save(fig, ctx.figure("fig4_skewness.png"))
     text += [f"![Fig. 4]({path.name})", ""]
     return "\n".join(text), [path]
 
 
-def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_fig5(ctx: Ctx) -> tuple[str, list[Path]]:
     c = ctx.cfg["fig5"]
     trajs, radii, speeds, methods = c["trajectories"], c["radii"], c["speeds"], c["methods"]
     cell = defaultdict(list)  # (traj, method, radius, speed) -> [per seed]
     for t in ctx.flights("fig5", "flight"):
-        s = _spec(t)
+        s = spec_of(t)
         cell[(s["trajectory"], s["controller"], float(s["radius"]), float(s["speed"]))].append(
             ctx.pct_nominal("fig5", t))
     text = ["## Fig. 5 — DTW heatmaps, % of nominal",
@@ -279,26 +155,26 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
     body = []
     for traj in trajs:
         for m in methods:
-            means = [_mean_std(cell[(traj, m, float(r), float(v))])[0]
+            means = [mean_std(cell[(traj, m, float(r), float(v))])[0]
                      for r in radii for v in speeds]
-            mm, ss, n = _mean_std(means)
+            mm, ss, n = mean_std(means)
             ctx.note(f"Fig. 5 {traj}, DTW % of nominal", m, mm)
-            body.append([traj, LABEL[m], _fmt(mm, 1), _fmt(ss, 1) if n > 1 else "-",
+            body.append([traj, LABEL[m], fmt(mm, 1), fmt(ss, 1) if n > 1 else "-",
                          f"{n}/{len(means)}",
-                         _fmt(PAPER_FIG5_MEAN.get(traj, {}).get(m, float("nan")), 2),
-                         _fmt(PAPER_FIG5_STD.get(traj, {}).get(m, float("nan")), 2)])
-    means_table = _table(["trajectory", "method", "mean % (ours)", "std (ours)", "cells",
-                          "mean % (paper)", "std (paper)"], body)
+                         fmt(PAPER_FIG5_MEAN.get(traj, {}).get(m, float("nan")), 2),
+                         fmt(PAPER_FIG5_STD.get(traj, {}).get(m, float("nan")), 2)])
+    means_table = table(["trajectory", "method", "mean % (ours)", "std (ours)", "cells",
+                         "mean % (paper)", "std (paper)"], body)
     text += [means_table, ""]
     ctx.headline += ["Fig. 5: mean DTW, % of nominal (lower is better)", "", means_table, ""]
     for traj in trajs:
         header = ["speed m/s"] + [f"{LABEL[m]} r={r:g}" for m in methods for r in radii]
-        rows = [[f"{v:g}"] + [_pm(cell[(traj, m, float(r), float(v))], 1)
+        rows = [[f"{v:g}"] + [pm(cell[(traj, m, float(r), float(v))], 1)
                               for m in methods for r in radii] for v in speeds]
-        text += [f"{traj} (DTW % of nominal):", "", _table(header, rows), ""]
+        text += [f"{traj} (DTW % of nominal):", "", table(header, rows), ""]
     # figure: one panel per method (columns) per trajectory (rows); radius on x, speed on y
-    fig = _new_figure(3.3 * len(methods) + 1.0, 3.0 * len(trajs) + 0.4)
-    allv = [_mean_std(v)[0] for v in cell.values()]
+    fig = new_figure(3.3 * len(methods) + 1.0, 3.0 * len(trajs) + 0.4)
+    allv = [mean_std(v)[0] for v in cell.values()]
     allv = [v for v in allv if math.isfinite(v)]
     vmin, vmax = (min(allv), max(allv)) if allv else (0.0, 100.0)
     if vmax <= vmin:
@@ -307,7 +183,7 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
     for i, traj in enumerate(trajs):
         for j, m in enumerate(methods):
             ax = fig.add_subplot(len(trajs), len(methods), i * len(methods) + j + 1)
-            grid = np.array([[_mean_std(cell[(traj, m, float(r), float(v))])[0] for r in radii]
+            grid = np.array([[mean_std(cell[(traj, m, float(r), float(v))])[0] for r in radii]
                              for v in speeds])
             image = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto",
                               cmap="viridis_r", vmin=vmin, vmax=vmax)
@@ -329,7 +205,7 @@ def _section_fig5(ctx: _Ctx) -> tuple[str, list[Path]]:
                 ax.set_ylabel("max speed, m/s")
     if image is not None:
         fig.colorbar(image, ax=fig.axes, shrink=0.8, label="DTW, % of nominal")
-    path = _save(fig, ctx.figure("fig5_heatmaps.png"))
+    path = save(fig, ctx.figure("fig5_heatmaps.png"))
     text += [f"![Fig. 5]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -342,7 +218,7 @@ FIG6_DATASET_TEXT = {
 }
 
 
-def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_fig6(ctx: Ctx) -> tuple[str, list[Path]]:
     datasets = list(ctx.cfg["fig6"].get("datasets", {"D": {}}))
     texts, paths = [], []
     for name in datasets:
@@ -353,7 +229,7 @@ def _section_fig6(ctx: _Ctx) -> tuple[str, list[Path]]:
     return "\n".join(texts), paths
 
 
-def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
+def _fig6_block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     c = ctx.cfg["fig6"]
     trajs, speeds, methods = c["trajectories"], [float(v) for v in c["speeds"]], c["methods"]
     rmse = defaultdict(dict)    # (traj, method, speed) -> {seed: rmse}
@@ -361,11 +237,11 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     for t in ctx.flights("fig6", "flight"):
         if t.labels.get("dataset", "D") != dataset:
             continue
-        s = _spec(t)
+        s = spec_of(t)
         k = (s["trajectory"], s["controller"], float(s["speed"]))
         row = ctx.row(t)
         status[k].append(row.get("status", "not run") if row else "not run")
-        rmse[k][s["seed"]] = _num(row, "rmse")
+        rmse[k][s["seed"]] = num(row, "rmse")
     infeasible = {(tr, v) for (tr, m, v), sts in status.items() if "infeasible" in sts}
     n_inf = sum(sts.count("infeasible") for sts in status.values())
     n_crash = sum(sts.count("crashed") for sts in status.values())
@@ -374,7 +250,7 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
         sts = status.get((traj, m, v), [])
         if sts and all(s == "infeasible" for s in sts):
             return "infeasible"
-        txt = _pm(list(rmse[(traj, m, v)].values()), 3)
+        txt = pm(list(rmse[(traj, m, v)].values()), 3)
         if "crashed" in sts:
             txt += f" ({sts.count('crashed')} crashed)"
         return txt
@@ -408,7 +284,7 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
             if len(vals) == len(trajs):
                 avg.append(float(np.mean(vals)))
         t2[(m, "average")] = avg
-        ctx.note(f"Table II average ({dataset})", m, _mean_std(avg)[0])
+        ctx.note(f"Table II average ({dataset})", m, mean_std(avg)[0])
     below = []  # |x - ideal| hides the sign: say where a controller beat the oracle
     for m in methods:
         for traj in trajs:
@@ -420,9 +296,9 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
                     np.mean([b for _, b in pairs]):
                 below.append(f"{LABEL[m]} on {traj}")
     cols = trajs + ["average"]
-    body = [[LABEL[m]] + [f"{_pm(t2[(m, tr)], 2)} ({_fmt(PAPER_TABLE2.get(m, {}).get(tr, float('nan')), 2)})"
+    body = [[LABEL[m]] + [f"{pm(t2[(m, tr)], 2)} ({fmt(PAPER_TABLE2.get(m, {}).get(tr, float('nan')), 2)})"
                           for tr in cols] for m in methods if m != "ideal-mpc"]
-    table2 = _table(["controller"] + cols, body)
+    table2 = table(["controller"] + cols, body)
     text += ["Table II: relative increase of the speed-averaged RMSE from Ideal, "
              "|x - ideal| / ideal — ours (paper):", "", table2, ""]
     ctx.headline += [f"Table II ({dataset}): relative RMSE increase from Ideal — ours (paper)",
@@ -433,17 +309,17 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     # per-speed RMSE tables
     for traj in trajs:
         rows = [[f"{v:g}"] + [cell(traj, m, v) for m in methods] for v in speeds]
-        text += [f"RMSE (m), {traj}:", "", _table(["speed m/s"] + [LABEL[m] for m in methods],
-                                                  rows), ""]
+        text += [f"RMSE (m), {traj}:", "", table(["speed m/s"] + [LABEL[m] for m in methods],
+                                                 rows), ""]
     text += ["Paper text (Fig. 6): errors within ~"
              + ", ".join(f"{v:g}x ({LABEL[m]})" for m, v in PAPER_FIG6_TEXT.items())
              + " of Ideal's.", ""]
     # figure
-    fig = _new_figure(4.6 * len(trajs), 4.0)
+    fig = new_figure(4.6 * len(trajs), 4.0)
     for i, traj in enumerate(trajs):
         ax = fig.add_subplot(1, len(trajs), i + 1)
         for m in methods:
-            ms = [_mean_std(list(rmse[(traj, m, v)].values())) for v in speeds]
+            ms = [mean_std(list(rmse[(traj, m, v)].values())) for v in speeds]
             y = np.array([a for a, _, _ in ms])
             if np.any(np.isfinite(y)):
                 ax.errorbar(speeds, y, yerr=[s for _, s, _ in ms], fmt="-o", ms=4, capsize=3,
@@ -463,12 +339,12 @@ def _fig6_block(ctx: _Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
         ax.grid(True, alpha=0.3, which="both")
         if i == len(trajs) - 1 and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best")
-    path = _save(fig, ctx.figure(f"fig6_rmse{suffix}.png"))
+    path = save(fig, ctx.figure(f"fig6_rmse{suffix}.png"))
     text += [f"![Fig. 6 ({dataset})]({path.name})", ""]
     return "\n".join(text), [path]
 
 
-def _section_table3(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_table3(ctx: Ctx) -> tuple[str, list[Path]]:
     per = defaultdict(lambda: defaultdict(list))
     for t in ctx.plan["table3"]:
         row = ctx.row(t)
@@ -478,39 +354,39 @@ def _section_table3(ctx: _Ctx) -> tuple[str, list[Path]]:
                 per[name]["median"].append(r["median_s"])
     c = ctx.cfg["table3"]
     names = list(PAPER_TABLE3) + [n for n in per if n not in PAPER_TABLE3]
-    rk4 = _mean_std(per["rk4"]["median"])[0] if "rk4" in per else float("nan")
+    rk4 = mean_std(per["rk4"]["median"])[0] if "rk4" in per else float("nan")
     body = []
     for n in names:
-        pm = PAPER_TABLE3.get(n, (float("nan"), float("nan")))
-        med = _mean_std(per[n]["median"])[0] if n in per else float("nan")
-        body.append([n, _pm(per[n]["mean"], 2, True) if n in per else "-",
-                     _pm(per[n]["median"], 2, True) if n in per else "-",
-                     _fmt(med / rk4, 2) if math.isfinite(med) and math.isfinite(rk4) else "-",
-                     _fmt(pm[0], 2, True), _fmt(pm[1], 2, True)])
+        published = PAPER_TABLE3.get(n, (float("nan"), float("nan")))
+        med = mean_std(per[n]["median"])[0] if n in per else float("nan")
+        body.append([n, pm(per[n]["mean"], 2, True) if n in per else "-",
+                     pm(per[n]["median"], 2, True) if n in per else "-",
+                     fmt(med / rk4, 2) if math.isfinite(med) and math.isfinite(rk4) else "-",
+                     fmt(published[0], 2, True), fmt(published[1], 2, True)])
     text = ["## Table III — latency of one model step",
             f"T = {c['T']:g} s, PINN {' x '.join(map(str, c['hidden']))} tanh, one CPU thread, "
             f"{c['repeats']} repeats (RK45: a tenth). Seconds per step.", "",
-            _table(["method", "mean s (ours)", "median s (ours)", "median / RK4 (ours)",
-                    "mean s (paper)", "median s (paper)"], body), ""]
+            table(["method", "mean s (ours)", "median s (ours)", "median / RK4 (ours)",
+                   "mean s (paper)", "median s (paper)"], body), ""]
     return "\n".join(text), []
 
 
-def _section_ablations(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_ablations(ctx: Ctx) -> tuple[str, list[Path]]:
     c = ctx.cfg["ablations"]
     pct, dtw, rm, ts = (defaultdict(list) for _ in range(4))
     for t in ctx.flights("ablations", "flight"):
         v = t.labels["variant"]
         pct[v].append(ctx.pct_nominal("ablations", t))
-        dtw[v].append(_num(ctx.row(t), "dtw"))
-        rm[v].append(_num(ctx.row(t), "rmse"))
+        dtw[v].append(num(ctx.row(t), "dtw"))
+        rm[v].append(num(ctx.row(t), "rmse"))
     for t in ctx.tasks("ablations"):
         if t.kind == "train":
-            ts[t.labels["variant"]].append(_num(ctx.row(t), "train_s"))
-    base = [_num(ctx.row(t), "dtw") for t in ctx.flights("ablations", "baseline")]
-    body = [[v, _pm(pct[v], 1), _pm(dtw[v], 3), _pm(rm[v], 4), _pm(ts[v], 1)]
+            ts[t.labels["variant"]].append(num(ctx.row(t), "train_s"))
+    base = [num(ctx.row(t), "dtw") for t in ctx.flights("ablations", "baseline")]
+    body = [[v, pm(pct[v], 1), pm(dtw[v], 3), pm(rm[v], 4), pm(ts[v], 1)]
             for v in c["variants"]]
-    body.append(["Nominal MPC", "100", _pm(base, 3), _pm(
-        [_num(ctx.row(t), "rmse") for t in ctx.flights("ablations", "baseline")], 4), "-"])
+    body.append(["Nominal MPC", "100", pm(base, 3), pm(
+        [num(ctx.row(t), "rmse") for t in ctx.flights("ablations", "baseline")], 4), "-"])
     text = ["## Ablations",
             f"{c['trajectory']} r = {c['radius']:g} m at {c['speed']:g} m/s. Variants of the "
             "RAMP-Net training: sigma = 0 (no parametric uncertainty f_hat), physics loss only "
@@ -518,17 +394,17 @@ def _section_ablations(ctx: _Ctx) -> tuple[str, list[Path]]:
             "input with the position, collocation points in D's box only (no flight envelope), "
             "the paper's loss weights 1 / 1, and the `taylor` ansatz x0 + t f + t^2/T N instead "
             "of the nominal RK4 base (docs/pinn.md). The paper reports no ablation numbers.", "",
-            _table(["variant", "DTW % of nominal", "DTW", "RMSE m", "train s"], body), ""]
+            table(["variant", "DTW % of nominal", "DTW", "RMSE m", "train s"], body), ""]
     return "\n".join(text), []
 
 
-def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_generalization(ctx: Ctx) -> tuple[str, list[Path]]:
     c = ctx.cfg["generalization"]
     regimes, cases = c["regimes"], c["cases"]
     methods = [m for m in c["methods"] if m != "nominal-mpc"]
     pct = {"dtw": defaultdict(list), "rmse": defaultdict(list)}  # (regime, case, m) -> seeds
     for t in ctx.flights("generalization", "flight"):
-        key = (t.labels["regime"], t.labels["case"], _spec(t)["controller"])
+        key = (t.labels["regime"], t.labels["case"], spec_of(t)["controller"])
         for metric in pct:
             pct[metric][key].append(ctx.pct_nominal("generalization", t, metric))
     text = ["## Generalization — references absent from D",
@@ -538,17 +414,17 @@ def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
             "and the models trained in that regime. DTW (RMSE) as % of Nominal MPC's on the "
             "same reference, plant and seed; below 100 = better than nominal.", ""]
     losses = []
-    fig = _new_figure(4.2 + 0.9 * len(methods) * len(regimes), 0.45 * len(cases) + 1.8)
+    fig = new_figure(4.2 + 0.9 * len(methods) * len(regimes), 0.45 * len(cases) + 1.8)
     for ir, regime in enumerate(regimes):
         body = []
         grid = np.full((len(cases), len(methods)), np.nan)
         for i, case in enumerate(cases):
             cells = []
             for j, m in enumerate(methods):
-                d, _, n = _mean_std(pct["dtw"][(regime, i, m)])
-                r, _, _ = _mean_std(pct["rmse"][(regime, i, m)])
+                d, _, n = mean_std(pct["dtw"][(regime, i, m)])
+                r, _, _ = mean_std(pct["rmse"][(regime, i, m)])
                 grid[i, j] = d
-                cells.append(f"{_fmt(d, 0)} ({_fmt(r, 0)})" if n else "-")
+                cells.append(f"{fmt(d, 0)} ({fmt(r, 0)})" if n else "-")
                 if m == "ramp-net" and n and (d > 100 or r > 100):
                     losses.append(f"{regime}: {case['name']} (DTW {d:.0f} %, RMSE {r:.0f} %)")
             body.append([case["name"]] + cells)
@@ -556,7 +432,7 @@ def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
                 for j in range(len(methods))]
         body.append(["at or below nominal (DTW)"] + [f"{w} of {len(cases)}" for w in wins])
         text += [f"Plant regime `{regime}` — DTW % (RMSE %) of nominal:", "",
-                 _table(["case"] + [LABEL[m] for m in methods], body), ""]
+                 table(["case"] + [LABEL[m] for m in methods], body), ""]
         ax = fig.add_subplot(1, len(regimes), ir + 1)
         img = ax.imshow(np.ma.masked_invalid(np.log10(np.maximum(grid, 1e-3))), aspect="auto",
                         cmap="RdYlGn_r", vmin=0.0, vmax=4.0)
@@ -571,7 +447,7 @@ def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
         ax.set_yticklabels([cs["name"] for cs in cases] if ir == 0 else [], fontsize=8)
         ax.set_title(f"{regime}: DTW % of nominal", fontsize=9)
     fig.colorbar(img, ax=fig.axes, shrink=0.8, label="log10 DTW % of nominal (2 = nominal)")
-    path = _save(fig, ctx.out / "generalization.png")
+    path = save(fig, ctx.out / "generalization.png")
     text += ["RAMP-Net above nominal: " + ("; ".join(losses) if losses else "none") + ".", "",
              f"![Generalization]({path.name})", ""]
     return "\n".join(text), [path]
@@ -581,13 +457,13 @@ def _section_generalization(ctx: _Ctx) -> tuple[str, list[Path]]:
 PRIOR_EXPERIMENTS = ("fig5", "fig6", "generalization")
 
 
-def _prior_cells(ctx: _Ctx) -> list[dict]:
+def _prior_cells(ctx: Ctx) -> list[dict]:
     """Every reference that RAMP-Net and Nominal MPC both flew (same experiment, regime,
     dataset, reference and plant): per-seed DTW and RMSE of every controller on it."""
     cells: dict = {}
     for exp in PRIOR_EXPERIMENTS:
         for t in ctx.flights(exp):
-            s = dict(_spec(t))
+            s = dict(spec_of(t))
             controller, seed = s.pop("controller"), s.pop("seed")
             key = (exp, t.labels.get("regime", s.get("disturbances")),
                    t.labels.get("dataset", "D"), json.dumps(s, sort_keys=True))
@@ -595,7 +471,7 @@ def _prior_cells(ctx: _Ctx) -> list[dict]:
                                        "spec": s, "case": t.labels.get("case"),
                                        "values": defaultdict(dict)})
             row = ctx.row(t)
-            c["values"][controller][seed] = (_num(row, "dtw"), _num(row, "rmse"))
+            c["values"][controller][seed] = (num(row, "dtw"), num(row, "rmse"))
     out = []
     for c in cells.values():
         vals = c["values"]
@@ -612,7 +488,7 @@ def _prior_cells(ctx: _Ctx) -> list[dict]:
     return out
 
 
-def _cell_name(ctx: _Ctx, c: dict) -> str:
+def _cell_name(ctx: Ctx, c: dict) -> str:
     s = c["spec"]
     name = f"{s['trajectory']} r={s['radius']:g} m {s['speed']:g} m/s"
     if c["experiment"] == "generalization" and c.get("case") is not None:
@@ -622,7 +498,7 @@ def _cell_name(ctx: _Ctx, c: dict) -> str:
     return name
 
 
-def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
+def _section_prior(ctx: Ctx) -> tuple[str, list[Path]]:
     """RAMP-Net against the nominal model it is built on, over every shared reference."""
     cells = _prior_cells(ctx)
     if not cells:
@@ -637,15 +513,15 @@ def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
                  for i in (0, 1)}
         above = [sum(1 for r in ratio[i] if r > 1) for i in (0, 1)]
         rows.append([exp, regime, str(len(cs)), f"{above[0]}", f"{above[1]}",
-                     _fmt(100 * max(ratio[0]), 0), _fmt(100 * float(np.median(ratio[0])), 0)])
+                     fmt(100 * max(ratio[0]), 0), fmt(100 * float(np.median(ratio[0])), 0)])
         for c, rd, rr in zip(cs, ratio[0], ratio[1]):
             if rd > 1 or rr > 1:
                 others = [f"{LABEL[m]} {100 * c['mean'][m][0] / c['mean']['nominal-mpc'][0]:.0f} %"
                           for m in learned if m in c["mean"]
                           and math.isfinite(c["mean"][m][0])]
                 losses.append([exp, regime, _cell_name(ctx, c), str(len(c["seeds"])),
-                               _fmt(c["mean"]["nominal-mpc"][0], 3), _fmt(100 * rd, 0),
-                               _fmt(100 * rr, 0), ", ".join(others) or "-"])
+                               fmt(c["mean"]["nominal-mpc"][0], 3), fmt(100 * rd, 0),
+                               fmt(100 * rr, 0), ", ".join(others) or "-"])
     n = len(cells)
     n_dtw = sum(int(r[3]) for r in rows)
     n_rmse = sum(int(r[4]) for r in rows)
@@ -654,8 +530,8 @@ def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
             "nominal MPC whose model it corrects. Every reference of Fig. 5, Fig. 6 (both "
             "datasets) and the generalization suite that both flew, per plant regime; means "
             "over the seeds both finished.", "",
-            _table(["experiment", "regime", "references", "DTW above nominal",
-                    "RMSE above nominal", "worst DTW %", "median DTW %"], rows), "",
+            table(["experiment", "regime", "references", "DTW above nominal",
+                   "RMSE above nominal", "worst DTW %", "median DTW %"], rows), "",
             f"In all: RAMP-Net's DTW is above nominal's on **{n_dtw} of {n}** references, its "
             f"RMSE on **{n_rmse} of {n}**."]
     ctx.headline += [f"RAMP-Net above nominal MPC: DTW on {n_dtw} of {n} references, RMSE on "
@@ -665,10 +541,10 @@ def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
                  "models' DTW on the same reference: where they are above nominal too, the "
                  "reference is one where the data do not help any model, not a fault of the "
                  "physics prior alone):", "",
-                 _table(["experiment", "regime", "reference", "seeds", "nominal DTW",
-                         "RAMP-Net DTW %", "RAMP-Net RMSE %", "others (DTW %)"], losses)]
+                 table(["experiment", "regime", "reference", "seeds", "nominal DTW",
+                        "RAMP-Net DTW %", "RAMP-Net RMSE %", "others (DTW %)"], losses)]
     # figure: every reference, DTW % against RMSE % of nominal
-    fig = _new_figure(6.2, 4.6)
+    fig = new_figure(6.2, 4.6)
     ax = fig.add_subplot(1, 1, 1)
     markers = {"fig5": "o", "fig6": "s", "generalization": "^"}
     regimes = sorted({c["regime"] for c in cells})
@@ -691,7 +567,7 @@ def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
     ax.set_title("RAMP-Net vs its nominal prior (below 100 = better)", fontsize=10)
     ax.grid(True, alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="lower right")
-    path = _save(fig, ctx.out / "prior.png")
+    path = save(fig, ctx.out / "prior.png")
     text += ["", f"![RAMP-Net vs nominal]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -700,7 +576,7 @@ def _section_prior(ctx: _Ctx) -> tuple[str, list[Path]]:
 REGIME_FREE = ("table3", "generalization")
 
 
-def _side_by_side(ctx: _Ctx, regimes: list[str]) -> str:
+def _side_by_side(ctx: Ctx, regimes: list[str]) -> str:
     """The key numbers of every regime in one table (what each section noted)."""
     quantities = []
     for (_, q) in ctx.summary:
@@ -712,11 +588,11 @@ def _side_by_side(ctx: _Ctx, regimes: list[str]) -> str:
         for m in methods:
             vals = [ctx.summary.get((r, q), {}).get(m, float("nan")) for r in regimes]
             if any(math.isfinite(v) for v in vals):
-                rows.append([q, LABEL[m]] + [_fmt(v, 2) for v in vals])
+                rows.append([q, LABEL[m]] + [fmt(v, 2) for v in vals])
     head = " and ".join(f"`{r}`" for r in regimes)
     return "\n".join([f"## Plant regimes side by side: {head}",
                       "Mean over seeds; the sections below give the spread and the paper's "
-                      "values.", "", _table(["quantity", "method"] + regimes, rows)])
+                      "values.", "", table(["quantity", "method"] + regimes, rows)])
 
 
 SECTIONS = {"fig4": _section_fig4, "fig5": _section_fig5, "fig6": _section_fig6,
@@ -750,7 +626,7 @@ def _deviations_text() -> str:
     return "(docs/deviations.md not found next to the installed package)"
 
 
-def _status_section(ctx: _Ctx) -> str:
+def _status_section(ctx: Ctx) -> str:
     lines = ["## Task status", ""]
     body = []
     reasons = Counter()
@@ -766,8 +642,8 @@ def _status_section(ctx: _Ctx) -> str:
         body.append([exp, str(len(keys))] + [str(cnt.get(s, 0)) for s in
                                              ("ok", "infeasible", "crashed", "skipped", "error",
                                               "refused", "not run")])
-    lines += [_table(["experiment", "tasks", "ok", "infeasible", "crashed", "skipped", "error",
-                      "refused", "not run"], body), ""]
+    lines += [table(["experiment", "tasks", "ok", "infeasible", "crashed", "skipped", "error",
+                     "refused", "not run"], body), ""]
     if any(cnt for cnt in body if cnt[7] != "0"):
         lines += ["**Refused rows** (checksum mismatch, implausible values, or a task that did "
                   "not end normally) are not used in any number below; the next "
@@ -800,7 +676,7 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     cfg = json.loads((out / CONFIG_JSON).read_text())
     plan = build_plan(cfg)
     rows = load_results(out) if rows is None else rows
-    ctx = _Ctx(cfg, plan, {r["key"]: r for r in rows}, out)
+    ctx = Ctx(cfg, plan, {r["key"]: r for r in rows}, out)
     parts = [f"# RAMP-Net reproduction report (`--{cfg['mode']}`)", "",
              "Sanyal & Roy, *RAMP-Net*, ICRA 2023, Section V: every table and figure with our "
              "numbers beside the published ones. Regenerate with `rampnet reproduce --report-only "

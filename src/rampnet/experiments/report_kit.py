@@ -1,0 +1,158 @@
+"""What every section of ``report.md`` is built with: the context of one section and the
+formatting, statistics and figure helpers (``report.py`` and the experiment modules of
+:mod:`rampnet.experiments.catalog` import them; this module imports neither).
+
+A number read from a row is NaN unless its task ended normally (:func:`num`); means and stds
+skip NaNs; a missing value prints as ``-``. Figures are matplotlib ``Figure`` objects with the
+Agg canvas (no pyplot state), written through :func:`rampnet.fileio.atomic_write`.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from rampnet.experiments.store import ended_normally
+from rampnet.fileio import atomic_write
+
+__all__ = ["Ctx", "fmt", "mean_std", "new_figure", "num", "pm", "ratio_label", "save", "spec_of",
+           "table"]
+
+
+# ------------------------------------------------------------------ small helpers
+def num(row: dict | None, name: str) -> float:
+    """``row[name]`` as a float; NaN for a missing row or value, or a task that did not end
+    normally (status not ``ok``, or stopped early)."""
+    if not row or row.get("status") != "ok" or not ended_normally(row):
+        return float("nan")  # a row whose task did not end normally is never a number
+    v = row.get(name)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+    return v
+
+
+def mean_std(values) -> tuple[float, float, int]:
+    """(mean, sample std, count) of the finite values; (nan, nan, 0) when there are none."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0, int(v.size)
+
+
+def fmt(value: float, digits: int = 2, sci: bool = False) -> str:
+    """``value`` with ``digits`` decimals (``sci``: in e-notation); ``-`` when not finite."""
+    if value is None or not math.isfinite(value):
+        return "-"
+    return f"{value:.{digits}e}" if sci else f"{value:.{digits}f}"
+
+
+def pm(values, digits: int = 2, sci: bool = False) -> str:
+    """"mean ± std" of the finite values (the mean alone for one; ``-`` for none)."""
+    m, s, n = mean_std(values)
+    if n == 0:
+        return "-"
+    if n == 1:
+        return fmt(m, digits, sci)
+    return f"{fmt(m, digits, sci)} ± {fmt(s, digits, sci)}"
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table (``|`` in a cell escaped)."""
+    def esc(c) -> str:
+        return str(c).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(map(esc, header)) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def ratio_label(r: float) -> str:
+    """0.0625 -> "1/16", 1.0 -> "1"."""
+    if r >= 1:
+        return f"{r:g}"
+    inv = 1.0 / r
+    return f"1/{inv:.0f}" if abs(inv - round(inv)) < 1e-9 else f"{r:g}"
+
+
+def new_figure(w_in: float, h_in: float):
+    """A matplotlib ``Figure`` of ``w_in`` x ``h_in`` inches on the Agg canvas."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w_in, h_in), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save(fig, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (format from the suffix) atomically; returns ``path``."""
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=fig.dpi, bbox_inches="tight")
+    return path
+
+
+def spec_of(task) -> dict:
+    """The ``FlightSpec`` fields of a fly task."""
+    return task.params["spec"]
+
+
+# ------------------------------------------------------------------ a section's context
+class Ctx:
+    """What a section reads: the plan, the rows, and (``regime``) which plant regime's tasks.
+
+    ``summary[(regime, quantity)][method]`` collects the key numbers of every section for the
+    side-by-side table at the top of the report.
+    """
+
+    def __init__(self, cfg: dict, plan: dict, rows: dict, out: Path, regime: str | None = None,
+                 suffix: str = "", headline: list | None = None,
+                 summary: dict | None = None) -> None:
+        self.headline: list[str] = [] if headline is None else headline  # printed by the CLI
+        self.summary: dict = {} if summary is None else summary
+        self.cfg, self.plan, self.rows, self.out = cfg, plan, rows, out
+        self.regime, self.suffix = regime, suffix
+
+    def for_regime(self, regime: str, suffix: str) -> "Ctx":
+        return Ctx(self.cfg, self.plan, self.rows, self.out, regime, suffix, self.headline,
+                   self.summary)
+
+    def figure(self, name: str) -> Path:
+        """Path of figure ``name`` (e.g. "fig4_skewness.png") for this regime."""
+        name = Path(name)
+        return self.out / f"{name.stem}{self.suffix}{name.suffix}"
+
+    def note(self, quantity: str, method: str, value: float) -> None:
+        self.summary.setdefault((self.regime, quantity), {})[method] = value
+
+    def row(self, task) -> dict | None:
+        return self.rows.get(task.key)
+
+    def tasks(self, exp: str) -> list:
+        """The tasks of ``exp`` in this context's regime (all when no regime is set)."""
+        return [t for t in self.plan.get(exp, [])
+                if self.regime is None or t.labels.get("regime", self.regime) == self.regime]
+
+    def flights(self, exp: str, role: str | None = None):
+        return [t for t in self.tasks(exp) if t.kind == "fly"
+                and (role is None or t.labels.get("role") == role)]
+
+    def baseline(self, exp: str, spec: dict) -> dict | None:
+        """The Nominal MPC row on the same reference, plant and seed as ``spec``."""
+        for t in self.flights(exp, "baseline"):
+            s = spec_of(t)
+            if all(s[k] == spec[k] for k in ("trajectory", "radius", "speed", "seed",
+                                             "disturbances", "height", "duration")) and \
+                    all(s.get(k) == spec.get(k) for k in ("trajectory_seed",
+                                                          "trajectory_params")):
+                return self.row(t)
+        return None
+
+    def pct_nominal(self, exp: str, task, metric: str = "dtw") -> float:
+        v, b = num(self.row(task), metric), num(self.baseline(exp, spec_of(task)), metric)
+        if not (math.isfinite(v) and math.isfinite(b)) or b == 0:
+            return float("nan")
+        return 100.0 * v / b
