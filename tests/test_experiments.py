@@ -17,7 +17,9 @@ from rampnet.errors import ConfigError
 from rampnet.experiments import (
     SweepLocked, build_plan, load_results, make_config, plan_tasks, run_sweep, write_report)
 from rampnet.experiments import sweep as sweep_mod
-from rampnet.experiments.paper import PAPER_TABLE2, PAPER_TABLE3, parse_only
+from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
+from rampnet.experiments.catalog.table3 import PAPER_TABLE3
+from rampnet.experiments.paper import parse_only
 from rampnet.experiments.store import LOCK_FILE, ResultStore, SweepLock
 from rampnet.experiments.sweep import collect_task, fly_task, train_task
 

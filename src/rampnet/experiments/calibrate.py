@@ -39,7 +39,7 @@ from pathlib import Path
 
 from rampnet.errors import ConfigError
 from rampnet.fileio import atomic_write_text
-from rampnet.experiments.paper import PAPER_TABLE2
+from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
 from rampnet.experiments.store import ROW_CHECKSUM, ResultStore, SweepLock
 
 _logger = logging.getLogger(__name__)
