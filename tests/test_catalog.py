@@ -1,0 +1,86 @@
+"""The catalog of experiments (rampnet.experiments.catalog): one module per experiment, one
+registry that the planner and the report both read."""
+from __future__ import annotations
+
+import inspect
+import json
+import types
+
+import pytest
+
+from rampnet.experiments import catalog, paper, report
+from rampnet.experiments.catalog import MODULES
+from rampnet.experiments.report_kit import Ctx
+
+
+def test_every_experiment_has_a_module_in_the_registry():
+    assert tuple(MODULES) == paper.EXPERIMENTS
+    assert paper.EXPERIMENTS == ("fig4", "fig5", "fig6", "table3", "ablations", "generalization")
+    for name, mod in MODULES.items():
+        assert mod.NAME == name
+        assert mod.__name__ == f"rampnet.experiments.catalog.{name}"
+
+
+@pytest.mark.parametrize("name", list(MODULES))
+def test_every_experiment_module_offers_the_same_interface(name):
+    mod = MODULES[name]
+    assert isinstance(mod.ALIASES, tuple) and all(isinstance(a, str) for a in mod.ALIASES)
+    assert isinstance(mod.PER_REGIME, bool)
+    assert isinstance(mod.FULL, dict) and isinstance(mod.QUICK, dict)
+    assert set(mod.QUICK) == set(mod.FULL)  # the quick grid is the full one, made smaller
+    assert isinstance(mod.NOTES, list) and all(isinstance(n, str) for n in mod.NOTES)
+    assert list(inspect.signature(mod.plan).parameters) == ["cfg", "seed", "tools"]
+    assert list(inspect.signature(mod.section).parameters) == ["ctx"]
+    # the grids of the run are the modules' grids
+    assert paper.FULL[name] == mod.FULL and paper.QUICK[name] == mod.QUICK
+
+
+def test_the_grids_are_the_common_keys_and_one_key_per_experiment():
+    for mode, common in (("full", paper.COMMON_FULL), ("quick", paper.COMMON_QUICK)):
+        assert set(paper.MODES[mode]) == set(common) | set(MODULES)
+        assert not set(common) & set(MODULES)
+
+
+def test_aliases_are_unique_and_resolve():
+    aliases = [a for m in MODULES.values() for a in m.ALIASES]
+    assert len(set(aliases)) == len(aliases) and not set(aliases) & set(MODULES)
+    assert paper.ALIASES == {"table2": "fig6"}
+    assert paper.parse_only("table2,fig4") == ["fig4", "fig6"]
+
+
+def test_regime_free_experiments():
+    assert [n for n, m in MODULES.items() if not m.PER_REGIME] == ["table3", "generalization"]
+
+
+def test_one_module_is_an_experiment_for_the_planner_and_the_report(tmp_path, monkeypatch):
+    """An experiment registered in MODULES is planned, reported and noted, with no other edit."""
+    fake = types.ModuleType("fake")
+    fake.NAME, fake.ALIASES, fake.PER_REGIME = "fake", (), True
+    fake.FULL = fake.QUICK = {"speed": 1.25}
+    fake.NOTES = ["Fake: a choice of the fake experiment."]
+
+    def plan(cfg, seed, tools):
+        tools.add(tools.fly("nominal-mpc", tools.data, seed, trajectory="circle", radius=3.0,
+                            speed=cfg["fake"]["speed"]), role="baseline")
+
+    def section(ctx: Ctx):
+        speeds = sorted({t.params["spec"]["speed"] for t in ctx.flights("fake", "baseline")})
+        return f"## Fake experiment\n{len(ctx.tasks('fake'))} tasks at {speeds} m/s\n", []
+
+    fake.plan, fake.section = plan, section
+    monkeypatch.setitem(catalog.MODULES, "fake", fake)
+    cfg = {**paper.make_config("quick", "table3"), "fake": fake.QUICK}
+    cfg["experiments"] = ["table3", "fake"]
+    plan_ = paper.build_plan(cfg)
+    regimes = paper.plan_regimes(cfg)
+    assert len(regimes) == 2
+    # per regime: its D and one flight, labelled with the experiment and the regime
+    assert [(t.kind, t.labels["regime"]) for t in plan_["fake"]] == \
+        [(k, r) for r in regimes for k in ("collect", "fly")]
+    assert all(t.labels["experiment"] == "fake" for t in plan_["fake"])
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    text = report.write_report(tmp_path, rows=[]).read_text()
+    for r in regimes:
+        assert f"## Fake experiment — `{r}` plant\n2 tasks at [1.25] m/s" in text
+    assert "- Fake: a choice of the fake experiment." in text
+    assert "## Table III" in text
