@@ -3,8 +3,12 @@
 * :mod:`~rampnet.experiments.sweep` -- tasks (collect / train / fly / latency) and running one.
 * :mod:`~rampnet.experiments.executors` -- the scheduler, local processes or Ray.
 * :mod:`~rampnet.experiments.store` -- the results table (JSONL, CSV) and the folder lock.
-* :mod:`~rampnet.experiments.paper` -- the paper's experiments, grids and published numbers.
-* :mod:`~rampnet.experiments.report` -- ``report.md`` and its figures.
+* :mod:`~rampnet.experiments.catalog` -- one module per experiment: its grid, plan, published
+  numbers and report section (``catalog.MODULES``, the registry).
+* :mod:`~rampnet.experiments.paper` -- a run's configuration (``--quick`` / ``--full``,
+  ``--only``, ``--seeds``) and its plan, from the catalog.
+* :mod:`~rampnet.experiments.report` -- ``report.md`` and its figures
+  (:mod:`~rampnet.experiments.report_kit`: what the sections are built with).
 
 From Python::
 
