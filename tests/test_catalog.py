@@ -84,3 +84,16 @@ def test_one_module_is_an_experiment_for_the_planner_and_the_report(tmp_path, mo
         assert f"## Fake experiment — `{r}` plant\n2 tasks at [1.25] m/s" in text
     assert "- Fake: a choice of the fake experiment." in text
     assert "## Table III" in text
+
+
+def test_reproduce_help_names_every_experiment(capsys):
+    """The CLI's --only help is written out (the CLI does not import the experiments at start-up);
+    it must name every experiment and alias of the catalog."""
+    from rampnet.cli import main
+    from rampnet.experiments.paper import ALIASES, EXPERIMENTS
+
+    with pytest.raises(SystemExit):
+        main(["reproduce", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in (*EXPERIMENTS, *ALIASES):
+        assert name in text, name

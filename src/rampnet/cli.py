@@ -487,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "preset (the default)")
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
     rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
-                                   "ablations (default: all)")
+                                   "ablations,generalization (default: all)")
     rp.add_argument("--seeds", type=int, default=1, help="seeds per point (mean +- std)")
     rp.add_argument("--executor", default="local", choices=("local", "ray"))
     rp.add_argument("--address", help="Ray cluster address (--executor ray)")
