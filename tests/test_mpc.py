@@ -155,3 +155,20 @@ def test_reference_table_nodes_are_the_interpolated_lookup():
     sample = traj.sample(times, af)
     np.testing.assert_allclose(table.at_nodes(1.23, 0.05, 21)[0], sample.state(), atol=1e-9)
     np.testing.assert_allclose(table.at_nodes(1.23, 0.05, 21)[1], sample.u, atol=1e-9)
+
+
+def test_rampnet_controllers_follow_the_controller_protocol():
+    """MpcController, PidController and the excitation wrapper of collect all offer what fly
+    reads of a controller (rampnet.control.ControllerProtocol); a bare callable does not need to."""
+    from rampnet.control import ControllerProtocol
+    from rampnet.control.pid import PidController
+    from rampnet.learning.collect import ExcitedController
+
+    traj = circle(radius=3.0, speed=1.0)
+    mpc = MpcController(NominalModel(AF, 0.05), traj, MpcSettings(backend="casadi"))
+    pid = PidController(AF, traj)
+    excited = ExcitedController(mpc, 0.1, AF.max_thrust, seed=0)
+    for ctrl in (mpc, pid, excited):
+        assert isinstance(ctrl, ControllerProtocol), type(ctrl).__name__
+        assert isinstance(ctrl.describe(), dict)
+    assert not isinstance(lambda t, x: x[:4], ControllerProtocol)

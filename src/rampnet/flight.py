@@ -50,8 +50,9 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
     """Fly ``trajectory`` with ``controller`` (``u = controller(t, x)``) on ``plant``.
 
     Args:
-        controller: callable (t [s], x (13,)) -> u (4,) thrusts in N; may expose
-            ``last_fallback`` (int) and ``reset()``.
+        controller: callable (t [s], x (13,)) -> u (4,) thrusts in N; may offer the rest of
+            :class:`rampnet.control.ControllerProtocol` (``reset``, ``describe``,
+            ``last_fallback``).
         plant: object with ``reset(x0)``, ``step(u, duration) -> x``, ``x`` and ``airframe``
             (:class:`rampnet.sim.PlantProtocol`: rampnet's ``Plant`` or your own).
         trajectory: reference with ``sample(t, airframe)``, ``duration`` and ``metric_start``.

@@ -97,8 +97,8 @@ class ExcitedController:
     """Wraps a controller, adding seeded Gaussian noise to its thrusts (clipped to [0, T_max]).
 
     Args:
-        controller: ``(t [s], x (13,)) -> u (4,)`` thrusts in N, with ``reset()`` and
-            ``last_fallback`` (an :class:`rampnet.control.MpcController`, a PID, ...).
+        controller: a :class:`rampnet.control.ControllerProtocol` (an
+            :class:`rampnet.control.MpcController`, a PID, ...).
         std: standard deviation of the added noise per rotor, N (drawn anew at every call).
         max_thrust: clip limit, N (``airframe.max_thrust``).
         seed: seed of the noise (``reset`` does not restart it: a flight's calls are one stream).
@@ -110,6 +110,9 @@ class ExcitedController:
 
     def reset(self) -> None:
         self.controller.reset()
+
+    def describe(self) -> dict:
+        return {**self.controller.describe(), "excitation_std": self.std}
 
     @property
     def last_fallback(self) -> int:
