@@ -16,7 +16,6 @@ Not thread-safe: the buffers are shared between calls.
 """
 from __future__ import annotations
 
-import atexit
 import hashlib
 import logging
 import os
@@ -30,15 +29,7 @@ from rampnet.quadrotor.dynamics import NU, NX
 log = logging.getLogger(__name__)
 
 _compiled: dict[str, object] = {}
-_jit_state: dict[str, str] = {}  # "dir": the process's JIT folder, "failed": why it failed
-
-
-def _jit_dir() -> str:
-    if "dir" not in _jit_state:
-        path = tempfile.mkdtemp(prefix="rampnet-jit-")
-        atexit.register(shutil.rmtree, path, ignore_errors=True)
-        _jit_state["dir"] = path
-    return _jit_state["dir"] + "/"
+_jit_state: dict[str, str] = {}  # "failed": why the JIT failed (then it is not tried again)
 
 
 def jit_compiled(fn):
@@ -50,19 +41,23 @@ def jit_compiled(fn):
         return fn
     key = hashlib.sha256(fn.serialize().encode()).hexdigest()
     if key not in _compiled:
+        folder = tempfile.mkdtemp(prefix="rampnet-jit-")
         try:
             ins = fn.sx_in()
             _compiled[key] = ca.Function(
                 fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(),
-                # the folder is removed at exit (CasADi's own clean-up would run after it)
                 {"jit": True, "compiler": "shell", "jit_cleanup": False,
                  "jit_options": {"compiler": os.environ.get("CC", "gcc"), "flags": ["-O2"],
-                                 "directory": _jit_dir(), "cleanup": False}})
+                                 "directory": folder + os.sep, "cleanup": False}})
         except Exception as exc:  # noqa: BLE001 - any compiler failure: the virtual machine
             _jit_state["failed"] = f"{type(exc).__name__}: {exc}"
             log.info("CasADi JIT unavailable (%s); using CasADi's virtual machine",
                      _jit_state["failed"][:300])
             return fn
+        finally:
+            # the library is loaded by now: its files are not needed (and a worker process
+            # that ends by os._exit would never run an atexit clean-up)
+            shutil.rmtree(folder, ignore_errors=True)
     return _compiled[key]
 
 
