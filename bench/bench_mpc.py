@@ -175,7 +175,7 @@ def main() -> None:
         lines.append(f"| {name} | {how[name]} | {med:.3f} ms | {p99:.3f} ms | "
                      f"{med / nominal:.2f} |")
     lines += ["", "Goals: RAMP-Net <= 0.5 ms and KNODE <= 0.6 ms (issue 13); GP <= 0.5 ms "
-              "(issue 4). See the notes below for why the first two are not reached."]
+              "(issue 4). See the notes below."]
     text = "\n".join(lines)
     print(text)
     if args.write:
