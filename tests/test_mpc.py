@@ -157,6 +157,29 @@ def test_reference_table_nodes_are_the_interpolated_lookup():
     np.testing.assert_allclose(table.at_nodes(1.23, 0.05, 21)[1], sample.u, atol=1e-9)
 
 
+def test_reference_table_at_time_is_at_for_one_time():
+    """ReferenceTable.at_time (the PID's scalar lookup) equals ``at`` on and off the grid and
+    past both ends; its accelerations are the trajectory's at grid times and linear between."""
+    from rampnet.control.reference import ReferenceTable
+    from rampnet.quadrotor import hummingbird
+    from rampnet.trajectories import lemniscate
+
+    af = hummingbird()
+    traj = lemniscate(radius=2.0, speed=1.5)
+    table = ReferenceTable(traj, af, 0.001, 6.0, accelerations=True)
+    for t in (-0.5, 0.0, 0.001, 1.2345, 2.0, 5.9999, 6.0, 7.5):
+        x, u, a = table.at_time(t)
+        X, U = table.at(np.array([t]))
+        np.testing.assert_allclose(x, X[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(u, U[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(table.at_time(1.234)[2], traj.sample(np.array([1.234]), af).a[0],
+                               rtol=0, atol=1e-9)
+    mid = table.at_time(1.2345)[2]
+    ends = traj.sample(np.array([1.234, 1.235]), af).a
+    np.testing.assert_allclose(mid, ends.mean(axis=0), rtol=0, atol=1e-9)
+    assert ReferenceTable(traj, af, 0.001, 6.0).at_time(1.0)[2] is None
+
+
 def test_rampnet_controllers_follow_the_controller_protocol():
     """MpcController, PidController and the excitation wrapper of collect all offer what fly
     reads of a controller (rampnet.control.ControllerProtocol); a bare callable does not need to."""
