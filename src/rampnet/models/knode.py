@@ -22,12 +22,12 @@ an untrained KNODE is the nominal model plus a constant.
 In the MPC the model enters as per-stage affine models (``solver_form = "affine"``):
 ``linearize`` propagates the forward sensitivities of the RK4 step through its four stages,
 batched over the N stages, with the nominal ODE's exact Jacobian (a buffered CasADi map) and
-the network's analytic one, ``W2 diag(1 - tanh^2) W1``, as two small GEMMs: the same values and
-Jacobians as differentiating the RK4 map (tested against the CasADi expression), at ~2 % of
-the cost of evaluating that CasADi map. Compiled into acados instead (``casadi_step_parametric()``, the MLP
-with its weights as runtime parameters), the generated step Jacobian is ~112k instructions
-per stage (the forward sensitivities of RK4 through the MLP, 4 evaluations with 17
-directions each) and the MPC step several times slower (docs/performance.md); set
+the network's analytic one, ``W2 diag(1 - tanh^2) W1``, as one small GEMM: the same values
+and Jacobians as differentiating the RK4 map (tested against the CasADi expression), at ~2 %
+of the cost of evaluating that CasADi map. Compiled into acados instead
+(``casadi_step_parametric()``, the MLP with its weights as runtime parameters), the generated
+step Jacobian is ~112k instructions per stage (the forward sensitivities of RK4 through the
+MLP, 4 evaluations with 17 directions each) and the MPC step several times slower (docs/performance.md); set
 ``solver_form = "compiled"`` on a model to take that path. ``step`` runs the same ODE in
 NumPy; ``step_torch`` in torch (training, tests).
 

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Any, Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -10,6 +10,7 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, check_state_input
+from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -18,7 +19,7 @@ class OdeModel(DynamicsModel):
     """RK4 (``substeps`` per dt) of a continuous ODE ``ode(x, u)`` written over any array kind.
 
     Values and Jacobians come from one CasADi expression graph (exact derivatives of the RK4
-    map, not of the ODE), evaluated batched through ``Function.map``.
+    map, not of the ODE), evaluated batched through a :class:`~rampnet.models.stage_map.StageMap`.
     """
 
     name = "ode"
@@ -66,7 +67,7 @@ class OdeModel(DynamicsModel):
                                ) if values else np.zeros(0)
         step = ca.Function("F", [x, u, theta], [xn], ["x", "u", "theta"], ["x_next"])
         lin = ca.Function("F_lin", [x, u, theta],
-                          [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+                          [xn, ca.densify(ca.jacobian(xn, x)), ca.densify(ca.jacobian(xn, u))])
         return step, lin, value
 
     @cached_property
@@ -80,8 +81,9 @@ class OdeModel(DynamicsModel):
         return step, lin
 
     @cached_property
-    def _mapped(self) -> dict[int, Callable]:
-        return {}
+    def _linearized(self) -> StageMap:
+        """(F, dF/dx, dF/du) of the RK4 step over any stage count."""
+        return StageMap(self._symbolic[1])
 
     def casadi_step(self) -> ca.Function:
         return self._symbolic[0]
@@ -99,16 +101,7 @@ class OdeModel(DynamicsModel):
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> Linearization:
         x, u = check_state_input(x, u)
-        n = x.shape[0]
-        fn = self._mapped.get(n)
-        if fn is None:
-            fn = self._mapped[n] = self._symbolic[1].map(n)
-        F, A, B = fn(x.T, u.T)
-        F = np.asarray(F).T
-        # mapped Jacobians come as horizontally concatenated blocks: (13, 13 N) and (13, 4 N)
-        A = np.asarray(A).reshape(NX, n, NX).transpose(1, 0, 2)
-        B = np.asarray(B).reshape(NX, n, NU).transpose(1, 0, 2)
-        return Linearization(F, A, B)
+        return Linearization(*self._linearized(x, u))
 
     def describe(self) -> dict:
         return {**super().describe(), "substeps": self.substeps}
