@@ -122,11 +122,18 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> It
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        rename(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
+
+
+def rename(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Move ``src`` to ``dst`` in one atomic step (replacing ``dst``; same folder or file
+    system), made durable by an fsync of ``dst``'s folder. The one rename every writer and
+    lock of rampnet goes through."""
+    os.replace(src, dst)
+    _fsync_dir(Path(dst).parent)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:

@@ -30,7 +30,7 @@ import socket
 from pathlib import Path
 
 from rampnet.errors import NORMAL_STOPS, RampnetError
-from rampnet.fileio import atomic_write, file_sha256, pid_alive
+from rampnet.fileio import atomic_write, file_sha256, pid_alive, rename
 
 log = logging.getLogger(__name__)
 
@@ -304,7 +304,7 @@ class SweepLock:
         aside (atomic), and put back if a live sweep had replaced it meanwhile."""
         aside = self.path.with_name(f"{LOCK_FILE}.stale.{os.getpid()}")
         try:
-            os.replace(self.path, aside)
+            rename(self.path, aside)
         except FileNotFoundError:
             return
         try:
