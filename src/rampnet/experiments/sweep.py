@@ -266,7 +266,7 @@ def _run_train(task: Task, out_dir: Path) -> dict:
         return {"status": f"skipped: {reason}"}
     out = model_path(out_dir, task.key, p["model"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    data = data_path(out_dir, p["data"] if p["data"] is not None else task.deps[0])
+    data = data_path(out_dir, task.deps[0])  # the dataset it runs after (its key may omit it)
     inputs = file_digests(out_dir, [data])
     t0 = time.perf_counter()
     info = fn(p["model"], str(data), str(out), preset=p["preset"], **p["opts"])
