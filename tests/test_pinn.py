@@ -345,7 +345,7 @@ def test_model_file_refuses_mismatch_and_damage(tmp_path):
     path = save_pinn(tmp_path / "m.safetensors", net, AF)
     load_pinn(path, AF, T)
     with pytest.raises(ModelFileError, match="airframe"):
-        load_pinn(path, Airframe(arm_length=0.2), T)
+        load_pinn(path, Airframe(k_drag=0.02), T)
     with pytest.raises(ModelFileError, match="T ="):
         PinnModel.load(path, AF, 0.02)
     blob = path.read_bytes()

@@ -283,6 +283,7 @@ def test_to_dict_round_trip_through_json():
                                    rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # a timing: flaky on a loaded 2-core box, so out of the default suite
 def test_sampling_2000_points_is_fast():
     for traj in _trajs("yaw") + _trajs("free"):
         t = np.linspace(0, traj.duration, 2000)

@@ -15,7 +15,7 @@ Per control call at time t, with the flatness reference (p_r, v_r, a_r, q_r, w_r
 * attitude error ``e_R = vee(R_d^T R - R^T R_d) / 2``, rate error ``e_w = w - R^T R_d w_r``,
   torque ``tau = J (-K_R e_R - K_w e_w + dw_r) + w x J w`` (``J dw_r = tau_r - w_r x J w_r``
   from the feed-forward thrusts through the Eq. (8c) mixer), roll/pitch and yaw gains apart;
-* mixing through the inverse of the Eq. (8c) mixer (:func:`rampnet.trajectories.mixer_matrix`)
+* mixing through the inverse of the Eq. (8c) mixer (:attr:`rampnet.quadrotor.Airframe.mixer`)
   with the yaw torque last: Eq. (8c) makes yaw torque cost ``1 / k_drag`` ~ 12 400 N of thrust
   difference per N m, so the yaw share is scaled down to what fits in [0, T_max] after thrust
   and roll/pitch; then each rotor command is divided by the oracle's motor efficiency and
@@ -41,7 +41,7 @@ from rampnet.errors import ConfigError, ShapeError
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_to_matrix
-from rampnet.trajectories import mixer_matrix
+from rampnet.quadrotor.dynamics import mixer_matrix
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +128,9 @@ class PidController:
         self.mass = airframe.mass
         self.J = np.asarray(airframe.inertia, dtype=np.float64)
         self.Minv = np.linalg.inv(mixer_matrix(airframe))
-        self.t_max = airframe.max_thrust
+        self.t_max = airframe.max_thrusts  # (4,) N
+        #: full inertia matrix (kg m^2) when the airframe has products of inertia, else None
+        self._Jm = None if airframe.principal_axes else airframe.inertia_matrix
         self._M = mixer_matrix(airframe)
         g = self.gains
         self._kp = np.array([g.kp_xy, g.kp_xy, g.kp_z])
@@ -142,6 +144,8 @@ class PidController:
             self._k2 = np.asarray(oracle.drag_quadratic, dtype=np.float64)
             self._mass_true = airframe.mass * oracle.mass_scale
             self.J = self.J * oracle.inertia_scale
+            if self._Jm is not None:
+                self._Jm = self._Jm * oracle.inertia_scale
         else:
             self._eff = np.ones(NU)
             self._k1 = self._k2 = np.zeros(3)
@@ -201,8 +205,13 @@ class PidController:
         e_w = w - R.T @ Rd @ w_r
         J = self.J
         tau_r = self._M[1:] @ u_r
-        dw_r = (tau_r - np.cross(w_r, J * w_r)) / J
-        tau = J * (-self._kR * e_R - self._kw * e_w + dw_r) + np.cross(w, J * w)
+        if self._Jm is None:
+            dw_r = (tau_r - np.cross(w_r, J * w_r)) / J
+            tau = J * (-self._kR * e_R - self._kw * e_w + dw_r) + np.cross(w, J * w)
+        else:
+            Jm = self._Jm
+            dw_r = np.linalg.solve(Jm, tau_r - np.cross(w_r, Jm @ w_r))
+            tau = Jm @ (-self._kR * e_R - self._kw * e_w + dw_r) + np.cross(w, Jm @ w)
         u = self._mix(thrust, tau)
         return u
 
@@ -212,9 +221,9 @@ class PidController:
         yaw = Minv @ np.array([0.0, 0.0, 0.0, tau[2]]) / eff
         s = 1.0
         if np.all(base >= 0) and np.all(base <= tmax):
-            for b, y in zip(base, yaw):
-                if b + s * y > tmax:
-                    s = min(s, (tmax - b) / y)
+            for b, y, top in zip(base, yaw, tmax):
+                if b + s * y > top:
+                    s = min(s, (top - b) / y)
                 elif b + s * y < 0:
                     s = min(s, -b / y)
         else:

@@ -27,7 +27,7 @@ class RtiProblem:
         Q = np.asarray(settings.Q, dtype=float)
         return cls(N=settings.N, dt=settings.dt, Q=Q, R=np.asarray(settings.R, dtype=float),
                    Q_terminal=settings.terminal_scale * Q, u_min=np.zeros(4),
-                   u_max=np.full(4, airframe.max_thrust))
+                   u_max=np.array(airframe.max_thrusts))
 
 
 @dataclass

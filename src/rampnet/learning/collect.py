@@ -100,7 +100,7 @@ class ExcitedController:
         controller: a :class:`rampnet.control.ControllerProtocol` (an
             :class:`rampnet.control.MpcController`, a PID, ...).
         std: standard deviation of the added noise per rotor, N (drawn anew at every call).
-        max_thrust: clip limit, N (``airframe.max_thrust``).
+        max_thrust: clip limit per rotor, N (``airframe.max_thrusts``, (4,) or a scalar).
         seed: seed of the noise (``reset`` does not restart it: a flight's calls are one stream).
     """
 
@@ -177,7 +177,7 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
         seeded = {} if config.trajectory_seed is None else {"seed": config.trajectory_seed + i}
         trajectory = make_trajectory(config.trajectory, radius=radius, speed=speed, **seeded)
         mpc = MpcController(NominalModel(airframe, config.dt), trajectory, settings)
-        controller = ExcitedController(mpc, config.excitation_std, airframe.max_thrust,
+        controller = ExcitedController(mpc, config.excitation_std, airframe.max_thrusts,
                                        config.seed + i)
         flight = fly(controller, plant, trajectory, control_rate=1.0 / config.dt)
         if flight.status != "ok":

@@ -80,11 +80,11 @@ class StateRanges:
 def default_ranges(airframe: Airframe) -> StateRanges:
     """A hover envelope for training without data: |p_xy| <= 5 m, z in [0, 3] m, tilt and
     yaw within 0.5 rad, |v| <= 3 m/s, |w| <= 2 rad/s, thrusts 0.5..1.5 x hover (within T_max)."""
-    th = airframe.hover_thrust
-    u_lo, u_hi = max(0.0, 0.5 * th), min(airframe.max_thrust, 1.5 * th)
+    th = airframe.hover_thrusts
+    u_lo, u_hi = np.maximum(0.0, 0.5 * th), np.minimum(airframe.max_thrusts, 1.5 * th)
     return StateRanges(p=((-5, -5, 0), (5, 5, 3)), r=((-0.5,) * 3, (0.5,) * 3),
                        v=((-3,) * 3, (3,) * 3), w=((-2,) * 3, (2,) * 3),
-                       u=((u_lo,) * 4, (u_hi,) * 4))
+                       u=(tuple(map(float, u_lo)), tuple(map(float, u_hi))))
 
 
 def ranges_from_dataset(ds: TransitionDataset, margin: float = 0.1) -> StateRanges:
@@ -105,7 +105,7 @@ def ranges_from_dataset(ds: TransitionDataset, margin: float = 0.1) -> StateRang
             lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
         if g == "u":
             lo = np.maximum(lo, 0.0)
-            hi = np.minimum(hi, ds.airframe.max_thrust)
+            hi = np.minimum(hi, ds.airframe.max_thrusts)
         out[g] = (tuple(lo), tuple(hi))
     return StateRanges(**out)
 
@@ -178,7 +178,7 @@ class Envelope:
     def max_tilt(self, airframe: Airframe) -> float:
         if self.tilt is not None:
             return float(self.tilt)
-        return float(np.arccos(min(1.0, airframe.hover_thrust / airframe.max_thrust)))
+        return float(np.arccos(min(1.0, float(np.max(airframe.hover_thrusts / airframe.max_thrusts)))))
 
 
 def sample_envelope(n: int, T: float, envelope: Envelope, airframe: Airframe, seed: int = 0
@@ -208,7 +208,7 @@ def sample_envelope(n: int, T: float, envelope: Envelope, airframe: Airframe, se
     x0[:, 3:7] = q
     x0[:, 7:10] = envelope.speed * (2 * s[:, 7:10] - 1)
     x0[:, 10:13] = envelope.rate * (2 * s[:, 10:13] - 1)
-    u = airframe.max_thrust * s[:, 13:17]
+    u = airframe.max_thrusts * s[:, 13:17]
     return CollocationSet(t, x0, u)
 
 

@@ -215,8 +215,8 @@ class TransitionDataset:
             i = int(np.argmax(np.abs(norms - 1.0)))
             raise ConfigError("log x", f"|q| = {norms[i]:.6g} at row {i}",
                               "unit quaternions [w, x, y, z] in columns 3..6 (|q| = 1 +- 1e-3)")
-        if (u < 0).any() or (u > airframe.max_thrust + 1e-9).any():
-            i = int(np.flatnonzero(((u < 0) | (u > airframe.max_thrust + 1e-9)).any(axis=1))[0])
+        if (u < 0).any() or (u > airframe.max_thrusts + 1e-9).any():
+            i = int(np.flatnonzero(((u < 0) | (u > airframe.max_thrusts + 1e-9)).any(axis=1))[0])
             raise ConfigError("log u", f"{u[i].tolist()} at row {i}",
                               f"rotor thrusts in [0, {airframe.max_thrust:g}] N")
         time_tol = 0.01 * T if time_tol is None else float(time_tol)
@@ -321,8 +321,8 @@ def synthetic_dataset(n: int, dt: float, airframe: Airframe, seed: int = 0,
     x[:, 3:7] = rotvec_to_quat(rng.uniform(-tilt, tilt, (n, 3)))
     x[:, 7:10] = rng.uniform(-speed, speed, (n, 3))
     x[:, 10:13] = rng.uniform(-rate, rate, (n, 3))
-    u = airframe.hover_thrust * rng.uniform(1 - thrust_spread, 1 + thrust_spread, (n, 4))
-    u = np.clip(u, 0.0, airframe.max_thrust)
+    u = airframe.hover_thrusts * rng.uniform(1 - thrust_spread, 1 + thrust_spread, (n, 4))
+    u = np.clip(u, 0.0, airframe.max_thrusts)
     wind = np.asarray(wind_accel, dtype=np.float64)
 
     def plant(xx, uu):

@@ -89,12 +89,14 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
             if worst > bound:
                 raise _fail(source, rule, worst, f"<= {bound:g} {unit} in every row of {name} "
                                                  f"(row {row})")
-    t_max = airframe.max_thrust
+    t_maxs = airframe.max_thrusts
+    t_max = float(t_maxs.max())
     tol = 1e-9 * t_max
-    lo, hi = float(u.min()), float(u.max())
-    if lo < -tol or hi > t_max + tol:
-        bad = lo if lo < -tol else hi
-        row = int(np.argmin(u.min(axis=1)) if lo < -tol else np.argmax(u.max(axis=1)))
+    lo = float(u.min())
+    over = u - t_maxs
+    if lo < -tol or over.max() > tol:
+        bad = lo if lo < -tol else float(u.flat[np.argmax(over)])
+        row = int(np.argmin(u.min(axis=1)) if lo < -tol else np.argmax(over.max(axis=1)))
         raise _fail(source, "thrusts", bad, f"every rotor thrust in [0, {t_max:.4g}] N "
                                             f"(T_max of {airframe.name}; row {row})")
     xu = np.ascontiguousarray(np.concatenate([x, u], axis=1))

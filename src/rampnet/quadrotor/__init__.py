@@ -7,10 +7,12 @@ from rampnet.quadrotor.dynamics import (
     hover_state,
     nominal_ode,
 )
-from rampnet.quadrotor.params import GRAVITY, Airframe, hummingbird
+from rampnet.quadrotor.airframe_file import airframe_from_mapping, load_airframe, save_airframe
+from rampnet.quadrotor.params import GRAVITY, Airframe, hummingbird, layout_positions
 from rampnet.quadrotor.quaternion import quat_rotate, quat_rotate_inverse
 
 __all__ = [
     "NX", "NU", "STATE_NAMES", "GRAVITY", "Airframe", "hummingbird", "nominal_ode",
-    "hover_state", "hover_input", "quat_rotate", "quat_rotate_inverse",
+    "hover_state", "hover_input", "quat_rotate", "quat_rotate_inverse", "load_airframe",
+    "save_airframe", "airframe_from_mapping", "layout_positions",
 ]

@@ -53,11 +53,35 @@ def stack(parts: Sequence[Any], like: Any) -> Any:
     return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 
+def _weighted_sum(coeffs: Sequence[float], terms: Sequence[Any]) -> Any:
+    """sum_i c_i t_i over the nonzero c_i; written ``|c| (+-t0 +- t1 ...)`` when every nonzero
+    |c_i| is the same (a symmetric layout), which keeps Eq. (8c)'s numbers to the bit."""
+    pairs = [(c, t) for c, t in zip(coeffs, terms) if c != 0.0]
+    if not pairs:
+        return 0.0 * terms[0]
+    mags = {abs(c) for c, _ in pairs}
+    if len(mags) == 1:
+        (c0, t0), *rest = pairs
+        acc = t0 if c0 > 0 else -t0
+        for c, t in rest:
+            acc = acc + t if c > 0 else acc - t
+        return mags.pop() * acc
+    acc = pairs[0][0] * pairs[0][1]
+    for c, t in pairs[1:]:
+        acc = acc + c * t
+    return acc
+
+
 def body_torque(u: Sequence[Any], frame: Airframe) -> list:
-    """Body torque (3) of paper Eq. (8c) from thrust components u = (T0, T1, T2, T3)."""
-    t0, t1, t2, t3 = u
-    arm, k = frame.arm_length, frame.k_drag
-    return [arm * (-t0 - t1 + t2 + t3), arm * (-t0 + t1 + t2 - t3), k * (-t0 + t1 - t2 + t3)]
+    """Body torque (3) in N m from rotor thrusts u = (T0, T1, T2, T3): rows 1-3 of the
+    airframe's mixer (:attr:`Airframe.mixer`; paper Eq. 8c for the Hummingbird)."""
+    rows = frame.mixer[1:]
+    return [_weighted_sum([float(c) for c in row], list(u)) for row in rows]
+
+
+def mixer_matrix(frame: Airframe) -> np.ndarray:
+    """M (4, 4) with [collective thrust; body torque] = M @ u (a copy of the airframe's)."""
+    return np.array(frame.mixer)
 
 
 def rigid_body_derivative(
@@ -86,11 +110,19 @@ def rigid_body_derivative(
         0.5 * (qw * wz + qx * wy - qy * wx),
     ]
     tx, ty, tz = torque_body
-    dw = [
-        (tx - (jz - jy) * wy * wz) / jx,
-        (ty - (jx - jz) * wz * wx) / jy,
-        (tz - (jy - jx) * wx * wy) / jz,
-    ]
+    if frame.principal_axes:
+        dw = [
+            (tx - (jz - jy) * wy * wz) / jx,
+            (ty - (jx - jz) * wz * wx) / jy,
+            (tz - (jy - jx) * wx * wy) / jz,
+        ]
+    else:  # dw = J^-1 (tau - w x J w) with products of inertia
+        jm = frame.inertia_matrix
+        jinv = np.linalg.inv(jm)
+        hx, hy, hz = (sum(float(jm[r, c]) * wc for c, wc in enumerate((wx, wy, wz)))
+                      for r in range(3))
+        rhs = (tx - (wy * hz - wz * hy), ty - (wz * hx - wx * hz), tz - (wx * hy - wy * hx))
+        dw = [sum(float(jinv[r, c]) * rhs[c] for c in range(3)) for r in range(3)]
     return stack([*vel, *dq, *acc, *dw], like if like is not None else x)
 
 
@@ -120,5 +152,5 @@ def hover_state(position: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
 
 
 def hover_input(frame: Airframe) -> np.ndarray:
-    """Thrusts (4,) in N holding hover."""
-    return np.full(NU, frame.hover_thrust)
+    """Thrusts (4,) in N holding hover (:attr:`Airframe.hover_thrusts`)."""
+    return np.array(frame.hover_thrusts)

@@ -89,7 +89,8 @@ def _scaled_airframe(airframe: Airframe, mass_scale: float, inertia_scale: float
     if mass_scale == 1.0 and inertia_scale == 1.0:
         return airframe
     return replace(airframe, mass=airframe.mass * mass_scale,
-                   inertia=tuple(j * inertia_scale for j in airframe.inertia))
+                   inertia=tuple(j * inertia_scale for j in airframe.inertia),
+                   inertia_products=tuple(j * inertia_scale for j in airframe.inertia_products))
 
 
 def plant_airframe(airframe: Airframe, dist: Disturbances) -> Airframe:
@@ -196,15 +197,17 @@ class Plant:
         self.h = 1.0 / rate
         self.seed = self._check_seed(seed)
         d = disturbances
-        self._t_max = airframe.max_thrust
+        self._t_max = airframe.max_thrusts  # (4,) N
         self._eff = np.asarray(d.motor_efficiency, dtype=np.float64)
         self._wind_mean = np.asarray(d.wind_mean, dtype=np.float64)
         self._a_volt = math.exp(-self.h / d.voltage_noise_tau)
         self._a_gust = math.exp(-self.h / d.wind_gust_tau)
-        if d.motor_time_constant > 0:
-            self._a_lag = math.exp(-self.h / d.motor_time_constant)
+        # the disturbances' lag, else the airframe's own motors' (0 = thrust follows at once)
+        tau = d.motor_time_constant or airframe.motor_time_constant
+        if tau > 0:
+            self._a_lag = math.exp(-self.h / tau)
             # mean of the lag's deviation over one step, relative to its value at the start
-            self._g_lag = d.motor_time_constant / self.h * (1.0 - self._a_lag)
+            self._g_lag = tau / self.h * (1.0 - self._a_lag)
         else:
             self._a_lag = self._g_lag = 0.0
         self._build()

@@ -31,7 +31,8 @@ Shapes, units, frames (the conventions of docs/architecture.md):
 """
 from rampnet.trajectories.base import ReferenceSample, Trajectory
 from rampnet.trajectories.feasibility import Feasibility, check_feasibility, require_feasible
-from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference, mixer_matrix
+from rampnet.quadrotor.dynamics import mixer_matrix
+from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference
 from rampnet.trajectories.library import (
     TRAJECTORIES,
     Circle,

@@ -43,18 +43,22 @@ def check_feasibility(traj: Trajectory, airframe: Airframe, dt: float = 0.01) ->
     k = int(np.argmax(needed_all))
     needed = float(needed_all[k])
     path_acc = float(np.linalg.norm(ref.a, axis=-1).max())
-    tmax = airframe.max_thrust
-    available = 4.0 * tmax / airframe.mass
+    tmaxs = airframe.max_thrusts
+    tmax = float(tmaxs.max())
+    available = float(tmaxs.sum()) / airframe.mass
     umin, umax = float(ref.u.min()), float(ref.u.max())
     accel_ok = needed <= available
-    rotors_ok = umin >= 0.0 and umax <= tmax
+    rotors_ok = umin >= 0.0 and bool((ref.u <= tmaxs).all())
+    supply = (f"4 x {tmax:.2f} N" if np.all(tmaxs == tmax)
+              else "(" + " + ".join(f"{t:.2f}" for t in tmaxs) + ") N")
     label = getattr(traj, "label", traj.name)
     frame = airframe.name[:1].upper() + airframe.name[1:]
     head = (f"{label} needs {needed:.1f} m/s^2 of specific thrust at t = {ref.t[k]:.2f} s "
             f"(peak path acceleration {path_acc:.1f} m/s^2); the {frame} provides "
-            f"{available:.1f} m/s^2 (4 x {tmax:.2f} N / {airframe.mass:.3f} kg)")
+            f"{available:.1f} m/s^2 ({supply} / {airframe.mass:.3f} kg)")
     rotors = (f"feed-forward rotor thrusts span [{umin:.2f}, {umax:.2f}] N, allowed "
-              f"[0, {tmax:.2f}] N")
+              f"[0, {tmax:.2f}] N" + ("" if np.all(tmaxs == tmax) else " (per rotor "
+                                            + ", ".join(f"{t:.2f}" for t in tmaxs) + ")"))
     if accel_ok and rotors_ok:
         message = f"feasible: {head}; {rotors}"
     elif not accel_ok:

@@ -11,16 +11,15 @@ Steps (all exact, float64, vectorised over K samples):
      seeded by (t, jerk, snap), so no closed-form body-rate formula has to be trusted;
   3. [w]x = R^T dR/dt and [dw/dt]x = skew(R^T d2R/dt2) (R'^T R' is symmetric);
   4. body torque tau = J dw/dt + w x J w (the Euler equation of ``rigid_body_derivative``);
-  5. rotor thrusts u = M^{-1} [F; tau], where M is the 4x4 map u -> [sum(u); body_torque(u)]
-     assembled by evaluating :func:`rampnet.quadrotor.dynamics.body_torque` on unit vectors, so the
-     Eq. (8c) mixer is defined in one place only.
+  5. rotor thrusts u = M^{-1} [F; tau], M the airframe's mixer (:attr:`rampnet.quadrotor.
+     Airframe.mixer`, defined in one place; Eq. (8c) for the Hummingbird).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from rampnet.errors import ConfigError
-from rampnet.quadrotor.dynamics import body_torque
+from rampnet.quadrotor.dynamics import mixer_matrix
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import rotation_to_quaternion
 
@@ -107,17 +106,6 @@ def _normalize(v: list) -> list:
     return [c * inv for c in v]
 
 
-def mixer_matrix(airframe: Airframe) -> np.ndarray:
-    """M (4, 4) with [collective thrust; body torque] = M @ u, from ``body_torque`` (Eq. 8c)."""
-    m = np.empty((4, 4))
-    for i in range(4):
-        e = [0.0, 0.0, 0.0, 0.0]
-        e[i] = 1.0
-        m[0, i] = 1.0
-        m[1:, i] = body_torque(e, airframe)
-    return m
-
-
 def _tilt_frame(a, jerk, snap, g: float, attitude: str) -> tuple[list, list, list]:
     """Jets of the body axes x_b, y_b, z_b (each a list of 3 component jets)."""
     t = [_Jet(a[:, i] + (g if i == 2 else 0.0), jerk[:, i], snap[:, i]) for i in range(3)]
@@ -195,8 +183,12 @@ def flat_to_reference(
         cols = ([c * xt[i] + s * yt[i] for i in range(3)],
                 [c * yt[i] - s * xt[i] for i in range(3)], zb)
     r0, w, dw = _rates(cols, k)
-    jdiag = np.asarray(airframe.inertia)
-    tau = jdiag * dw + np.cross(w, jdiag * w)
+    if airframe.principal_axes:
+        jdiag = np.asarray(airframe.inertia)
+        tau = jdiag * dw + np.cross(w, jdiag * w)
+    else:
+        jm = airframe.inertia_matrix
+        tau = dw @ jm.T + np.cross(w, w @ jm.T)
     collective = airframe.mass * np.linalg.norm(a + np.array([0.0, 0.0, g]), axis=-1)
     rhs = np.concatenate([collective[:, None], tau], axis=-1)
     u = np.linalg.solve(mixer_matrix(airframe), rhs.T).T
