@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.flight import fly
-from rampnet.learning.collect import CollectConfig, collect
+from rampnet.collect import CollectConfig, collect
 from rampnet.metrics import flight_metrics
 from rampnet.quadrotor import hummingbird, nominal_ode
 from rampnet.registry import make_controller, train

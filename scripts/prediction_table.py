@@ -17,7 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from rampnet.learning.collect import CollectConfig, collect
+from rampnet.collect import CollectConfig, collect
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.evaluate import compare_models, format_table
 from rampnet.models.ideal import IdealModel

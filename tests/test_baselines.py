@@ -364,7 +364,7 @@ def test_each_baseline_flies_the_circle(files, controller):
 
 
 def test_tune_pid_writes_a_loadable_gains_file(tmp_path):
-    from rampnet.learning.pid_tune import tune_pid
+    from rampnet.pid_tune import tune_pid
 
     out = tmp_path / "gains.json"
     res = tune_pid(budget=2, seed=0, flights=((3.0, 1.0),), out=out)

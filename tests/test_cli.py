@@ -71,8 +71,8 @@ def test_flight_log_refuses_damaged_files(tmp_path):
 def test_collect_named_datasets_and_overrides(monkeypatch, tmp_path):
     """``rampnet collect --dataset D-wide`` flies D's circles also at Fig. 6's speeds;
     --radii/--speeds override a named dataset; an unknown name exits 2."""
-    import rampnet.learning.collect as collect_mod
-    from rampnet.learning.collect import CollectConfig
+    import rampnet.collect as collect_mod
+    from rampnet.collect import CollectConfig
 
     seen = []
 

@@ -20,8 +20,8 @@ def no_work(monkeypatch):
     refuse before work starts."""
     import rampnet.experiments as experiments
     import rampnet.flightspec as flightspec
-    import rampnet.learning.collect as collect
-    import rampnet.learning.pid_tune as pid_tune
+    import rampnet.collect as collect
+    import rampnet.pid_tune as pid_tune
     import rampnet.registry as registry
 
     def boom(*a, **k):
@@ -48,12 +48,12 @@ def test_tune_pid_default_is_in_the_working_folder_and_the_package_is_refused(
 
 
 def test_tune_pid_writes_its_default_file_in_the_working_folder(tmp_path, monkeypatch):
-    import rampnet.learning.pid_tune as pid_tune
+    import rampnet.pid_tune as pid_tune
     from rampnet.control.pid import PidGains
 
     seen = {}
 
-    def fake(budget, seed, out, progress):
+    def fake(budget, seed, out, progress, airframe=None):
         seen["out"] = out
         return pid_tune.TuneResult(PidGains(), 0.1, 0.2, 1, 0.0, [])
 

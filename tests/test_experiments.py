@@ -194,7 +194,11 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
     assert res.already_done == 1 and res.ran == 1
     row = {r["key"]: r for r in load_results(tmp_path)}[model.key]
     assert row["status"] == "ok" and row["train_s"] >= 0 and row["train_info"] == {"epochs": 3}
-    assert calls == [("pinn", {"preset": "quick", "seed": 0})]
+    # the trainer gets the resolved config (the value the task is keyed by), not a name
+    from rampnet.learning.pinn_train import TrainConfig
+
+    assert calls == [("pinn", {"config": TrainConfig.preset("quick", seed=0,
+                                                            progress=False).to_dict()})]
 
 
 # ------------------------------------------------------------------ plan
@@ -204,7 +208,7 @@ def test_plan_shares_models_and_only_validates():
     assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization"}
     default_data = {t.key for t in plan["fig5"] if t.kind == "collect"}
     trains = {e: {t.key for t in ts if t.kind == "train" and t.params["model"] == "pinn"
-                  and t.params["opts"]["data_ratio"] == 1.0 and len(t.params["opts"]) == 3
+                  and t.labels["opts"]["data_ratio"] == 1.0 and len(t.labels["opts"]) == 3
                   and t.params["data"] in default_data}
               for e, ts in plan.items()}
     assert trains["fig4"] == trains["fig5"] == trains["fig6"] == trains["ablations"] \
@@ -266,7 +270,7 @@ def test_a_training_that_reads_no_data_is_keyed_without_it_and_shared_by_regimes
     trains = [t for t in plan_tasks(build_plan(cfg)) if t.kind == "train"]
     free = [t for t in trains if t.params["data"] is None]
     assert len(cfg["regimes"]) == 2 and len(free) == 2  # one per seed, not one per regime
-    assert all(t.params["opts"].get("mode") == "physics" for t in free)
+    assert all(t.params["config"]["mode"] == "physics" for t in free)
     assert all(t.params["data"] is not None for t in trains if t not in free)
 
 

@@ -12,7 +12,7 @@ from rampnet.errors import ConfigError, ShapeError
 from rampnet.flightlog import FlightLog
 from rampnet.flightspec import FlightSpec
 from rampnet.integrators import rk4
-from rampnet.learning.collect import CollectConfig, ExcitedController, collect
+from rampnet.collect import CollectConfig, ExcitedController, collect
 from rampnet.learning.dataset import (
     LOG_COLUMNS,
     TransitionDataset,

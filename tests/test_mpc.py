@@ -185,7 +185,7 @@ def test_rampnet_controllers_follow_the_controller_protocol():
     reads of a controller (rampnet.control.ControllerProtocol); a bare callable does not need to."""
     from rampnet.control import ControllerProtocol
     from rampnet.control.pid import PidController
-    from rampnet.learning.collect import ExcitedController
+    from rampnet.collect import ExcitedController
 
     traj = circle(radius=3.0, speed=1.0)
     mpc = MpcController(NominalModel(AF, 0.05), traj, MpcSettings(backend="casadi"))

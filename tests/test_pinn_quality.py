@@ -75,7 +75,7 @@ def test_pinn_beats_nominal_on_held_out_flights(tmp_path):
     """Real data: D from the training circles, a held-out circle (r = 3 m at 1.25 m/s,
     another seed). Paper-size net and point counts; 300 epochs (~1 min on one core) are
     enough: the validation loss bottoms out at ~150-300 epochs (docs/pinn.md)."""
-    from rampnet.learning.collect import CollectConfig, collect
+    from rampnet.collect import CollectConfig, collect
 
     D = collect(CollectConfig(), progress=False)
     test = collect(CollectConfig(radii=(3.0,), speeds=(1.25,), seed=7), progress=False)

@@ -4,7 +4,7 @@ import pytest
 
 from rampnet.control import FALLBACK_HOVER, FALLBACK_SHIFTED_PLAN, MpcController, MpcSettings
 from rampnet.flight import CrashLimits, fly
-from rampnet.learning.collect import CollectConfig, collect
+from rampnet.collect import CollectConfig, collect
 from rampnet.models import Linearization, NominalModel
 from rampnet.quadrotor import hummingbird
 from rampnet.sim import Disturbances, Plant

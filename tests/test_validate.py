@@ -60,7 +60,7 @@ def test_good_datasets_pass(good, tmp_path):
     seen = validate_dataset(good)
     assert seen["duplicate_fraction"] == 0.0 and seen["quat_x"] < 1e-12
     # a real (short) collection from the disturbed plant passes with a wide margin
-    from rampnet.learning.collect import CollectConfig, collect
+    from rampnet.collect import CollectConfig, collect
 
     real = collect(CollectConfig(radii=(3.0,), speeds=(1.75,), backend="casadi"))
     seen = validate_dataset(real)

@@ -139,8 +139,70 @@ def _trajectory_help() -> str:
             "height, radius, duration and, if it takes one, seed)")
 
 
+def _add_airframe_argument(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--airframe", type=Path, metavar="FILE",
+                   help=f"{what}: a TOML or JSON airframe file (mass, inertia, rotor "
+                        "positions or layout + arm_length, spins, thrust-to-torque ratio, "
+                        "max thrust; rampnet.quadrotor.airframe_file); default the Hummingbird")
+
+
+def _airframe_of(args: argparse.Namespace):
+    """The Airframe of ``--airframe FILE``, or None when the option was not given."""
+    if getattr(args, "airframe", None) is None:
+        return None
+    from rampnet.quadrotor import load_airframe
+
+    check_input(args.airframe, "--airframe", max_bytes=1 << 20)
+    return load_airframe(args.airframe)
+
+
+def _same_airframe(given, recorded, what: str) -> None:
+    """Refuse a vehicle ``given`` (--airframe) that is not the one ``what`` was made for."""
+    from rampnet.quadrotor.params import airframe_differences
+
+    diffs = airframe_differences(recorded, given)
+    if diffs:
+        raise ConfigError("--airframe", given.name, f"the airframe {what} was made for "
+                          f"({recorded.name!r}); it differs in " + "; ".join(diffs))
+
+
+def _follow_model(args: argparse.Namespace, airframe):
+    """The airframe and N of a flight with a learned model: the model's airframe (and, when
+    --nodes is not given, the N whose step horizon / N is the model's T); a given --airframe
+    or --nodes that disagrees with the model is refused, naming what differs."""
+    from rampnet.quadrotor.params import Airframe
+    from rampnet.registry import MODEL_OF_CONTROLLER
+    from rampnet.safefile import header_of
+
+    nodes = args.nodes
+    if args.model is None or args.controller not in MODEL_OF_CONTROLLER:
+        return airframe, 20 if nodes is None else nodes
+    try:
+        header = header_of(args.model)
+        recorded, T = Airframe.from_dict(header["airframe"]), float(header["T"])
+    except Exception:  # noqa: BLE001 - not a model file: loading it later says why, exactly
+        return airframe, 20 if nodes is None else nodes
+    if airframe is None:
+        airframe = recorded
+    else:
+        _same_airframe(airframe, recorded, f"model {args.model}")
+    if nodes is None:
+        n = args.horizon / T
+        if abs(n - round(n)) > 1e-9 * n or round(n) < 2:
+            raise ConfigError("--horizon", args.horizon, f"a multiple of the model's step T = "
+                              f"{T:g} s ({args.model}), or give --nodes")
+        nodes = int(round(n))
+    elif abs(args.horizon / nodes - T) > 1e-12:
+        raise ConfigError("--nodes", nodes, f"N with horizon / N = the model's step T = {T:g} s "
+                          f"({args.model}); horizon {args.horizon:g} s / N = "
+                          f"{args.horizon / nodes:g} s")
+    return airframe, nodes
+
+
 def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     from rampnet.sim import PRESETS
+
+    _add_airframe_argument(p, "the vehicle that flies (with --model: default the model's)")
 
     p.add_argument("--controller", default="nominal-mpc", choices=CONTROLLERS)
     p.add_argument("--model", type=Path, help="model file of a learned controller (ramp-net, "
@@ -160,7 +222,8 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--control-rate", type=_positive_float("--control-rate"), default=100.0, help="Hz")
     p.add_argument("--sim-rate", type=_positive_float("--sim-rate"), default=500.0, help="Hz")
     p.add_argument("--horizon", type=_positive_float("--horizon"), default=1.0, help="s")
-    p.add_argument("--nodes", type=int, default=20, help="shooting intervals N")
+    p.add_argument("--nodes", type=int, help="shooting intervals N (default 20, or with "
+                                             "--model the N whose step is the model's T)")
     p.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     p.add_argument("--allow-infeasible", action="store_true",
                    help="fly a reference that needs more thrust than the rotors give")
@@ -175,13 +238,15 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.model:
         check_input(args.model, "--model")
     args.backend = check_solver_cache(args.backend)
+    airframe, nodes = _follow_model(args, _airframe_of(args))
     spec = FlightSpec(
         controller=args.controller, trajectory=args.trajectory, radius=args.radius,
         speed=args.speed, height=args.height, duration=args.duration,
         disturbances=args.disturbances, seed=args.seed, control_rate=args.control_rate,
-        sim_rate=args.sim_rate, horizon=args.horizon, N=args.nodes, backend=args.backend,
+        sim_rate=args.sim_rate, horizon=args.horizon, N=nodes, backend=args.backend,
         model_file=str(args.model) if args.model else None,
         allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
+        airframe=None if airframe is None else airframe.to_dict(),
     )
     from rampnet.experiments.store import SweepLock
 
@@ -204,15 +269,18 @@ def _float_list(name: str):
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
-    from rampnet.learning.collect import CollectConfig, collect
+    from rampnet.collect import CollectConfig, collect
 
     check_output(args.out, "--out", folder=False)
     args.backend = check_solver_cache(args.backend)
     given = {k: v for k, v in (("radii", args.radii), ("speeds", args.speeds)) if v is not None}
+    airframe = _airframe_of(args)
     config = CollectConfig.named(args.dataset, trajectory=args.trajectory, **given,
                                  disturbances=args.disturbances,
                                  excitation_std=args.excitation, seed=args.seed,
-                                 backend=args.backend, trajectory_seed=args.trajectory_seed)
+                                 backend=args.backend, trajectory_seed=args.trajectory_seed,
+                                 horizon=args.horizon, N=args.nodes,
+                                 airframe=None if airframe is None else airframe.to_dict())
     factory = None
     if args.plant:
         from rampnet.importspec import load_object
@@ -254,8 +322,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     check_input(args.data, "--data")
     check_output(args.out, "--out", folder=False)
     keywords, sets = _train_settings(args)
+    given = _airframe_of(args)
+    if given is not None:  # the model is for the dataset's vehicle: a given one must be it
+        from rampnet.learning.dataset import TransitionDataset
+
+        _same_airframe(given, TransitionDataset.load(args.data).airframe,
+                       f"dataset {args.data}")
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
-                    config=sets)
+                    config=sets, budget=args.budget,
+                    announce=lambda line: sys.stdout.write(line + "\n"))
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
     if trained.curves is not None:
         from rampnet.plots import plot_loss_curves
@@ -284,11 +359,13 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
-    from rampnet.learning.pid_tune import tune_pid
+    from rampnet.pid_tune import tune_pid
 
     check_output(args.out, "--out", folder=False)
+    airframe = _airframe_of(args)
     result = tune_pid(budget=args.budget, seed=args.seed, out=args.out,
-                      progress=sys.stderr.isatty())
+                      progress=sys.stderr.isatty(),
+                      airframe=None if airframe is None else airframe.to_dict())
     sys.stdout.write(f"pid: {result.evaluations} evaluations in {result.wall_s:.1f} s; mean "
                      f"training RMSE {result.initial_score:.4f} -> {result.score:.4f} m "
                      f"-> {args.out}\n")
@@ -328,6 +405,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                                   f"a readable JSON file ({exc})") from None
             if not isinstance(overrides, dict):
                 raise ConfigError("--overrides", str(args.overrides), "a JSON object")
+        airframe = _airframe_of(args)
+        if airframe is not None:  # every collect and flight of the sweep on this vehicle
+            overrides = {**(overrides or {}), "airframe": airframe.to_dict()}
         # plant regimes: every experiment but table3 and the generalization suite in each
         if args.regimes:
             overrides = {**(overrides or {}), "regimes": list(args.regimes)}
@@ -352,8 +432,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
     check_output(args.out, "--out", folder=True)
     args.backend = check_solver_cache(args.backend)
+    airframe = _airframe_of(args)
     opts = {"seed": args.seed, "method": args.method, "backend": args.backend,
-            "max_passes": args.max_passes}
+            "max_passes": args.max_passes,
+            "airframe": None if airframe is None else airframe.to_dict()}
     cfg = quick_config(**opts) if args.quick else CalibrationConfig(**opts)
     result = calibrate(cfg, out=args.out, progress=sys.stderr.isatty())
     best = result.best
@@ -418,7 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "function seed -> plant with reset(x0), step(u, duration), "
                                      "x and airframe (rampnet.sim.PlantProtocol); default "
                                      "rampnet's plant with --disturbances")
-    from rampnet.learning.collect import DATASETS
+    from rampnet.collect import DATASETS
 
     col.add_argument("--dataset", default="D", choices=DATASETS,
                      help="named dataset: D (the paper's: circles r = 3, 4 m at 0.5-1.75 m/s) "
@@ -432,6 +514,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="std of Gaussian thrust excitation, N")
     col.add_argument("--seed", type=_seed("--seed"), default=0)
     col.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
+    col.add_argument("--horizon", type=_positive_float("--horizon"), default=1.0,
+                     help="MPC horizon, s (default 1)")
+    col.add_argument("--nodes", type=int, default=20,
+                     help="shooting intervals N; the dataset's step T = horizon / N (default 20)")
+    _add_airframe_argument(col, "the vehicle (rampnet's plant; with --plant, the plant's own)")
     col.set_defaults(func=_cmd_collect)
 
     tr = sub.add_parser("train", help="train a learned model (pinn, knode, gp) on dataset D",
@@ -451,6 +538,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
         k.add_argument("--seed", type=_seed("--seed"), help="default 0")
         k.add_argument("--threads", type=int, help="torch threads (pinn, knode)")
+        k.add_argument("--budget", default="auto", choices=("auto", "paper", "all"),
+                       help="how much of the dataset to fit: paper = the preset's |D| "
+                            "(n_points, data_ratio), all = every transition, auto (default) = "
+                            "all of an imported dataset, the paper's budget of a collected one")
+        _add_airframe_argument(k, "a check: the vehicle the dataset must have been recorded "
+                                  "with (the model is always for the dataset's airframe)")
         k.add_argument("--set", action="append", metavar="FIELD=VALUE",
                        help="set one field of the training config (repeatable; see below): "
                             "numbers, true/false, none, comma-separated tuples")
@@ -478,6 +571,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--budget", type=int, default=40,
                     help="evaluations (each flies the 8 training circles, ~5 s)")
     tp.add_argument("--seed", type=_seed("--seed"), default=0)
+    _add_airframe_argument(tp, "the vehicle whose gains are tuned")
     tp.set_defaults(func=_cmd_tune_pid)
 
     rp = sub.add_parser("reproduce", help="run every experiment of the paper (resumable) and "
@@ -501,6 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="JSON object merged into the grids (docs/reproduce.md), e.g. "
                          '{"generalization": {"cases": [{"name": "mine", "trajectory": '
                          '"mymodule:MyTrajectory", "speed": 2.0}]}}')
+    _add_airframe_argument(rp, "the vehicle of every flight and dataset (or \"airframe\" in "
+                               "--overrides: an Airframe.to_dict())")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
@@ -517,6 +613,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
     ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
+    _add_airframe_argument(ca, "the vehicle whose plant is calibrated")
     ca.set_defaults(func=_cmd_calibrate)
     return parser
 

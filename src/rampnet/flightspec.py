@@ -1,6 +1,12 @@
 """One flight, fully described by a :class:`FlightSpec`: build everything, fly, measure, save.
 
 The spec is the unit of every sweep: it is JSON-serialisable, and its hash names its results.
+It carries *values*: the airframe, the plant's disturbances and the MPC settings are resolved
+once, when the spec is made (:func:`resolve_values`), so its key changes exactly when what
+flies changes; the preset name ``disturbances`` stays as the report's label.
+:meth:`FlightSpec.build` is the one place a flight's controller, plant and reference are
+composed (``run_flight``, ``collect``, the PID tuner, the calibration and the PID-gap study
+all go through it).
 """
 from __future__ import annotations
 
@@ -32,6 +38,14 @@ class FlightSpec:
     before trajectory seeds existed; given for a reference without a seed, it is refused.
     ``trajectory_params`` are extra parameters of the trajectory (e.g. an ellipse's
     ``centre`` and ``aspect``), checked against its signature.
+
+    Values, resolved when the spec is made (:func:`resolve_values`; a spec's dict always holds
+    them in full, so its key hashes what flies): ``airframe`` (an ``Airframe.to_dict()``;
+    None = the Hummingbird), ``plant`` (a ``Disturbances.to_dict()``; None = the preset named
+    ``disturbances``, which otherwise is only the plant's label), ``mpc`` (``MpcSettings``
+    fields beyond ``horizon``, ``N`` and ``backend``, e.g. ``Q``). ``oracle_feedforward``:
+    Ideal MPC tracks the oracle's reference and the PID gets the oracle's feed-forward
+    (False: the nominal reference / no oracle).
     """
 
     controller: str = "nominal-mpc"
@@ -51,17 +65,18 @@ class FlightSpec:
     allow_infeasible: bool = False
     trajectory_seed: int | None = None
     trajectory_params: dict | None = None
+    airframe: dict | None = None
+    plant: dict | None = None
+    mpc: dict | None = None
+    oracle_feedforward: bool = True
 
     def __post_init__(self) -> None:
         from rampnet.registry import CONTROLLERS
-        from rampnet.sim import PRESETS
         from rampnet.trajectories import trajectory_factory
 
         if self.controller not in CONTROLLERS:
             raise ConfigError("controller", self.controller, f"one of {', '.join(CONTROLLERS)}")
         trajectory_factory(self.trajectory)  # a known name or an importable spec
-        if self.disturbances not in PRESETS:
-            raise ConfigError("disturbances", self.disturbances, f"one of {', '.join(PRESETS)}")
         for name in ("radius", "speed", "height", "control_rate", "sim_rate", "horizon"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -86,9 +101,64 @@ class FlightSpec:
         if self.trajectory_params is not None and not isinstance(self.trajectory_params, dict):
             raise ConfigError("trajectory_params", self.trajectory_params,
                               "None or a dict of the trajectory's own parameters")
+        if not isinstance(self.oracle_feedforward, bool):
+            raise ConfigError("oracle_feedforward", self.oracle_feedforward, "true or false")
+        for name, value in resolve_values(self.to_dict()).items():
+            object.__setattr__(self, name, value)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    # --- the resolved values ---------------------------------------------------------------
+    @property
+    def airframe_value(self):
+        """The :class:`rampnet.quadrotor.Airframe` that flies (and that the model is for)."""
+        from rampnet.quadrotor.params import Airframe
+
+        return Airframe.from_dict(self.airframe)
+
+    @property
+    def disturbance_value(self):
+        """The plant's :class:`rampnet.sim.Disturbances` (what Ideal MPC's oracle knows)."""
+        from rampnet.sim import Disturbances
+
+        return Disturbances.from_dict(self.plant)
+
+    @property
+    def settings(self):
+        """The :class:`rampnet.control.MpcSettings` of an MPC controller."""
+        from rampnet.control.settings import MpcSettings
+
+        return MpcSettings(**_settings_kwargs(self.mpc))
+
+    def build(self, plant=None, gains=None) -> "BuiltFlight":
+        """The controller, plant and reference of this flight: the one composition.
+
+        ``plant``: a plant of your own (:class:`rampnet.sim.PlantProtocol`) instead of
+        rampnet's with :attr:`disturbance_value`; ``gains``: a :class:`rampnet.control.pid.
+        PidGains` for the PID instead of ``model_file``. Raises InfeasibleReferenceError
+        before building a reference the airframe cannot fly, unless ``allow_infeasible``.
+        """
+        from rampnet.registry import NO_ORACLE, make_controller
+        from rampnet.sim import Plant
+        from rampnet.trajectories import check_feasibility
+
+        airframe = self.airframe_value
+        trajectory = self.build_trajectory()
+        feasibility = check_feasibility(trajectory, airframe)
+        if not feasibility.feasible and not self.allow_infeasible:
+            raise InfeasibleReferenceError(
+                feasibility.message + " (pass --allow-infeasible to fly it anyway)")
+        dist = self.disturbance_value
+        oracle = dist if self.oracle_feedforward or self.controller != "pid" else NO_ORACLE
+        extra = {"gains": gains} if gains is not None else {}
+        if self.controller != "pid":
+            extra["oracle_feedforward"] = self.oracle_feedforward
+        controller = make_controller(self.controller, airframe, trajectory, self.settings,
+                                     model_file=self.model_file, disturbances=oracle, **extra)
+        if plant is None:
+            plant = Plant(airframe, dist, sim_rate=self.sim_rate, seed=self.seed)
+        return BuiltFlight(controller, plant, trajectory, feasibility.feasible)
 
     def key(self) -> str:
         """Short stable hash of the spec (names result files; same spec -> same key)."""
@@ -124,6 +194,59 @@ class FlightSpec:
 
 
 @dataclass
+class BuiltFlight:
+    """What :meth:`FlightSpec.build` composes: fly it with ``rampnet.flight.fly``."""
+
+    controller: object
+    plant: object
+    trajectory: object
+    feasible: bool
+
+
+def _settings_kwargs(mpc: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in mpc.items()}
+
+
+def resolve_values(spec: dict) -> dict:
+    """The value fields of a FlightSpec's dict, resolved: ``airframe`` (None: the Hummingbird)
+    as a full :meth:`Airframe.to_dict`; ``plant`` (None: the preset named ``disturbances``) as
+    a full :meth:`Disturbances.to_dict`; ``mpc`` as every :class:`MpcSettings` field, from
+    ``horizon``, ``N``, ``backend`` and the given ``mpc`` entries (which must agree with them).
+    ConfigError names a bad value. Idempotent."""
+    from rampnet.control.settings import MpcSettings
+    from rampnet.quadrotor.params import Airframe, hummingbird
+    from rampnet.sim import PRESETS, Disturbances
+
+    label = spec.get("disturbances", "paper")
+    if spec.get("plant") is None:
+        if label not in PRESETS:
+            raise ConfigError("disturbances", label, f"one of {', '.join(PRESETS)} (or give "
+                              "the plant's values as plant=Disturbances(...).to_dict())")
+        plant = Disturbances.preset(label).to_dict()
+    else:
+        if not isinstance(label, str) or not label.strip():
+            raise ConfigError("disturbances", label, "a non-empty label for the plant")
+        plant = Disturbances.from_dict(dict(spec["plant"])).to_dict()
+    frame = spec.get("airframe")
+    airframe = (hummingbird() if frame is None else Airframe.from_dict(dict(frame))).to_dict()
+    mpc = dict(spec.get("mpc") or {})
+    for name in ("horizon", "N", "backend"):
+        if name in spec:
+            if name in mpc and mpc[name] != spec[name]:
+                raise ConfigError(f"mpc.{name}", mpc[name], f"the spec's {name} = "
+                                  f"{spec[name]!r} (give it once)")
+            mpc[name] = spec[name]
+    known = set(MpcSettings.__dataclass_fields__) - {"extra"}
+    bad = sorted(set(mpc) - known)
+    if bad:
+        raise ConfigError(f"mpc.{bad[0]}", mpc[bad[0]], f"a field of MpcSettings: "
+                          f"{', '.join(sorted(known))}")
+    settings = MpcSettings(**_settings_kwargs(mpc)).to_dict()
+    return {"airframe": airframe, "plant": plant,
+            "mpc": {k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}}
+
+
+@dataclass
 class FlightResult:
     summary: dict
     log: object
@@ -138,37 +261,24 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     Raises InfeasibleReferenceError before flying a reference the airframe cannot fly, unless
     ``spec.allow_infeasible``.
     """
-    from rampnet.control.settings import MpcSettings
-    from rampnet.registry import make_controller
     from rampnet.flight import fly
     from rampnet.metrics import flight_metrics
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Disturbances, Plant
-    from rampnet.trajectories import check_feasibility
 
     if out_dir is not None:  # the summary marks a finished flight: written last, gone first
         (Path(out_dir) / "summary.json").unlink(missing_ok=True)
     started = time.perf_counter()
-    airframe = hummingbird()
-    trajectory = spec.build_trajectory()
-    feasibility = check_feasibility(trajectory, airframe)
-    if not feasibility.feasible and not spec.allow_infeasible:
-        raise InfeasibleReferenceError(
-            feasibility.message + " (pass --allow-infeasible to fly it anyway)")
-    settings = MpcSettings(horizon=spec.horizon, N=spec.N, backend=spec.backend)
-    disturbances = Disturbances.preset(spec.disturbances)
-    controller = make_controller(spec.controller, airframe, trajectory, settings,
-                                 model_file=spec.model_file, disturbances=disturbances)
-    plant = Plant(airframe, disturbances, sim_rate=spec.sim_rate, seed=spec.seed)
+    built = spec.build()
+    controller, plant, trajectory, feasible = (built.controller, built.plant, built.trajectory,
+                                               built.feasible)
     config = {"controller": spec.controller, "trajectory": trajectory.label,
               "disturbances": spec.disturbances, "spec": spec.to_dict(), "key": spec.key(),
               "trajectory_config": trajectory.to_dict(),
-              "disturbance_config": disturbances.to_dict(), "airframe": airframe.to_dict(),
-              "feasible": feasibility.feasible}
+              "disturbance_config": spec.plant, "airframe": spec.airframe,
+              "feasible": feasible}
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)
     summary = {**spec.to_dict(), "key": spec.key(), **flight_metrics(log),
-               "feasible": feasibility.feasible,
+               "feasible": feasible,
                "backend": getattr(getattr(controller, "backend", None), "name", ""),
                "event": log.event, "wall_s": time.perf_counter() - started}
     log_path = plot_path = None

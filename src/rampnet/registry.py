@@ -59,18 +59,15 @@ class Trained:
     curves: dict[str, list[float]] | None = field(default=None)
 
 
-def _knode_n_data(n_points: int | None, data_ratio: float | None) -> dict:
-    """KNODE sees only data: the |D| of a PINN with |P| + |D| = n_points and |D|/|P| = r."""
-    if n_points is None:
-        return {}
-    r = 1.0 if data_ratio is None else data_ratio
-    return {"n_data": int(round(n_points * r / (1.0 + r)))}
-
-
 def _epochs_line(kind: str, result, final: str) -> str:
     return (f"{kind}: trained in {result.wall_s:.1f} s, {result.epochs_run} epochs "
             f"({result.stopped_reason}); {final}; best val {result.best_val:.3e} at epoch "
             f"{result.best_epoch}")
+
+
+def _record_data_use(model, cfg, data) -> None:
+    """The model file's training record says how much of the dataset was fitted."""
+    model.header.setdefault("training", {})["data_use"] = _data_use(cfg, data)
 
 
 def _epochs_summary(result) -> dict:
@@ -79,18 +76,36 @@ def _epochs_summary(result) -> dict:
             "best_epoch": result.best_epoch}
 
 
-def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-                config=None, **opts) -> Trained:
-    from rampnet.learning.pinn_train import TrainConfig, train_pinn
-    from rampnet.models.pinn import PinnModel
+def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
+    from rampnet.learning.pinn_train import TrainConfig
 
     sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
              if v is not None}
-    cfg = TrainConfig.preset(preset, **{"progress": progress, **common, **sizes, **opts,
-                                        **(config or {})})
+    return TrainConfig.preset(preset, **{**sizes, **fields})
+
+
+def _knode_resolve(preset: str, fields: dict, n_points, data_ratio):
+    from rampnet.learning.knode_train import KnodeTrainConfig
+
+    return KnodeTrainConfig.from_budget(preset, n_points, data_ratio, **fields)
+
+
+def _gp_resolve(preset: str, fields: dict, n_points, data_ratio):
+    from rampnet.learning.gp_fit import GpConfig
+
+    # the GP selects its own ~20 support points per axis: |P| + |D| does not apply
+    return GpConfig.preset(preset, **{k: v for k, v in fields.items()
+                                      if k not in ("threads", "progress")})
+
+
+def _train_pinn(cfg, data, airframe, out) -> Trained:
+    from rampnet.learning.pinn_train import train_pinn
+    from rampnet.models.pinn import PinnModel
+
     # a run that reads nothing of D but its step is recorded as trained on no dataset
     result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = PinnModel.from_training(result, airframe)
+    _record_data_use(model, cfg, data)
     path = _save_complete("pinn", result, model, out)
     h = result.history
     curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
@@ -101,14 +116,11 @@ def _train_pinn(data, airframe, out, *, preset, common, n_points, data_ratio, pr
                    model, data, cfg.val_fraction, cfg.seed)
 
 
-def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-                 config=None, **opts) -> Trained:
-    from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
+def _train_knode(cfg, data, airframe, out) -> Trained:
+    from rampnet.learning.knode_train import train_knode
 
-    cfg = KnodeTrainConfig.preset(preset, **{"progress": progress, **common,
-                                             **_knode_n_data(n_points, data_ratio), **opts,
-                                             **(config or {})})
     result = train_knode(cfg, data, airframe)
+    _record_data_use(result.model, cfg, data)
     path = _save_complete("knode", result, result.model, out)
     h = result.history
     curves = {"total": h["loss"], "val": h["val"]}
@@ -118,12 +130,11 @@ def _train_knode(data, airframe, out, *, preset, common, n_points, data_ratio, p
                    result.model, data, cfg.val_fraction, cfg.seed)
 
 
-def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-            config=None, **opts) -> Trained:
-    from rampnet.learning.gp_fit import GpConfig, fit_gp
+def _fit_gp(cfg, data, airframe, out) -> Trained:
+    from rampnet.learning.gp_fit import fit_gp
 
-    cfg = GpConfig.preset(preset, **{"seed": common["seed"], **opts, **(config or {})})
     result = fit_gp(cfg, data)
+    _record_data_use(result.model, cfg, data)
     path = result.model.save(out)
 
     def fmt(v):
@@ -138,6 +149,57 @@ def _fit_gp(data, airframe, out, *, preset, common, n_points, data_ratio, progre
                "stopped_reason": "converged"}
     return _judged(Trained("gp", Path(path), summary, line), result.model, data,
                    cfg.val_fraction, cfg.seed)
+
+
+#: how much of a dataset a training uses (``rampnet train --budget``)
+BUDGETS = ("auto", "paper", "all")
+
+
+def _is_imported(data) -> bool:
+    """A dataset from a flight log (``rampnet import``), not collected by rampnet's sweeps."""
+    meta = data.meta or {}
+    return meta.get("source") == "log" or "collect" not in meta
+
+
+def _data_use(cfg, data) -> dict:
+    """How many of ``data``'s transitions a training with ``cfg`` fits: the rows, the held-out
+    validation share, the cap (``n_data``: a PINN's |D| = n_points r / (1 + r), KNODE's own;
+    the GP bins every training row and keeps its support points)."""
+    rows = len(data)
+    val = int(round(getattr(cfg, "val_fraction", 0.0) * rows))
+    cap = getattr(cfg, "n_data", None)
+    if getattr(cfg, "mode", None) == "physics":
+        cap = 0
+    used = rows - val if cap is None else min(int(cap), rows - val)
+    return {"rows": rows, "validation": val, "used": used,
+            "cap": None if cap is None else int(cap)}
+
+
+def _data_use_line(kind: str, use: dict, budget: str) -> str:
+    line = (f"{kind}: fits {use['used']} of the dataset's {use['rows']} transitions "
+            f"({use['validation']} held out for validation")
+    if use["cap"] is not None and use["used"] < use["rows"] - use["validation"]:
+        line += (f"; capped at n_data = {use['cap']} by the {budget} budget: --budget all "
+                 "or --set n_points=... uses more")
+    return line + ")"
+
+
+def _budget_fields(kind: str, budget: str, data, n_points, data_ratio, fields: dict) -> dict:
+    """Field values that make a training use every transition (``budget`` "all", or "auto" on
+    an imported dataset), unless its size was given explicitly."""
+    if budget not in BUDGETS:
+        raise ConfigError("budget", budget, " or ".join(map(repr, BUDGETS)))
+    if budget == "paper" or (budget == "auto" and not _is_imported(data)):
+        return {}
+    if n_points is not None or "n_points" in fields or "n_data" in fields:
+        return {}
+    rows = len(data)
+    if kind == "pinn":
+        r = fields.get("data_ratio", 1.0 if data_ratio is None else data_ratio)
+        return {"n_points": max(2, int(-(-rows * (1.0 + r) // r)))}  # |D| >= every row
+    if kind == "knode":
+        return {"n_data": max(1, rows)}
+    return {}
 
 
 def _save_complete(kind: str, result, model, out: Path) -> Path:
@@ -160,6 +222,9 @@ def _judged(trained: Trained, model, data, val_fraction: float, seed: int) -> Tr
 
     cmp = versus_nominal(model, data, val_fraction, seed)
     trained.summary.update(cmp)
+    use = (model.header.get("training") or {}).get("data_use")
+    if use is not None:
+        trained.summary["data_use"] = use
     if cmp["worse_than_nominal"]:
         ratios = ", ".join(f"{g} x{cmp[f'val_rmse_ratio_{g}']:.3g}" for g in "pqvw")
         logging.getLogger(__name__).warning(
@@ -200,11 +265,13 @@ class Method:
         suffix: file suffix of its model files inside a sweep's ``models/`` folder.
         make_model: ``(airframe, dt, model_file, disturbances) -> DynamicsModel`` for an MPC
             controller, None for the PID (it has no model).
-        train: ``(data, airframe, out, *, preset, common, n_points, data_ratio, progress,
-            config=None, **opts) -> Trained`` for a learned method (``config``: fields of its
-            config dataclass, applied last).
+        train: ``(config, data, airframe, out) -> Trained`` for a learned method: train
+            with the resolved ``config`` on ``data`` (a TransitionDataset) for ``airframe``.
         config: ``() -> (config dataclass, its presets)`` of the trainer (``rampnet train
             KIND --set field=value`` sets that dataclass's fields).
+        resolve: ``(preset, fields, n_points, data_ratio) -> config``: the config a preset
+            and field values name (``n_points``, ``data_ratio``: the paper's |P| + |D| and
+            |D|/|P| budget, each method's reading of it; None = the config's own).
         oracle: the controller needs to be told what its oracle knows of the plant
             (``disturbances=``; ``NO_ORACLE`` to fly it without one, explicitly).
     """
@@ -218,16 +285,18 @@ class Method:
     train: Callable | None = None
     config: Callable | None = None
     oracle: bool = False
+    resolve: Callable | None = None
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
     Method("ideal-mpc", "Ideal", "black", make_model=_ideal, oracle=True),
-    Method("ramp-net", "RAMP-Net", "tab:red", "pinn", ".pinn", _pinn, _train_pinn,
-           _pinn_config),
-    Method("knode-mpc", "KNODE-MPC", "tab:blue", "knode", ".knode", _knode,
-           _train_knode, _knode_config),
-    Method("gp-mpc", "GP-MPC", "tab:green", "gp", ".gp", _gp, _fit_gp, _gp_config),
+    Method("ramp-net", "RAMP-Net", "tab:red", kind="pinn", suffix=".pinn", make_model=_pinn,
+           train=_train_pinn, config=_pinn_config, resolve=_pinn_resolve),
+    Method("knode-mpc", "KNODE-MPC", "tab:blue", kind="knode", suffix=".knode",
+           make_model=_knode, train=_train_knode, config=_knode_config, resolve=_knode_resolve),
+    Method("gp-mpc", "GP-MPC", "tab:green", kind="gp", suffix=".gp", make_model=_gp,
+           train=_fit_gp, config=_gp_config, resolve=_gp_resolve),
     Method("pid", "PID", "tab:orange", oracle=True),
 )}
 
@@ -278,14 +347,22 @@ def train_config(kind: str):
     return method_of_kind(kind).config()
 
 
+def resolve_train_config(kind: str, preset: str = "paper", *, n_points: int | None = None,
+                         data_ratio: float | None = None, config: dict | None = None,
+                         **fields):
+    """The training config of ``kind`` that ``preset``, the budget (``n_points`` = |P| + |D|,
+    ``data_ratio`` = |D|/|P|, read by each method its own way) and field values name: the one
+    value a training runs with, stored in sweep tasks and model files. ``config``: fields
+    applied last (``rampnet train --set``)."""
+    return method_of_kind(kind).resolve(preset, {**fields, **(config or {})}, n_points,
+                                        data_ratio)
+
+
 def reads_data(kind: str, preset: str = "paper", **opts) -> bool:
     """Whether training ``kind`` with ``preset`` and ``opts`` reads its dataset beyond the
     step dt (a config's ``reads_data``; True for configs without one). A training that does
     not is the same on every dataset: sweeps key it without the dataset."""
-    cls, _ = train_config(kind)
-    if not hasattr(cls, "reads_data"):
-        return True
-    return bool(cls.preset(preset, **opts).reads_data)
+    return bool(getattr(resolve_train_config(kind, preset, **opts), "reads_data", True))
 
 
 # ------------------------------------------------------------------ controllers
@@ -352,9 +429,9 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
 
 # ------------------------------------------------------------------ training
 def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str = "paper",
-          seed: int = 0, n_points: int | None = None, data_ratio: float | None = None,
+          seed: int | None = None, n_points: int | None = None, data_ratio: float | None = None,
           threads: int | None = None, progress: bool = False, config: dict | None = None,
-          **opts) -> Trained:
+          budget: str = "auto", announce=None, **opts) -> Trained:
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
 
     Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
@@ -369,22 +446,40 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
         n_points, data_ratio: |P| + |D| and |D|/|P| (paper Fig. 4); KNODE gets the same |D|,
             GP ignores them (it selects ~20 support points per axis).
         opts: further settings of the kind's config (e.g. ``sigma``, ``mode`` for ablations).
+        budget: how much of the dataset to fit: ``"paper"`` the config's |D| (``n_points``,
+            ``data_ratio``; 2 500 transitions in the paper preset), ``"all"`` every training
+            row, ``"auto"`` (default) all of an imported dataset (``rampnet import``) and the
+            paper's budget of a collected one. A size given explicitly wins.
+        announce: ``line -> None``, told how much of the data the training uses before it
+            starts (the CLI prints it; the summary's ``data_use`` records it as well).
         config: fields of the kind's config dataclass (:func:`train_config`), applied after
             everything else (``rampnet train KIND --set FIELD=VALUE``); e.g. the GP's own
-            ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not.
+            ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not. The sweeps
+            pass the whole resolved config here (:func:`resolve_train_config`).
+
+    The model is trained for the airframe the dataset was recorded with (its file says which;
+    the model file records it, and flying the model checks it against the vehicle's).
     """
     from rampnet.learning.dataset import TransitionDataset
     from rampnet.learning.validate import validate_dataset
-    from rampnet.quadrotor.params import hummingbird
 
     method = method_of_kind(kind)
-    airframe = hummingbird()
-    data = TransitionDataset.load(data_path, airframe=airframe)
+    data = TransitionDataset.load(data_path)
+    airframe = data.airframe
     validate_dataset(data, airframe, source=f"dataset {data_path}")
-    common = {"seed": seed, **({} if threads is None else {"threads": threads})}
-    return method.train(data, airframe, Path(out_path), preset=preset, common=common,
-                        n_points=n_points, data_ratio=data_ratio, progress=progress,
-                        config=config, **opts)
+    fields = {**opts, "progress": progress}
+    if seed is not None:
+        fields["seed"] = seed
+    if threads is not None:
+        fields["threads"] = threads
+    sized = _budget_fields(kind, budget, data, n_points, data_ratio, {**fields, **(config or {})})
+    cfg = resolve_train_config(kind, preset, n_points=n_points, data_ratio=data_ratio,
+                               config=config, **{**fields, **sized})
+    use = _data_use(cfg, data)
+    budget_name = "all" if sized else "paper" if budget == "auto" else budget
+    if announce is not None:
+        announce(_data_use_line(kind, use, budget_name))
+    return method.train(cfg, data, airframe, Path(out_path))
 
 
 def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) -> dict:
@@ -394,4 +489,4 @@ def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) 
 
 __all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
            "LABEL", "COLOR", "Trained", "method_of_kind", "train_config", "make_model", "make_controller",
-           "train", "train_model", "reads_data"]
+           "train", "train_model", "reads_data", "resolve_train_config"]

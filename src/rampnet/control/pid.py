@@ -22,7 +22,7 @@ Per control call at time t, with the flatness reference (p_r, v_r, a_r, q_r, w_r
   clipped to [0, T_max].
 
 Gains: ``PidGains``; :class:`PidController` loads ``pid_gains.json`` (beside this file) by
-default. They come from :func:`rampnet.learning.pid_tune.tune_pid` (``rampnet tune-pid``), an
+default. They come from :func:`rampnet.pid_tune.tune_pid` (``rampnet tune-pid``), an
 automated search on the training trajectories only.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""What :func:`rampnet.flight.fly` and :func:`rampnet.learning.collect.collect` need of a
+"""What :func:`rampnet.flight.fly` and :func:`rampnet.collect.collect` need of a
 controller.
 
 The minimum is a callable ``u = controller(t, x)``: ``t`` in s since the start of the flight,

@@ -86,6 +86,7 @@ class CalibrationConfig:
         target: trajectory -> relative increase to match (default: the paper's nominal row).
         method: "coordinate" or "grid".  max_passes: coordinate-descent passes at most.
         backend: MPC backend ("auto", "acados", "casadi").
+        airframe: the vehicle, an ``Airframe.to_dict()`` (None: the Hummingbird).
     """
 
     space: dict = field(default_factory=lambda: {k: list(v) for k, v in SPACE.items()})
@@ -99,9 +100,14 @@ class CalibrationConfig:
     method: str = "coordinate"
     max_passes: int = 2
     backend: str = "auto"
+    airframe: dict | None = None
 
     def __post_init__(self) -> None:
+        from rampnet.quadrotor.params import Airframe, hummingbird
         from rampnet.trajectories import TRAJECTORIES
+
+        frame = hummingbird() if self.airframe is None else Airframe.from_dict(self.airframe)
+        object.__setattr__(self, "airframe", frame.to_dict())
 
         if not isinstance(self.space, dict) or set(self.space) != set(SPACE):
             raise ConfigError("space", sorted(self.space) if isinstance(self.space, dict)
@@ -150,7 +156,8 @@ class CalibrationConfig:
         """What an evaluation's numbers depend on besides the setting (names the cache)."""
         return {"trajectories": list(self.trajectories), "speeds": list(self.speeds),
                 "radius": self.radius, "duration": self.duration, "seed": self.seed,
-                "backend": self.backend, "ideal_reference": "oracle-flatness"}
+                "backend": self.backend, "ideal_reference": "oracle-flatness",
+                "airframe": self.airframe}
 
     def to_dict(self) -> dict:
         return {"space": self.space, "start": self.start, **self.flights_key(),
@@ -249,22 +256,16 @@ def fly_rmse(controller: str, dist, trajectory: str, speed: float, cfg: Calibrat
              ) -> float:
     """Position RMSE (m) of one flight of ``controller`` on the plant ``dist`` (nan when the
     flight did not finish)."""
-    from rampnet.control.settings import MpcSettings
-    from rampnet.registry import make_controller
     from rampnet.flight import fly
+    from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Plant
-    from rampnet.trajectories import make_trajectory
 
-    airframe = hummingbird()
-    params = {"speed": speed, "radius": cfg.radius, "height": 1.0, "duration": cfg.duration}
-    if trajectory == "random":
-        params["seed"] = cfg.seed
-    traj = make_trajectory(trajectory, **params)
-    ctrl = make_controller(controller, airframe, traj, MpcSettings(backend=cfg.backend),
-                           disturbances=dist)
-    log = fly(ctrl, Plant(airframe, dist, seed=cfg.seed), traj)
+    spec = FlightSpec(controller=controller, trajectory=trajectory, speed=speed,
+                      radius=cfg.radius, duration=cfg.duration, seed=cfg.seed,
+                      backend=cfg.backend, disturbances="calibration", plant=dist.to_dict(),
+                      airframe=cfg.airframe, allow_infeasible=True)
+    built = spec.build()
+    log = fly(built.controller, built.plant, built.trajectory)
     m = flight_metrics(log)
     return float(m["rmse"]) if m["status"] == "ok" else float("nan")
 

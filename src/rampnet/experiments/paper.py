@@ -100,6 +100,13 @@ def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds:
             cfg[key] = {**cfg[key], **value}
         else:
             cfg[key] = value
+    if cfg.get("airframe") is not None:  # the vehicle of every dataset and flight, a value
+        from rampnet.quadrotor.params import Airframe
+
+        frame = Airframe.from_dict(cfg["airframe"]).to_dict()
+        cfg["airframe"] = frame
+        cfg["collect"] = {**cfg.get("collect", {}), "airframe": frame}
+        cfg["flight"] = {**cfg.get("flight", {}), "airframe": frame}
     cfg.update(mode=mode, experiments=experiments, seeds=list(range(seeds)))
     return cfg
 
@@ -123,7 +130,8 @@ def plan_regimes(cfg: dict) -> list[str]:
 
 
 def _labelled(task: Task, experiment: str, **labels) -> Task:
-    return Task(task.kind, task.params, task.deps, {"experiment": experiment, **labels})
+    return Task(task.kind, task.params, task.deps,
+                {**task.labels, "experiment": experiment, **labels})
 
 
 def build_plan(cfg: dict) -> dict[str, list[Task]]:
@@ -188,5 +196,8 @@ def plan_tasks(plan: dict[str, list[Task]]) -> list[Task]:
             merged.setdefault(t.key, t)
             if exp not in users.setdefault(t.key, []):
                 users[t.key].append(exp)
-    return [Task(t.kind, t.params, t.deps, {"experiments": users[k]})
+    # a task's own labels (a training's preset and options) travel with it
+    own = ("preset", "opts")
+    return [Task(t.kind, t.params, t.deps,
+                 {**{n: t.labels[n] for n in own if n in t.labels}, "experiments": users[k]})
             for k, t in merged.items()]

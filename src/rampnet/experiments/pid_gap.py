@@ -53,24 +53,17 @@ VARIANTS = (
 def fly_variant(v: Variant, regime, trajectory: str, speed: float, seed: int = 0) -> float:
     """RMSE (m) of one flight of variant ``v`` on plant ``regime`` (a preset name or a
     :class:`rampnet.sim.Disturbances`)."""
-    from rampnet.control.settings import MpcSettings
-    from rampnet.registry import NO_ORACLE, make_controller
     from rampnet.flight import fly
+    from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Disturbances, Plant
-    from rampnet.trajectories import make_trajectory
 
-    af = hummingbird()
-    dist = Disturbances.preset(regime) if isinstance(regime, str) else regime
-    traj = make_trajectory(trajectory, speed=speed, radius=3.0, height=1.0)
-    if v.controller == "pid":
-        ctrl = make_controller("pid", af, traj,
-                               disturbances=dist if v.oracle_feedforward else NO_ORACLE)
-    else:
-        ctrl = make_controller(v.controller, af, traj, MpcSettings(Q=v.Q, N=v.N),
-                               disturbances=dist, oracle_feedforward=v.oracle_feedforward)
-    log = fly(ctrl, Plant(af, dist, seed=seed), traj, control_rate=v.control_rate)
+    label, plant = (regime, None) if isinstance(regime, str) else ("custom", regime.to_dict())
+    spec = FlightSpec(controller=v.controller, trajectory=trajectory, speed=speed, radius=3.0,
+                      height=1.0, seed=seed, control_rate=v.control_rate, N=v.N,
+                      mpc={"Q": v.Q}, disturbances=label, plant=plant,
+                      oracle_feedforward=v.oracle_feedforward, allow_infeasible=True)
+    built = spec.build()
+    log = fly(built.controller, built.plant, built.trajectory, control_rate=v.control_rate)
     m = flight_metrics(log)
     return float(m["rmse"]) if m["status"] == "ok" else float("nan")
 

@@ -4,7 +4,7 @@ A :class:`Task` is ``kind`` + JSON parameters + the keys of the tasks it needs. 
 is a hash of ``kind`` and parameters (dependencies enter the parameters as their keys), so the
 same work asked by two experiments is one task, and a re-run finds it done. Kinds:
 
-* ``collect`` -- dataset D (:func:`rampnet.learning.collect.collect`), ``data/KEY.npz``.
+* ``collect`` -- dataset D (:func:`rampnet.collect.collect`), ``data/KEY.npz``.
 * ``train`` -- a learned model from a dataset through :func:`train_model` (the one entry
   point of every trainer), ``models/KEY.<kind>``; its row records the training time.
 * ``fly`` -- a :class:`~rampnet.flightspec.FlightSpec` (``model_file`` filled in from the
@@ -67,7 +67,7 @@ class Task:
             return (f"fly {s['controller']} {s['trajectory']} r={s['radius']:g} "
                     f"v={s['speed']:g} seed={s['seed']}")
         if self.kind == "train":
-            return f"train {p['model']} {p.get('opts', {})}"
+            return f"train {p['model']} {self.labels.get('opts', {})}"
         return f"{self.kind} {self.key}"
 
     def to_dict(self) -> dict:
@@ -88,30 +88,37 @@ def flight_params(**overrides) -> dict:
     bad = set(overrides) - set(names)
     if bad:
         raise ValueError(f"unknown FlightSpec fields {sorted(bad)}; known: {names}")
+    from rampnet.flightspec import resolve_values
+
     out = {f.name: f.default for f in dataclasses.fields(FlightSpec)}
     out.update(overrides)
     for name in ("radius", "speed", "height"):
         out[name] = float(out[name])
+    out.update(resolve_values(out))  # the values that fly, so that the key hashes them
     return out
 
 
 def collect_task(seed: int = 0, **config) -> Task:
-    from rampnet.learning.collect import CollectConfig
+    from rampnet.collect import CollectConfig
 
     cfg = CollectConfig(seed=seed, **config)
     return Task("collect", {"config": cfg.to_dict()})
 
 
 def train_task(model: str, data: Task, preset: str, **opts) -> Task:
-    """Training ``model`` on ``data``'s dataset. Keyed by what it reads: a training that
-    reads nothing of the dataset but its step (:func:`rampnet.registry.reads_data`, e.g. a
-    physics-only PINN) has no dataset in its key, so the datasets of several plant regimes
-    share it; it still runs after (and takes dt from) ``data``."""
-    from rampnet.registry import reads_data
+    """Training ``model`` on ``data``'s dataset with the config that ``preset`` and ``opts``
+    name, resolved now (:func:`rampnet.registry.resolve_train_config`): the task stores and
+    is keyed by that value, so editing a preset re-runs exactly the trainings it changes;
+    ``preset`` and ``opts`` stay as labels. Keyed by what it reads: a training that reads
+    nothing of the dataset but its step (``reads_data``, e.g. a physics-only PINN) has no
+    dataset in its key, so the datasets of several plant regimes share it; it still runs
+    after (and takes dt from) ``data``."""
+    from rampnet.registry import resolve_train_config
 
-    key = data.key if reads_data(model, preset, **opts) else None
-    return Task("train", {"model": model, "data": key, "preset": preset,
-                          "opts": dict(sorted(opts.items()))}, deps=(data.key,))
+    cfg = resolve_train_config(model, preset, progress=False, **opts)
+    key = data.key if getattr(cfg, "reads_data", True) else None
+    return Task("train", {"model": model, "data": key, "config": cfg.to_dict()},
+                deps=(data.key,), labels={"preset": preset, "opts": dict(sorted(opts.items()))})
 
 
 def fly_task(model: Task | None = None, labels: dict | None = None, **spec) -> Task:
@@ -165,8 +172,9 @@ def _base_row(task: Task) -> dict:
                    speed=s["speed"], seed=s["seed"], disturbances=s["disturbances"],
                    duration=s["duration"], model=p["model"])
     elif task.kind == "train":
-        row.update(method=p["model"], seed=p["opts"].get("seed", 0), preset=p["preset"],
-                   opts=p["opts"], data=p["data"])
+        row.update(method=p["model"], seed=p["config"].get("seed", 0),
+                   preset=task.labels.get("preset"), opts=task.labels.get("opts", {}),
+                   data=p["data"])
     elif task.kind == "collect":
         row.update(seed=p["config"]["seed"])
     return row
@@ -246,7 +254,7 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
 
 
 def _run_collect(task: Task, out_dir: Path) -> dict:
-    from rampnet.learning.collect import CollectConfig, collect
+    from rampnet.collect import CollectConfig, collect
 
     cfg = dict(task.params["config"])
     for name in ("radii", "speeds"):
@@ -269,7 +277,7 @@ def _run_train(task: Task, out_dir: Path) -> dict:
     data = data_path(out_dir, task.deps[0])  # the dataset it runs after (its key may omit it)
     inputs = file_digests(out_dir, [data])
     t0 = time.perf_counter()
-    info = fn(p["model"], str(data), str(out), preset=p["preset"], **p["opts"])
+    info = fn(p["model"], str(data), str(out), config=p["config"])
     train_s = time.perf_counter() - t0
     row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir)),
            "inputs": inputs, "files": file_digests(out_dir, [out])}
@@ -287,13 +295,13 @@ def _run_train(task: Task, out_dir: Path) -> dict:
 
 def _feasibility(spec: dict):
     from rampnet.flightspec import FlightSpec
-    from rampnet.quadrotor.params import hummingbird
     from rampnet.trajectories import check_feasibility
 
     # the reference exactly as the flight builds it (trajectory_seed, trajectory_params, a
-    # user's trajectory); the controller and model are checked when flying
+    # user's trajectory) on the spec's airframe; the controller and model are checked when
+    # flying
     reference = FlightSpec(**{**spec, "controller": "nominal-mpc", "model_file": None})
-    return check_feasibility(reference.build_trajectory(), hummingbird())
+    return check_feasibility(reference.build_trajectory(), reference.airframe_value)
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:

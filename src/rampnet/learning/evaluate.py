@@ -2,7 +2,7 @@
 
 ``prediction_errors(model, dataset, horizon_steps)``: for every window of ``horizon_steps``
 consecutive transitions *within one flight* (rows i, i+1, ... with ``x_next[i] == x[i+1]``
-bit for bit, which is how :mod:`rampnet.learning.collect` writes them), start at the recorded
+bit for bit, which is how :mod:`rampnet.collect` writes them), start at the recorded
 ``x_k``, apply the recorded ``u_k .. u_{k+H-1}`` through ``model.step`` and compare the
 prediction with the recorded ``x_{k+H}``. ``horizon_steps = 1`` is the one-step error.
 

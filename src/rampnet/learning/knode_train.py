@@ -84,6 +84,18 @@ class KnodeTrainConfig:
     def preset(cls, name: str, **overrides) -> "KnodeTrainConfig":
         return from_preset(cls, PRESETS, name, overrides)
 
+    @classmethod
+    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None,
+                    **overrides) -> "KnodeTrainConfig":
+        """Preset ``name`` whose ``n_data`` is the |D| of a PINN budget: |P| + |D| = n_points
+        and |D|/|P| = data_ratio (default 1), KNODE seeing only the data (None: the preset's
+        own ``n_data``); ``overrides`` (e.g. ``n_data``) are applied last."""
+        sized = {}
+        if n_points is not None:
+            r = 1.0 if data_ratio is None else data_ratio
+            sized["n_data"] = int(round(n_points * r / (1.0 + r)))
+        return cls.preset(name, **{**sized, **overrides})
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -289,10 +289,9 @@ def airframe_mismatch(expected: Airframe, stored: dict) -> str | None:
     except (ConfigError, TypeError) as exc:
         return f"airframe: the file's is invalid ({exc})"
     want, got = expected.to_dict(), got_frame.to_dict()
-    for key, value in want.items():
-        if _differs(value, got.get(key)):
-            return f"airframe.{key}: file has {got.get(key)!r}, expected {value!r}"
-    return None
+    diffs = [f"airframe.{key}: file has {got.get(key)!r}, expected {value!r}"
+             for key, value in want.items() if _differs(value, got.get(key))]
+    return "; ".join(diffs) if diffs else None
 
 
 def airframe_differences(a: Airframe, b: Airframe) -> list[str]:

@@ -1,4 +1,4 @@
-"""What :func:`rampnet.flight.fly` and :func:`rampnet.learning.collect.collect` need of a plant.
+"""What :func:`rampnet.flight.fly` and :func:`rampnet.collect.collect` need of a plant.
 
 Any object with these four members flies: rampnet's own :class:`rampnet.sim.Plant`, a wrapper
 around another simulator, or a few lines of your own (``examples/own_plant.py``). Conventions

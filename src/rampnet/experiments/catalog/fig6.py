@@ -17,7 +17,7 @@ import numpy as np
 from rampnet.experiments.report_kit import (
     Ctx, fmt, mean_std, new_figure, num, pm, save, spec_of, table)
 from rampnet.experiments.sweep import collect_task
-from rampnet.learning.collect import DATASETS
+from rampnet.collect import DATASETS
 from rampnet.registry import COLOR, CONTROLLERS, LABEL, MODEL_OF_CONTROLLER
 
 NAME = "fig6"

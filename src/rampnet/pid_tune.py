@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rampnet.control.pid import PidController, PidGains
+from rampnet.control.pid import PidGains
 from rampnet.errors import ConfigError
 from rampnet.fileio import atomic_write_text
 
@@ -36,23 +36,22 @@ TRAINING_FLIGHTS = tuple((r, v) for r in (3.0, 4.0) for v in (0.5, 1.0, 1.5, 1.7
 
 
 def score_gains(gains: PidGains, flights=TRAINING_FLIGHTS, disturbances: str = "paper",
-                seed0: int = 100, control_rate: float = 100.0, duration: float | None = None
-                ) -> tuple[float, list[float]]:
-    """Mean position RMSE (m) of ``gains`` over the training ``flights`` (radius, speed)."""
+                seed0: int = 100, control_rate: float = 100.0, duration: float | None = None,
+                airframe: dict | None = None) -> tuple[float, list[float]]:
+    """Mean position RMSE (m) of ``gains`` over the training ``flights`` (radius, speed) of
+    the vehicle ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird)."""
     from rampnet.flight import fly
+    from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
-    from rampnet.quadrotor.params import hummingbird
-    from rampnet.sim import Disturbances, Plant
-    from rampnet.trajectories import make_trajectory
 
-    airframe = hummingbird()
-    dist = Disturbances.preset(disturbances)
     rmses = []
     for i, (radius, speed) in enumerate(flights):
-        traj = make_trajectory("circle", radius=radius, speed=speed)
-        ctrl = PidController(airframe, traj, gains, oracle=dist)
-        plant = Plant(airframe, dist, seed=seed0 + i)
-        flight = fly(ctrl, plant, traj, control_rate=control_rate, duration=duration)
+        spec = FlightSpec(controller="pid", trajectory="circle", radius=radius, speed=speed,
+                          disturbances=disturbances, seed=seed0 + i,
+                          control_rate=control_rate, airframe=airframe, allow_infeasible=True)
+        built = spec.build(gains=gains)
+        flight = fly(built.controller, built.plant, built.trajectory, control_rate=control_rate,
+                     duration=duration)
         m = flight_metrics(flight)
         r = m["rmse"]
         rmses.append(CRASH_SCORE if flight.status != "ok" or not math.isfinite(r) else float(r))
@@ -80,8 +79,10 @@ class TuneResult:
 
 def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
              sigma: float = 0.3, flights=TRAINING_FLIGHTS, disturbances: str = "paper",
-             progress: bool = False, out: str | Path | None = None) -> TuneResult:
-    """Search the :data:`TUNED` gains on the training flights (see the module docstring).
+             progress: bool = False, out: str | Path | None = None,
+             airframe: dict | None = None) -> TuneResult:
+    """Search the :data:`TUNED` gains on the training flights (see the module docstring) of
+    the vehicle ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird).
 
     ``budget``: evaluations (each flies every training flight once). Writes the result to
     ``out`` (JSON, atomically) when given.
@@ -91,7 +92,7 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     best = start or PidGains()
-    best_score, _ = score_gains(best, flights, disturbances)
+    best_score, _ = score_gains(best, flights, disturbances, airframe=airframe)
     initial = best_score
     history = [{"eval": 0, "score": best_score, "accepted": True}]
     iterator = range(1, budget)
@@ -102,7 +103,7 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     for k in iterator:
         step = np.exp(sigma * rng.standard_normal(len(TUNED)))
         cand = replace(best, **{n: getattr(best, n) * s for n, s in zip(TUNED, step)})
-        score, _ = score_gains(cand, flights, disturbances)
+        score, _ = score_gains(cand, flights, disturbances, airframe=airframe)
         accepted = score < best_score
         if accepted:
             best, best_score = cand, score

@@ -36,7 +36,13 @@ DATASETS: dict[str, dict] = {
 
 @dataclass(frozen=True)
 class CollectConfig:
-    """Training flights of dataset D (units: m, m/s, N, s)."""
+    """Training flights of dataset D (units: m, m/s, N, s).
+
+    ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird) and ``plant`` (a
+    ``Disturbances.to_dict()``; None: the preset named ``disturbances``, then only a label)
+    are resolved to full values when the config is made, so a sweep's collect task is keyed
+    by what flies. ``horizon`` / ``N`` set the MPC and the model step T = horizon / N.
+    """
 
     trajectory: str = "circle"
     radii: tuple[float, ...] = (3.0, 4.0)
@@ -48,9 +54,11 @@ class CollectConfig:
     N: int = 20
     backend: str = "auto"
     trajectory_seed: int | None = None
+    airframe: dict | None = None
+    plant: dict | None = None
 
     def __post_init__(self) -> None:
-        from rampnet.sim import PRESETS
+        from rampnet.flightspec import resolve_values
         from rampnet.trajectories import trajectory_factory, trajectory_parameters
 
         trajectory_factory(self.trajectory)  # a known name or an importable spec
@@ -62,8 +70,10 @@ class CollectConfig:
             if "seed" not in trajectory_parameters(self.trajectory)[0]:
                 raise ConfigError("trajectory_seed", self.trajectory_seed,
                                   f"None: trajectory {self.trajectory!r} takes no seed")
-        if self.disturbances not in PRESETS:
-            raise ConfigError("disturbances", self.disturbances, f"one of {', '.join(PRESETS)}")
+        values = resolve_values({"disturbances": self.disturbances, "plant": self.plant,
+                                 "airframe": self.airframe})
+        object.__setattr__(self, "airframe", values["airframe"])
+        object.__setattr__(self, "plant", values["plant"])
         for name in ("radii", "speeds"):
             values = tuple(getattr(self, name))
             if not values or not all(math.isfinite(v) and v > 0 for v in values):
@@ -124,12 +134,23 @@ class ExcitedController:
 
 
 def default_plant_factory(config: CollectConfig):
-    """``seed -> Plant``: rampnet's plant with ``config.disturbances``, at 500 Hz."""
-    from rampnet.quadrotor.params import hummingbird
+    """``seed -> Plant``: rampnet's plant of ``config.airframe`` and ``config.plant``, 500 Hz."""
+    from rampnet.quadrotor.params import Airframe
     from rampnet.sim import Disturbances, Plant
 
-    airframe, disturbances = hummingbird(), Disturbances.preset(config.disturbances)
+    airframe = Airframe.from_dict(config.airframe)
+    disturbances = Disturbances.from_dict(config.plant)
     return lambda seed: Plant(airframe, disturbances, seed=seed)
+
+
+def _default_seed(trajectory: str) -> int | None:
+    """The ``seed`` default of a seeded reference's factory (None when it takes none)."""
+    import inspect
+
+    from rampnet.trajectories import trajectory_factory
+
+    param = inspect.signature(trajectory_factory(trajectory)).parameters.get("seed")
+    return None if param is None or param.default is inspect.Parameter.empty else param.default
 
 
 def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
@@ -147,16 +168,14 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             ``config.disturbances``; with your own, ``config.disturbances`` is unused and the
             dataset's meta says ``"plant": "custom"``).
     """
-    from rampnet.control.mpc import MpcController
-    from rampnet.control.settings import MpcSettings
     from rampnet.flight import fly
-    from rampnet.models.nominal import NominalModel
-    from rampnet.sim import Disturbances, PlantProtocol
-    from rampnet.trajectories import make_trajectory
+    from rampnet.flightspec import FlightSpec
+    from rampnet.sim import PlantProtocol
 
     custom = plant_factory is not None
     plant_factory = plant_factory if custom else default_plant_factory(config)
-    settings = MpcSettings(horizon=config.horizon, N=config.N, backend=config.backend)
+    base_seed = (config.trajectory_seed if config.trajectory_seed is not None
+                 else _default_seed(config.trajectory))
     grid = [(r, v) for r in config.radii for v in config.speeds]
     parts, flights = [], []
     iterator = enumerate(grid)
@@ -174,12 +193,16 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             airframe = plant.airframe
         elif plant.airframe != airframe:
             raise ConfigError("plant_factory", plant_factory, "plants of one airframe")
-        seeded = {} if config.trajectory_seed is None else {"seed": config.trajectory_seed + i}
-        trajectory = make_trajectory(config.trajectory, radius=radius, speed=speed, **seeded)
-        mpc = MpcController(NominalModel(airframe, config.dt), trajectory, settings)
-        controller = ExcitedController(mpc, config.excitation_std, airframe.max_thrusts,
-                                       config.seed + i)
-        flight = fly(controller, plant, trajectory, control_rate=1.0 / config.dt)
+        spec = FlightSpec(
+            controller="nominal-mpc", trajectory=config.trajectory, radius=radius, speed=speed,
+            seed=config.seed + 1000 + i, control_rate=1.0 / config.dt, horizon=config.horizon,
+            N=config.N, backend=config.backend, disturbances=config.disturbances,
+            plant=config.plant, airframe=airframe.to_dict(), allow_infeasible=True,
+            trajectory_seed=None if base_seed is None else base_seed + i)
+        built = spec.build(plant=plant)
+        controller = ExcitedController(built.controller, config.excitation_std,
+                                       airframe.max_thrusts, config.seed + i)
+        flight = fly(controller, plant, built.trajectory, control_rate=1.0 / config.dt)
         if flight.status != "ok":
             log.warning("training flight r=%g v=%g %s (%s); keeping the %d steps before it",
                         radius, speed, flight.status, flight.event, len(flight.t))
@@ -198,5 +221,5 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
         data.meta["plant"] = "custom"
         data.meta["plant_type"] = f"{type(plant).__module__}.{type(plant).__qualname__}"
     else:
-        data.meta["disturbance_config"] = Disturbances.preset(config.disturbances).to_dict()
+        data.meta["disturbance_config"] = config.plant
     return data
