@@ -16,7 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from rampnet.errors import ConfigError, RampnetError, TrainingIncomplete
+from rampnet.errors import (FLIGHT_DURATION_MAX, THREADS_MAX, ConfigError, RampnetError,
+                            TrainingIncomplete)
 from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
@@ -25,6 +26,8 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_CRASHED = 0, 2, 3
 
 #: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
 MAX_INPUT_BYTES = 4 << 30
+#: largest --overrides file read, bytes (the full grids as JSON are ~5 kB)
+MAX_OVERRIDES_BYTES = 1 << 20
 
 
 # ------------------------------------------------------------------ checks before any work
@@ -124,6 +127,14 @@ def _positive_float(name: str):
     return _checked(name, float, lambda v: 0 < v < float("inf"), "a finite number > 0")
 
 
+def _bounded_float(name: str, top: float):
+    return _checked(name, float, lambda v: 0 < v <= top, f"a number in (0, {top:g}]")
+
+
+def _int_in(name: str, lo: int, hi: int):
+    return _checked(name, int, lambda v: lo <= v <= hi, f"in [{lo}, {hi}]")
+
+
 def _seed(name: str):
     from rampnet.errors import SEED_MAX
 
@@ -150,7 +161,8 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--radius", type=_positive_float("--radius"), default=3.0, help="m")
     p.add_argument("--speed", type=_positive_float("--speed"), default=1.0, help="max speed, m/s")
     p.add_argument("--height", type=_positive_float("--height"), default=1.0, help="m")
-    p.add_argument("--duration", type=_positive_float("--duration"), help="s (default: the trajectory's)")
+    p.add_argument("--duration", type=_bounded_float("--duration", FLIGHT_DURATION_MAX),
+                   help=f"s, at most {FLIGHT_DURATION_MAX:g} (default: the trajectory's)")
     p.add_argument("--disturbances", default="paper", choices=PRESETS)
     p.add_argument("--seed", type=_seed("--seed"), default=0,
                    help="seed of the plant's noise (default 0)")
@@ -321,6 +333,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     else:
         overrides = None
         if args.overrides is not None:
+            check_input(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
             try:
                 overrides = json.loads(args.overrides.read_text())
             except (OSError, ValueError) as exc:
@@ -334,7 +347,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         result, path = reproduce("full" if args.full else "quick", args.only, args.seeds,
                                  out=args.out, executor=args.executor, workers=args.workers,
                                  address=args.address, progress=sys.stderr.isatty(),
-                                 overrides=overrides)
+                                 overrides=overrides, max_tasks=args.max_tasks)
         line = f"{result.line()}\nresults: {args.out / 'results.jsonl'}\n"
     headline = path.parent / "headline.md"  # the key tables, ours beside the paper's
     if headline.exists():
@@ -450,7 +463,8 @@ def build_parser() -> argparse.ArgumentParser:
         k.add_argument("--preset", default="paper",
                        help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
         k.add_argument("--seed", type=_seed("--seed"), help="default 0")
-        k.add_argument("--threads", type=int, help="torch threads (pinn, knode)")
+        k.add_argument("--threads", type=_int_in("--threads", 1, THREADS_MAX),
+                       help=f"torch threads (pinn, knode), 1 to {THREADS_MAX}")
         k.add_argument("--set", action="append", metavar="FIELD=VALUE",
                        help="set one field of the training config (repeatable; see below): "
                             "numbers, true/false, none, comma-separated tuples")
@@ -475,7 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="gains JSON to write (default: pid_gains.json in the working folder; "
                          "the package's own gains file is read-only; fly them with "
                          "--controller pid --model FILE)")
-    tp.add_argument("--budget", type=int, default=40,
+    tp.add_argument("--budget", type=_int_in("--budget", 1, 100000), default=40,
                     help="evaluations (each flies the 8 training circles, ~5 s)")
     tp.add_argument("--seed", type=_seed("--seed"), default=0)
     tp.set_defaults(func=_cmd_tune_pid)
@@ -488,11 +502,14 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
     rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
                                    "ablations,generalization (default: all)")
-    rp.add_argument("--seeds", type=int, default=1, help="seeds per point (mean +- std)")
+    from rampnet.experiments.paper import MAX_SEEDS
+
+    rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,
+                    help=f"seeds per point (mean +- std), 1 to {MAX_SEEDS}")
     rp.add_argument("--executor", default="local", choices=("local", "ray"))
     rp.add_argument("--address", help="Ray cluster address (--executor ray)")
-    rp.add_argument("--workers", type=int, help="tasks at once (default: CPUs, at most 8; "
-                                                "0 = in this process)")
+    rp.add_argument("--workers", type=_int_in("--workers", 0, THREADS_MAX),
+                    help="tasks at once (default: CPUs, at most 8; 0 = in this process)")
     rp.add_argument("--out", type=Path, default=Path("runs/reproduce"))
     rp.add_argument("--regimes", type=_preset_list,
                     help="comma-separated plant presets, each experiment run in each (default: "
@@ -501,6 +518,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="JSON object merged into the grids (docs/reproduce.md), e.g. "
                          '{"generalization": {"cases": [{"name": "mine", "trajectory": '
                          '"mymodule:MyTrajectory", "speed": 2.0}]}}')
+    from rampnet.experiments.paper import MAX_TASKS, MAX_TASKS_CEILING
+
+    rp.add_argument("--max-tasks", type=_checked("--max-tasks", int,
+                                                 lambda v: 1 <= v <= MAX_TASKS_CEILING,
+                                                 f"in [1, {MAX_TASKS_CEILING}]"),
+                    default=MAX_TASKS,
+                    help=f"refuse a grid of more tasks than this (default {MAX_TASKS}; "
+                         "--full --seeds 3 is 2334 tasks)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
@@ -514,7 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                          "(a smoke test, ~15 s)")
     ca.add_argument("--method", default="coordinate", choices=METHODS)
     ca.add_argument("--seed", type=_seed("--seed"), default=0, help="plant and random-trajectory seed")
-    ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
+    ca.add_argument("--max-passes", type=_int_in("--max-passes", 1, 1000), default=2,
+                    help="coordinate-descent passes at most")
     ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
     ca.set_defaults(func=_cmd_calibrate)

@@ -60,3 +60,51 @@ def check_seed(name: str, value) -> int:
             0 <= value <= SEED_MAX):
         raise ConfigError(name, value, f"an integer seed in [0, {SEED_MAX}]")
     return int(value)
+
+
+#: the longest flight (``rampnet fly --duration``, a grid's ``duration``), s: one hour at the
+#: default 500 Hz plant is a 190 MB log; 1e9 s asked for 745 GiB before failing
+FLIGHT_DURATION_MAX = 3600.0
+#: most torch / BLAS threads of one training or task (``--threads``)
+THREADS_MAX = 256
+
+
+def check_threads(name: str, value) -> int | None:
+    """``value`` as a thread count: None or an integer in [1, THREADS_MAX], else a
+    ConfigError naming ``name``."""
+    import numbers
+
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not (
+            1 <= value <= THREADS_MAX):
+        raise ConfigError(name, value, f"None or an integer thread count in [1, {THREADS_MAX}]")
+    return int(value)
+
+
+#: the largest network of a trainer or a timing (widths x layers): 16 layers of 2048 are
+#: 67 M weights, 0.5 GB in float64; 100000 x 100000 asked for 80 GB before failing
+HIDDEN_WIDTH_MAX = 2048
+HIDDEN_LAYERS_MAX = 16
+#: the most training points of one run (|P| + |D|, or samples): full-batch training holds
+#: every point's activations (paper 5000)
+POINTS_MAX = 200_000
+#: the most epochs / evaluations a training config may ask for
+EPOCHS_MAX = 1_000_000
+
+
+def check_hidden(name: str, hidden) -> tuple[int, ...]:
+    """``hidden`` as layer widths: 1 to HIDDEN_LAYERS_MAX integers in [1, HIDDEN_WIDTH_MAX]
+    (checked before any weight is allocated), else a ConfigError naming ``name``."""
+    import numbers
+
+    try:
+        widths = tuple(hidden)
+    except TypeError:
+        widths = ()
+    if not (1 <= len(widths) <= HIDDEN_LAYERS_MAX) or not all(
+            isinstance(h, numbers.Integral) and not isinstance(h, bool)
+            and 1 <= h <= HIDDEN_WIDTH_MAX for h in widths):
+        raise ConfigError(name, hidden, f"1 to {HIDDEN_LAYERS_MAX} layer widths, each an "
+                                        f"integer in [1, {HIDDEN_WIDTH_MAX}]")
+    return tuple(int(h) for h in widths)

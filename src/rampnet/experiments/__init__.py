@@ -22,7 +22,8 @@ from pathlib import Path
 
 from rampnet.fileio import atomic_write_text
 from rampnet.experiments.executors import SweepResult, run_sweep
-from rampnet.experiments.paper import EXPERIMENTS, build_plan, make_config, plan_tasks
+from rampnet.experiments.paper import (EXPERIMENTS, MAX_TASKS, build_plan, make_config,
+                                       plan_tasks)
 from rampnet.experiments.store import ResultStore, SweepLock, SweepLocked, load_results
 from rampnet.experiments.sweep import Task, run_task
 
@@ -44,15 +45,17 @@ def _write_json(path: Path, obj) -> None:
 def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/reproduce",
               executor: str = "local", workers: int | None = None, address: str | None = None,
               progress: bool = True, report: bool = True, overrides: dict | None = None,
-              limit: int | None = None) -> tuple[SweepResult, Path | None]:
+              limit: int | None = None, max_tasks: int = MAX_TASKS
+              ) -> tuple[SweepResult, Path | None]:
     """Run (or resume) the paper's experiments into ``out`` and write ``report.md``.
 
     Returns the sweep's summary and the report's path (None with ``report=False``).
-    Raises :class:`SweepLocked` when another sweep runs on ``out``.
+    Raises :class:`SweepLocked` when another sweep runs on ``out``; a ConfigError for
+    overrides that do not fit the schema or a plan of more than ``max_tasks`` tasks.
     """
     cfg = make_config(mode, only, seeds, overrides)
     out = Path(out)
-    plan = build_plan(cfg)
+    plan = build_plan(cfg, max_tasks)
     tasks = plan_tasks(plan)
     with SweepLock(out):
         _write_json(out / "config.json", cfg)

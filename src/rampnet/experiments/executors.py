@@ -26,7 +26,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rampnet.errors import ConfigError, RampnetError
+from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
 from rampnet.experiments.store import ResultStore, SweepLock, is_final, verify_files
 from rampnet.experiments.sweep import Task, run_task
 
@@ -244,10 +244,11 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
     if executor not in EXECUTORS:
         raise ConfigError("executor", executor, " or ".join(EXECUTORS))
     workers = default_workers() if workers is None else workers
-    if not isinstance(workers, int) or workers < 0 or (workers == 0 and executor != "local"):
-        raise ConfigError("workers", workers, "an integer >= 1 (0 = inline, local only)")
-    if threads is None:
-        threads = 1
+    if (isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= THREADS_MAX
+            or (workers == 0 and executor != "local")):
+        raise ConfigError("workers", workers, f"an integer in [1, {THREADS_MAX}] (0 = inline, "
+                                              "local only)")
+    threads = 1 if threads is None else check_threads("threads", threads)
     out = Path(out_dir).resolve()
     tasks = unique_tasks(tasks)
     started = time.perf_counter()

@@ -16,6 +16,15 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     :class:`rampnet.models.pinn.PinnModel`; ``ramp-net linearize N`` is the value + Jacobian
     pass of N stages that the MPC does per iteration. Same method as ``bench/bench_latency.py``.
     """
+    from rampnet.errors import ConfigError, check_hidden, check_seed
+
+    hidden = check_hidden("table3.hidden", hidden)  # before any weight is allocated
+    for name, v, lo, hi in (("repeats", repeats, 1, 10**6), ("N", N, 1, 200)):
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise ConfigError(f"table3.{name}", v, f"an integer in [{lo}, {hi}]")
+    if not (isinstance(T, (int, float)) and 0 < T <= 1):
+        raise ConfigError("table3.T", T, "a step in (0, 1] s")
+    check_seed("seed", seed)
     import torch
     from scipy.integrate import solve_ivp
 

@@ -29,10 +29,12 @@ plant regime of ``regimes``: D collected, models trained and flights flown in th
 from __future__ import annotations
 
 import copy
+import difflib
+import math
 from dataclasses import dataclass
 from collections.abc import Callable
 
-from rampnet.errors import ConfigError
+from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, check_hidden
 from rampnet.experiments.catalog import MODULES
 from rampnet.experiments.sweep import Task, collect_task, fly_task, train_task
 from rampnet.registry import MODEL_OF_CONTROLLER
@@ -68,6 +70,223 @@ FULL: dict = copy.deepcopy({**COMMON_FULL, **{name: m.FULL for name, m in MODULE
 QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MODULES.items()}})
 MODES = {"quick": QUICK, "full": FULL}
 
+#: the most tasks a planned sweep may have without ``max_tasks`` (``--max-tasks``) raised:
+#: ``--full --seeds 3`` is 2334 tasks; an overrides file with 5000 variants is refused
+MAX_TASKS = 4000
+#: the hard ceiling of ``max_tasks`` (a sweep's plan and rows are held in memory)
+MAX_TASKS_CEILING = 1_000_000
+#: the longest list an ``--overrides`` entry may hold (radii, speeds, cases, methods, ...)
+MAX_LIST = 1000
+
+
+# ------------------------------------------------------------------ the --overrides schema
+#: the keys every experiment shares whose entries are settings dataclasses' fields
+#: (each experiment module adds its own in ``OVERRIDE_FIELDS``)
+COMMON_FIELDS = {"collect": "collect", "flight": "flight"}
+#: fields a plan sets itself: an override of them would collide (a TypeError in the plan)
+_PLANNED = {"collect": {"seed"}, "flight": {"controller", "seed", "model_file"},
+            "train:pinn": set()}
+
+
+def _dataclass_fields(kind: str) -> dict:
+    """``{field: spec}`` of the settings dataclass behind ``kind`` (its type hints)."""
+    import dataclasses
+    import types
+    import typing
+
+    if kind == "collect":
+        from rampnet.learning.collect import CollectConfig as cls
+    elif kind == "flight":
+        from rampnet.flightspec import FlightSpec as cls
+    else:
+        from rampnet.registry import train_config
+
+        cls, _ = train_config(kind.split(":", 1)[1])
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name in _PLANNED.get(kind, ()):
+            continue
+        hint, optional = hints[f.name], False
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            optional = len(args) < len(typing.get_args(hint))
+            hint = args[0] if len(args) == 1 else object
+        origin = typing.get_origin(hint) or hint
+        if origin is tuple or origin is list:
+            item = (typing.get_args(hint) or (float,))[0]
+            spec = ("list", _scalar_spec(item if item is not Ellipsis else float))
+        elif origin is dict:
+            spec = ("object",)
+        else:
+            spec = _scalar_spec(hint)
+        out[f.name] = ("optional", spec) if optional else spec
+    return out
+
+
+def _scalar_spec(kind) -> tuple:
+    if kind is bool:
+        return ("bool",)
+    if kind is int:
+        return ("int",)
+    if kind is float:
+        return ("number",)
+    if kind is str:
+        return ("str",)
+    return ("any",)
+
+
+def _infer(value) -> tuple:
+    """The spec of a grid value as the catalog writes it."""
+    if isinstance(value, bool):
+        return ("bool",)
+    if isinstance(value, int):
+        return ("int",)
+    if isinstance(value, float):
+        return ("number",)
+    if isinstance(value, str):
+        return ("str",)
+    if isinstance(value, (list, tuple)):
+        items = [_infer(v) for v in value]
+        if items and all(i == ("int",) or i == ("number",) for i in items):
+            return ("list", ("number",) if ("number",) in items else ("int",))
+        return ("list", items[0] if items and all(i == items[0] for i in items) else ("any",))
+    if isinstance(value, dict):
+        return ("record", {k: _infer(v) for k, v in value.items()})
+    return ("any",)
+
+
+def _with_fields(value, kind: str) -> tuple:
+    """The spec of a grid value whose entries are ``kind``'s fields (``OVERRIDE_FIELDS``):
+    a record of them, a list of records (``cases``: the keys the catalog's entries add, such
+    as ``name``, beside them) or a map of free names to records (``variants``, ``datasets``)."""
+    fields = _dataclass_fields(kind)
+    if isinstance(value, list):
+        extra = {k: _infer(v) for e in value if isinstance(e, dict) for k, v in e.items()
+                 if k not in fields}
+        return ("list", ("record", {**extra, **fields}))
+    if isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+        return ("map", ("record", fields))
+    return ("record", fields)
+
+
+#: choices of some string values, by key (a grid key, wherever it is)
+def _choices() -> dict[str, tuple]:
+    from rampnet.registry import CONTROLLERS
+    from rampnet.sim import PRESETS
+
+    return {"methods": tuple(CONTROLLERS), "regimes": tuple(PRESETS),
+            "disturbances": tuple(PRESETS), "controller": tuple(CONTROLLERS),
+            "train_preset": ("paper", "quick", "fast")}
+
+
+def overrides_schema() -> dict[str, tuple]:
+    """The schema of ``--overrides`` / ``overrides=``: ``{top-level key: spec}``, generated
+    from the grids (:data:`FULL`: the shared keys and every experiment's ``FULL`` in
+    :mod:`rampnet.experiments.catalog`) and the settings dataclasses named by
+    :data:`COMMON_FIELDS` and each module's ``OVERRIDE_FIELDS``. A spec is ``("int",)``,
+    ``("number",)``, ``("bool",)``, ``("str",)``, ``("any",)``, ``("object",)`` (any JSON
+    object), ``("optional", spec)``, ``("list", item)``, ``("record", {key: spec})`` (these
+    keys only) or ``("map", spec)`` (names of your choice)."""
+    schema = {}
+    for key, value in COMMON_FULL.items():
+        schema[key] = (_with_fields(value, COMMON_FIELDS[key]) if key in COMMON_FIELDS
+                       else _infer(value))
+    for name, mod in MODULES.items():
+        own = getattr(mod, "OVERRIDE_FIELDS", {})
+        schema[name] = ("record", {k: _with_fields(v, own[k]) if k in own else _infer(v)
+                                   for k, v in mod.FULL.items()})
+    return schema
+
+
+def schema_keys(schema: dict | None = None) -> list[str]:
+    """The documented keys: every top-level key and every key of an experiment
+    (``"fig4.ratios"``, ...), sorted (``docs/reproduce.md`` lists exactly these)."""
+    schema = overrides_schema() if schema is None else schema
+    keys = []
+    for key, spec in schema.items():
+        keys.append(key)
+        if key in MODULES:
+            keys.extend(f"{key}.{k}" for k in spec[1])
+    return sorted(keys)
+
+
+def _unknown(where: str, name, known) -> ConfigError:
+    known = list(known)
+    near = difflib.get_close_matches(str(name), known, n=1, cutoff=0.6)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    return ConfigError(where, name, f"one of {', '.join(map(str, known))}{hint}")
+
+
+def _check(value, spec: tuple, where: str, choices: dict, name: str) -> None:
+    """Raise a ConfigError naming ``where`` unless ``value`` fits ``spec``."""
+    kind = spec[0]
+    if kind == "optional":
+        if value is not None:
+            _check(value, spec[1], where, choices, name)
+        return
+    if kind == "any":
+        return
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(where, value, "true or false")
+        return
+    if kind in ("int", "number"):
+        is_int = isinstance(value, int) and not isinstance(value, bool)
+        if kind == "int" and not is_int:
+            raise ConfigError(where, value, "an integer")
+        if not (is_int or (isinstance(value, float) and math.isfinite(value))):
+            raise ConfigError(where, value, "a finite number")
+        if name == "duration" and not 0 < value <= FLIGHT_DURATION_MAX:
+            raise ConfigError(where, value, f"a flight time in (0, {FLIGHT_DURATION_MAX:g}] s")
+        return
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(where, value, "a string")
+        return
+    if kind == "object":
+        if not isinstance(value, dict):
+            raise ConfigError(where, value, "a JSON object")
+        return
+    if kind == "list":
+        if not isinstance(value, list):
+            raise ConfigError(where, value, "a JSON list")
+        if len(value) > MAX_LIST:
+            raise ConfigError(where, f"a list of {len(value)} entries",
+                              f"at most {MAX_LIST} entries")
+        if name == "hidden":  # network widths, bounded before any weight is allocated
+            check_hidden(where, value)
+        for i, v in enumerate(value):
+            if name in choices and isinstance(v, str) and v not in choices[name]:
+                raise _unknown(f"{where}[{i}]", v, choices[name])
+            _check(v, spec[1], f"{where}[{i}]", choices, name)
+        return
+    if not isinstance(value, dict):
+        raise ConfigError(where, value, "a JSON object")
+    if kind == "map":
+        if len(value) > MAX_LIST:
+            raise ConfigError(where, f"an object of {len(value)} entries",
+                              f"at most {MAX_LIST} entries")
+        for k, v in value.items():
+            _check(v, spec[1], f"{where}[{k!r}]", choices, name)
+        return
+    fields = spec[1]  # a record
+    for k, v in value.items():
+        if k not in fields:
+            raise _unknown(f"a key of {where}", k, fields)
+        if k in choices and isinstance(v, str) and v not in choices[k]:
+            raise _unknown(f"{where}[{k!r}]", v, choices[k])
+        _check(v, fields[k], f"{where}[{k!r}]", choices, k)
+
+
+def check_overrides(overrides) -> None:
+    """Refuse ``overrides`` that do not fit :func:`overrides_schema`: an unknown key at any
+    level (the ConfigError names the nearest valid one), a value of the wrong type, a list
+    longer than :data:`MAX_LIST`, a flight ``duration`` beyond :data:`FLIGHT_DURATION_MAX`."""
+    if not isinstance(overrides, dict):
+        raise ConfigError("--overrides", type(overrides).__name__, "a JSON object")
+    _check(overrides, ("record", overrides_schema()), "--overrides", _choices(), "")
+
 
 def parse_only(text: str | None) -> list[str]:
     """``"fig4,table2"`` -> ``["fig4", "fig6"]`` (validated, de-duplicated, paper order)."""
@@ -88,11 +307,14 @@ def parse_only(text: str | None) -> list[str]:
 
 def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds: int = 1,
                 overrides: dict | None = None) -> dict:
-    """The resolved configuration of a ``rampnet reproduce`` run (JSON-able)."""
+    """The resolved configuration of a ``rampnet reproduce`` run (JSON-able); ``overrides``
+    are checked against :func:`overrides_schema` first."""
     if mode not in MODES:
         raise ConfigError("mode", mode, " or ".join(MODES))
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ConfigError("--seeds", seeds, "an integer >= 1")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ConfigError("--seeds", seeds, f"an integer in [1, {MAX_SEEDS}]")
+    if overrides is not None:
+        check_overrides(overrides)
     experiments = parse_only(only) if not isinstance(only, list) else parse_only(",".join(only))
     cfg = copy.deepcopy(MODES[mode])
     for key, value in (overrides or {}).items():
@@ -102,6 +324,10 @@ def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds:
             cfg[key] = value
     cfg.update(mode=mode, experiments=experiments, seeds=list(range(seeds)))
     return cfg
+
+
+#: most seeds per point (``--seeds``)
+MAX_SEEDS = 100
 
 
 # ------------------------------------------------------------------ plan
@@ -126,14 +352,21 @@ def _labelled(task: Task, experiment: str, **labels) -> Task:
     return Task(task.kind, task.params, task.deps, {"experiment": experiment, **labels})
 
 
-def build_plan(cfg: dict) -> dict[str, list[Task]]:
+def build_plan(cfg: dict, max_tasks: int = MAX_TASKS) -> dict[str, list[Task]]:
     """``{experiment: [Task, ...]}`` (dependencies included in each list, tasks shared by key).
 
     Every learned model of a seed is trained on that seed's dataset D; ``n_points`` and
     ``data_ratio`` are passed explicitly, so the fig4 point |D|/|P| = 1 *is* the model of
-    fig5, fig6 and the ablations (one training run, one key).
+    fig5, fig6 and the ablations (one training run, one key). Planning stops with a
+    ConfigError as soon as the plan holds more than ``max_tasks`` distinct tasks (default
+    :data:`MAX_TASKS`; ``rampnet reproduce --max-tasks N`` raises it, up to
+    :data:`MAX_TASKS_CEILING`), before anything runs.
     """
+    if (isinstance(max_tasks, bool) or not isinstance(max_tasks, int)
+            or not 1 <= max_tasks <= MAX_TASKS_CEILING):
+        raise ConfigError("--max-tasks", max_tasks, f"an integer in [1, {MAX_TASKS_CEILING}]")
     plan: dict[str, list[Task]] = {}
+    keys: set[str] = set()
     preset, n_points = cfg["train_preset"], int(cfg["n_points"])
     flight = dict(cfg.get("flight", {}))
 
@@ -152,6 +385,11 @@ def build_plan(cfg: dict) -> dict[str, list[Task]]:
         tasks: list[Task] = []
 
         def add(t: Task, **labels) -> Task:
+            keys.add(t.key)
+            if len(keys) > max_tasks:
+                raise ConfigError("the sweep's grid", f"more than {max_tasks} tasks",
+                                  f"at most {max_tasks} tasks (--max-tasks N raises the cap, "
+                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 2334)")
             tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 

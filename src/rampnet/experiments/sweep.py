@@ -29,6 +29,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
 from rampnet.experiments.store import file_digests
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
 
@@ -90,6 +91,9 @@ def flight_params(**overrides) -> dict:
         raise ValueError(f"unknown FlightSpec fields {sorted(bad)}; known: {names}")
     out = {f.name: f.default for f in dataclasses.fields(FlightSpec)}
     out.update(overrides)
+    d = out.get("duration")
+    if d is not None and not (isinstance(d, (int, float)) and 0 < d <= FLIGHT_DURATION_MAX):
+        raise ConfigError("duration", d, f"None or a flight time in (0, {FLIGHT_DURATION_MAX:g}] s")
     for name in ("radius", "speed", "height"):
         out[name] = float(out[name])
     return out
@@ -297,7 +301,7 @@ def _feasibility(spec: dict):
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
-    from rampnet.errors import ConfigError, InfeasibleReferenceError
+    from rampnet.errors import InfeasibleReferenceError
     from rampnet.flightspec import FlightSpec, run_flight
 
     spec = dict(task.params["spec"])

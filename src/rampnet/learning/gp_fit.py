@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from rampnet.errors import ConfigError, check_seed
+from rampnet.errors import POINTS_MAX, SEED_MAX, ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
@@ -32,10 +32,13 @@ class GpConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, lo in (("n_points", 2), ("per_bin", 1), ("n_restarts", 0), ("seed", 0)):
+        # sizes bounded before any fit: n_points support points per GP (exact GP: cubic
+        # cost), per_bin samples averaged into each
+        for name, lo, hi in (("n_points", 2, 2000), ("per_bin", 1, POINTS_MAX),
+                             ("n_restarts", 0, 100), ("seed", 0, SEED_MAX)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ConfigError(f"GpConfig.{name}", v, f"an integer >= {lo}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+                raise ConfigError(f"GpConfig.{name}", v, f"an integer in [{lo}, {hi}]")
         check_seed("GpConfig.seed", self.seed)
         if not (0 <= self.quantile < 0.5):
             raise ConfigError("GpConfig.quantile", self.quantile, "a number in [0, 0.5)")

@@ -24,7 +24,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from rampnet.errors import ConfigError, check_seed
+from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, ConfigError,
+                            check_seed, check_threads)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
     MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer, optimizer_step,
@@ -55,15 +56,17 @@ class KnodeTrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        def integer(name, lo):
+        def integer(name, lo, hi):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ConfigError(f"KnodeTrainConfig.{name}", v, f"an integer >= {lo}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+                raise ConfigError(f"KnodeTrainConfig.{name}", v, f"an integer in [{lo}, {hi}]")
 
-        for name, lo in (("hidden", 1), ("n_data", 1), ("history_size", 1), ("max_eval", 1),
-                         ("max_epochs", 0),
-                         ("patience", 1), ("seed", 0)):
-            integer(name, lo)
+        # every size bounded before anything is allocated (errors.py: the bounds)
+        for name, lo, hi in (("hidden", 1, HIDDEN_WIDTH_MAX), ("n_data", 1, POINTS_MAX),
+                             ("history_size", 1, 1000), ("max_eval", 1, 1000),
+                             ("max_epochs", 0, EPOCHS_MAX), ("patience", 1, EPOCHS_MAX)):
+            integer(name, lo, hi)
+        check_seed("KnodeTrainConfig.seed", self.seed)
         check_seed("KnodeTrainConfig.seed", self.seed)
         if self.optimizer not in ("lbfgs", "adam"):
             raise ConfigError("KnodeTrainConfig.optimizer", self.optimizer, "'lbfgs' or 'adam'")
@@ -71,14 +74,14 @@ class KnodeTrainConfig:
             raise ConfigError("KnodeTrainConfig.lr", self.lr, "a number > 0")
         if not (0 <= self.min_delta < 1):
             raise ConfigError("KnodeTrainConfig.min_delta", self.min_delta, "a number in [0, 1)")
-        if not (0 <= self.val_fraction <= 0.9):
+        # 0 held out: no validation loss, every epoch "non-finite" (issue 22)
+        if not (0.01 <= self.val_fraction <= 0.9):
             raise ConfigError("KnodeTrainConfig.val_fraction", self.val_fraction,
-                              "a number in [0, 0.9]")
+                              "a number in [0.01, 0.9]")
         if self.time_budget_s is not None and not (self.time_budget_s > 0):
             raise ConfigError("KnodeTrainConfig.time_budget_s", self.time_budget_s,
                               "None or a time > 0 s")
-        if self.threads is not None:
-            integer("threads", 1)
+        check_threads("KnodeTrainConfig.threads", self.threads)
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "KnodeTrainConfig":
@@ -177,6 +180,11 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
     t_start = time.perf_counter()
     T = dataset.dt
     train_ds, val_ds = dataset.split(cfg.val_fraction, cfg.seed)
+    if len(val_ds) == 0 or len(train_ds) == 0:
+        raise ConfigError("KnodeTrainConfig.val_fraction", cfg.val_fraction,
+                          f"a share of the {len(dataset)} transitions that leaves both a "
+                          f"validation and a training split (got {len(val_ds)} / "
+                          f"{len(train_ds)})")
     train_ds = train_ds.subset(cfg.n_data, cfg.seed)
     torch.manual_seed(cfg.seed)
     net = KnodeNet(cfg.hidden)

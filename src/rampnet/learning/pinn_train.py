@@ -43,7 +43,8 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 import torch
 
-from rampnet.errors import ConfigError, check_seed
+from rampnet.errors import (EPOCHS_MAX, POINTS_MAX, ConfigError, check_hidden, check_seed,
+                            check_threads)
 from rampnet.learning.collocation import (
     Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
@@ -166,10 +167,12 @@ class TrainConfig:
                 raise ConfigError(f"TrainConfig.{name}", getattr(self, name),
                                   " or ".join(repr(a) for a in allowed))
 
-        def integer(name, lo):
+        def integer(name, lo, hi=None):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ConfigError(f"TrainConfig.{name}", v, f"an integer >= {lo}")
+            if (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo
+                    or (hi is not None and v > hi)):
+                raise ConfigError(f"TrainConfig.{name}", v, f"an integer >= {lo}"
+                                  + (f" and <= {hi}" if hi is not None else ""))
 
         def number(name, lo, hi=math.inf, lo_open=False):
             v = getattr(self, name)
@@ -180,35 +183,43 @@ class TrainConfig:
                                   f"a number {'>' if lo_open else '>='} {lo}"
                                   + (f" and <= {hi}" if hi < math.inf else ""))
 
-        integer("n_points", 2)
-        integer("history_size", 1)
-        integer("max_eval", 1)
-        integer("max_epochs", 0)
-        integer("patience", 1)
-        integer("adam_epochs", 0)
+        # every size bounded before anything is allocated (errors.py: the bounds)
+        integer("n_points", 2, POINTS_MAX)
+        integer("history_size", 1, 1000)
+        integer("max_eval", 1, 1000)
+        integer("max_epochs", 0, EPOCHS_MAX)
+        integer("patience", 1, EPOCHS_MAX)
+        integer("adam_epochs", 0, EPOCHS_MAX)
         integer("seed", 0)
         check_seed("TrainConfig.seed", self.seed)
-        number("data_ratio", 0, lo_open=True)
+        number("data_ratio", 0, 1e6, lo_open=True)
         number("lr", 0, lo_open=True)
         number("adam_lr", 0, lo_open=True)
         number("sigma", 0)
         number("w_physics", 0)
         number("min_delta", 0, 1)
         number("w_data", 0)
-        number("val_fraction", 0, 0.9)
+        # 0 held out: no validation loss, every epoch "non-finite" (issue 22)
+        number("val_fraction", 0.01, 0.9)
         number("collocation_margin", 0, 10)
         number("envelope_fraction", 0, 1)
         number("envelope_speed", 0, 100, lo_open=True)
         number("envelope_rate", 0, 50, lo_open=True)
         if self.envelope_tilt is not None:
             number("envelope_tilt", 0, math.pi / 2, lo_open=True)
-        if not self.hidden or not all(isinstance(h, (int, np.integer)) and h >= 1
-                                      for h in self.hidden):
-            raise ConfigError("TrainConfig.hidden", self.hidden, "one or more widths >= 1")
-        if self.threads is not None:
-            integer("threads", 1)
+        object.__setattr__(self, "hidden", check_hidden("TrainConfig.hidden", self.hidden))
+        check_threads("TrainConfig.threads", self.threads)
         if self.time_budget_s is not None:
-            number("time_budget_s", 0, lo_open=True)
+            number("time_budget_s", 0, 1e7, lo_open=True)
+        # a split that leaves a term without points trains on nothing (non-finite losses)
+        if self.mode != "physics" and self.n_data < 1:
+            raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
+                              f"a |D|/|P| that gives |D| >= 1 of n_points = {self.n_points} "
+                              f"(it gives {self.n_data}): >= {1 / (self.n_points - 1):.3g}")
+        if self.mode != "data" and self.n_colloc < 1:
+            raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
+                              f"a |D|/|P| that leaves |P| >= 1 of n_points = {self.n_points}"
+                              f" (it leaves {self.n_colloc}): <= {self.n_points - 1:g}")
         if self.mode == "both" and (self.w_physics == 0 or self.w_data == 0):
             raise ConfigError("TrainConfig.w_physics/w_data", (self.w_physics, self.w_data),
                               "both > 0 in mode 'both' (use mode 'physics' or 'data')")
@@ -485,6 +496,11 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
             train_ds, data_val = dataset.split(cfg.val_fraction, cfg.seed)
         else:
             train_ds, data_val = dataset, val_dataset
+        if len(data_val) == 0 or len(train_ds) == 0:
+            raise ConfigError("TrainConfig.val_fraction", cfg.val_fraction,
+                              f"a share of the {len(dataset)} transitions that leaves both a "
+                              f"validation and a training split (got {len(data_val)} / "
+                              f"{len(train_ds)})")
         data = train_ds.subset(cfg.n_data, cfg.seed)
         if len(data) < cfg.n_data:
             log.warning("dataset has %d training transitions, fewer than the %d asked for; "

@@ -25,6 +25,9 @@ FULL = {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
         "trajectory": "circle", "radius": 3.0, "speed": 1.0}
 QUICK = FULL
 
+#: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
+#: each variant is fields of the PINN's TrainConfig
+OVERRIDE_FIELDS = {"variants": "train:pinn"}
 NOTES: list[str] = []
 
 

@@ -43,6 +43,9 @@ FULL = {"trajectories": ["random", "circle", "lemniscate"], "radius": 3.0,
                      for name in ("D", "D-wide")}}
 QUICK = {**FULL, "speeds": [2.5, 5.0]}
 
+#: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
+#: each dataset is fields of CollectConfig (overrides of "collect")
+OVERRIDE_FIELDS = {"datasets": "collect"}
 NOTES = [
     "Table II: per trajectory, the RMSE of each controller is averaged over the speeds that "
     "Ideal and the controller both flew (status ok), then |x - ideal| / ideal; 'Average' is the "

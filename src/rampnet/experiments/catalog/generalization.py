@@ -47,6 +47,9 @@ FULL = {"regimes": ["paper", "paper-deterministic", "calibrated"],
         "methods": list(CONTROLLERS), "cases": CASES}
 QUICK = {**FULL, "regimes": ["paper", "calibrated"], "cases": [CASES[i] for i in (2, 4, 6)]}
 
+#: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
+#: each case is a FlightSpec's fields (and its "name")
+OVERRIDE_FIELDS = {"cases": "flight"}
 NOTES: list[str] = []
 
 
