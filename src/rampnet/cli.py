@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from rampnet.fileio import check_no_links
 from rampnet.errors import (FLIGHT_DURATION_MAX, THREADS_MAX, ConfigError, RampnetError,
                             TrainingIncomplete)
 from rampnet.registry import CONTROLLERS, KINDS
@@ -83,6 +84,34 @@ def check_input(path: Path, flag: str, max_bytes: int = MAX_INPUT_BYTES) -> None
     if st.st_size > max_bytes:
         raise ConfigError(flag, str(path), f"a file of at most {max_bytes} bytes "
                                            f"(it has {st.st_size})")
+
+
+def check_distinct(inputs: dict, outputs: dict, folders: dict | None = None) -> None:
+    """Refuse, before any work, an output that is one of the inputs: ``inputs`` and
+    ``outputs`` map a flag to a path (None: not given). An output names an input when both
+    are the same file by :func:`os.path.samefile` (the same path written otherwise, a
+    symbolic link to it, a hard link of it); ``folders`` (flag -> output folder) also refuse
+    an input that lies inside a folder the command fills (``--overrides`` inside
+    ``reproduce --out``)."""
+    for iflag, ipath in inputs.items():
+        if ipath is None or not Path(ipath).exists():
+            continue
+        for oflag, opath in outputs.items():
+            if opath is None:
+                continue
+            try:
+                same = Path(opath).exists() and os.path.samefile(ipath, opath)
+            except OSError:
+                same = False
+            if same:
+                raise ConfigError(oflag, str(opath), f"a file other than the input {iflag} "
+                                  f"{ipath} (an output never replaces an input)")
+        real = Path(ipath).resolve()
+        for oflag, folder in (folders or {}).items():
+            top = Path(folder).resolve()
+            if top == real or top in real.parents:
+                raise ConfigError(iflag, str(ipath), f"a file outside the output folder "
+                                  f"{oflag} {folder} (the command writes there)")
 
 
 def check_solver_cache(backend: str) -> str:
@@ -186,6 +215,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     check_output(out, "--out", folder=True)
     if args.model:
         check_input(args.model, "--model")
+        check_distinct({"--model": args.model}, {"--out": out}, {"--out": out})
+    check_no_links(out, "--out")
     args.backend = check_solver_cache(args.backend)
     spec = FlightSpec(
         controller=args.controller, trajectory=args.trajectory, radius=args.radius,
@@ -265,6 +296,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     check_input(args.data, "--data")
     check_output(args.out, "--out", folder=False)
+    from rampnet.learning.loop import partial_path
+
+    check_distinct({"--data": args.data}, {
+        "--out": args.out, "--out (its loss curves)": Path(args.out).with_suffix(".loss.png"),
+        "--out (its partial weights)": partial_path(args.out)})
     keywords, sets = _train_settings(args)
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
                     config=sets)
@@ -286,6 +322,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
     check_input(args.csv, "--csv")
     check_output(args.out, "--out", folder=False)
+    check_distinct({"--csv": args.csv}, {"--out": args.out})
     t, x, u = read_log_csv(args.csv)
     data = TransitionDataset.from_log(t, x, u, args.dt, time_tol=args.time_tol,
                                       max_gap=args.max_gap, meta={"csv": str(args.csv)})
@@ -323,6 +360,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
     check_output(args.out, "--out", folder=True)
+    check_no_links(args.out, "--out")
     if args.report_only and not (args.out / "config.json").is_file():
         raise ConfigError("--out", str(args.out), "the folder of a sweep (it has no "
                                                   "config.json: run rampnet reproduce first)")
@@ -334,6 +372,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         overrides = None
         if args.overrides is not None:
             check_input(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
+            check_distinct({"--overrides": args.overrides}, {}, {"--out": args.out})
             try:
                 overrides = json.loads(args.overrides.read_text())
             except (OSError, ValueError) as exc:

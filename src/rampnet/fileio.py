@@ -38,6 +38,41 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def check_no_links(folder: str | os.PathLike, flag: str = "output folder") -> None:
+    """Refuse an output ``folder`` that holds a symbolic link anywhere inside it (a planted
+    ``results.jsonl -> elsewhere`` would make a sweep write, and its torn-line repair
+    truncate, a file outside the folder): a ConfigError naming the link and its target.
+    The folder itself may be a link (the user's choice of where it lives); a missing
+    folder holds nothing. Nothing is followed while looking."""
+    from rampnet.errors import ConfigError
+
+    top = Path(folder)
+    if not top.is_dir():
+        return
+    for root, dirs, files in os.walk(top, followlinks=False):
+        for name in dirs + files:
+            p = Path(root) / name
+            if p.is_symlink():
+                raise ConfigError(flag, str(folder), f"a folder without symbolic links inside "
+                                  f"({p} -> {os.readlink(p)} would be followed out of it; "
+                                  "replace it by the file itself or use another folder)")
+
+
+def open_nofollow(path: str | os.PathLike, flags: int, mode: int = 0o666) -> int:
+    """``os.open`` that never follows a symbolic link at ``path`` itself (O_NOFOLLOW): a
+    link there raises OSError(ELOOP) with a message that names it."""
+    import errno
+
+    try:
+        return os.open(path, flags | getattr(os, "O_NOFOLLOW", 0), mode)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or Path(path).is_symlink():
+            raise OSError(errno.ELOOP, f"{path} is a symbolic link (to {os.readlink(path)}): "
+                                       "rampnet does not write through links inside an output "
+                                       "folder; replace it by the file itself") from None
+        raise
+
+
 @contextlib.contextmanager
 def file_lock(folder: str | os.PathLike, name: str) -> Iterator[None]:
     """Exclusive lock ``folder/.name.lock`` across processes (blocks until free)."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, check_no_links
 from rampnet.experiments.executors import SweepResult, run_sweep
 from rampnet.experiments.paper import (EXPERIMENTS, MAX_TASKS, build_plan, make_config,
                                        plan_tasks)
@@ -55,6 +55,7 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
     """
     cfg = make_config(mode, only, seeds, overrides)
     out = Path(out)
+    check_no_links(out, "out")  # nothing inside the folder is followed out of it
     plan = build_plan(cfg, max_tasks)
     tasks = plan_tasks(plan)
     with SweepLock(out):

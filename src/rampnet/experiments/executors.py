@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
+from rampnet.fileio import check_no_links
 from rampnet.experiments.store import ResultStore, SweepLock, is_final, verify_files
 from rampnet.experiments.sweep import Task, run_task
 
@@ -250,6 +251,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
                                               "local only)")
     threads = 1 if threads is None else check_threads("threads", threads)
     out = Path(out_dir).resolve()
+    check_no_links(out, "out_dir")  # nothing inside the folder is followed out of it
     tasks = unique_tasks(tasks)
     started = time.perf_counter()
     with SweepLock(out) if lock else contextlib.nullcontext():

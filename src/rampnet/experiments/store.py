@@ -30,7 +30,7 @@ import socket
 from pathlib import Path
 
 from rampnet.errors import NORMAL_STOPS, RampnetError
-from rampnet.fileio import atomic_write, file_sha256, pid_alive, rename
+from rampnet.fileio import atomic_write, file_sha256, open_nofollow, pid_alive, rename
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ class ResultStore:
         row = _jsonable(row)
         row[ROW_CHECKSUM] = row_checksum(row)
         data = (json.dumps(row, sort_keys=True) + "\n").encode()
-        fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o666)
+        fd = open_nofollow(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT)
         try:
             size = self._repair_tail(fd)
             try:
@@ -152,7 +152,9 @@ class ResultStore:
                 pos = start + nl + 1
                 break
             tail, pos = chunk + tail, start
-        with open(self.path.with_name(self.path.name + TORN_SUFFIX), "ab") as fh:
+        tfd = open_nofollow(self.path.with_name(self.path.name + TORN_SUFFIX),
+                            os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        with os.fdopen(tfd, "ab") as fh:
             fh.write(tail + b"\n")
         os.ftruncate(fd, pos)
         log.warning("%s ended in a torn line (%d bytes, an interrupted write): moved to %s",
