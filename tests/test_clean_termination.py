@@ -48,13 +48,21 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def default_sigint() -> None:
+    """In the child, before exec: SIGINT's default disposition, whatever the test run
+    inherited (a suite started as a background job from a script has SIGINT ignored, and a
+    Python started with SIGINT ignored never installs its KeyboardInterrupt handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_signal_to_reproduce_leaves_no_process_behind(sig, tmp_path):
     out = tmp_path / "sweep"
     errfile = tmp_path / "stderr.txt"
     with errfile.open("w") as fh:  # a file, not a pipe: orphans holding a pipe would hang us
         proc = subprocess.Popen([sys.executable, "-c", SCRIPT, str(out)],
-                                start_new_session=True, stdout=subprocess.DEVNULL, stderr=fh)
+                                start_new_session=True, stdout=subprocess.DEVNULL, stderr=fh,
+                                preexec_fn=default_sigint)
     sid = proc.pid
     try:
         deadline = time.time() + 120
@@ -71,7 +79,10 @@ def test_signal_to_reproduce_leaves_no_process_behind(sig, tmp_path):
         os.kill(proc.pid, sig)
         proc.wait(timeout=60)
         err = errfile.read_text()
-        assert proc.returncode == 128 + sig, err
+        if sig == signal.SIGKILL:  # no handler runs: the pool must die with the process
+            assert proc.returncode == -sig, err
+        else:
+            assert proc.returncode == 128 + sig, err
         assert "Traceback" not in err
         deadline = time.time() + 20
         while time.time() < deadline and _session_pids(sid):
@@ -86,5 +97,6 @@ def test_signal_to_reproduce_leaves_no_process_behind(sig, tmp_path):
                 pass
         if proc.poll() is None:
             proc.kill()
-    assert not (out / ".lock").exists()  # the lock was released on the way out
+    if sig != signal.SIGKILL:  # (a SIGKILLed sweep's lock is taken over by the next one)
+        assert not (out / ".lock").exists()  # the lock was released on the way out
     assert load_results(out) == []  # nothing that did not finish was stored

@@ -260,7 +260,7 @@ def test_early_stopping_returns_best_weights():
     assert math.isclose(_val_loss(res.net, val), h[res.best_epoch], rel_tol=1e-9)
 
 
-def test_sigint_stops_training_cleanly():
+def test_sigint_stops_training_cleanly(default_sigint):
     ds = synthetic_dataset(100, T, AF, seed=9)
     cfg = TrainConfig.preset("quick", n_points=100, hidden=(16,), max_epochs=500)
 

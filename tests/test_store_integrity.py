@@ -16,10 +16,12 @@ from rampnet.experiments import sweep as sweep_mod
 from rampnet.experiments.store import (
     RESULTS_JSONL, ROW_CHECKSUM, ResultStore, is_final, row_checksum)
 from rampnet.experiments.sweep import collect_task, fly_task, train_task
+from rampnet.metrics import flight_metrics
 
 
 def _row(key, **kw):
-    return {"key": key, "kind": "fly", "status": "ok", "stop_reason": "completed", **kw}
+    return {"key": key, "kind": "fly", "status": "ok", "stop_reason": "completed", "rmse": 0.1,
+            "dtw": 1.0, **kw}
 
 
 def test_a_torn_tail_is_repaired_before_the_next_append(tmp_path, caplog):
@@ -96,6 +98,21 @@ def test_edited_or_implausible_rows_are_refused_and_rerun(tmp_path):
     assert again["status"] == "ok" and again["rmse"] == good["rmse"]
 
 
+def _tiny_log():
+    """A 10-sample flight log 1 cm beside its reference."""
+    import numpy as np
+
+    from rampnet.flightlog import FlightLog
+
+    t = np.arange(10) * 0.01
+    x_ref = np.zeros((10, 13))
+    x_ref[:, 3] = 1.0
+    x = x_ref.copy()
+    x[:, 0] = 0.01
+    return FlightLog(t=t, x=x, u=np.zeros((10, 4)), x_ref=x_ref, solve_ms=np.ones(10),
+                     fallback=np.zeros(10, dtype=int))
+
+
 @pytest.fixture
 def fake_pipeline(monkeypatch):
     """collect -> train -> fly with fast fakes (their files are real, their content small)."""
@@ -125,10 +142,11 @@ def fake_pipeline(monkeypatch):
         calls["model_seen"] = Path(spec.model_file).read_text()
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "flight.npz").write_bytes(b"log")
-        (out / "summary.json").write_text("{}")
-        return experiment.FlightResult({"status": "ok", "rmse": 0.0894}, None,
-                                       out / "flight.npz", None)
+        log = _tiny_log()  # a real log and a summary that agree with the row
+        log.save(out / "flight.npz")
+        summary = {"status": "ok", **flight_metrics(log)}
+        (out / "summary.json").write_text(json.dumps(summary))
+        return experiment.FlightResult(summary, None, out / "flight.npz", None)
 
     monkeypatch.setattr(experiment, "run_flight", fake_run_flight)
     data = collect_task(seed=0, radii=(3.0,), speeds=(1.0,))
@@ -166,3 +184,89 @@ def test_a_vanished_dataset_reruns_everything_downstream(tmp_path, fake_pipeline
     sweep_mod.data_path(tmp_path, tasks[0].key).unlink()
     res = run_sweep(tasks, tmp_path, workers=0, progress=False)
     assert res.already_done == 0 and res.ran == 3
+
+
+# ------------------------------------------------------------------ issue 22, class 3
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """One real 5 s flight in a sweep folder (the folder is copied by each test)."""
+    out = tmp_path_factory.mktemp("flown")
+    task = fly_task(controller="nominal-mpc", trajectory="circle", radius=3.0, speed=1.0,
+                    duration=5.0, seed=0)
+    run_sweep([task], out, workers=0, progress=False)
+    (out / "tasks.json").write_text(json.dumps([task.to_dict()]))
+    return out, task
+
+
+def _copy(flown, tmp_path):
+    import shutil
+
+    out = tmp_path / "sweep"
+    shutil.copytree(flown[0], out)
+    return out, flown[1]
+
+
+def _edit_summary(out, key, **changes):
+    p = out / "flights" / key / "summary.json"
+    s = json.loads(p.read_text())
+    s.update(changes)
+    p.write_text(json.dumps(s))
+    rows = [json.loads(line) for line in (out / RESULTS_JSONL).read_text().splitlines()]
+    for r in rows:  # ... and the digest the row recorded, and the row's checksum: a
+        if r["key"] == key:  # careful hand edit of everything but flight.npz
+            r["files"][f"flights/{key}/summary.json"] = __import__(
+                "rampnet.fileio", fromlist=["file_sha256"]).file_sha256(p)
+            r.update(changes)
+            r[ROW_CHECKSUM] = row_checksum(r)
+    (out / RESULTS_JSONL).write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+@pytest.mark.parametrize("edit", ["row", "row+summary", "null", "missing"])
+def test_rows_are_checked_against_their_own_flight_files(edit, flown, tmp_path, capsys):
+    """An RMSE edited with a recomputed checksum, also in summary.json (with its digest), a
+    null RMSE, a row without DTW: refused by --report-only and `rampnet verify` (exit 1),
+    flown again by the next run (the same RMSE as before), then verify exits 0."""
+    from rampnet.cli import main
+
+    out, task = _copy(flown, tmp_path)
+    good = load_results(out)[0]
+    assert main(["verify", str(out)]) == 0
+    assert "1 tasks, 1 verified, 0 would run again" in capsys.readouterr().out
+    if edit == "row":
+        _rewrite(out / RESULTS_JSONL, task.key, True, rmse=0.0100)
+    elif edit == "row+summary":
+        _edit_summary(out, task.key, rmse=0.0100)
+    elif edit == "null":
+        _rewrite(out / RESULTS_JSONL, task.key, True, rmse=None)
+    else:
+        rows = [json.loads(line) for line in (out / RESULTS_JSONL).read_text().splitlines()]
+        del rows[0]["dtw"]
+        rows[0][ROW_CHECKSUM] = row_checksum(rows[0])
+        (out / RESULTS_JSONL).write_text(json.dumps(rows[0]) + "\n")
+    assert main(["verify", str(out)]) == 1
+    said = capsys.readouterr().out
+    assert "would run again: fly nominal-mpc circle" in said and task.key in said
+    assert {"row": "summary.json", "row+summary": "recomputed from flights/",
+            "null": "no rmse", "missing": "no dtw"}[edit] in said, said
+    from rampnet.experiments.report_kit import num
+    from rampnet.experiments.store import audited_results
+
+    shown = audited_results(out)[0]  # the rows --report-only reports (report.write_report)
+    assert shown["status"].startswith("refused") and num(shown, "rmse") != num(shown, "rmse")
+    res = run_sweep([task], out, workers=0, progress=False)
+    assert res.ran == 1
+    assert load_results(out)[0]["rmse"] == good["rmse"]
+    assert main(["verify", str(out)]) == 0
+
+
+def test_verify_names_tasks_that_never_finished(flown, tmp_path, capsys):
+    from rampnet.cli import main
+
+    out, task = _copy(flown, tmp_path)
+    other = fly_task(controller="nominal-mpc", trajectory="circle", radius=3.0, speed=1.5,
+                     duration=5.0, seed=0)
+    (out / "tasks.json").write_text(json.dumps([task.to_dict(), other.to_dict()]))
+    assert main(["verify", str(out)]) == 1
+    said = capsys.readouterr().out
+    assert other.key in said and "never finished" in said and "1 would run again" in said
+    assert main(["verify", str(tmp_path)]) == 2  # not a sweep folder

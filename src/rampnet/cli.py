@@ -1,10 +1,11 @@
 """The ``rampnet`` command line.
 
-Exit codes: 0 success; 2 bad input, an unflyable reference or an unusable environment
-(message on stderr, no traceback); 3 work that failed: a flight that crashed or was aborted
-(its log and plot are still written), a training that did not finish by its stop rule, a
-sweep with failed tasks, an unexpected internal error (one line; ``-vv`` logs the
-traceback); 128 + N a run stopped by signal N (130 SIGINT, 143 SIGTERM).
+Exit codes: 0 success; 1 ``rampnet verify`` found tasks that a re-run would run again; 2 bad
+input, an unflyable reference or an unusable environment (message on stderr, no traceback);
+3 work that failed: a flight that crashed or was aborted (its log and plot are still
+written), a training that did not finish by its stop rule, a sweep with failed tasks, an
+unexpected internal error (one line; ``-vv`` logs the traceback); 128 + N a run stopped by
+signal N (130 SIGINT, 143 SIGTERM).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from rampnet.registry import CONTROLLERS, KINDS
 log = logging.getLogger("rampnet")
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_CRASHED = 0, 2, 3
+EXIT_WOULD_RERUN = 1  # rampnet verify: a re-run would run tasks again
 
 #: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
 MAX_INPUT_BYTES = 4 << 30
@@ -399,6 +401,21 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from rampnet.experiments.executors import verify_sweep
+
+    folder = args.dir
+    if not (folder / "config.json").is_file() and not (folder / "results.jsonl").is_file():
+        raise ConfigError("DIR", str(folder), "the folder of a sweep (no config.json or "
+                                              "results.jsonl)")
+    total, rerun, described = verify_sweep(folder)
+    for key, why in rerun.items():
+        sys.stdout.write(f"would run again: {described[key]} [{key}]: {why}\n")
+    sys.stdout.write(f"{folder}: {total} tasks, {total - len(rerun)} verified, {len(rerun)} "
+                     "would run again\n")
+    return EXIT_OK if not rerun else EXIT_WOULD_RERUN
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from rampnet.experiments.calibrate import CalibrationConfig, calibrate, quick_config
 
@@ -568,6 +585,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
+
+    ve = sub.add_parser("verify", help="check a sweep folder: every row against its own files "
+                                       "and flight metrics; list what a re-run would run again "
+                                       "(exit 0: nothing, 1: something)")
+    ve.add_argument("dir", type=Path, metavar="DIR", help="the --out folder of rampnet reproduce")
+    ve.set_defaults(func=_cmd_verify)
 
     from rampnet.experiments.calibrate import METHODS
 

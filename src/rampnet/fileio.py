@@ -100,6 +100,46 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
+def die_with_parent(expected_parent: int | None = None) -> bool:
+    """Make this process die (SIGKILL) when its parent does, whatever signal ends the parent
+    (SIGKILL included): Linux ``prctl(PR_SET_PDEATHSIG)``. If the parent is already gone
+    (it is no longer ``expected_parent``, default the parent at call time, or this process
+    was re-parented), exit at once. Returns False where the platform has no such call (the
+    caller then relies on :func:`watch_parent`). The signal is sent when the parent
+    *thread* that forked this process ends."""
+    import ctypes
+    import signal
+    import sys
+
+    parent = os.getppid() if expected_parent is None else expected_parent
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:  # 1 = PR_SET_PDEATHSIG
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != parent:  # the parent died before the call took effect
+        os._exit(1)
+    return True
+
+
+def watch_parent(pid: int, interval_s: float = 0.5) -> None:
+    """Exit this process (``os._exit``) as soon as process ``pid`` is gone: a daemon thread
+    polls it every ``interval_s`` seconds. For a pool worker whose parent is a forkserver:
+    the worker then ends with the main process even if the forkserver outlives it."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while pid_alive(pid) and os.getppid() != 1:
+            time.sleep(interval_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name=f"watch-parent-{pid}", daemon=True).start()
+
+
 def current_umask() -> int:
     """The process's umask (read without changing it where /proc allows)."""
     try:

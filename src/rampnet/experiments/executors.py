@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
-from rampnet.fileio import check_no_links
-from rampnet.experiments.store import ResultStore, SweepLock, is_final, verify_files
+from rampnet.fileio import check_no_links, die_with_parent, watch_parent
+from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final
 from rampnet.experiments.sweep import Task, run_task
 
 log = logging.getLogger(__name__)
@@ -87,7 +87,12 @@ class _Inline:
         pass
 
 
-def _worker_init(threads: int) -> None:
+def _worker_init(threads: int, main_pid: int | None = None) -> None:
+    # a worker ends with the sweep whatever signal ends it (SIGKILL included): with its
+    # parent (the forkserver) by PR_SET_PDEATHSIG, and with the main process by a watch
+    if main_pid is not None:
+        die_with_parent()
+        watch_parent(main_pid)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
     from rampnet.experiments.sweep import limit_threads
@@ -101,7 +106,12 @@ _LIMITER = None
 
 def _mp_context():
     methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if "forkserver" not in methods:
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    # the forkserver imports rampnet.deathsig: it dies with this process (PR_SET_PDEATHSIG)
+    ctx.set_forkserver_preload(["__main__", "rampnet.deathsig"])
+    return ctx
 
 
 class _LocalBackend:
@@ -113,7 +123,8 @@ class _LocalBackend:
         if self.workers == 0:
             return _Inline()
         return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=_mp_context(),
-                                      initializer=_worker_init, initargs=(self.threads,))
+                                      initializer=_worker_init,
+                                      initargs=(self.threads, os.getpid()))
 
     @property
     def slots(self) -> int:
@@ -194,17 +205,22 @@ class _RayBackend:
             self.ray.shutdown()
 
 
-def trusted_results(previous: dict[str, dict], out: Path) -> dict[str, dict]:
-    """The stored rows a re-run may skip: final, their recorded files intact, and every
-    dependency trusted too (a task downstream of one that runs again runs again)."""
+def trusted_results(previous: dict[str, dict], out: Path, reasons: dict | None = None
+                    ) -> dict[str, dict]:
+    """The stored rows a re-run may skip: final, their recorded files intact, a flight's
+    metrics those of its own flight files (:func:`~rampnet.experiments.store.audit`), and
+    every dependency trusted too (a task downstream of one that runs again runs again)."""
     cache: dict = {}
     results, stale = {}, []
+    reasons = {} if reasons is None else reasons  # key -> why it runs again
     for k, r in previous.items():
         if not is_final(r):
+            reasons[k] = f"its row is not final (status {str(r.get('status'))[:200]!r})"
             continue
-        why = verify_files(r, out, cache)
+        why = audit(r, out, cache)
         if why is not None:
             stale.append(f"{r.get('kind', '?')} {k}: {why}")
+            reasons[k] = why
             continue
         results[k] = r
     changed = True
@@ -214,11 +230,41 @@ def trusted_results(previous: dict[str, dict], out: Path) -> dict[str, dict]:
             if any(d not in results for d in r.get("deps") or ()):
                 del results[k]
                 stale.append(f"{r.get('kind', '?')} {k}: a task it depends on runs again")
+                reasons[k] = "a task it depends on runs again"
                 changed = True
     if stale:
         log.warning("%d finished task(s) run again because their files changed or vanished: "
                     "%s", len(stale), "; ".join(stale[:5]) + (" ..." if len(stale) > 5 else ""))
     return results
+
+
+def verify_sweep(out_dir) -> tuple[int, dict[str, str], dict[str, str]]:
+    """What a re-run of the sweep in ``out_dir`` would run again, without running anything
+    or taking its lock: ``(tasks, {key: why}, {key: description})`` over the tasks of
+    ``tasks.json`` (or, without it, the keys of ``results.jsonl``). A task runs again when it
+    has no row, its row is not final or is refused (checksum, a missing metric), its files
+    changed, a flight's metrics disagree with its own ``summary.json`` / ``flight.npz``, or a
+    task it depends on runs again (:func:`trusted_results`)."""
+    import json
+
+    out = Path(out_dir).resolve()
+    check_no_links(out, "DIR")
+    rows = ResultStore(out).by_key()
+    described: dict[str, str] = {}
+    plan = out / "tasks.json"
+    if plan.is_file():
+        try:
+            for t in json.loads(plan.read_text()):
+                described[t["key"]] = Task(t["kind"], t["params"], tuple(t["deps"])).describe()
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError("DIR", str(out_dir), f"a sweep folder with a readable "
+                                                   f"tasks.json ({exc})") from None
+    for k, r in rows.items():
+        described.setdefault(k, f"{r.get('kind', '?')} {k}")
+    reasons: dict[str, str] = {}
+    trusted = trusted_results(rows, out, reasons)
+    rerun = {k: reasons.get(k, "no row: never finished") for k in described if k not in trusted}
+    return len(described), rerun, described
 
 
 def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = None,

@@ -25,7 +25,7 @@ from pathlib import Path
 from rampnet.experiments.catalog import MODULES, prior
 from rampnet.experiments.paper import build_plan, plan_regimes
 from rampnet.experiments.report_kit import Ctx, fmt, table
-from rampnet.experiments.store import load_results
+from rampnet.experiments.store import audited_results
 from rampnet.fileio import atomic_write_text
 from rampnet.registry import LABEL
 
@@ -141,7 +141,7 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     out = Path(out_dir)
     cfg = json.loads((out / CONFIG_JSON).read_text())
     plan = build_plan(cfg)
-    rows = load_results(out) if rows is None else rows
+    rows = audited_results(out) if rows is None else rows  # only rows their files back
     ctx = Ctx(cfg, plan, {r["key"]: r for r in rows}, out)
     parts = [f"# RAMP-Net reproduction report (`--{cfg['mode']}`)", "",
              "Sanyal & Roy, *RAMP-Net*, ICRA 2023, Section V: every table and figure with our "

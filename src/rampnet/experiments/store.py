@@ -171,6 +171,17 @@ class ResultStore:
         return write_csv(self.load(), self.dir / RESULTS_CSV)
 
 
+#: what an ``ok`` row of each kind must hold (a row without it is refused and run again):
+#: a flight its tracking metrics (RMSE in m, DTW in m)
+REQUIRED = {"fly": ("rmse", "dtw")}
+#: the fields of a flight row copied from its ``summary.json`` (compared on every resume)
+FLIGHT_FIELDS = ("rmse", "dtw", "solve_ms_median", "solve_ms_p99", "solve_ms_mean", "failures",
+                 "steps", "failures_total", "steps_total", "truncated", "status", "feasible",
+                 "backend", "event")
+#: largest summary.json read back, bytes
+MAX_SUMMARY_BYTES = 1 << 20
+
+
 def check_row(row: dict) -> str | None:
     """Why a stored row cannot be trusted (None: it can)."""
     if row.get(ROW_CHECKSUM) is None:
@@ -178,6 +189,9 @@ def check_row(row: dict) -> str | None:
     if row.get(ROW_CHECKSUM) != row_checksum(row):
         return "row checksum mismatch (edited after it was written?)"
     if row.get("status") == "ok":
+        for name in REQUIRED.get(str(row.get("kind")), ()):
+            if row.get(name) is None or row.get(name) == {}:
+                return f"no {name} (an ok {row.get('kind')} row must have one)"
         for name in CHECKED_METRICS:
             v = row.get(name)
             if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -240,6 +254,77 @@ def verify_files(row: dict, out_dir: str | os.PathLike, cache: dict | None = Non
             if cache[rel] != digest:
                 return f"{rel} is not the file this task {'wrote' if field == 'files' else 'used'}"
     return None
+
+
+def _same(a, b) -> bool:
+    """Equal as stored values: numbers by value (nan equals nan), anything else by value
+    and type."""
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if number(a) and number(b):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return type(a) is type(b) and a == b
+
+
+def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = True
+                     ) -> str | None:
+    """Why a final flight row disagrees with its own flight files (None: it agrees): every
+    field of :data:`FLIGHT_FIELDS` equal to ``flights/KEY/summary.json``'s, and with
+    ``recompute`` the RMSE (m) and DTW recomputed from ``flight.npz``
+    (:func:`rampnet.metrics.flight_metrics`) equal to the row's to 1e-9 relative. Rows of
+    other kinds, and flights that were not flown (``infeasible``), have nothing to compare."""
+    if row.get("kind") != "fly" or row.get("status") not in ("ok", "crashed"):
+        return None
+    folder = Path(out_dir) / str(row.get("path") or "")
+    summary_path = folder / "summary.json"
+    try:
+        if summary_path.stat().st_size > MAX_SUMMARY_BYTES:
+            return f"{summary_path.name} is larger than {MAX_SUMMARY_BYTES} bytes"
+        summary = json.loads(summary_path.read_text())
+    except (OSError, ValueError) as exc:
+        return f"{os.path.relpath(summary_path, out_dir)} is unreadable ({exc})"
+    if not isinstance(summary, dict):
+        return f"{os.path.relpath(summary_path, out_dir)} is not a summary"
+    for name in FLIGHT_FIELDS:
+        if name in row and not _same(row.get(name), summary.get(name)):
+            return (f"{name} = {row.get(name)!r} in the row but {summary.get(name)!r} in "
+                    f"{os.path.relpath(summary_path, out_dir)}")
+    if not recompute:
+        return None
+    from rampnet.flightlog import FlightLog
+    from rampnet.metrics import flight_metrics
+
+    try:
+        metrics = flight_metrics(FlightLog.load(folder / "flight.npz"))
+    except Exception as exc:  # noqa: BLE001 - any unreadable log means: fly it again
+        return f"{os.path.relpath(folder / 'flight.npz', out_dir)} is unreadable ({exc})"
+    for name in ("rmse", "dtw"):
+        a, b = row.get(name), metrics[name]
+        if not (isinstance(a, (int, float)) and (math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+                                                 or (math.isnan(a) and math.isnan(b)))):
+            return (f"{name} = {a!r} in the row but {b!r} recomputed from "
+                    f"{os.path.relpath(folder / 'flight.npz', out_dir)}")
+    return None
+
+
+def audit(row: dict, out_dir: str | os.PathLike, cache: dict | None = None) -> str | None:
+    """Why a final row is not to be trusted given its files (None: it is): the files it
+    recorded (:func:`verify_files`) and, for a flight, its metrics against its own flight
+    files (:func:`verify_artifacts`)."""
+    return verify_files(row, out_dir, cache) or verify_artifacts(row, out_dir)
+
+
+def audited_results(out_dir: str | os.PathLike) -> list[dict]:
+    """:func:`load_results`, with every final row that fails :func:`audit` turned into a
+    ``refused: ...`` row (what ``--report-only`` reports: never a number its files do not
+    back)."""
+    cache: dict = {}
+    rows = []
+    for row in load_results(out_dir):
+        why = audit(row, out_dir, cache) if is_final(row) else None
+        rows.append(row if why is None else refused(row, why))
+    return rows
 
 
 def _cell(value) -> str:
