@@ -276,7 +276,10 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     other kinds, and flights that were not flown (``infeasible``), have nothing to compare."""
     if row.get("kind") != "fly" or row.get("status") not in ("ok", "crashed"):
         return None
-    folder = Path(out_dir) / str(row.get("path") or "")
+    if not row.get("path") or not any(str(k).endswith("summary.json")
+                                      for k in (row.get("files") or {})):
+        return None  # a row that recorded no flight files (a test's or a user's fake flight)
+    folder = Path(out_dir) / str(row.get("path"))
     summary_path = folder / "summary.json"
     try:
         if summary_path.stat().st_size > MAX_SUMMARY_BYTES:
