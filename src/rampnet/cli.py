@@ -1,10 +1,11 @@
 """The ``rampnet`` command line.
 
-Exit codes: 0 success; 2 bad input, an unflyable reference or an unusable environment
-(message on stderr, no traceback); 3 work that failed: a flight that crashed or was aborted
-(its log and plot are still written), a training that did not finish by its stop rule, a
-sweep with failed tasks, an unexpected internal error (one line; ``-vv`` logs the
-traceback); 128 + N a run stopped by signal N (130 SIGINT, 143 SIGTERM).
+Exit codes: 0 success; 1 ``rampnet verify`` found tasks that a re-run would run again; 2 bad
+input, an unflyable reference or an unusable environment (message on stderr, no traceback);
+3 work that failed: a flight that crashed or was aborted (its log and plot are still
+written), a training that did not finish by its stop rule, a sweep with failed tasks, an
+unexpected internal error (one line; ``-vv`` logs the traceback); 128 + N a run stopped by
+signal N (130 SIGINT, 143 SIGTERM).
 """
 from __future__ import annotations
 
@@ -16,15 +17,20 @@ import sys
 import time
 from pathlib import Path
 
-from rampnet.errors import ConfigError, RampnetError, TrainingIncomplete
+from rampnet.fileio import check_no_links
+from rampnet.errors import (FLIGHT_DURATION_MAX, THREADS_MAX, ConfigError, RampnetError,
+                            TrainingIncomplete)
 from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_CRASHED = 0, 2, 3
+EXIT_WOULD_RERUN = 1  # rampnet verify: a re-run would run tasks again
 
 #: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
 MAX_INPUT_BYTES = 4 << 30
+#: largest --overrides file read, bytes (the full grids as JSON are ~5 kB)
+MAX_OVERRIDES_BYTES = 1 << 20
 
 
 # ------------------------------------------------------------------ checks before any work
@@ -82,6 +88,34 @@ def check_input(path: Path, flag: str, max_bytes: int = MAX_INPUT_BYTES) -> None
                                            f"(it has {st.st_size})")
 
 
+def check_distinct(inputs: dict, outputs: dict, folders: dict | None = None) -> None:
+    """Refuse, before any work, an output that is one of the inputs: ``inputs`` and
+    ``outputs`` map a flag to a path (None: not given). An output names an input when both
+    are the same file by :func:`os.path.samefile` (the same path written otherwise, a
+    symbolic link to it, a hard link of it); ``folders`` (flag -> output folder) also refuse
+    an input that lies inside a folder the command fills (``--overrides`` inside
+    ``reproduce --out``)."""
+    for iflag, ipath in inputs.items():
+        if ipath is None or not Path(ipath).exists():
+            continue
+        for oflag, opath in outputs.items():
+            if opath is None:
+                continue
+            try:
+                same = Path(opath).exists() and os.path.samefile(ipath, opath)
+            except OSError:
+                same = False
+            if same:
+                raise ConfigError(oflag, str(opath), f"a file other than the input {iflag} "
+                                  f"{ipath} (an output never replaces an input)")
+        real = Path(ipath).resolve()
+        for oflag, folder in (folders or {}).items():
+            top = Path(folder).resolve()
+            if top == real or top in real.parents:
+                raise ConfigError(iflag, str(ipath), f"a file outside the output folder "
+                                  f"{oflag} {folder} (the command writes there)")
+
+
 def check_solver_cache(backend: str) -> str:
     """The backend to use given the acados cache folder: ``backend`` when the cache (and the
     home folder it defaults to) is writable; ``casadi`` with a warning for ``auto`` when not;
@@ -122,6 +156,14 @@ def _checked(name: str, convert, accept, what: str):
 
 def _positive_float(name: str):
     return _checked(name, float, lambda v: 0 < v < float("inf"), "a finite number > 0")
+
+
+def _bounded_float(name: str, top: float):
+    return _checked(name, float, lambda v: 0 < v <= top, f"a number in (0, {top:g}]")
+
+
+def _int_in(name: str, lo: int, hi: int):
+    return _checked(name, int, lambda v: lo <= v <= hi, f"in [{lo}, {hi}]")
 
 
 def _seed(name: str):
@@ -212,7 +254,8 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--radius", type=_positive_float("--radius"), default=3.0, help="m")
     p.add_argument("--speed", type=_positive_float("--speed"), default=1.0, help="max speed, m/s")
     p.add_argument("--height", type=_positive_float("--height"), default=1.0, help="m")
-    p.add_argument("--duration", type=_positive_float("--duration"), help="s (default: the trajectory's)")
+    p.add_argument("--duration", type=_bounded_float("--duration", FLIGHT_DURATION_MAX),
+                   help=f"s, at most {FLIGHT_DURATION_MAX:g} (default: the trajectory's)")
     p.add_argument("--disturbances", default="paper", choices=PRESETS)
     p.add_argument("--seed", type=_seed("--seed"), default=0,
                    help="seed of the plant's noise (default 0)")
@@ -237,6 +280,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     check_output(out, "--out", folder=True)
     if args.model:
         check_input(args.model, "--model")
+        check_distinct({"--model": args.model}, {"--out": out}, {"--out": out})
+    check_no_links(out, "--out")
     args.backend = check_solver_cache(args.backend)
     airframe, nodes = _follow_model(args, _airframe_of(args))
     spec = FlightSpec(
@@ -321,6 +366,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     check_input(args.data, "--data")
     check_output(args.out, "--out", folder=False)
+    from rampnet.learning.loop import partial_path
+
+    check_distinct({"--data": args.data}, {
+        "--out": args.out, "--out (its loss curves)": Path(args.out).with_suffix(".loss.png"),
+        "--out (its partial weights)": partial_path(args.out)})
     keywords, sets = _train_settings(args)
     given = _airframe_of(args)
     if given is not None:  # the model is for the dataset's vehicle: a given one must be it
@@ -349,6 +399,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
     check_input(args.csv, "--csv")
     check_output(args.out, "--out", folder=False)
+    check_distinct({"--csv": args.csv}, {"--out": args.out})
     t, x, u = read_log_csv(args.csv)
     data = TransitionDataset.from_log(t, x, u, args.dt, time_tol=args.time_tol,
                                       max_gap=args.max_gap, meta={"csv": str(args.csv)})
@@ -388,6 +439,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
     check_output(args.out, "--out", folder=True)
+    check_no_links(args.out, "--out")
     if args.report_only and not (args.out / "config.json").is_file():
         raise ConfigError("--out", str(args.out), "the folder of a sweep (it has no "
                                                   "config.json: run rampnet reproduce first)")
@@ -398,6 +450,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     else:
         overrides = None
         if args.overrides is not None:
+            check_input(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
+            check_distinct({"--overrides": args.overrides}, {}, {"--out": args.out})
             try:
                 overrides = json.loads(args.overrides.read_text())
             except (OSError, ValueError) as exc:
@@ -414,7 +468,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         result, path = reproduce("full" if args.full else "quick", args.only, args.seeds,
                                  out=args.out, executor=args.executor, workers=args.workers,
                                  address=args.address, progress=sys.stderr.isatty(),
-                                 overrides=overrides)
+                                 overrides=overrides, max_tasks=args.max_tasks)
         line = f"{result.line()}\nresults: {args.out / 'results.jsonl'}\n"
     headline = path.parent / "headline.md"  # the key tables, ours beside the paper's
     if headline.exists():
@@ -425,6 +479,21 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                          "'Task status' in the report); a re-run tries them again\n")
         return EXIT_CRASHED
     return EXIT_OK
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from rampnet.experiments.executors import verify_sweep
+
+    folder = args.dir
+    if not (folder / "config.json").is_file() and not (folder / "results.jsonl").is_file():
+        raise ConfigError("DIR", str(folder), "the folder of a sweep (no config.json or "
+                                              "results.jsonl)")
+    total, rerun, described = verify_sweep(folder)
+    for key, why in rerun.items():
+        sys.stdout.write(f"would run again: {described[key]} [{key}]: {why}\n")
+    sys.stdout.write(f"{folder}: {total} tasks, {total - len(rerun)} verified, {len(rerun)} "
+                     "would run again\n")
+    return EXIT_OK if not rerun else EXIT_WOULD_RERUN
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -537,7 +606,8 @@ def build_parser() -> argparse.ArgumentParser:
         k.add_argument("--preset", default="paper",
                        help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
         k.add_argument("--seed", type=_seed("--seed"), help="default 0")
-        k.add_argument("--threads", type=int, help="torch threads (pinn, knode)")
+        k.add_argument("--threads", type=_int_in("--threads", 1, THREADS_MAX),
+                       help=f"torch threads (pinn, knode), 1 to {THREADS_MAX}")
         k.add_argument("--budget", default="auto", choices=("auto", "paper", "all"),
                        help="how much of the dataset to fit: paper = the preset's |D| "
                             "(n_points, data_ratio), all = every transition, auto (default) = "
@@ -568,7 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="gains JSON to write (default: pid_gains.json in the working folder; "
                          "the package's own gains file is read-only; fly them with "
                          "--controller pid --model FILE)")
-    tp.add_argument("--budget", type=int, default=40,
+    tp.add_argument("--budget", type=_int_in("--budget", 1, 100000), default=40,
                     help="evaluations (each flies the 8 training circles, ~5 s)")
     tp.add_argument("--seed", type=_seed("--seed"), default=0)
     _add_airframe_argument(tp, "the vehicle whose gains are tuned")
@@ -582,11 +652,14 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
     rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
                                    "ablations,generalization (default: all)")
-    rp.add_argument("--seeds", type=int, default=1, help="seeds per point (mean +- std)")
+    from rampnet.experiments.paper import MAX_SEEDS
+
+    rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,
+                    help=f"seeds per point (mean +- std), 1 to {MAX_SEEDS}")
     rp.add_argument("--executor", default="local", choices=("local", "ray"))
     rp.add_argument("--address", help="Ray cluster address (--executor ray)")
-    rp.add_argument("--workers", type=int, help="tasks at once (default: CPUs, at most 8; "
-                                                "0 = in this process)")
+    rp.add_argument("--workers", type=_int_in("--workers", 0, THREADS_MAX),
+                    help="tasks at once (default: CPUs, at most 8; 0 = in this process)")
     rp.add_argument("--out", type=Path, default=Path("runs/reproduce"))
     rp.add_argument("--regimes", type=_preset_list,
                     help="comma-separated plant presets, each experiment run in each (default: "
@@ -597,9 +670,23 @@ def build_parser() -> argparse.ArgumentParser:
                          '"mymodule:MyTrajectory", "speed": 2.0}]}}')
     _add_airframe_argument(rp, "the vehicle of every flight and dataset (or \"airframe\" in "
                                "--overrides: an Airframe.to_dict())")
+    from rampnet.experiments.paper import MAX_TASKS, MAX_TASKS_CEILING
+
+    rp.add_argument("--max-tasks", type=_checked("--max-tasks", int,
+                                                 lambda v: 1 <= v <= MAX_TASKS_CEILING,
+                                                 f"in [1, {MAX_TASKS_CEILING}]"),
+                    default=MAX_TASKS,
+                    help=f"refuse a grid of more tasks than this (default {MAX_TASKS}; "
+                         "--full --seeds 3 is 2334 tasks)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)
+
+    ve = sub.add_parser("verify", help="check a sweep folder: every row against its own files "
+                                       "and flight metrics; list what a re-run would run again "
+                                       "(exit 0: nothing, 1: something)")
+    ve.add_argument("dir", type=Path, metavar="DIR", help="the --out folder of rampnet reproduce")
+    ve.set_defaults(func=_cmd_verify)
 
     from rampnet.experiments.calibrate import METHODS
 
@@ -610,7 +697,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                          "(a smoke test, ~15 s)")
     ca.add_argument("--method", default="coordinate", choices=METHODS)
     ca.add_argument("--seed", type=_seed("--seed"), default=0, help="plant and random-trajectory seed")
-    ca.add_argument("--max-passes", type=int, default=2, help="coordinate-descent passes at most")
+    ca.add_argument("--max-passes", type=_int_in("--max-passes", 1, 1000), default=2,
+                    help="coordinate-descent passes at most")
     ca.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     ca.add_argument("--out", type=Path, default=Path("runs/calibrate"))
     _add_airframe_argument(ca, "the vehicle whose plant is calibrated")

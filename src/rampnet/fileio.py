@@ -38,6 +38,41 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def check_no_links(folder: str | os.PathLike, flag: str = "output folder") -> None:
+    """Refuse an output ``folder`` that holds a symbolic link anywhere inside it (a planted
+    ``results.jsonl -> elsewhere`` would make a sweep write, and its torn-line repair
+    truncate, a file outside the folder): a ConfigError naming the link and its target.
+    The folder itself may be a link (the user's choice of where it lives); a missing
+    folder holds nothing. Nothing is followed while looking."""
+    from rampnet.errors import ConfigError
+
+    top = Path(folder)
+    if not top.is_dir():
+        return
+    for root, dirs, files in os.walk(top, followlinks=False):
+        for name in dirs + files:
+            p = Path(root) / name
+            if p.is_symlink():
+                raise ConfigError(flag, str(folder), f"a folder without symbolic links inside "
+                                  f"({p} -> {os.readlink(p)} would be followed out of it; "
+                                  "replace it by the file itself or use another folder)")
+
+
+def open_nofollow(path: str | os.PathLike, flags: int, mode: int = 0o666) -> int:
+    """``os.open`` that never follows a symbolic link at ``path`` itself (O_NOFOLLOW): a
+    link there raises OSError(ELOOP) with a message that names it."""
+    import errno
+
+    try:
+        return os.open(path, flags | getattr(os, "O_NOFOLLOW", 0), mode)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or Path(path).is_symlink():
+            raise OSError(errno.ELOOP, f"{path} is a symbolic link (to {os.readlink(path)}): "
+                                       "rampnet does not write through links inside an output "
+                                       "folder; replace it by the file itself") from None
+        raise
+
+
 @contextlib.contextmanager
 def file_lock(folder: str | os.PathLike, name: str) -> Iterator[None]:
     """Exclusive lock ``folder/.name.lock`` across processes (blocks until free)."""
@@ -63,6 +98,46 @@ def pid_alive(pid: int) -> bool:
     except PermissionError:  # exists, owned by someone else
         return True
     return True
+
+
+def die_with_parent(expected_parent: int | None = None) -> bool:
+    """Make this process die (SIGKILL) when its parent does, whatever signal ends the parent
+    (SIGKILL included): Linux ``prctl(PR_SET_PDEATHSIG)``. If the parent is already gone
+    (it is no longer ``expected_parent``, default the parent at call time, or this process
+    was re-parented), exit at once. Returns False where the platform has no such call (the
+    caller then relies on :func:`watch_parent`). The signal is sent when the parent
+    *thread* that forked this process ends."""
+    import ctypes
+    import signal
+    import sys
+
+    parent = os.getppid() if expected_parent is None else expected_parent
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:  # 1 = PR_SET_PDEATHSIG
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != parent:  # the parent died before the call took effect
+        os._exit(1)
+    return True
+
+
+def watch_parent(pid: int, interval_s: float = 0.5) -> None:
+    """Exit this process (``os._exit``) as soon as process ``pid`` is gone: a daemon thread
+    polls it every ``interval_s`` seconds. For a pool worker whose parent is a forkserver:
+    the worker then ends with the main process even if the forkserver outlives it."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while pid_alive(pid) and os.getppid() != 1:
+            time.sleep(interval_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name=f"watch-parent-{pid}", daemon=True).start()
 
 
 def current_umask() -> int:

@@ -17,7 +17,7 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from rampnet.errors import ConfigError, InfeasibleReferenceError, check_seed
+from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed
 from rampnet.fileio import atomic_write_text
 
 
@@ -93,8 +93,10 @@ class FlightSpec:
                               f"a rate that divides sim_rate = {self.sim_rate:g} Hz (the plant "
                               f"takes whole sim steps per control step; got "
                               f"{substeps:.6g} steps)")
-        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
-            raise ConfigError("duration", self.duration, "None or a time > 0 s")
+        if self.duration is not None and not (math.isfinite(self.duration)
+                                              and 0 < self.duration <= FLIGHT_DURATION_MAX):
+            raise ConfigError("duration", self.duration,
+                              f"None or a time in (0, {FLIGHT_DURATION_MAX:g}] s")
         check_seed("seed", self.seed)
         if self.trajectory_seed is not None:
             check_seed("trajectory_seed", self.trajectory_seed)
