@@ -105,3 +105,35 @@ def test_reproduce_airframe_override_reaches_every_dataset_and_flight():
             assert t.params["spec"]["airframe"] == X_FRAME.to_dict()
         if t.kind == "collect":
             assert t.params["config"]["airframe"] == X_FRAME.to_dict()
+
+
+def test_a_training_states_and_records_how_much_data_it_fits(tmp_path):
+    """An imported dataset (a flight log) is fitted whole by default; --budget paper caps it at
+    the preset's |D|; the line is told before training and the model file records it."""
+    import numpy as np
+
+    from rampnet.learning.dataset import TransitionDataset, synthetic_dataset
+    from rampnet.registry import train
+    from rampnet.safefile import header_of
+
+    syn = synthetic_dataset(1500, 0.05, hummingbird(), seed=3)
+    t = 0.05 * np.arange(len(syn) + 1)  # one chained "log" through the synthetic states
+    x = np.vstack([syn.x, syn.x_next[-1:]])
+    log = TransitionDataset(syn.x, syn.u, syn.x_next, 0.05, syn.airframe,
+                            {"source": "log", "log_rows": len(t)})
+    path = log.save(tmp_path / "log.npz")
+    assert x.shape[0] == t.shape[0]
+    said = []
+    quick = {"max_epochs": 2, "patience": 5}
+    whole = train("pinn", path, tmp_path / "a.pinn", preset="quick", config=quick,
+                  announce=said.append)
+    val = int(round(0.2 * len(log)))
+    assert whole.summary["data_use"] == {"rows": 1500, "validation": val,
+                                         "used": 1500 - val, "cap": whole.summary["data_use"]["cap"]}
+    assert whole.summary["data_use"]["cap"] >= 1500 - val
+    assert said and "fits 1200 of the dataset's 1500" in said[0]
+    assert header_of(tmp_path / "a.pinn")["training"]["data_use"]["used"] == 1500 - val
+    capped = train("pinn", path, tmp_path / "b.pinn", preset="quick", config=quick,
+                   budget="paper", announce=said.append)
+    assert capped.summary["data_use"]["used"] == 500  # quick: n_points 1000, |D|/|P| = 1
+    assert "capped at n_data = 500" in said[-1] and "--budget all" in said[-1]

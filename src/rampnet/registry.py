@@ -157,8 +157,7 @@ BUDGETS = ("auto", "paper", "all")
 
 def _is_imported(data) -> bool:
     """A dataset from a flight log (``rampnet import``), not collected by rampnet's sweeps."""
-    meta = data.meta or {}
-    return meta.get("source") == "log" or "collect" not in meta
+    return (data.meta or {}).get("source") == "log"  # TransitionDataset.from_log's mark
 
 
 def _data_use(cfg, data) -> dict:
@@ -473,10 +472,11 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     if threads is not None:
         fields["threads"] = threads
     sized = _budget_fields(kind, budget, data, n_points, data_ratio, {**fields, **(config or {})})
+    budget_name = "all" if sized else "paper" if budget == "auto" else budget
+    n_points = sized.pop("n_points", n_points)
     cfg = resolve_train_config(kind, preset, n_points=n_points, data_ratio=data_ratio,
                                config=config, **{**fields, **sized})
     use = _data_use(cfg, data)
-    budget_name = "all" if sized else "paper" if budget == "auto" else budget
     if announce is not None:
         announce(_data_use_line(kind, use, budget_name))
     return method.train(cfg, data, airframe, Path(out_path))
