@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from rampnet.control import acados as ab
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, ShapeError
 from rampnet.models import NominalModel
 from rampnet.quadrotor import hover_input, hover_state, hummingbird
 
@@ -123,6 +123,30 @@ def test_pack_affine_params_layout():
     assert P[2, NX + i + NX * j] == A[2, i, j]  # column-major
     assert P[2, NX + NX * NX + i + NX * 2] == B[2, i, 2]
     np.testing.assert_array_equal(P[:, -NX - NU:-NU], xb)
+
+
+def test_pack_reduced_params_is_pack_affine_params_of_the_dense_form():
+    """The hybrid's packing from (F, J, z) (J in z = [x[cols], u], float32 as the PINN gives
+    it) is, bit for bit, pack_affine_params of the dense A, B with the same columns; into a
+    given buffer too; wrong shapes are refused."""
+    rng = np.random.default_rng(1)
+    cols = np.arange(3, NX)
+    k = len(cols)
+    F, z = rng.normal(size=(5, NX)), rng.normal(size=(5, k + NU))
+    J = rng.normal(size=(5, NX, k + NU)).astype(np.float32)
+    A = np.zeros((5, NX, NX))
+    A[:, :, cols] = J[:, :, :k]
+    xb = rng.normal(size=(5, NX))
+    xb[:, cols] = z[:, :k]
+    ref = ab.pack_affine_params(F, A, J[:, :, k:], xb, z[:, k:], cols)
+    np.testing.assert_array_equal(ab.pack_reduced_params(F, J, z), ref)
+    out = np.full_like(ref, np.nan)
+    assert ab.pack_reduced_params(F, J, z, out=out) is out
+    np.testing.assert_array_equal(out, ref)
+    with pytest.raises(ShapeError):
+        ab.pack_reduced_params(F, J[:, :, 1:], z)
+    with pytest.raises(ShapeError):
+        ab.pack_reduced_params(F, J, z, out=out[:, 1:])
 
 
 def test_bad_settings_name_the_field():

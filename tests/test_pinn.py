@@ -642,6 +642,79 @@ def test_correction_plus_compiled_base_is_the_full_linearization(ansatz, positio
     assert PinnModel(_random_net(seed=23, ansatz="increment"), AF, T).casadi_base_step() is None
 
 
+@pytest.mark.parametrize("position_input,hidden", [(False, (64, 48, 64, 32)), (True, (40, 40))])
+def test_reduced_correction_equals_the_torch_pass_and_autograd(position_input, hidden):
+    """The fused NumPy correction (ReducedLinearization: F, J in z = [x[cols], u], z) against
+    the torch backend's separate pass (F 1e-12; J float64 1e-12, float32 1e-6 relative to
+    the largest entry) and torch autograd of the network (1e-6); z is the input exactly;
+    unequal layer widths; any stage count (1, 7, 20)."""
+    net = _random_net(seed=31, hidden=hidden, position_input=position_input, ansatz="nominal")
+    for n in (1, 7, 20):
+        ds = synthetic_dataset(n, T, AF, seed=32 + n)
+        for jd in ("float64", "float32"):
+            fast = PinnModel(net, AF, T, jacobian_dtype=jd).linearize_correction(ds.x, ds.u)
+            ref = PinnModel(net, AF, T, backend="torch", jacobian_dtype=jd).linearize_correction(
+                ds.x, ds.u)
+            cols = np.arange(13) if position_input else np.arange(3, 13)
+            assert type(fast).__name__ == "ReducedLinearization"
+            np.testing.assert_array_equal(fast.x_cols, cols)
+            np.testing.assert_array_equal(fast.z, np.hstack([ds.x[:, cols], ds.u]))
+            assert fast.J.dtype == np.dtype(jd) and fast.J.shape == (n, 13, len(cols) + 4)
+            np.testing.assert_allclose(fast.F, ref.F, rtol=0, atol=1e-12)
+            scale = np.abs(ref.A).max()
+            tol = 1e-12 if jd == "float64" else 1e-6 * scale
+            np.testing.assert_allclose(fast.A, ref.A, rtol=0, atol=tol)
+            np.testing.assert_allclose(fast.B, ref.B, rtol=0, atol=tol)
+            assert not fast.A[:, :, np.setdiff1d(np.arange(13), cols)].any()
+            assert fast.max_abs_jacobian() == max(np.abs(fast.A).max(), np.abs(fast.B).max())
+        auto = PinnModel(net, AF, T).linearize_autograd(ds.x, ds.u)
+        model = PinnModel(net, AF, T)
+        full = model.linearize(ds.x, ds.u)
+        np.testing.assert_allclose(full.A, auto.A, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(full.B, auto.B, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(full.F, auto.F, rtol=0, atol=1e-12)
+
+
+def test_reduced_linearization_flags_non_finite_values():
+    """A NaN or inf in F or J makes ``is_finite`` false (the MPC then falls back)."""
+    from rampnet.models import ReducedLinearization
+
+    net = _random_net(seed=33, hidden=(16, 16), position_input=False, ansatz="nominal")
+    ds = synthetic_dataset(4, T, AF, seed=34)
+    lin = PinnModel(net, AF, T).linearize_correction(ds.x, ds.u)
+    assert lin.is_finite() and np.isfinite(lin.max_abs_jacobian())
+    for field, bad in (("F", np.nan), ("J", np.inf), ("J", np.nan)):
+        arrays = {"F": lin.F.copy(), "J": lin.J.copy()}
+        arrays[field][2, 5, ...] = bad
+        broken = ReducedLinearization(arrays["F"], arrays["J"], lin.z, lin.x_cols)
+        assert not broken.is_finite()
+
+
+def test_blas_limit_sets_and_restores_the_thread_count():
+    """PinnModel's BLAS limit: at most ``blas_threads`` inside, the previous count after
+    (also after an exception); a count already below the limit is left alone."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from rampnet.models.pinn import _BlasLimit
+
+    def blas():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    if not blas():
+        pytest.skip("no BLAS library that threadpoolctl sees")
+    with threadpool_limits(limits=2, user_api="blas"):
+        start = blas()
+        with _BlasLimit(1):
+            assert blas() == [1] * len(start)
+        assert blas() == start
+        with pytest.raises(RuntimeError):
+            with _BlasLimit(1):
+                raise RuntimeError("inside")
+        assert blas() == start
+        with _BlasLimit(4):
+            assert blas() == start
+
+
 @pytest.mark.skipif(not acados_available()[0], reason="acados does not load here")
 @pytest.mark.parametrize("ansatz,position_input", [("nominal", False), ("taylor", True)])
 def test_hybrid_solver_stage_model_equals_network(ansatz, position_input):

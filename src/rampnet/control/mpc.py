@@ -157,7 +157,7 @@ class MpcController:
             lin = linearize(X_guess[:-1], U_guess)
             if injected == "model":
                 lin = Linearization(lin.F * np.nan, lin.A, lin.B)
-            if not lin.is_finite() or max(np.abs(lin.A).max(), np.abs(lin.B).max()) > MAX_JACOBIAN:
+            if not lin.is_finite() or lin.max_abs_jacobian() > MAX_JACOBIAN:
                 fault = "model_fault"
         sol = None
         if fault is None:

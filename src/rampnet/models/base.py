@@ -41,6 +41,46 @@ class Linearization:
         return bool(np.isfinite(self.F).all() and np.isfinite(self.A).all()
                     and np.isfinite(self.B).all())
 
+    def max_abs_jacobian(self) -> float:
+        """The largest |entry| of A and B."""
+        return float(max(np.abs(self.A).max(), np.abs(self.B).max()))
+
+
+@dataclass
+class ReducedLinearization:
+    """Values and Jacobians of F at N points in the inputs F depends on, z = [x[x_cols], u].
+
+    Attributes:
+        F: (N, 13) values.
+        J: (N, 13, k + 4) dF/dz: the columns ``x_cols`` of dF/dx, then dF/du (float32 or 64).
+        z: (N, k + 4) the points [x[x_cols], u] (float64).
+        x_cols: (k,) increasing state indices; dF/dx is zero in the other columns.
+    ``A`` (N, 13, 13) and ``B`` (N, 13, 4) are the dense float64 Jacobians, built on access,
+    so it reads as a :class:`Linearization`.
+    """
+
+    F: np.ndarray
+    J: np.ndarray
+    z: np.ndarray
+    x_cols: np.ndarray
+
+    @property
+    def A(self) -> np.ndarray:
+        A = np.zeros(self.F.shape + (NX,))
+        A[:, :, self.x_cols] = self.J[:, :, :len(self.x_cols)]
+        return A
+
+    @property
+    def B(self) -> np.ndarray:
+        return self.J[:, :, len(self.x_cols):].astype(np.float64)
+
+    def is_finite(self) -> bool:
+        return bool(np.isfinite(self.F).all() and np.isfinite(self.J).all())
+
+    def max_abs_jacobian(self) -> float:
+        """The largest |entry| of dF/dx and dF/du."""
+        return float(np.abs(self.J).max())
+
 
 def check_state_input(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Validate and convert (…, 13) states and (…, 4) inputs to float64 arrays."""
@@ -99,8 +139,11 @@ class DynamicsModel(ABC):
     #: states the correction of :meth:`linearize_correction` depends on (others: zero columns)
     correction_x_cols = tuple(range(NX))
 
-    def linearize_correction(self, x: np.ndarray, u: np.ndarray) -> Linearization:
-        """Values and Jacobians of c = F - B at (N, 13), (N, 4) (see :meth:`casadi_base_step`)."""
+    def linearize_correction(self, x: np.ndarray, u: np.ndarray
+                             ) -> Linearization | ReducedLinearization:
+        """Values and Jacobians of c = F - B at (N, 13), (N, 4) (see :meth:`casadi_base_step`);
+        a :class:`ReducedLinearization` in ``correction_x_cols`` and u where the model gives
+        that form (cheaper to check and pack)."""
         raise NotImplementedError(f"{type(self).__name__} has no base step / correction split")
 
     def describe(self) -> dict:

@@ -39,7 +39,12 @@ import torch
 
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
-from rampnet.models.base import DynamicsModel, Linearization, check_state_input
+from rampnet.models.base import (
+    DynamicsModel,
+    Linearization,
+    ReducedLinearization,
+    check_state_input,
+)
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, save_pinn
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
@@ -53,6 +58,37 @@ def _blas_controller():
     except ImportError:  # pragma: no cover - scikit-learn brings it
         return None
     return ThreadpoolController()
+
+
+@cache
+def _blas_libs() -> tuple:
+    """threadpoolctl's controllers of the loaded BLAS libraries (empty without threadpoolctl)."""
+    ctl = _blas_controller()
+    return () if ctl is None else tuple(ctl.select(user_api="blas").lib_controllers)
+
+
+class _BlasLimit:
+    """At most ``n`` BLAS threads inside the block, restored after it. One get (and, where
+    more are set, two sets) per library on controllers bound once: ~2 us, where
+    threadpoolctl's ``limit`` re-inspects every library (~25 us idle, 90 us loaded)."""
+
+    __slots__ = ("n", "saved")
+
+    def __init__(self, n: int) -> None:
+        self.n, self.saved = n, ()
+
+    def __enter__(self) -> None:
+        saved = []
+        for lib in _blas_libs():
+            k = lib.get_num_threads()
+            if k is not None and k > self.n:
+                lib.set_num_threads(self.n)
+                saved.append((lib, k))
+        self.saved = saved
+
+    def __exit__(self, *exc) -> None:
+        for lib, k in self.saved:
+            lib.set_num_threads(k)
 
 
 class PinnModel(DynamicsModel):
@@ -130,8 +166,12 @@ class PinnModel(DynamicsModel):
         # the network's (x, u) inputs: without position input its position columns are zero,
         # so the reverse pass skips them (the last GEMM has 14 columns instead of 17)
         self._x_cols = np.arange(NX) if net.position_input else np.arange(3, NX)
+        self._x_slice = slice(int(self._x_cols[0]), NX)   # the same columns, as a slice
+        # hidden and output layers with the bias as the last weight row (rows of ones in the
+        # activations buffer multiply it)
+        self._hidden_aug = [np.vstack([w, b]) for w, b in self._hidden]
+        self._w_out_aug = np.vstack([self._w_out, self._b_out])
         z_cols = np.concatenate([self._x_cols, NX + np.arange(NU)])
-        self._z_cols = None if net.position_input else z_cols
         self._w_in_sel = np.ascontiguousarray(w_in[:, z_cols].T)           # (k + 4, H1)
         self._w_in_rows = np.ascontiguousarray(w_in[:, z_cols], dtype=jd)  # (H1, k + 4)
         self._work: dict = {}
@@ -202,13 +242,10 @@ class PinnModel(DynamicsModel):
         return self._f_only(x, u)[0]
 
     def _blas_limit(self):
-        """Context limiting BLAS to ``blas_threads`` (7 us; see the class doc)."""
+        """Context limiting BLAS to ``blas_threads`` (see the class doc)."""
         if self.blas_threads is None or self.backend == "torch":
             return contextlib.nullcontext()
-        ctl = _blas_controller()
-        if ctl is None:
-            return contextlib.nullcontext()
-        return ctl.limit(limits=self.blas_threads, user_api="blas")
+        return _BlasLimit(self.blas_threads)
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> Linearization:
         x, u = check_state_input(x, u)
@@ -230,60 +267,65 @@ class PinnModel(DynamicsModel):
         return Linearization(F, A, B)
 
     def _workspace(self, m: int) -> dict:
-        """Preallocated buffers of the batched pass for m stages (reused: not thread-safe)."""
+        """Preallocated buffers of the batched pass for m stages (reused: not thread-safe).
+
+        ``act`` (m, sum(H_l + 1)) holds every hidden layer's activations side by side, each
+        block followed by a column of ones (the next layer's bias row folds into its GEMM);
+        ``d`` (same shape, ``jacobian_dtype``) their tanh', one pass over all layers."""
         ws = self._work.get(m)
         if ws is None:
             jd = self._w_out_rows.dtype
-            widths = [w.shape[1] for w in [self._w_in_sel, *(w for w, _ in self._hidden)]]
-            k = len(self._x_cols) + NU
-            ws = {"h": [np.empty((m, h)) for h in widths], "sq": [np.empty((m, h)) for h in widths],
-                  "d": [np.empty((m, h), dtype=jd) for h in widths],
-                  "g": [np.empty((m, NX, h), dtype=jd) for h in widths],
-                  "jz": np.empty((m, NX, k), dtype=jd), "out": np.empty((m, NX))}
+            widths = [self._w_in_sel.shape[1], *(w.shape[1] for w, _ in self._hidden)]
+            ends = np.cumsum([h + 1 for h in widths])
+            starts = ends - np.array(widths) - 1
+            act = np.ones((m, int(ends[-1])))
+            d = np.empty(act.shape, dtype=jd)
+            ws = {"act": act, "sq": np.empty_like(act), "d": d,
+                  "h": [act[:, s:s + h] for s, h in zip(starts, widths)],
+                  "h1": [act[:, s:s + h + 1] for s, h in zip(starts, widths)],
+                  "dl": [d[:, s:s + h] for s, h in zip(starts, widths)],
+                  "g": [np.empty((m, NX, h), dtype=jd) for h in widths]}
             self._work[m] = ws
         return ws
 
     def _network_jac(self, x: np.ndarray, u: np.ndarray):
-        """The network part N(x, u) (m, 13) (float64, folded output scale) and its Jacobian
-        (m, 13, k + 4) (``jacobian_dtype``) in the network's inputs: the state columns
-        ``self._x_cols`` (k = 13, or 10 without position input), then u. Views of reused
-        buffers (valid until the next call)."""
-        m = x.shape[0]
+        """The network part N(x, u) (m, 13) (float64, folded output scale), its Jacobian
+        (m, 13, k + 4) (``jacobian_dtype``) in the network's inputs z = [x[:, x_cols], u]
+        (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays, 21 NumPy calls
+        for any m (the intermediates live in :meth:`_workspace`)."""
+        m, k = x.shape[0], len(self._x_cols)
         ws = self._workspace(m)
-        z = np.concatenate([x[:, self._x_cols] if self._z_cols is not None else x, u], axis=1)
-        # forward (float64), keeping the activations
-        layers = [(self._w_in_sel, self._b_in), *self._hidden]
-        h = z
-        for (w, b), hb in zip(layers, ws["h"]):
-            np.matmul(h, w, out=hb)
-            hb += b
-            np.tanh(hb, out=hb)
-            h = hb
-        out = ws["out"]
-        np.matmul(h, self._w_out, out=out)
-        out += self._b_out
+        z = np.empty((m, k + NU))
+        z[:, :k] = x[:, self._x_slice]
+        z[:, k:] = u
+        # forward (float64), keeping the activations; biases of the later layers in the GEMMs
+        h, h1 = ws["h"], ws["h1"]
+        np.matmul(z, self._w_in_sel, out=h[0])
+        h[0] += self._b_in
+        np.tanh(h[0], out=h[0])
+        for i, w in enumerate(self._hidden_aug):
+            np.matmul(h1[i], w, out=h[i + 1])
+            np.tanh(h[i + 1], out=h[i + 1])
+        out = np.matmul(h1[-1], self._w_out_aug)
+        # tanh' = 1 - tanh^2 of all layers at once (the ones columns give 0, unused)
+        np.multiply(ws["act"], ws["act"], out=ws["sq"])
+        np.subtract(1.0, ws["sq"], out=ws["d"], casting="same_kind")
         # reverse mode: G = dN/dh_l for all stages, rows (stage, output) stacked
-        for a, sq, dl in zip(ws["h"], ws["sq"], ws["d"]):
-            np.multiply(a, a, out=sq)
-            np.subtract(1.0, sq, out=dl, casting="same_kind")   # tanh' = 1 - tanh^2
-        g = ws["g"][-1]
-        np.multiply(self._w_out_rows[None, :, :], ws["d"][-1][:, None, :], out=g)
-        for w, dl, gn in zip(reversed(self._hidden_w), reversed(ws["d"][:-1]),
-                             reversed(ws["g"][:-1])):
-            np.matmul(g.reshape(m * NX, -1), w, out=gn.reshape(m * NX, -1))
-            gn *= dl[:, None, :]
+        dl, gs = ws["dl"], ws["g"]
+        g = gs[-1]
+        np.multiply(self._w_out_rows[None, :, :], dl[-1][:, None, :], out=g)
+        for i in range(len(self._hidden_w) - 1, -1, -1):
+            gn = gs[i]
+            np.matmul(g.reshape(m * NX, -1), self._hidden_w[i], out=gn.reshape(m * NX, -1))
+            gn *= dl[i][:, None, :]
             g = gn
-        jz = ws["jz"]
-        np.matmul(g.reshape(m * NX, -1), self._w_in_rows, out=jz.reshape(m * NX, -1))
-        return out, jz
+        jz = np.matmul(g.reshape(m * NX, -1), self._w_in_rows).reshape(m, NX, k + NU)
+        return out, jz, z
 
     def _linearize_numpy(self, x: np.ndarray, u: np.ndarray):
-        n_out, jz = self._network_jac(x, u)
-        m, k = x.shape[0], len(self._x_cols)
-        A = np.zeros((m, NX, NX))
-        A[:, :, self._x_cols] = jz[:, :, :k]
-        B = jz[:, :, k:].astype(np.float64)
-        return n_out.copy(), A, B
+        """The network part as dense float64 (F, A, B) (:meth:`_network_jac` densified)."""
+        lin = ReducedLinearization(*self._network_jac(x, u), self._x_cols)
+        return lin.F, lin.A, lin.B
 
     # ------------------------------------------------------- hybrid MPC model
     def casadi_base_step(self):
@@ -301,22 +343,27 @@ class PinnModel(DynamicsModel):
         """The states the correction depends on (its other Jacobian columns are zero)."""
         return self._x_cols
 
-    def linearize_correction(self, x: np.ndarray, u: np.ndarray) -> Linearization:
-        """Values and Jacobians of the correction c = F - (x + b), (N, 13), (N, 13, 13),
-        (N, 13, 4): the network part alone, for a solver that compiles the base
-        (:meth:`casadi_base_step`). Zero columns outside :attr:`correction_x_cols`."""
-        x, u = check_state_input(x, u)
-        if x.ndim != 2 or u.shape != (x.shape[0], NU):
-            raise ShapeError("x/u", (x.shape, u.shape), f"(N, {NX}) and (N, {NU})")
+    def linearize_correction(self, x: np.ndarray, u: np.ndarray
+                             ) -> ReducedLinearization | Linearization:
+        """Values and Jacobians of the correction c = F - (x + b): the network part alone, for
+        a solver that compiles the base (:meth:`casadi_base_step`). NumPy backend: a
+        :class:`ReducedLinearization` in :attr:`correction_x_cols` and u (F (N, 13), J
+        (N, 13, k + 4), z (N, k + 4)); torch backend: a dense :class:`Linearization` with
+        zero columns outside :attr:`correction_x_cols`."""
         if not self.has_base:
             raise ConfigError("ansatz", self.ansatz, "'nominal' or 'taylor' (a model with a base)")
-        x, u = np.ascontiguousarray(x), np.ascontiguousarray(u)
+        if not (isinstance(x, np.ndarray) and isinstance(u, np.ndarray)
+                and x.dtype == np.float64 and u.dtype == np.float64):
+            x, u = check_state_input(x, u)
+        if x.ndim != 2 or x.shape[1] != NX or u.shape != (x.shape[0], NU):
+            raise ShapeError("x/u", (x.shape, u.shape), f"(N, {NX}) and (N, {NU})")
         if self.backend == "torch":
+            x, u = np.ascontiguousarray(x), np.ascontiguousarray(u)
             F, A, B = self._linearize_torch(x, u)
             A[:, np.arange(NX), np.arange(NX)] -= 1.0
             return Linearization(F - x, A, B)
         with self._blas_limit():
-            return Linearization(*self._linearize_numpy(x, u))
+            return ReducedLinearization(*self._network_jac(x, u), self._x_cols)
 
     def _linearize_torch(self, x: np.ndarray, u: np.ndarray):
         """The same analytic pass as the NumPy one on torch matmuls."""

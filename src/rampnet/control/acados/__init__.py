@@ -53,9 +53,10 @@ from rampnet.control.acados.build import (
     RECIPE_VERSION, build_solver, default_cache_root, describe_ocp, ocp_hash, verify_entry)
 from rampnet.control.acados.env import (
     AcadosUnavailableError, acados_available, acados_version, setup_environment)
-from rampnet.control.acados.ocp import affine_param_size, make_tracking_ocp, pack_affine_params
+from rampnet.control.acados.ocp import (
+    affine_param_size, make_tracking_ocp, pack_affine_params, pack_reduced_params)
 
 __all__ = ["AcadosUnavailableError", "acados_available", "acados_version", "setup_environment",
            "RECIPE_VERSION", "build_solver", "default_cache_root", "describe_ocp", "ocp_hash",
            "verify_entry", "affine_param_size", "make_tracking_ocp", "pack_affine_params",
-           "get_iterate", "set_iterate", "set_stage_params", "set_tracking_data"]
+           "pack_reduced_params", "get_iterate", "set_iterate", "set_stage_params", "set_tracking_data"]

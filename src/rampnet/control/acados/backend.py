@@ -25,13 +25,14 @@ from rampnet.control.acados import (
     get_iterate,
     make_tracking_ocp,
     pack_affine_params,
+    pack_reduced_params,
     set_iterate,
     set_stage_params,
     set_tracking_data,
 )
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.errors import ConfigError
-from rampnet.models.base import DynamicsModel, Linearization
+from rampnet.models.base import DynamicsModel, Linearization, ReducedLinearization
 from rampnet.quadrotor.dynamics import NU, NX
 
 
@@ -62,14 +63,20 @@ class AcadosRtiBackend:
         self.solver = build_solver(ocp)
         if theta is not None:  # the same theta on every stage
             set_stage_params(self.solver, np.tile(theta, (problem.N + 1, 1)))
+        #: the stage parameter rows, reused every solve
+        self._params = np.empty((problem.N, int(self.solver.acados_ocp.dims.np)))
 
     def solve(self, x0: np.ndarray, X_guess: np.ndarray, U_guess: np.ndarray,
               Yx: np.ndarray, Yu: np.ndarray, lin: Linearization | None) -> RtiSolution:
         solver, n = self.solver, self.problem.N
         set_tracking_data(solver, x0, np.hstack([Yx[:n], Yu]), Yx[n])
         if self.needs_linearization:
-            set_stage_params(solver, pack_affine_params(lin.F, lin.A, lin.B, X_guess[:n], U_guess,
-                                                        self.x_cols))
+            if isinstance(lin, ReducedLinearization) and self.x_cols is not None \
+                    and np.array_equal(lin.x_cols, self.x_cols):
+                P = pack_reduced_params(lin.F, lin.J, lin.z, out=self._params)
+            else:
+                P = pack_affine_params(lin.F, lin.A, lin.B, X_guess[:n], U_guess, self.x_cols)
+            set_stage_params(solver, P)
         set_iterate(solver, X_guess, U_guess)
         status = int(solver.solve())
         X, U = get_iterate(solver)

@@ -34,16 +34,43 @@ def pack_affine_params(F0: np.ndarray, A: np.ndarray, B: np.ndarray, x_bar: np.n
     ``vec`` **column-major** (Fortran order, CasADi's ``reshape`` convention):
     ``vec(A)[i + nx*j] = A[i, j]``. Inputs: F0 (N, nx), A (N, nx, nx), B (N, nx, nu),
     x_bar (N, nx), u_bar (N, nu). ``x_cols`` (nk,): only these columns of A and entries of
-    x_bar (the model's other columns are zero); None = all.
+    x_bar (the model's other columns are zero); None = all. The rows of
+    :func:`pack_reduced_params` with J = [A[:, :, x_cols], B], z = [x_bar[:, x_cols], u_bar].
     """
     F0, A, B = np.asarray(F0, float), np.asarray(A, float), np.asarray(B, float)
     x_bar, u_bar = np.asarray(x_bar, float), np.asarray(u_bar, float)
-    n = F0.shape[0]
-    At = A.transpose(0, 2, 1)
     if x_cols is not None:
-        At, x_bar = At[:, x_cols], x_bar[:, x_cols]
-    return np.concatenate([F0, At.reshape(n, -1), B.transpose(0, 2, 1).reshape(n, -1), x_bar,
-                           u_bar], axis=1)
+        A, x_bar = A[:, :, x_cols], x_bar[:, x_cols]
+    return pack_reduced_params(F0, np.concatenate([A, B], axis=2),
+                               np.concatenate([x_bar, u_bar], axis=1))
+
+
+def pack_reduced_params(F0: np.ndarray, J: np.ndarray, z: np.ndarray,
+                        out: np.ndarray | None = None) -> np.ndarray:
+    """Stage parameters (N, nx + nx*nz + nz) of the affine model ``F0 + J (z - z_bar)`` in
+    the inputs z = [x[x_cols], u]: rows ``[F0 (nx), vec(J) (nx*nz), z_bar (nz)]``, ``vec``
+    column-major (so vec(J) = [vec(A[:, x_cols]), vec(B)], the layout of
+    :func:`pack_affine_params`). F0 (N, nx), J (N, nx, nz) (any float dtype), z (N, nz);
+    written into ``out`` when given (three copies, no allocation)."""
+    n, nx = F0.shape
+    nz = z.shape[1]
+    if J.shape != (n, nx, nz) or z.shape != (n, nz):
+        from rampnet.errors import ShapeError
+
+        raise ShapeError("F0/J/z", (F0.shape, J.shape, z.shape),
+                         f"(N, {nx}), (N, {nx}, nz), (N, nz)")
+    if out is None:
+        out = np.empty((n, nx + nx * nz + nz))
+    elif out.shape != (n, nx + nx * nz + nz) or out.dtype != np.float64:
+        from rampnet.errors import ShapeError
+
+        raise ShapeError("out", out.shape, f"({n}, {nx + nx * nz + nz}) float64")
+    out[:, :nx] = F0
+    jt = out[:, nx:nx + nx * nz]
+    jt.shape = (n, nz, nx)  # a view (raises rather than copy)
+    jt[...] = J.transpose(0, 2, 1)
+    out[:, nx + nx * nz:] = z
+    return out
 
 
 def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np.ndarray,
