@@ -4,7 +4,11 @@ Runs on one core (CPU affinity pinned, one BLAS/torch thread), repeats every mea
 ``--repeats`` times and reports medians, plus ratios to the acados nominal step measured in
 the same run (the machine is shared and noisy: compare ratios, not absolute numbers).
 
-    python bench/bench_mpc.py [--repeats 3] [--write docs/performance.md]
+    python bench/bench_mpc.py [--repeats 3] [--horizons 10,20,40,80] [--write docs/performance.md]
+
+The step time per model against the horizon N (``--horizons``) comes with its least-squares
+fit time = a + b N: a regression of the fixed part (per call) or of the per-stage part shows
+in a or b. ``--only-horizons`` runs that table alone.
 """
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import argparse
 import copy
 import os
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -70,26 +75,77 @@ def model_zoo(af):
     }
 
 
-def open_loop_step_times(model, calls: int = 600) -> np.ndarray:
+def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
     """Controller call times (ms) at states near a circle reference (independent of how well
-    the model tracks: an untrained network costs the same as a trained one)."""
-    from rampnet.control import MpcController
+    the model tracks: an untrained network costs the same as a trained one), horizon
+    N x 0.05 s. ``cpu``: also the calls' CPU times (ms; this thread), as a second array."""
+    from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    ctrl = MpcController(model, traj)
+    ctrl = MpcController(model, traj, MpcSettings(horizon=N * model.dt, N=N))
     rng = np.random.default_rng(0)
     times = np.arange(calls) * 0.01 + 2.0
     ref = traj.sample(times, af).state()
-    out = np.empty(calls)
+    out, out_cpu = np.empty(calls), np.empty(calls)
     for k, (t, x) in enumerate(zip(times, ref)):
         x = x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         ctrl(float(t), x)
+        out_cpu[k] = 1e3 * (time.thread_time() - start_cpu)
         out[k] = 1e3 * (time.perf_counter() - start)
-    return out
+    return (out, out_cpu) if cpu else out
+
+
+def fit_fixed_per_stage(ns, ms) -> tuple[float, float]:
+    """Least squares of time = a + b N over the horizons ``ns``: (a, b), ms and ms per stage."""
+    b, a = np.polyfit(np.asarray(ns, float), np.asarray(ms, float), 1)
+    return float(a), float(b)
+
+
+def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600) -> list[str]:
+    """Markdown lines: the median controller call (wall and CPU) per model against N, and the
+    fitted fixed and per-stage parts. Repeats outermost (every model and N once per round),
+    so that a change of the machine's load spreads over all cells."""
+    for model in zoo.values():  # warm-up: build or load each cached solver
+        for n in horizons:
+            open_loop_step_times(model, calls=20, N=n)
+    wall = {(m, n): [] for m in zoo for n in horizons}
+    cpu = {(m, n): [] for m in zoo for n in horizons}
+    for _ in range(repeats):
+        for n in horizons:
+            for name, model in zoo.items():
+                w, c = open_loop_step_times(model, calls, n, cpu=True)
+                wall[name, n].append(float(np.median(w)))
+                cpu[name, n].append(float(np.median(c)))
+    med = {k: statistics.median(v) for k, v in wall.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
+    names = list(zoo)
+    lines = [
+        f"Median controller call (ms) against the horizon N x 0.05 s: {calls} calls at states "
+        f"near a circle reference, median of {repeats} rounds (each round every model and N), "
+        "one core; the fit is least squares of time = a + b N over these N (a: fixed part, "
+        "b: per shooting stage). Wall time, the CPU time of the calls in brackets.",
+        "",
+        "| N | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for n in horizons:
+        lines.append(f"| {n} | " + " | ".join(f"{med[m, n]:.3f} ({med_cpu[m, n]:.3f})"
+                                              for m in names) + " |")
+    fits = {m: fit_fixed_per_stage(horizons, [med[m, n] for n in horizons]) for m in names}
+    fits_cpu = {m: fit_fixed_per_stage(horizons, [med_cpu[m, n] for n in horizons])
+                for m in names}
+    lines.append("| fixed a, ms | " + " | ".join(f"{fits[m][0]:.3f} ({fits_cpu[m][0]:.3f})"
+                                                  for m in names) + " |")
+    lines.append("| per stage b, ms | " + " | ".join(
+        f"{fits[m][1]:.4f} ({fits_cpu[m][1]:.4f})" for m in names) + " |")
+    nominal = names[0]
+    lines.append(f"| ratio to {nominal} at N = {horizons[0]} | " + " | ".join(
+        f"{med[m, horizons[0]] / med[nominal, horizons[0]]:.2f}" for m in names) + " |")
+    return lines
 
 
 def flight_wall_time() -> float:
@@ -105,9 +161,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--write", help="markdown file to update (section bench_mpc)")
+    parser.add_argument("--horizons", default="10,20,40,80",
+                        help="comma-separated N of the step-time-against-N table")
+    parser.add_argument("--only-horizons", action="store_true",
+                        help="only the table against N (no flights, no old paths)")
     args = parser.parse_args()
     _pin_one_core()
     from rampnet.benchreport import machine_line, update_section
+    from rampnet.quadrotor import hummingbird
+
+    horizons = [int(n) for n in args.horizons.split(",")]
+    if args.only_horizons:
+        lines = [f"One core; {machine_line()}.", ""]
+        lines += horizon_table(model_zoo(hummingbird()), horizons, args.repeats)
+        sys.stdout.write("\n".join(lines) + "\n")
+        return
 
     flight_wall_time()  # warm-up: builds/loads the cached acados solver
     rows = {}
@@ -134,9 +202,8 @@ def main() -> None:
     lines.append(f"| 20 s flight, 100 Hz control / 500 Hz plant (whole `run_flight`) | "
                  f"{wall:.2f} s | - | {wall * 1e3 / base:.0f} |")
     lines += ["", "Goals (issue 2): nominal step <= 0.3 ms median; 20 s flight <= 3 s.", ""]
-    from rampnet.quadrotor import hummingbird
-
     zoo = model_zoo(hummingbird())
+    lines += horizon_table(zoo, horizons, args.repeats) + [""]
     # the path RAMP-Net took before the hybrid model (whole step as affine models), for the
     # before/after ratio in the same run
     old = copy.copy(zoo["ramp-net"])
@@ -177,7 +244,7 @@ def main() -> None:
     lines += ["", "Goals: RAMP-Net <= 0.5 ms and KNODE <= 0.6 ms (issue 13); GP <= 0.5 ms "
               "(issue 4). See the notes below."]
     text = "\n".join(lines)
-    print(text)
+    sys.stdout.write(text + "\n")
     if args.write:
         update_section(args.write, "bench_mpc", "## MPC step and flight time\n\n" + text)
 

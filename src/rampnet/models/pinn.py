@@ -8,11 +8,14 @@ Inference runs in NumPy on weights folded once at construction:
     "taylor" ansatz (t^2 / T at t = T; the bracketed nominal Euler term only there), c = 1
     for "increment".
 ``linearize`` computes values and Jacobians of all N stages in one batched pass: one forward
-through the layers keeping the activations, then reverse mode through the layers, by hand
-(``tanh' = 1 - tanh^2``), on the stacked (N * 13, width) row block: each hidden layer is one
-GEMM for all stages and all 13 outputs. Reverse mode (13 rows) is cheaper than forward mode
-(17 columns). The "taylor" ansatz adds ``T df/dx`` and ``T df/du`` of the nominal ODE
-(a CasADi function of the exact Jacobians, mapped over the N stages).
+through the layers keeping the activations (all layers side by side in one buffer, each
+block followed by a column of ones, so the next layer's bias row is part of its GEMM), then
+reverse mode through the layers, by hand (``tanh' = 1 - tanh^2``, all layers in one pass),
+on the stacked (N * 13, width) row block: each hidden layer is one GEMM for all stages and
+all 13 outputs; ~20 NumPy calls (4 layers) whatever N: the per-call cost that does not
+scale with N. Reverse mode (13 rows) is cheaper than forward mode (17 columns). The
+"taylor" ansatz adds ``T df/dx`` and ``T df/du`` of the nominal ODE (a CasADi function of
+the exact Jacobians, mapped over the N stages).
 
 ``jacobian_dtype="float32"`` (what ``"auto"``, the default, picks for the "taylor" ansatz)
 runs the reverse-mode GEMMs in float32: the network part of A and B is ~T * out_scale
@@ -25,8 +28,10 @@ checked against torch autograd (``linearize_autograd``) and finite differences i
 "Real-time Neural MPC" way). With a base ("nominal", "taylor") the acados MPC is a hybrid:
 ``casadi_base_step()`` (x + b(x, u), the same ``_base`` expression) is compiled into the
 solver, which linearises it in C, and ``linearize_correction`` gives only the network part
-(values + Jacobians, position columns skipped without position input) as per-stage affine
-parameters; ``linearize`` (base Jacobian through a CasADi buffer) serves the other paths.
+as a :class:`~rampnet.models.base.ReducedLinearization` (values, the Jacobian in the
+network's inputs z = [x[cols], u] (position columns skipped without position input) and z):
+what the per-stage affine parameters hold, packed with three copies; ``linearize`` (base
+Jacobian through a CasADi buffer) serves the other paths.
 """
 from __future__ import annotations
 
@@ -173,6 +178,7 @@ class PinnModel(DynamicsModel):
         self._w_out_aug = np.vstack([self._w_out, self._b_out])
         z_cols = np.concatenate([self._x_cols, NX + np.arange(NU)])
         self._w_in_sel = np.ascontiguousarray(w_in[:, z_cols].T)           # (k + 4, H1)
+        self._w_in_aug = np.vstack([self._w_in_sel, self._b_in])           # (k + 5, H1)
         self._w_in_rows = np.ascontiguousarray(w_in[:, z_cols], dtype=jd)  # (H1, k + 4)
         self._work: dict = {}
 
@@ -270,7 +276,8 @@ class PinnModel(DynamicsModel):
         """Preallocated buffers of the batched pass for m stages (reused: not thread-safe).
 
         ``act`` (m, sum(H_l + 1)) holds every hidden layer's activations side by side, each
-        block followed by a column of ones (the next layer's bias row folds into its GEMM);
+        block followed by a column of ones (the next layer's bias row folds into its GEMM, as
+        the first layer's does with the ones column ``ones`` after z);
         ``d`` (same shape, ``jacobian_dtype``) their tanh', one pass over all layers."""
         ws = self._work.get(m)
         if ws is None:
@@ -280,7 +287,7 @@ class PinnModel(DynamicsModel):
             starts = ends - np.array(widths) - 1
             act = np.ones((m, int(ends[-1])))
             d = np.empty(act.shape, dtype=jd)
-            ws = {"act": act, "sq": np.empty_like(act), "d": d,
+            ws = {"act": act, "sq": np.empty_like(act), "d": d, "ones": np.ones((m, 1)),
                   "h": [act[:, s:s + h] for s, h in zip(starts, widths)],
                   "h1": [act[:, s:s + h + 1] for s, h in zip(starts, widths)],
                   "dl": [d[:, s:s + h] for s, h in zip(starts, widths)],
@@ -291,17 +298,14 @@ class PinnModel(DynamicsModel):
     def _network_jac(self, x: np.ndarray, u: np.ndarray):
         """The network part N(x, u) (m, 13) (float64, folded output scale), its Jacobian
         (m, 13, k + 4) (``jacobian_dtype``) in the network's inputs z = [x[:, x_cols], u]
-        (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays, 21 NumPy calls
-        for any m (the intermediates live in :meth:`_workspace`)."""
+        (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays, the same NumPy
+        calls for any m (the intermediates live in :meth:`_workspace`)."""
         m, k = x.shape[0], len(self._x_cols)
         ws = self._workspace(m)
-        z = np.empty((m, k + NU))
-        z[:, :k] = x[:, self._x_slice]
-        z[:, k:] = u
-        # forward (float64), keeping the activations; biases of the later layers in the GEMMs
+        z1 = np.concatenate([x[:, self._x_slice], u, ws["ones"]], axis=1)   # [z, 1]
+        # forward (float64), keeping the activations; every bias in its layer's GEMM
         h, h1 = ws["h"], ws["h1"]
-        np.matmul(z, self._w_in_sel, out=h[0])
-        h[0] += self._b_in
+        np.matmul(z1, self._w_in_aug, out=h[0])
         np.tanh(h[0], out=h[0])
         for i, w in enumerate(self._hidden_aug):
             np.matmul(h1[i], w, out=h[i + 1])
@@ -320,7 +324,7 @@ class PinnModel(DynamicsModel):
             gn *= dl[i][:, None, :]
             g = gn
         jz = np.matmul(g.reshape(m * NX, -1), self._w_in_rows).reshape(m, NX, k + NU)
-        return out, jz, z
+        return out, jz, z1[:, :-1]
 
     def _linearize_numpy(self, x: np.ndarray, u: np.ndarray):
         """The network part as dense float64 (F, A, B) (:meth:`_network_jac` densified)."""
