@@ -71,6 +71,8 @@ class AcadosRtiBackend:
         solver, n = self.solver, self.problem.N
         set_tracking_data(solver, x0, np.hstack([Yx[:n], Yu]), Yx[n])
         if self.needs_linearization:
+            # a reduced linearisation carries its point z = [x[cols], u] (the MPC's X_guess[:n],
+            # U_guess): packed as it is, without densifying A and B
             if isinstance(lin, ReducedLinearization) and self.x_cols is not None \
                     and np.array_equal(lin.x_cols, self.x_cols):
                 P = pack_reduced_params(lin.F, lin.J, lin.z, out=self._params)
