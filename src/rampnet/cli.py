@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 import logging
 import os
 import sys
@@ -245,6 +246,9 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     from rampnet.sim import PRESETS
 
     _add_airframe_argument(p, "the vehicle that flies (with --model: default the model's)")
+    p.add_argument("--plant", help="your own plant: an import spec 'module:factory' of a "
+                                   "function seed -> plant (rampnet.sim.PlantProtocol), "
+                                   "flown instead of rampnet's with --disturbances")
 
     p.add_argument("--controller", default="nominal-mpc", choices=CONTROLLERS)
     p.add_argument("--model", type=Path, help="model file of a learned controller (ramp-net, "
@@ -295,9 +299,22 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     )
     from rampnet.experiments.store import SweepLock
 
+    plant = None
+    if args.plant:  # the user's plant, on the flight's airframe (PlantProtocol)
+        from rampnet.importspec import user_factory
+        from rampnet.sim import PlantProtocol
+
+        plant = user_factory(args.plant, "plant factory", "--plant")(args.seed)
+        if not isinstance(plant, PlantProtocol):
+            raise ConfigError("--plant", args.plant, "a factory seed -> plant with reset(x0), "
+                              "step(u, duration), x and airframe (rampnet.sim.PlantProtocol)")
+        if airframe is None:
+            spec = replace(spec, airframe=plant.airframe.to_dict())
+        else:
+            _same_airframe(airframe, plant.airframe, f"plant {args.plant}")
     with SweepLock(out, "flight"):  # a second flight into --out is refused, not mixed in
         result = run_flight(spec, out_dir=out,
-                            progress=not args.json and sys.stderr.isatty())
+                            progress=not args.json and sys.stderr.isatty(), plant=plant)
     if args.json:
         sys.stdout.write(json.dumps(result.summary) + "\n")
     else:
@@ -324,15 +341,13 @@ def _cmd_collect(args: argparse.Namespace) -> int:
                                  disturbances=args.disturbances,
                                  excitation_std=args.excitation, seed=args.seed,
                                  backend=args.backend, trajectory_seed=args.trajectory_seed,
-                                 horizon=args.horizon, N=args.nodes,
+                                 horizon=args.horizon, N=args.nodes, height=args.height,
                                  airframe=None if airframe is None else airframe.to_dict())
     factory = None
     if args.plant:
-        from rampnet.importspec import load_object
+        from rampnet.importspec import user_factory
 
-        factory = load_object(args.plant, "--plant")
-        if not callable(factory):
-            raise ConfigError("--plant", args.plant, "a function or class: seed -> plant")
+        factory = user_factory(args.plant, "plant factory", "--plant")
     data = collect(config, progress=sys.stderr.isatty(), plant_factory=factory)
     path = data.save(args.out)
     sys.stdout.write(f"{len(data)} transitions over T = {config.dt:g} s from "
@@ -583,6 +598,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="std of Gaussian thrust excitation, N")
     col.add_argument("--seed", type=_seed("--seed"), default=0)
     col.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
+    col.add_argument("--height", type=_positive_float("--height"), default=1.0,
+                     help="hover height of the training flights, m (default 1)")
     col.add_argument("--horizon", type=_positive_float("--horizon"), default=1.0,
                      help="MPC horizon, s (default 1)")
     col.add_argument("--nodes", type=int, default=20,

@@ -49,6 +49,7 @@ class CollectConfig:
     speeds: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75)
     disturbances: str = "paper"
     excitation_std: float = 0.25
+    height: float = 1.0
     seed: int = 0
     horizon: float = 1.0
     N: int = 20
@@ -79,6 +80,11 @@ class CollectConfig:
             if not values or not all(math.isfinite(v) and v > 0 for v in values):
                 raise ConfigError(name, values, "one or more finite numbers > 0")
             object.__setattr__(self, name, tuple(float(v) for v in values))
+        from rampnet.flightspec import MAX_EXTENT_M
+
+        if not (isinstance(self.height, (int, float)) and math.isfinite(self.height)
+                and 0 < self.height <= MAX_EXTENT_M):
+            raise ConfigError("height", self.height, f"a hover height in (0, {MAX_EXTENT_M:g}] m")
         if not (math.isfinite(self.excitation_std) and self.excitation_std >= 0):
             raise ConfigError("excitation_std", self.excitation_std, "a finite std >= 0 N")
         check_seed("seed", self.seed)
@@ -195,6 +201,7 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             raise ConfigError("plant_factory", plant_factory, "plants of one airframe")
         spec = FlightSpec(
             controller="nominal-mpc", trajectory=config.trajectory, radius=radius, speed=speed,
+            height=config.height,
             seed=config.seed + 1000 + i, control_rate=1.0 / config.dt, horizon=config.horizon,
             N=config.N, backend=config.backend, disturbances=config.disturbances,
             plant=config.plant, airframe=airframe.to_dict(), allow_infeasible=True,

@@ -22,6 +22,15 @@ class ShapeError(RampnetError, ValueError):
         super().__init__(f"{name} has shape {tuple(shape)}; expected {expected}")
 
 
+class UserCodeError(RampnetError):
+    """The user's own code (a plant factory, a trajectory given as an import spec) raised:
+    reported as theirs, with the spec and the exception, never as an internal error."""
+
+    def __init__(self, what: str, spec: str, exc: BaseException) -> None:
+        self.what, self.spec, self.exc = what, spec, exc
+        super().__init__(f"your {what} {spec} raised {type(exc).__name__}: {exc}")
+
+
 class InfeasibleReferenceError(RampnetError):
     """A reference the airframe cannot fly (thrust beyond the rotors' limits)."""
 

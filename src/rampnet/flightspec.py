@@ -257,9 +257,11 @@ class FlightResult:
 
 
 def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bool = False,
-               plot: bool = True) -> FlightResult:
+               plot: bool = True, plant=None) -> FlightResult:
     """Fly ``spec``; write ``flight.npz``, ``flight.png`` and ``summary.json`` into ``out_dir``.
 
+    ``plant``: a plant of your own (:class:`rampnet.sim.PlantProtocol`, on the spec's
+    airframe) instead of rampnet's with the spec's disturbances; the log's config says so.
     Raises InfeasibleReferenceError before flying a reference the airframe cannot fly, unless
     ``spec.allow_infeasible``.
     """
@@ -269,13 +271,16 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     if out_dir is not None:  # the summary marks a finished flight: written last, gone first
         (Path(out_dir) / "summary.json").unlink(missing_ok=True)
     started = time.perf_counter()
-    built = spec.build()
+    custom = plant is not None
+    built = spec.build(plant=plant)
     controller, plant, trajectory, feasible = (built.controller, built.plant, built.trajectory,
                                                built.feasible)
     config = {"controller": spec.controller, "trajectory": trajectory.label,
               "disturbances": spec.disturbances, "spec": spec.to_dict(), "key": spec.key(),
               "trajectory_config": trajectory.to_dict(),
-              "disturbance_config": spec.plant, "airframe": spec.airframe,
+              "disturbance_config": None if custom else spec.plant,
+              "plant": (f"custom: {type(plant).__module__}.{type(plant).__qualname__}"
+                        if custom else "rampnet"), "airframe": spec.airframe,
               "feasible": feasible}
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)

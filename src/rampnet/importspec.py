@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 import re
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, RampnetError, UserCodeError
 
 _SPEC = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*$")
 
@@ -40,4 +40,25 @@ def load_object(spec: str, field: str = "spec"):
     return obj
 
 
-__all__ = ["is_import_spec", "load_object"]
+def call_user(fn, spec: str, what: str, *args, **kwargs):
+    """``fn(*args, **kwargs)`` for a user's ``fn`` loaded from ``spec``: an exception it raises
+    (other than rampnet's own errors and interrupts) becomes a :class:`UserCodeError` naming
+    ``what`` and ``spec``, so it is reported as the user's (exit 2), with the cause chained."""
+    try:
+        return fn(*args, **kwargs)
+    except RampnetError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the user's code: any exception is theirs
+        raise UserCodeError(what, spec, exc) from exc
+
+
+def user_factory(spec: str, what: str, field: str):
+    """The callable named by ``spec``, wrapped by :func:`call_user` (ConfigError when it is
+    not callable)."""
+    fn = load_object(spec, field)
+    if not callable(fn):
+        raise ConfigError(field, spec, f"a function or class ({what})")
+    return lambda *args, **kwargs: call_user(fn, spec, what, *args, **kwargs)
+
+
+__all__ = ["is_import_spec", "load_object", "call_user", "user_factory"]

@@ -541,7 +541,12 @@ def make_trajectory(name: str, **params) -> Trajectory:
         if key not in allowed and not any_kw:
             raise ConfigError(f"trajectory.{key}", value,
                               f"a parameter of {name!r}: one of {', '.join(allowed)}")
-    trajectory = factory(**params)
+    if isinstance(name, str) and ":" in name:  # a user's factory: its errors are theirs
+        from rampnet.importspec import call_user
+
+        trajectory = call_user(factory, name, "trajectory", **params)
+    else:
+        trajectory = factory(**params)
     if not isinstance(trajectory, Trajectory):
         raise ConfigError("trajectory", name, "a factory that returns a rampnet.trajectories."
                           f"Trajectory (got {type(trajectory).__name__})")
