@@ -206,16 +206,26 @@ def _log(n=101, step=0.01, seed=0):
     return t, x, u
 
 
-def test_from_log_takes_the_held_row_at_each_grid_time_within_the_tolerance():
+def test_from_log_resamples_a_jittered_clock_and_holds_the_step_s_thrust():
     t, x, u = _log(n=101, step=0.01)  # 1 s at 100 Hz; T = 5 rows
-    jitter = np.random.default_rng(1).uniform(-4e-4, 4e-4, t.shape)  # < 0.01 T = 5e-4
+    x[:, 7] = 100.0  # px = row index: moving at 1 row per 0.01 s
+    jitter = np.random.default_rng(1).uniform(-4e-4, 4e-4, t.shape)  # 4 % of a step
     jitter[0] = 0.0
     d = TransitionDataset.from_log(t + jitter, x, u, T)
-    assert len(d) == 20
-    np.testing.assert_array_equal(d.x[:, 0], np.arange(0, 100, 5))
-    np.testing.assert_array_equal(d.x_next[:, 0], np.arange(5, 101, 5))
+    assert len(d) == 20 and (d.flight == 0).all()
+    # states interpolated at the grid times: px within the jitter (0.04 rows) of 5 k
+    np.testing.assert_allclose(d.x[:, 0], np.arange(0, 100, 5), atol=0.05)
+    np.testing.assert_allclose(d.x_next[:, 0], np.arange(5, 101, 5), atol=0.05)
+    # thrusts changing every row: u_k is their time-weighted mean over step k (weights off
+    # 1/5 by at most the jitter, 8 % of a row)
+    np.testing.assert_allclose(d.u, u[:100].reshape(20, 5, 4).mean(axis=1), atol=0.15)
+    # held for 5 rows (a controller at 1/T): exactly the command, whatever the jitter
+    held = np.repeat(u[0:101:5], 5, axis=0)[:101]
+    d = TransitionDataset.from_log(t + jitter, x, held, T)
     np.testing.assert_array_equal(d.u, u[0:100:5])
-    # the thrusts changed inside each step: said in meta, value = the hold at the step start
+    assert d.meta["u_spread_within_step_N"] > 0.1  # the sliver of the next command
+    d = TransitionDataset.from_log(t + jitter, x, u, T)
+    # the thrusts changed inside each step: said in meta
     assert d.meta["u_spread_within_step_N"] > 0.1
 
 

@@ -270,16 +270,56 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from rampnet.learning.dataset import TransitionDataset, read_log_csv
+    from rampnet.learning.dataset import TransitionDataset
+    from rampnet.learning.log_import import import_log
+    from rampnet.learning.validate import DataRules, validate_dataset
+    from rampnet.quadrotor import hummingbird, load_airframe
 
-    check_input(args.csv, "--csv")
+    for csv in args.csv:
+        check_input(csv, "--csv")
     check_output(args.out, "--out", folder=False)
-    t, x, u = read_log_csv(args.csv)
-    data = TransitionDataset.from_log(t, x, u, args.dt, time_tol=args.time_tol,
-                                      max_gap=args.max_gap, meta={"csv": str(args.csv)})
-    path = data.save(args.out)
-    sys.stdout.write(f"{len(data)} transitions over T = {args.dt:g} s from {len(t)} log rows "
-                     f"-> {path}\n")
+    airframe = load_airframe(args.airframe) if args.airframe else hummingbird()
+    rng = (0.0, 1.0)
+    if args.command_range:
+        try:
+            rng = tuple(float(v) for v in args.command_range.split(","))
+            assert len(rng) == 2
+        except (ValueError, AssertionError):
+            raise ConfigError("--command-range", args.command_range, "LO,HI") from None
+    holdout = None
+    if args.holdout:
+        key, sep, value = args.holdout.partition("=")
+        if not sep or not key:
+            raise ConfigError("--holdout", args.holdout, "KEY=VALUE (a flight metadata field)")
+        holdout = (key.strip(), value.strip())
+    parts = [import_log(csv, args.dt, airframe, quat_order=args.quat_order,
+                        rate_frame=args.rate_frame, command_range=rng,
+                        thrust_curve=args.thrust_curve, step_tol=args.step_tol,
+                        max_gap=args.max_gap) for csv in args.csv]
+    data = TransitionDataset.concatenate(parts) if len(parts) > 1 else parts[0]
+    # the physical checks every trainer runs, now (a short log may still be concatenated
+    # later, so no minimum count here)
+    seen = validate_dataset(data, airframe, DataRules(min_transitions=1),
+                            source=f"import of {', '.join(map(str, args.csv))}")
+    outputs = [(data, args.out)]
+    if holdout:
+        rest, held = data.split_by(*holdout)
+        hold_out = args.holdout_out or args.out.with_name(args.out.stem + ".holdout.npz")
+        check_output(hold_out, "--holdout-out", folder=False)
+        outputs = [(rest, args.out), (held, hold_out)]
+    for part, flight in zip(parts, args.csv):
+        fit = part.flights[0].get("thrust_map")
+        if fit:
+            sys.stdout.write(f"{flight}: thrust map scale {fit['scale']:.4g} (full command "
+                             f"{max(fit['full_command_N']):.4g} N), vertical residual "
+                             f"{fit['residual_mps2']:.3g} m/s^2 RMS\n")
+    for part, path in outputs:
+        path = part.save(path)
+        sys.stdout.write(f"{len(part)} transitions over T = {args.dt:g} s from "
+                         f"{len(set(part.flight.tolist()))} flight(s) -> {path}\n")
+    sys.stdout.write(f"implied step {seen['implied_step_s'] or float('nan'):.5g} s, thrust "
+                     f"scale {seen['thrust_scale']:.3g}, residual accel p99 "
+                     f"{seen['residual_accel_p99']:.3g} m/s^2\n")
     return EXIT_OK
 
 
@@ -366,16 +406,25 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 _IMPORT_EPILOG = """\
-CSV layout: a header line naming these 18 columns (any order, nothing else), then one row
-per sample; lines starting with # are comments:
-  t                 time, s (strictly increasing; gaps up to --max-gap)
+CSV layout (one flight per file): a header line naming the columns (any order, each once),
+then one row per sample; lines starting with # are comments, '# key = value' is flight
+metadata (e.g. '# condition = 100wind', for --holdout):
+  t                 time, s (increasing; a drifting/jittered clock is resampled, gaps over
+                    --max-gap refused)
   px,py,pz          position, m, world frame, z up
-  qw,qx,qy,qz       attitude, unit quaternion [w, x, y, z], body to world
+  qw,qx,qy,qz       attitude, unit quaternion body to world, named (any order), or
+  q0,q1,q2,q3       the same in the order --quat-order gives (wxyz default, or xyzw)
   vx,vy,vz          velocity, m/s, world frame
-  wx,wy,wz          body rates, rad/s, body frame
-  T0,T1,T2,T3       rotor thrusts, N, applied from this row's t to the next (zero-order hold)
-Every grid time t0 + k T needs a row within --time-tol; its state and held thrusts make
-transition k, (x_k, u_k) -> x_{k+1}. The airframe is the Hummingbird (paper Table I)."""
+  wx,wy,wz          angular rates, rad/s, body frame (--rate-frame world: world frame)
+  T0,T1,T2,T3       rotor thrusts, N, held from this row's t to the next, or
+  m0,m1,m2,m3       motor commands in --command-range (default 0,1; e.g. 1000,2000 PWM),
+                    mapped by T_i = s T_max,i (a c^2 + (1 - a) c), a = --thrust-curve,
+                    the scale s fitted so the log's vertical motion is the nominal ODE's
+States are interpolated at the grid times t0 + k T; u_k is the thrust held over most of
+step k. The airframe is --airframe FILE (default the Hummingbird, paper Table I).
+The dataset then passes the physical checks every trainer runs (rampnet.learning.validate):
+a quaternion order, rate frame or rate unit the attitude steps contradict, thrusts that are
+not N, a step the positions contradict are refused (exit 2) naming the rule and the row."""
 
 
 class _FieldsHelpParser(argparse.ArgumentParser):
@@ -459,15 +508,30 @@ def build_parser() -> argparse.ArgumentParser:
     im = sub.add_parser("import", help="turn a CSV flight log into a dataset D over step T",
                         formatter_class=argparse.RawDescriptionHelpFormatter,
                         epilog=_IMPORT_EPILOG)
-    im.add_argument("--csv", type=Path, required=True, help="the flight log (layout below)")
+    im.add_argument("--csv", type=Path, required=True, action="append",
+                    help="a flight log (layout below); repeat for several flights")
     im.add_argument("--dt", type=_positive_float("--dt"), required=True,
                     help="the model step T, s (0.05 for the paper's MPC): a multiple of the "
                          "log's step")
     im.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
-    im.add_argument("--time-tol", type=float, help="s a row may lie off a grid time "
-                                                   "(default 0.01 T)")
+    im.add_argument("--airframe", type=Path, help="airframe file (.toml/.json; "
+                                                  "default the Hummingbird)")
+    im.add_argument("--quat-order", choices=("wxyz", "xyzw"),
+                    help="order of q0..q3 columns (default wxyz)")
+    im.add_argument("--rate-frame", choices=("body", "world"), default="body",
+                    help="frame of wx,wy,wz (default body)")
+    im.add_argument("--command-range", metavar="LO,HI",
+                    help="range of m0..m3 commands (default 0,1)")
+    im.add_argument("--thrust-curve", type=float, default=1.0,
+                    help="a in T ~ a c^2 + (1 - a) c for m0..m3 (default 1: quadratic)")
+    im.add_argument("--step-tol", type=float, help="how far T may be from a multiple of the "
+                                                   "log's median step, in steps (default 0.02)")
     im.add_argument("--max-gap", type=_positive_float("--max-gap"),
-                    help="longest allowed interval between rows, s (default T)")
+                    help="longest allowed interval between rows, s (default 2.5 log steps)")
+    im.add_argument("--holdout", metavar="KEY=VALUE",
+                    help="write the flights whose metadata KEY is VALUE to --holdout-out")
+    im.add_argument("--holdout-out", type=Path,
+                    help="held-out dataset file (default OUT.holdout.npz)")
     im.set_defaults(func=_cmd_import)
 
     tp = sub.add_parser("tune-pid", help="tune the PID gains on the training circles")

@@ -4,7 +4,10 @@ File format (NPZ, written with ``np.savez``; read with ``allow_pickle=False``):
   * arrays ``x`` (M, 13), ``u`` (M, 4), ``x_next`` (M, 13), float64;
   * ``meta``: a 0-d unicode array holding a JSON string with ``format`` (version),
     ``dt``, ``airframe`` (dict), ``state_layout`` (``"p3,q4wxyz,v3,w3"``), ``sha256`` over the
-    three arrays (dtype, shape and bytes of each, in that order) and free-form ``meta``.
+    three arrays (dtype, shape and bytes of each, in that order) and free-form ``meta``;
+  * optional (written since per-flight provenance, absent in older files, which load as one
+    flight): array ``flight`` (M,) int64, the flight id of each row, with ``flight_sha256``
+    over it, and ``flights`` in the header, one metadata dict per flight id.
 Writes are atomic (:func:`rampnet.fileio.atomic_write`). Loading refuses,
 with :class:`rampnet.errors.ModelFileError`, a corrupt or truncated file, a checksum
 mismatch, another format version or state layout, and (when given) another airframe or dt.
@@ -40,6 +43,10 @@ class TransitionDataset:
         dt: the step in s (= the MPC step T the PINN learns).
         airframe: the airframe that flew.
         meta: free-form JSON-serialisable provenance (plant settings, seed, ...).
+        flight: (M,) int64 flight id of each row (default: all 0, one flight), an index into
+            ``flights``.
+        flights: one JSON-serialisable metadata dict per flight (default: ``[meta]``); kept
+            through :meth:`concatenate`, :meth:`split`, :meth:`subset` and :meth:`split_by`.
     """
 
     x: np.ndarray
@@ -48,6 +55,8 @@ class TransitionDataset:
     dt: float
     airframe: Airframe
     meta: dict = field(default_factory=dict)
+    flight: np.ndarray | None = None
+    flights: list | None = None
 
     def __post_init__(self) -> None:
         self.x = np.ascontiguousarray(self.x, dtype=np.float64)
@@ -66,6 +75,20 @@ class TransitionDataset:
         for name in _ARRAYS:
             if not np.isfinite(getattr(self, name)).all():
                 raise ConfigError(name, "non-finite values", "finite numbers only")
+        if self.flights is None:
+            self.flights = [dict(self.meta)]
+        if not isinstance(self.flights, list) or not all(isinstance(f, dict)
+                                                         for f in self.flights):
+            raise ConfigError("flights", type(self.flights).__name__,
+                              "a list of one metadata dict per flight")
+        flight = np.zeros(m, dtype=np.int64) if self.flight is None else np.asarray(self.flight)
+        if flight.shape != (m,):
+            raise ShapeError("flight", flight.shape, f"({m},)")
+        if m and (not np.issubdtype(flight.dtype, np.integer) or flight.min() < 0
+                  or flight.max() >= len(self.flights)):
+            raise ConfigError("flight", f"ids {flight.min()}..{flight.max()}",
+                              f"integers indexing the {len(self.flights)} flights")
+        self.flight = np.ascontiguousarray(flight, dtype=np.int64)
 
     def __len__(self) -> int:
         return self.x.shape[0]
@@ -76,7 +99,33 @@ class TransitionDataset:
 
     def _take(self, idx: np.ndarray, note: str) -> "TransitionDataset":
         return TransitionDataset(self.x[idx], self.u[idx], self.x_next[idx], self.dt,
-                                 self.airframe, {**self.meta, "derived": note})
+                                 self.airframe, {**self.meta, "derived": note},
+                                 self.flight[idx], list(self.flights))
+
+    def split_by(self, key: str | None = None, value=None, *, flights=None
+                 ) -> tuple["TransitionDataset", "TransitionDataset"]:
+        """(rest, held): whole flights held out, those whose metadata ``key`` equals
+        ``value`` (compared as strings: ``split_by("condition", "100wind")``, what
+        ``rampnet import --holdout condition=100wind`` does) or whose id is in ``flights``.
+        A held-out flight never has rows on both sides. ConfigError when nothing or
+        everything matches (the split would be empty), naming the values present."""
+        if (key is None) == (flights is None):
+            raise ConfigError("split_by", f"key={key!r}, flights={flights!r}",
+                              "a metadata key (with its value) or flight ids, one of them")
+        if flights is not None:
+            ids = {int(i) for i in flights}
+        else:
+            ids = {i for i, f in enumerate(self.flights) if str(f.get(key)) == str(value)}
+        held = np.isin(self.flight, sorted(ids))
+        if not held.any() or held.all():
+            present = sorted({str(f.get(key)) for f in self.flights}) if key else \
+                sorted(set(self.flight.tolist()))
+            raise ConfigError("holdout", f"{key}={value}" if key else sorted(ids),
+                              f"a value that holds out some but not all flights (present: "
+                              f"{present})")
+        what = f"{key}={value}" if key else f"flights {sorted(ids)}"
+        return (self._take(np.flatnonzero(~held), f"split_by rest ({what})"),
+                self._take(np.flatnonzero(held), f"split_by held out ({what})"))
 
     def split(self, fraction: float, seed: int = 0, block: int | None = 20
               ) -> tuple["TransitionDataset", "TransitionDataset"]:
@@ -128,48 +177,63 @@ class TransitionDataset:
 
     @staticmethod
     def concatenate(parts: list["TransitionDataset"]) -> "TransitionDataset":
+        """One dataset of ``parts`` (same dt and airframe), rows in order; each part's flights
+        keep their metadata (``flights``) and get ids after the previous parts'."""
         if not parts:
             raise ConfigError("parts", parts, "at least one dataset")
         first = parts[0]
         for p in parts[1:]:
             if p.dt != first.dt or p.airframe != first.airframe:
                 raise ConfigError("parts", "mixed dt/airframe", "datasets of one dt and airframe")
+        offsets = np.cumsum([0] + [len(p.flights) for p in parts])
         return TransitionDataset(np.concatenate([p.x for p in parts]),
                                  np.concatenate([p.u for p in parts]),
                                  np.concatenate([p.x_next for p in parts]),
-                                 first.dt, first.airframe, {"concatenated": len(parts)})
+                                 first.dt, first.airframe, {"concatenated": len(parts)},
+                                 np.concatenate([p.flight + o for p, o in zip(parts, offsets)]),
+                                 [f for p in parts for f in p.flights])
 
     # ------------------------------------------------------------------ from a log
     @classmethod
     def from_log(cls, t, x, u, T: float, airframe: Airframe | None = None, *,
-                 time_tol: float | None = None, max_gap: float | None = None,
+                 step_tol: float | None = None, max_gap: float | None = None,
                  meta: dict | None = None) -> "TransitionDataset":
-        """Transitions over step ``T`` from one recorded flight at its own rate.
+        """Transitions over step ``T`` from one recorded flight (one flight id) at its own rate.
 
         The log's row i is the state ``x[i]`` at time ``t[i]`` and the thrusts ``u[i]``
-        applied from ``t[i]`` until ``t[i+1]`` (a zero-order hold). The grid is
-        ``t[0] + k T``; at each grid time the log must have a row within ``time_tol``
-        (default ``0.01 T``), whose state is x_k and whose thrusts, held, are u_k (rows in
-        between only feed the hold: a log recorded at a multiple of 1/T of a controller
-        running at 1/T gives its transitions exactly). Every pair of consecutive grid points
-        is one transition ``(x_k, u_k) -> x_{k+1}``.
+        applied from ``t[i]`` until ``t[i+1]`` (a zero-order hold). The model grid is
+        ``t[0] + k T``. At each grid time the state is interpolated between the two rows
+        around it (position by cubic Hermite with the logged velocity as its derivative,
+        velocity and body rates linearly, the quaternion by normalised lerp; a row on the
+        grid time is taken as it is), so a log on a drifting or jittered clock resamples onto
+        the grid; u_k is the held thrust that covers at least half of the step
+        ``[t_k, t_k + T)`` (exactly the controller's command when it ran at 1/T, whatever the
+        log's jitter, when the log has >= 2 rows per step), else - the thrusts change inside
+        the step - the time-weighted mean of the held thrusts over it (the constant thrust
+        with the same impulse). How much the held thrusts change inside a step is recorded
+        (``u_spread_within_step_N``: the max over steps of the per-rotor range; thrusts
+        changing inside a step are an error of the held-u model that validate warns of).
 
         Args:
             t: (K,) times, s, strictly increasing.
             x: (K, 13) states [p (world, m), q ([w, x, y, z], body to world, unit),
                v (world, m/s), w (body, rad/s)].
-            u: (K, 4) rotor thrusts T0..T3, N, in [0, airframe.max_thrust].
+            u: (K, 4) rotor thrusts T0..T3, N, in [0, airframe.max_thrusts].
             T: the model step, s (the MPC step the model learns; 0.05 s in the paper).
             airframe: the airframe that flew (default: the Hummingbird).
-            time_tol: s, how far a row may lie from a grid time (default 0.01 T).
-            max_gap: s, the longest allowed interval between rows (default T).
+            step_tol: the clock tolerance, a fraction of the log's median step h (default
+                0.02): T must lie within ``step_tol * h`` of a multiple n of h, over the whole
+                log and over every stretch of ``max(50, 5 n)`` rows (the clock's drift: a
+                0.1 % drift moves T/h by 0.005 at n = 5; a 0.020008 s log fits T = 0.04 s).
+            max_gap: s, the longest allowed interval between rows (default 2.5 h: one dropped
+                row and jitter; interpolation over longer holes is not a measurement).
+            meta: provenance merged into the dataset's (and its one flight's) metadata.
 
         Raises:
-            ConfigError / ShapeError naming the rule: shapes, non-finite values, time not
-            strictly increasing, a gap longer than ``max_gap``, no row near a grid time
-            (``T`` not a multiple of the log's step, or jitter beyond ``time_tol``), a
-            quaternion that is not unit (``[x, y, z, w]`` order is caught only when it
-            breaks that), thrusts outside [0, T_max], fewer than two grid points.
+            ConfigError / ShapeError naming the rule and the row: shapes, non-finite values,
+            time not strictly increasing, a gap longer than ``max_gap``, ``T`` not a multiple
+            of the log's step (or the clock drifting off it), a quaternion that is not unit,
+            thrusts outside [0, T_max], fewer than two grid points.
         """
         from rampnet.quadrotor.params import hummingbird
 
@@ -203,13 +267,34 @@ class TransitionDataset:
         if T < step * (1 - 1e-6):
             raise ConfigError("T", T, f"a step >= the log's step ({step:.6g} s), a multiple "
                                       "of it")
-        max_gap = T if max_gap is None else float(max_gap)
+        step_tol = 0.02 if step_tol is None else float(step_tol)
+        if not (0 <= step_tol < 0.5):
+            raise ConfigError("step_tol", step_tol, "a fraction of the log's step in [0, 0.5)")
+        n_mult = max(1, int(round(T / step)))
+        off = abs(T / step - n_mult)
+        if off > step_tol:
+            raise ConfigError("T", T, f"a multiple of the log's step ({step:.6g} s, median): "
+                              f"T / step = {T / step:.5g}, {off:.3g} steps off {n_mult} "
+                              f"(rule: within step_tol = {step_tol:g} of a step)")
+        window = max(50, 5 * n_mult)
+        drift = 0.0
+        for a in range(0, max(1, k - 1), window):
+            local = float(np.median(dts[a:a + window]))
+            dev = abs(T / local - n_mult)
+            drift = max(drift, dev)
+            if dev > step_tol:
+                raise ConfigError("log t", f"the step drifts to {local:.6g} s from row {a} "
+                                  f"(t = {t[a]:.6g} s; median {step:.6g} s)",
+                                  f"a clock whose local step keeps T = {T:g} s within "
+                                  f"step_tol = {step_tol:g} of {n_mult} steps (T / step = "
+                                  f"{T / local:.5g} there)")
+        max_gap = 2.5 * step if max_gap is None else float(max_gap)
         if not (math.isfinite(max_gap) and max_gap > 0):
             raise ConfigError("max_gap", max_gap, "a finite time > 0 s")
         if dts.max() > max_gap + 1e-12:
-            i = int(np.argmax(dts))
-            raise ConfigError("log t", f"a gap of {dts[i]:.6g} s after t = {t[i]:.6g} s",
-                              f"rows at most max_gap = {max_gap:g} s apart")
+            i = int(np.argmax(dts > max_gap + 1e-12))
+            raise ConfigError("log t", f"a gap of {dts[i]:.6g} s after t = {t[i]:.6g} s "
+                              f"(row {i})", f"rows at most max_gap = {max_gap:g} s apart")
         norms = np.linalg.norm(x[:, 3:7], axis=1)
         if np.abs(norms - 1.0).max() > 1e-3:
             i = int(np.argmax(np.abs(norms - 1.0)))
@@ -219,29 +304,33 @@ class TransitionDataset:
             i = int(np.flatnonzero(((u < 0) | (u > airframe.max_thrusts + 1e-9)).any(axis=1))[0])
             raise ConfigError("log u", f"{u[i].tolist()} at row {i}",
                               f"rotor thrusts in [0, {airframe.max_thrust:g}] N")
-        time_tol = 0.01 * T if time_tol is None else float(time_tol)
-        if not (0 <= time_tol < 0.5 * T):
-            raise ConfigError("time_tol", time_tol, f"a time in [0, T/2) = [0, {T / 2:g}) s")
-        n = int(math.floor((t[-1] - t[0]) / T + time_tol / T)) + 1
-        grid = t[0] + T * np.arange(n)
-        rows = np.clip(np.searchsorted(t, grid), 0, k - 1)
-        prev = np.clip(rows - 1, 0, k - 1)
-        rows = np.where(np.abs(t[prev] - grid) < np.abs(t[rows] - grid), prev, rows)
-        off = np.abs(t[rows] - grid)
-        if (off > time_tol).any():
-            j = int(np.flatnonzero(off > time_tol)[0])
-            raise ConfigError("T", T, f"a multiple of the log's step ({step:.6g} s): no row "
-                              f"within time_tol = {time_tol:g} s of the grid time "
-                              f"{grid[j]:.6g} s")
+        n = int(math.floor((t[-1] - t[0]) / T + 1e-6 * step / T)) + 1
         if n < 2:
             raise ConfigError("log t", f"{t[-1] - t[0]:g} s long", f"at least one step T = {T:g} s")
-        # how much the held thrusts vary inside a step (0 when the controller ran at 1/T)
-        spread = max((float(np.ptp(u[a:b], axis=0).max()) for a, b in zip(rows[:-1], rows[1:])),
-                     default=0.0)
+        grid = t[0] + T * np.arange(n)
+        xs = _resample_states(t, x, grid, 1e-6 * step)
+        # the held thrust covering most of each step [g_k, g_k+1)
+        ends = np.append(t[1:], np.inf)
+        held = np.empty((n - 1, NU))
+        spreads = np.empty(n - 1)
+        first = np.searchsorted(t, grid, side="right") - 1
+        for j in range(n - 1):
+            a, b = first[j], max(first[j], np.searchsorted(t, grid[j + 1], side="left") - 1)
+            rows = np.arange(a, b + 1)
+            cover = np.minimum(ends[rows], grid[j + 1]) - np.maximum(t[rows], grid[j])
+            rows = rows[cover > 1e-9 * step]
+            cover = cover[cover > 1e-9 * step]
+            values, group = np.unique(u[rows], axis=0, return_inverse=True)
+            weight = np.bincount(group.reshape(-1), weights=cover)
+            best = int(np.argmax(weight))
+            held[j] = (values[best] if weight[best] >= 0.5 * cover.sum()
+                       else cover @ u[rows] / cover.sum())
+            spreads[j] = float(np.ptp(u[rows], axis=0).max())
         info = {"source": "log", "log_rows": k, "log_step_median_s": step,
-                "time_tol_s": time_tol, "max_gap_s": max_gap,
-                "u_spread_within_step_N": spread, **(meta or {})}
-        return cls(x[rows[:-1]], u[rows[:-1]], x[rows[1:]], T, airframe, info)
+                "steps_per_T": n_mult, "step_tol": step_tol, "clock_drift_steps": drift,
+                "max_gap_s": max_gap, "u_spread_within_step_N": float(spreads.max()),
+                "u_spread_within_step_mean_N": float(spreads.mean()), **(meta or {})}
+        return cls(xs[:-1], held, xs[1:], T, airframe, info)
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> Path:
@@ -251,11 +340,12 @@ class TransitionDataset:
         header = {
             "format": DATASET_FORMAT, "dt": self.dt, "airframe": self.airframe.to_dict(),
             "state_layout": STATE_LAYOUT, "n": len(self), "sha256": self.sha256,
-            "meta": self.meta,
+            "meta": self.meta, "flights": self.flights,
+            "flight_sha256": arrays_sha256(self.flight),
         }
         with atomic_write(path) as fh:
             np.savez(fh, meta=np.array(json.dumps(header)), x=self.x, u=self.u,
-                     x_next=self.x_next)
+                     x_next=self.x_next, flight=self.flight)
         return path
 
     @classmethod
@@ -267,6 +357,7 @@ class TransitionDataset:
             with np.load(path, allow_pickle=False) as data:
                 header = json.loads(str(data["meta"][()]))
                 arrays = {k: np.array(data[k]) for k in _ARRAYS}
+                flight = np.array(data["flight"]) if "flight" in data.files else None
         except FileNotFoundError:
             raise ModelFileError(f"dataset file {path} does not exist") from None
         except Exception as exc:  # zip/CRC/format errors, truncation, bad JSON, missing keys
@@ -281,6 +372,9 @@ class TransitionDataset:
         digest = arrays_sha256(*(arrays[k] for k in _ARRAYS))
         if digest != header.get("sha256"):
             raise ModelFileError(f"dataset file {path}: checksum mismatch (file damaged?)")
+        if flight is not None and arrays_sha256(flight) != header.get("flight_sha256"):
+            raise ModelFileError(f"dataset file {path}: flight ids checksum mismatch "
+                                 "(file damaged?)")
         if airframe is not None:
             why = airframe_mismatch(airframe, header.get("airframe", {}))
             if why:
@@ -292,9 +386,37 @@ class TransitionDataset:
         try:
             frame = airframe or Airframe.from_dict(header["airframe"])
             return cls(arrays["x"], arrays["u"], arrays["x_next"], float(header["dt"]), frame,
-                       header.get("meta", {}))
+                       header.get("meta", {}), flight,
+                       header.get("flights") if flight is not None else None)
         except (ConfigError, ShapeError, KeyError, TypeError) as exc:
             raise ModelFileError(f"dataset file {path} is invalid: {exc}") from None
+
+
+def _resample_states(t: np.ndarray, x: np.ndarray, grid: np.ndarray, snap: float
+                     ) -> np.ndarray:
+    """States (G, 13) at ``grid`` times (within [t[0], t[-1]]) from log rows ``(t, x)``:
+    position by cubic Hermite with the logged velocity as its derivative, velocity and rates
+    linearly, the quaternion by normalised lerp (sign-aligned); a grid time within ``snap``
+    s of a row takes that row as it is."""
+    k = len(t)
+    i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, k - 2)
+    h = t[i + 1] - t[i]
+    s = np.clip((grid - t[i]) / h, 0.0, 1.0)[:, None]
+    x0, x1 = x[i], x[i + 1]
+    out = np.empty((len(grid), NX))
+    h2 = h[:, None]
+    out[:, 0:3] = ((2 * s**3 - 3 * s**2 + 1) * x0[:, 0:3] + (s**3 - 2 * s**2 + s) * h2 * x0[:, 7:10]
+                   + (-2 * s**3 + 3 * s**2) * x1[:, 0:3] + (s**3 - s**2) * h2 * x1[:, 7:10])
+    out[:, 7:13] = (1 - s) * x0[:, 7:13] + s * x1[:, 7:13]
+    q1 = np.where(np.sum(x0[:, 3:7] * x1[:, 3:7], axis=1, keepdims=True) < 0,
+                  -x1[:, 3:7], x1[:, 3:7])
+    q = (1 - s) * x0[:, 3:7] + s * q1
+    out[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    on0 = np.abs(grid - t[i]) <= snap
+    on1 = np.abs(t[i + 1] - grid) <= snap
+    out[on0] = x0[on0]
+    out[on1 & ~on0] = x1[on1 & ~on0]
+    return out
 
 
 # ---------------------------------------------------------------------- synthetic plant

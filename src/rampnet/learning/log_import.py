@@ -1,0 +1,259 @@
+"""Real flight logs -> transition datasets (``rampnet import``).
+
+A CSV flight log (one flight) is read with a header naming its columns (any order; lines
+starting with ``#`` are comments, and a comment ``# key = value`` is flight metadata, e.g.
+``# condition = 100wind``, kept per flight through :meth:`TransitionDataset.concatenate` and
+used by :meth:`TransitionDataset.split_by`):
+
+* ``t`` time, s; ``px,py,pz`` position, m, world, z up; ``vx,vy,vz`` velocity, m/s, world;
+  ``wx,wy,wz`` angular rates, rad/s, body frame (``rate_frame="world"``: world frame);
+* the attitude, body to world, unit: ``qw,qx,qy,qz`` (named columns, any order, so a logger's
+  ``qx,qy,qz,qw`` reads right) or ``q0,q1,q2,q3`` in the order ``quat_order`` says
+  (``"wxyz"``, default, or ``"xyzw"``: scipy / RotorPy / ROS);
+* the inputs: rotor thrusts ``T0..T3`` in N, or motor commands ``m0..m3`` (in
+  ``command_range``, default [0, 1]; e.g. (1000, 2000) for PWM in microseconds), mapped to
+  thrust by the fitted map of :func:`fit_thrust_map`.
+
+Every refusal is a ConfigError naming the rule and the row (exit 2 on the CLI).
+"""
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rampnet.errors import ConfigError
+from rampnet.learning.dataset import TransitionDataset
+from rampnet.learning.validate import DataRules, attitude_kinematics, kinematic_hint
+from rampnet.quadrotor.params import Airframe
+
+log = logging.getLogger(__name__)
+
+BASE_COLUMNS = ("t", "px", "py", "pz", "vx", "vy", "vz", "wx", "wy", "wz")
+NAMED_QUAT = ("qw", "qx", "qy", "qz")
+POSITIONAL_QUAT = ("q0", "q1", "q2", "q3")
+THRUST_COLUMNS = ("T0", "T1", "T2", "T3")
+COMMAND_COLUMNS = ("m0", "m1", "m2", "m3")
+#: a fitted thrust map may need at most this factor on T_max at full command: 10 % covers the
+#: fit's own error over a minute of hover (its residual) and a fresh battery; beyond it, the
+#: log's hover cannot be held within the rotors' max thrust (wrong range or airframe)
+MAX_MAP_SCALE = 1.1
+
+
+@dataclass(frozen=True)
+class LogTable:
+    """A log as read: times (K,) s, states (K, 13) in the project's layout (q [w, x, y, z],
+    body rates), inputs (K, 4) (N or commands in [0, 1]), their kind and the flight's
+    metadata from ``# key = value`` comments."""
+
+    t: np.ndarray
+    x: np.ndarray
+    inputs: np.ndarray
+    input_kind: str  # "thrust" (N) or "command" (normalised to [0, 1])
+    meta: dict
+
+
+def _quat_from_world_rates(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """World-frame rates (K, 3) -> body rates: R(q)^T w."""
+    from rampnet.quadrotor.quaternion import quat_rotate_inverse
+
+    return np.stack(quat_rotate_inverse(q.T, w.T), axis=1)
+
+
+def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
+                    rate_frame: str = "body",
+                    command_range: tuple[float, float] = (0.0, 1.0)) -> LogTable:
+    """Read one CSV flight log (columns: module docstring) into the project's conventions.
+
+    ConfigError names a missing, unknown or repeated column, an option that does not fit
+    the header, the first line that is not numbers and the first command outside
+    ``command_range`` (row and value).
+    """
+    if quat_order not in (None, "wxyz", "xyzw"):
+        raise ConfigError("--quat-order", quat_order, "wxyz or xyzw")
+    if rate_frame not in ("body", "world"):
+        raise ConfigError("--rate-frame", rate_frame, "body or world")
+    lo, hi = (float(v) for v in command_range)
+    if not (np.isfinite([lo, hi]).all() and hi > lo):
+        raise ConfigError("--command-range", command_range, "LO,HI with HI > LO")
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError("--csv", str(path), f"a readable text file ({exc})") from None
+    meta: dict = {"csv": str(path)}
+    for line in lines:
+        text = line.strip()
+        if text.startswith("#") and "=" in text:
+            key, _, value = text.lstrip("#").partition("=")
+            if key.strip():
+                meta[key.strip()] = value.strip()
+    body = [(i + 1, line) for i, line in enumerate(lines)
+            if line.strip() and not line.lstrip().startswith("#")]
+    if not body:
+        raise ConfigError("--csv", str(path), "a header line and rows")
+    header = [c.strip() for c in body[0][1].split(",")]
+    quat = NAMED_QUAT if any(c in header for c in NAMED_QUAT) else POSITIONAL_QUAT
+    if quat == NAMED_QUAT and quat_order is not None:
+        raise ConfigError("--quat-order", quat_order, "only with q0..q3 columns: qw,qx,qy,qz "
+                                                      "columns say their order by name")
+    inputs = COMMAND_COLUMNS if any(c in header for c in COMMAND_COLUMNS) else THRUST_COLUMNS
+    wanted = BASE_COLUMNS + quat + inputs
+    missing = [c for c in wanted if c not in header]
+    unknown = [c for c in header if c not in wanted]
+    repeated = sorted({c for c in header if header.count(c) > 1})
+    if missing or unknown or repeated:
+        what = "; ".join(f"{label} {cols}" for label, cols in
+                         (("missing", missing), ("unknown", unknown), ("repeated", repeated))
+                         if cols)
+        raise ConfigError("CSV columns", what,
+                          "t,px,py,pz,vx,vy,vz,wx,wy,wz, the quaternion as qw,qx,qy,qz or "
+                          "q0..q3, and T0..T3 (N) or m0..m3 (commands), each once")
+    rows = np.empty((len(body) - 1, len(wanted)))
+    order = [header.index(c) for c in wanted]
+    for r, (lineno, line) in enumerate(body[1:]):
+        cells = line.split(",")
+        if len(cells) != len(header):
+            raise ConfigError(f"CSV line {lineno}", line[:80],
+                              f"{len(header)} comma-separated values")
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            raise ConfigError(f"CSV line {lineno}", line[:80], "numbers only") from None
+        rows[r] = [values[j] for j in order]
+    col = {c: rows[:, i] for i, c in enumerate(wanted)}
+    q = np.stack([col[c] for c in quat], axis=1)
+    if quat == POSITIONAL_QUAT and quat_order == "xyzw":
+        q = q[:, [3, 0, 1, 2]]
+    x = np.column_stack([col["px"], col["py"], col["pz"], q, col["vx"], col["vy"], col["vz"],
+                         col["wx"], col["wy"], col["wz"]])
+    if rate_frame == "world":
+        norms = np.linalg.norm(q, axis=1, keepdims=True)
+        x[:, 10:13] = _quat_from_world_rates(q / np.where(norms > 0, norms, 1.0), x[:, 10:13])
+    u = np.stack([col[c] for c in inputs], axis=1)
+    kind = "thrust"
+    if inputs == COMMAND_COLUMNS:
+        kind = "command"
+        u = (u - lo) / (hi - lo)
+        bad = ~((u >= -1e-9) & (u <= 1 + 1e-9)).all(axis=1) & np.isfinite(u).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ConfigError("log m0..m3", f"{(u[i] * (hi - lo) + lo).tolist()} at row {i}",
+                              f"motor commands in --command-range [{lo:g}, {hi:g}]")
+        u = np.clip(u, 0.0, 1.0)
+    meta.update({"quat_columns": ",".join(quat), "quat_order": quat_order or "wxyz",
+                 "rate_frame": rate_frame, "inputs": kind})
+    return LogTable(col["t"], x, u, kind, meta)
+
+
+def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
+                   curve: float = 1.0) -> dict:
+    """Fit the scale of the thrust map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve)
+    c_i)`` (c in [0, 1]; ``curve`` = 1: thrust quadratic in the command, as thrust ~ rotor
+    speed^2 with speed ~ command; 0: linear) so that the log's vertical motion is the nominal
+    ODE's: over the whole log, ``m (v_z,end - v_z,start + g duration) = scale * sum_i dt_i
+    R33_i sum_r T_max,r f(c_ir)`` (the commands held between rows, R33 the body z axis's
+    vertical component). Integrating v_z instead of differentiating it makes the fit immune to
+    velocity noise; drag and wind average out over a flight that ends near where it began.
+
+    Returns ``{"scale", "curve", "residual_mps2", "full_command_N"}``: residual = RMS over
+    log rows of the vertical acceleration (from consecutive velocities) the fitted map leaves
+    unexplained. ConfigError when the map cannot hold the log's hover within the rotors' max
+    thrust (scale beyond :data:`MAX_MAP_SCALE`), naming the row that needs the most thrust,
+    or when the commands never lift.
+    """
+    if not 0.0 <= curve <= 1.0:
+        raise ConfigError("--thrust-curve", curve, "a number in [0, 1] (1: T ~ c^2, 0: T ~ c)")
+    tmax = airframe.max_thrusts
+    dt = np.diff(t)
+    r33 = 1.0 - 2.0 * (x[:, 4] ** 2 + x[:, 5] ** 2)
+    lift = r33 * ((curve * c**2 + (1.0 - curve) * c) @ tmax)  # N per unit scale, per row
+    need = airframe.mass * (x[-1, 9] - x[0, 9] + airframe.gravity * (t[-1] - t[0]))
+    have = float(np.sum(lift[:-1] * dt))
+    if not have > 0:
+        raise ConfigError("thrust map", "the commands never lift (sum of f(c) = 0)",
+                          "motor commands that hold the flight up")
+    scale = need / have
+    a_meas = np.diff(x[:, 9]) / dt
+    a_pred = scale * lift[:-1] / airframe.mass - airframe.gravity
+    residual = float(np.sqrt(np.mean((a_meas - a_pred) ** 2)))
+    if not (np.isfinite(scale) and 0 < scale <= MAX_MAP_SCALE):
+        row = int(np.argmax(c.max(axis=1)))
+        raise ConfigError("thrust map", f"scale {scale:.4g} (full command = {scale:.3g} x "
+                          f"T_max = {scale * float(tmax.max()):.4g} N)",
+                          f"a map that holds the log's hover within the rotors' max thrust "
+                          f"T_max = {float(tmax.max()):.4g} N (scale in (0, {MAX_MAP_SCALE:g}]; "
+                          f"row {row} commands {c[row].round(4).tolist()}): is --command-range "
+                          "or the airframe right?")
+    return {"scale": float(scale), "curve": float(curve), "residual_mps2": residual,
+            "full_command_N": (scale * tmax).tolist(),
+            "law": "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"}
+
+
+def check_log_kinematics(table: LogTable, rules: DataRules = DataRules()) -> dict:
+    """Attitude steps between consecutive log rows against the logged body rates
+    (:func:`rampnet.learning.validate.attitude_kinematics`); ConfigError naming the likely
+    layout mistake (quaternion order, rate frame, deg/s) and the worst row."""
+    t, x = table.t, table.x
+    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
+    dt = np.diff(t)
+    kin = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], dt)
+    if kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel:
+        from rampnet.learning.validate import implied_body_rates
+
+        err = np.linalg.norm(implied_body_rates(q[:-1], q[1:], dt)
+                             - 0.5 * (x[:-1, 10:13] + x[1:, 10:13]), axis=1)
+        raise ConfigError("log: rule 'attitude_kinematics'", round(kin["rel"], 3),
+                          f"quaternion steps explained by the logged body rates (relative "
+                          f"RMS disagreement <= {rules.max_kinematic_rel:g}; worst row "
+                          f"{int(np.argmax(err))}): {kinematic_hint(kin, rules.max_kinematic_rel)}")
+    if not kin["measurable"]:
+        qw = np.abs(q[:, 0])
+        if np.median(qw) < 0.2 and np.median(np.abs(q[:, 3])) > 0.98:
+            log.warning("log %s: |q_w| < 0.2 in most rows and |q_z| ~ 1 (a level flight yawed "
+                        "180 deg, or [x, y, z, w] data under a [w, x, y, z] header); the rates "
+                        "are too small to tell", table.meta.get("csv"))
+    return kin
+
+
+def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = None, *,
+               quat_order: str | None = None, rate_frame: str = "body",
+               command_range: tuple[float, float] = (0.0, 1.0), thrust_curve: float = 1.0,
+               step_tol: float | None = None, max_gap: float | None = None
+               ) -> TransitionDataset:
+    """One CSV flight log -> a dataset of one flight over step ``T`` (s): read
+    (:func:`read_flight_csv`), checked for kinematic consistency, commands mapped to thrust
+    (:func:`fit_thrust_map`, its scale and residual in the flight's metadata under
+    ``thrust_map``), resampled onto the grid (:meth:`TransitionDataset.from_log`)."""
+    from rampnet.quadrotor.params import hummingbird
+
+    airframe = airframe or hummingbird()
+    table = read_flight_csv(path, quat_order, rate_frame, command_range)
+    bad = ~np.isfinite(table.inputs).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ConfigError("log u", f"NaN/inf at row {i} (t = {table.t[i]!r})",
+                          "finite values in every row")
+    meta = dict(table.meta)
+    u = table.inputs
+    # the clock, gaps, NaN and quaternion norms first (with thrusts that pass), so a log whose
+    # time is wrong is refused for its time, then the attitude kinematics on the log's rows
+    TransitionDataset.from_log(table.t, table.x, np.broadcast_to(airframe.hover_thrusts,
+                                                                 u.shape),
+                               T, airframe, step_tol=step_tol, max_gap=max_gap)
+    check_log_kinematics(table)
+    if table.input_kind == "command":
+        fit = fit_thrust_map(table.t, table.x, u, airframe, thrust_curve)
+        meta["thrust_map"] = fit
+        u = fit["scale"] * airframe.max_thrusts * (thrust_curve * u**2
+                                                   + (1.0 - thrust_curve) * u)
+    meta["airframe_name"] = airframe.name
+    return TransitionDataset.from_log(table.t, table.x, u, T, airframe, step_tol=step_tol,
+                                      max_gap=max_gap, meta=meta)
+
+
+__all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "check_log_kinematics",
+           "import_log", "MAX_MAP_SCALE"]
