@@ -224,7 +224,8 @@ class TransitionDataset:
             step_tol: the clock tolerance, a fraction of the log's median step h (default
                 0.02): T must lie within ``step_tol * h`` of a multiple n of h, over the whole
                 log and over every stretch of ``max(50, 5 n)`` rows (the clock's drift: a
-                0.1 % drift moves T/h by 0.005 at n = 5; a 0.020008 s log fits T = 0.04 s).
+                0.1 % drift moves T/h by 0.005 at n = 5; a 0.020008 s log fits T = 0.04 s;
+                a stretch's step is the mean of its intervals, dropped rows left out).
             max_gap: s, the longest allowed interval between rows (default 2.5 h: one dropped
                 row and jitter; interpolation over longer holes is not a measurement).
             meta: provenance merged into the dataset's (and its one flight's) metadata.
@@ -279,11 +280,16 @@ class TransitionDataset:
         window = max(50, 5 * n_mult)
         drift = 0.0
         for a in range(0, max(1, k - 1), window):
-            local = float(np.median(dts[a:a + window]))
+            # the stretch's mean step (jitter averages out; dropped rows, > 1.5 steps, left
+            # out), not its median, which jitter of a few % of a step moves by ~0.5 %
+            part = dts[a:a + window]
+            part = part[part < 1.5 * step]
+            local = float(part.mean()) if len(part) else step
             dev = abs(T / local - n_mult)
             drift = max(drift, dev)
             if dev > step_tol:
-                raise ConfigError("log t", f"the step drifts to {local:.6g} s from row {a} "
+                raise ConfigError("log t: rule 'clock_drift'",
+                                  f"the step drifts to {local:.6g} s from row {a} "
                                   f"(t = {t[a]:.6g} s; median {step:.6g} s)",
                                   f"a clock whose local step keeps T = {T:g} s within "
                                   f"step_tol = {step_tol:g} of {n_mult} steps (T / step = "

@@ -384,12 +384,15 @@ def vertical_thrust_scale(x: np.ndarray, x_next: np.ndarray, pred: np.ndarray, d
     return s, float(np.sqrt(np.mean((meas - s * nom) ** 2))) / dt
 
 
-def effective_distinct(x: np.ndarray, u: np.ndarray, quantum: float = 1e-6) -> int:
+def effective_distinct(x: np.ndarray, u: np.ndarray, quantum: float = 1e-6,
+                       floor: float = 1e-7) -> int:
     """Number of distinct ``(x, u)`` rows after rounding each column to ``quantum`` times its
-    standard deviation over the dataset (so 1e-9 jitter on copies of one row does not make them
-    new transitions, while the smallest real step - dt |dx/dt|, >= 1e-4 std - does)."""
+    standard deviation over the dataset, and at least to ``floor`` in its SI unit (m, m/s,
+    rad/s, N; 1e-7 is far below any sensor's resolution), so 1e-9 jitter on copies of one row
+    does not make them new transitions, while the smallest real step - dt |dx/dt|, >= 1e-4 of
+    a column's spread and >= 1e-5 in SI units here - does."""
     xu = np.concatenate([x, u], axis=1)
-    scale = np.maximum(xu.std(axis=0), 1e-12) * quantum
+    scale = np.maximum(xu.std(axis=0) * quantum, floor)
     q = np.round(xu / scale)
     q = np.ascontiguousarray(q)
     return len(np.unique(q.view(np.dtype((np.void, q.dtype.itemsize * q.shape[1])))))
