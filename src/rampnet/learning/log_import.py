@@ -193,10 +193,11 @@ def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airfra
             "law": "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"}
 
 
-def check_log_kinematics(table: LogTable, rules: DataRules = DataRules()) -> dict:
+def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dict:
     """Attitude steps between consecutive log rows against the logged body rates
     (:func:`rampnet.learning.validate.attitude_kinematics`); ConfigError naming the likely
     layout mistake (quaternion order, rate frame, deg/s) and the worst row."""
+    rules = rules or DataRules()
     t, x = table.t, table.x
     q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
     dt = np.diff(t)
