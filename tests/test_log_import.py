@@ -470,3 +470,19 @@ def test_real_disturbed_data_passes_every_physical_rule():
         assert seen["kinematic_rel"] < rules.max_kinematic_rel / 2
         assert 0.95 < seen["thrust_scale"] < 1.05
         assert seen["residual_velocity"] < rules.max_residual_accel / 5
+
+
+def test_import_records_the_airframe_file(clean_log, tmp_path, caplog):
+    from rampnet.quadrotor import save_airframe
+
+    t, x, u = clean_log
+    csv = _csv(tmp_path / "log.csv", t, x, u)
+    heavy = replace(AF, name="heavy", mass=1.3 * AF.mass)
+    frame = save_airframe(heavy, tmp_path / "heavy.json")
+    with caplog.at_level(logging.WARNING, logger="rampnet.learning.validate"):
+        assert main(["import", "--csv", str(csv), "--dt", "0.05", "--airframe", str(frame),
+                     "--out", str(tmp_path / "D.npz")]) == 0
+    d = TransitionDataset.load(tmp_path / "D.npz", airframe=heavy)
+    assert d.airframe == heavy and d.flights[0]["airframe_name"] == "heavy"
+    # this log flew the Hummingbird: against a frame 30 % heavier, its thrusts fall short
+    assert any("needs 1.3" in r.getMessage() for r in caplog.records), caplog.text
