@@ -157,7 +157,10 @@ BUDGETS = ("auto", "paper", "all")
 
 def _is_imported(data) -> bool:
     """A dataset from a flight log (``rampnet import``), not collected by rampnet's sweeps."""
-    return (data.meta or {}).get("source") == "log"  # TransitionDataset.from_log's mark
+    # TransitionDataset.from_log's mark, on the dataset or on every flight of a concatenation
+    flights = getattr(data, "flights", None) or []
+    return (data.meta or {}).get("source") == "log" or (
+        bool(flights) and all((f or {}).get("source") == "log" for f in flights))
 
 
 def _data_use(cfg, data) -> dict:
