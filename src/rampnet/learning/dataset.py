@@ -497,8 +497,16 @@ def read_log_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.nd
                          (("missing", missing), ("unknown", unknown), ("repeated", repeated))
                          if cols)
         raise ConfigError("CSV columns", what, f"exactly the columns {','.join(LOG_COLUMNS)}")
-    order = [header.index(c) for c in LOG_COLUMNS]
-    rows = np.empty((len(body) - 1, len(LOG_COLUMNS)))
+    rows = csv_rows(body, header, LOG_COLUMNS)
+    return rows[:, 0], rows[:, 1:1 + NX], rows[:, 1 + NX:]
+
+
+def csv_rows(body: list[tuple[int, str]], header: list[str], columns) -> np.ndarray:
+    """(rows, len(columns)) numbers of a CSV's data lines ``body`` ((line number, text), the
+    header first) in the order of ``columns`` (names in ``header``); ConfigError names the
+    first line with another count of values or a value that is not a number."""
+    order = [header.index(c) for c in columns]
+    rows = np.empty((len(body) - 1, len(order)))
     for r, (lineno, line) in enumerate(body[1:]):
         cells = line.split(",")
         if len(cells) != len(header):
@@ -509,7 +517,7 @@ def read_log_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.nd
         except ValueError:
             raise ConfigError(f"CSV line {lineno}", line[:80], "numbers only") from None
         rows[r] = [values[j] for j in order]
-    return rows[:, 0], rows[:, 1:1 + NX], rows[:, 1 + NX:]
+    return rows
 
 
 def write_log_csv(path: str | os.PathLike, t, x, u) -> Path:

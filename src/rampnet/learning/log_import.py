@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError
-from rampnet.learning.dataset import TransitionDataset
+from rampnet.learning.dataset import TransitionDataset, csv_rows
 from rampnet.learning.validate import DataRules, attitude_kinematics, kinematic_hint
 from rampnet.quadrotor.params import Airframe
 
@@ -112,18 +112,7 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
         raise ConfigError("CSV columns", what,
                           "t,px,py,pz,vx,vy,vz,wx,wy,wz, the quaternion as qw,qx,qy,qz or "
                           "q0..q3, and T0..T3 (N) or m0..m3 (commands), each once")
-    rows = np.empty((len(body) - 1, len(wanted)))
-    order = [header.index(c) for c in wanted]
-    for r, (lineno, line) in enumerate(body[1:]):
-        cells = line.split(",")
-        if len(cells) != len(header):
-            raise ConfigError(f"CSV line {lineno}", line[:80],
-                              f"{len(header)} comma-separated values")
-        try:
-            values = [float(c) for c in cells]
-        except ValueError:
-            raise ConfigError(f"CSV line {lineno}", line[:80], "numbers only") from None
-        rows[r] = [values[j] for j in order]
+    rows = csv_rows(body, header, wanted)
     col = {c: rows[:, i] for i, c in enumerate(wanted)}
     q = np.stack([col[c] for c in quat], axis=1)
     if quat == POSITIONAL_QUAT and quat_order == "xyzw":

@@ -77,13 +77,7 @@ def airframe_from_mapping(data: dict, source: str = "airframe") -> Airframe:
                               "given once (rotor_max_thrust is the same value)")
         top = data["max_thrust"]
         kw["rotor_max_thrust"] = tuple(top) if isinstance(top, (list, tuple)) else (top,) * 4
-    for key in ("inertia", "inertia_products", "rotor_spin", "rotor_max_thrust"):
-        if isinstance(kw.get(key), list):
-            kw[key] = tuple(kw[key])
-    if isinstance(kw.get("rotor_positions"), list):
-        kw["rotor_positions"] = tuple(tuple(p) if isinstance(p, list) else p
-                                      for p in kw["rotor_positions"])
-    return Airframe(**kw)
+    return Airframe.from_dict(kw)  # its fields only, lists read as tuples
 
 
 def _split_inertia(matrix, source: str) -> dict:
