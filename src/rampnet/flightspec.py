@@ -209,6 +209,14 @@ def _settings_kwargs(mpc: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in mpc.items()}
 
 
+def resolve_airframe(frame: dict | None) -> dict:
+    """An airframe value in full (``Airframe.to_dict()``), from a dict of its fields or None
+    (the Hummingbird, the one default of every run)."""
+    from rampnet.quadrotor.params import Airframe, hummingbird
+
+    return (hummingbird() if frame is None else Airframe.from_dict(dict(frame))).to_dict()
+
+
 def resolve_values(spec: dict) -> dict:
     """The value fields of a FlightSpec's dict, resolved: ``airframe`` (None: the Hummingbird)
     as a full :meth:`Airframe.to_dict`; ``plant`` (None: the preset named ``disturbances``) as
@@ -216,7 +224,6 @@ def resolve_values(spec: dict) -> dict:
     ``horizon``, ``N``, ``backend`` and the given ``mpc`` entries (which must agree with them).
     ConfigError names a bad value. Idempotent."""
     from rampnet.control.settings import MpcSettings
-    from rampnet.quadrotor.params import Airframe, hummingbird
     from rampnet.sim import PRESETS, Disturbances
 
     label = spec.get("disturbances", "paper")
@@ -229,8 +236,7 @@ def resolve_values(spec: dict) -> dict:
         if not isinstance(label, str) or not label.strip():
             raise ConfigError("disturbances", label, "a non-empty label for the plant")
         plant = Disturbances.from_dict(dict(spec["plant"])).to_dict()
-    frame = spec.get("airframe")
-    airframe = (hummingbird() if frame is None else Airframe.from_dict(dict(frame))).to_dict()
+    airframe = resolve_airframe(spec.get("airframe"))
     mpc = dict(spec.get("mpc") or {})
     for name in ("horizon", "N", "backend"):
         if name in spec:

@@ -169,9 +169,7 @@ def _data_use(cfg, data) -> dict:
     the GP bins every training row and keeps its support points)."""
     rows = len(data)
     val = int(round(getattr(cfg, "val_fraction", 0.0) * rows))
-    cap = getattr(cfg, "n_data", None)
-    if getattr(cfg, "mode", None) == "physics":
-        cap = 0
+    cap = getattr(cfg, "n_data", None)  # 0 for a physics-only PINN (TrainConfig.n_data)
     used = rows - val if cap is None else min(int(cap), rows - val)
     return {"rows": rows, "validation": val, "used": used,
             "cap": None if cap is None else int(cap)}

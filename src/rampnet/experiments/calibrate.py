@@ -103,11 +103,10 @@ class CalibrationConfig:
     airframe: dict | None = None
 
     def __post_init__(self) -> None:
-        from rampnet.quadrotor.params import Airframe, hummingbird
+        from rampnet.flightspec import resolve_airframe
         from rampnet.trajectories import TRAJECTORIES
 
-        frame = hummingbird() if self.airframe is None else Airframe.from_dict(self.airframe)
-        object.__setattr__(self, "airframe", frame.to_dict())
+        object.__setattr__(self, "airframe", resolve_airframe(self.airframe))
 
         if not isinstance(self.space, dict) or set(self.space) != set(SPACE):
             raise ConfigError("space", sorted(self.space) if isinstance(self.space, dict)

@@ -325,9 +325,9 @@ def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds:
         else:
             cfg[key] = value
     if cfg.get("airframe") is not None:  # the vehicle of every dataset and flight, a value
-        from rampnet.quadrotor.params import Airframe
+        from rampnet.flightspec import resolve_airframe
 
-        frame = Airframe.from_dict(cfg["airframe"]).to_dict()
+        frame = resolve_airframe(cfg["airframe"])
         cfg["airframe"] = frame
         cfg["collect"] = {**cfg.get("collect", {}), "airframe": frame}
         cfg["flight"] = {**cfg.get("flight", {}), "airframe": frame}
