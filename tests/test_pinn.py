@@ -370,10 +370,13 @@ def test_model_file_refuses_mismatch_and_damage(tmp_path):
 
 
 # ------------------------------------------------------------ manual forward-mode d/dt
-@pytest.mark.parametrize("ansatz", ["nominal", "taylor", "increment"])
-def test_phi_and_dt_matches_torch_func_jvp(ansatz):
-    """The hand-written tangent pass (used in training) equals torch.func.jvp, values too."""
-    net = _random_net(seed=6, ansatz=ansatz)
+@pytest.mark.parametrize("ansatz,hidden", [("nominal", (32, 32, 32)), ("taylor", (32, 32, 32)),
+                                           ("increment", (32, 32, 32)), ("taylor", (24, 40, 8)),
+                                           ("taylor", (16,))])
+def test_phi_and_dt_matches_torch_func_jvp(ansatz, hidden):
+    """The hand-written tangent pass (used in training) equals torch.func.jvp, values too, for
+    layers of equal and of unequal widths (the backward reuses buffers only while widths agree)."""
+    net = _random_net(seed=6, ansatz=ansatz, hidden=hidden)
     ds = synthetic_dataset(40, T, AF, seed=13)
     x0, u = _tensors(ds)
     t = torch.linspace(0.0, T, 40, dtype=torch.float64)
@@ -386,11 +389,12 @@ def test_phi_and_dt_matches_torch_func_jvp(ansatz):
     assert dphi2.shape == (15, 13) and torch.allclose(dphi2, dphi_ref[:15], atol=1e-11)
     assert torch.allclose(phi2, phi_ref, atol=1e-13)
     # gradients with respect to the weights agree as well
-    w = net.linears[1].weight
-    g1 = torch.autograd.grad((dphi ** 2).sum() + phi.sum(), w)[0]
+    ws = [lin.weight for lin in net.linears]
+    g1 = torch.autograd.grad((dphi ** 2).sum() + phi.sum(), ws)
     g2 = torch.autograd.grad((time_jvp(net, t, x0, u)[1] ** 2).sum()
-                             + net(t, x0, u).sum(), w)[0]
-    assert torch.allclose(g1, g2, rtol=1e-9, atol=1e-9)
+                             + net(t, x0, u).sum(), ws)
+    for a, b in zip(g1, g2):
+        assert torch.allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
 def _reference_loss(prob):

@@ -344,10 +344,12 @@ class _TangentMLP(torch.autograd.Function):
         grads[-2] = g_out.T @ acts[-1]
         grads[-1] = g_out[:n].sum(0)
         g = g_out @ ws[-1]  # gradient of the last activations, [values; tangents]
-        ga = torch.empty_like(g)  # [g_a on the value rows; g_da]; g and ga are reused
-        gv, gt = ga[:n], ga[n:]
+        ga = None  # [g_a on the value rows; g_da]; g and ga are reused while widths agree
         for i in range(nl - 2, -1, -1):
             h = acts[i]
+            if ga is None or ga.shape != g.shape:
+                ga = torch.empty_like(g)
+                gv, gt = ga[:n], ga[n:]
             hv, dh = h[:n_dt], h[n:]
             g_dh = g[n:]
             torch.mul(g_dh, dh, out=gt)  # h dh g_dh, parked in the g_da rows
@@ -358,7 +360,10 @@ class _TangentMLP(torch.autograd.Function):
             if i > 0:
                 grads[2 * i] = ga.T @ acts[i - 1]
                 grads[2 * i + 1] = gv.sum(0)
-                torch.mm(ga, ws[i], out=g)
+                if ws[i].shape[1] == g.shape[1]:
+                    torch.mm(ga, ws[i], out=g)
+                else:  # the next layer down is of another width
+                    g = ga @ ws[i]
             else:
                 gw0 = gv.T @ z
                 gw0[:, 0] += gt.sum(0)
