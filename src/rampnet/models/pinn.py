@@ -65,6 +65,18 @@ def _blas_controller():
     return ThreadpoolController()
 
 
+def _compiled_pass_loaded() -> None:
+    """After the compiled pass first binds scipy's BLAS: see its library in the thread limit."""
+    global _blas_rescanned
+    if not _blas_rescanned:
+        _blas_rescanned = True
+        _blas_controller.cache_clear()
+        _blas_libs.cache_clear()
+
+
+_blas_rescanned = False
+
+
 @cache
 def _blas_libs() -> tuple:
     """threadpoolctl's controllers of the loaded BLAS libraries (empty without threadpoolctl)."""
@@ -103,15 +115,24 @@ class PinnModel(DynamicsModel):
     GEMMs of one MPC linearisation are small (260 x 128): more threads than free cores stall
     a call on a busy machine, one thread is as fast when idle (measured: docs/performance.md,
     Notes). None leaves the process setting alone.
+
+    ``network_pass`` (NumPy backend): "auto" (default) runs the batched network pass of
+    :meth:`_network_jac` as one compiled call (:mod:`rampnet.models.pinn_kernel`) where it
+    can be built here, else the NumPy pass (logged once; :attr:`network_pass` says which);
+    "numpy" always the NumPy pass; "compiled" requires the compiled one (ConfigError).
     """
 
     name = "ramp-net"
 
     def __init__(self, net, airframe: Airframe, dt: float | None = None,
                  header: dict | None = None, backend: str = "numpy",
-                 jacobian_dtype: str = "auto", blas_threads: int | None = 1) -> None:
+                 jacobian_dtype: str = "auto", blas_threads: int | None = 1,
+                 network_pass: str = "auto") -> None:
         if backend not in ("numpy", "torch"):
             raise ConfigError("backend", backend, "'numpy' or 'torch'")
+        if network_pass not in ("auto", "numpy", "compiled"):
+            raise ConfigError("network_pass", network_pass, "'auto', 'numpy' or 'compiled'")
+        self._network_pass_request = network_pass
         if jacobian_dtype not in ("auto", "float32", "float64"):
             raise ConfigError("jacobian_dtype", jacobian_dtype, "'auto', 'float32' or 'float64'")
         self.backend = backend
@@ -181,6 +202,26 @@ class PinnModel(DynamicsModel):
         self._w_in_aug = np.vstack([self._w_in_sel, self._b_in])           # (k + 5, H1)
         self._w_in_rows = np.ascontiguousarray(w_in[:, z_cols], dtype=jd)  # (H1, k + 4)
         self._work: dict = {}
+        self._pass = self._compiled_pass()
+        #: which batched network pass :meth:`_network_jac` runs: "compiled" or "numpy"
+        self.network_pass = "compiled" if self._pass is not None else "numpy"
+
+    def _compiled_pass(self):
+        """The compiled network pass on these folded weights, or None (NumPy pass)."""
+        if self._network_pass_request == "numpy" or self.backend != "numpy":
+            return None
+        from rampnet.models import pinn_kernel
+
+        if pinn_kernel.kernel() is None:
+            if self._network_pass_request == "compiled":
+                raise ConfigError("network_pass", "compiled",
+                                  f"a buildable pass ({pinn_kernel.failure()})")
+            return None
+        _compiled_pass_loaded()
+        return pinn_kernel.NetworkPass(
+            [self._w_in_aug, *self._hidden_aug, self._w_out_aug],
+            [self._w_out_rows, *reversed(self._hidden_w), self._w_in_rows],
+            self._x_slice.start, self._w_out_rows.dtype)
 
     def _base(self, x, u):
         """The nominal base increment b(x, u) (see ``__init__``); NumPy (n, 13), (n, 4) or
@@ -298,8 +339,16 @@ class PinnModel(DynamicsModel):
     def _network_jac(self, x: np.ndarray, u: np.ndarray):
         """The network part N(x, u) (m, 13) (float64, folded output scale), its Jacobian
         (m, 13, k + 4) (``jacobian_dtype``) in the network's inputs z = [x[:, x_cols], u]
-        (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays, the same NumPy
-        calls for any m (the intermediates live in :meth:`_workspace`)."""
+        (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays. One compiled
+        call where :attr:`network_pass` is "compiled", else :meth:`_network_jac_numpy`."""
+        if self._pass is not None:
+            F, J, z, _ = self._pass(np.ascontiguousarray(x), np.ascontiguousarray(u))
+            return F, J, z
+        return self._network_jac_numpy(x, u)
+
+    def _network_jac_numpy(self, x: np.ndarray, u: np.ndarray):
+        """:meth:`_network_jac` in NumPy: the same calls for any m (the intermediates live in
+        :meth:`_workspace`)."""
         m, k = x.shape[0], len(self._x_cols)
         ws = self._workspace(m)
         z1 = np.concatenate([x[:, self._x_slice], u, ws["ones"]], axis=1)   # [z, 1]
@@ -431,10 +480,12 @@ class PinnModel(DynamicsModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike, airframe: Airframe, dt: float,
-             backend: str = "numpy", jacobian_dtype: str = "auto") -> "PinnModel":
+             backend: str = "numpy", jacobian_dtype: str = "auto",
+             network_pass: str = "auto") -> "PinnModel":
         """Read a model file, refusing another airframe, step, layout or a damaged file."""
         net, header = load_pinn(path, airframe=airframe, T=dt)
-        return cls(net, airframe, dt, header, backend=backend, jacobian_dtype=jacobian_dtype)
+        return cls(net, airframe, dt, header, backend=backend, jacobian_dtype=jacobian_dtype,
+                   network_pass=network_pass)
 
     @classmethod
     def from_training(cls, result, airframe: Airframe, **kwargs) -> "PinnModel":

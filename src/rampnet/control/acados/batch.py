@@ -7,22 +7,17 @@ overhead apiece, ~0.1 ms per step, a quarter of nominal MPC's step; docs/perform
 This acados (comma-deps-acados) has no batched ``set_flat``, so a ten-line C loop does it:
 it takes the acados function to call as a pointer, so it links against nothing and serves
 every solver; it is compiled once per source version with the solvers' compiler into the
-acados build cache (checksummed like the solver entries). Where it cannot be built, the
+acados build cache (``rampnet.native``: checksummed like the solver entries). Where it cannot be built, the
 callers keep their Python loops (the same calls, in the same order: identical results);
 the reason is logged once.
 """
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import logging
-import os
-import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
-from rampnet.fileio import atomic_write, atomic_write_text, file_lock, file_sha256
+from rampnet.native import compiled_library
 
 log = logging.getLogger(__name__)
 
@@ -49,33 +44,8 @@ int rampnet_params(rampnet_param_fn fn, void *capsule, int first, int n, double 
 }
 """
 
-_DIGEST = hashlib.sha256(SOURCE.encode()).hexdigest()[:16]
 _lib: ctypes.CDLL | None = None
 _failed: str | None = None
-
-
-def _build(root: Path) -> Path:
-    """The shared library in the cache (built on first use, verified on every load)."""
-    root.mkdir(parents=True, exist_ok=True)
-    name = f"rampnet-batch-{_DIGEST}"
-    lib, sha = root / f"{name}.so", root / f"{name}.sha256"
-    with file_lock(root, name):
-        if lib.is_file() and sha.is_file() and sha.read_text().strip() == file_sha256(lib):
-            return lib
-        cc = os.environ.get("CC", "cc")
-        if shutil.which(cc) is None:
-            raise RuntimeError(f"C compiler '{cc}' not found")
-        with tempfile.TemporaryDirectory(dir=root, prefix=f".{name}-") as tmp:
-            src, out = Path(tmp) / "batch.c", Path(tmp) / "batch.so"
-            src.write_text(SOURCE)
-            res = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(out), str(src)],
-                                 capture_output=True, text=True)
-            if res.returncode != 0 or not out.is_file():
-                raise RuntimeError(f"{cc} failed: {res.stderr[-2000:]}")
-            with atomic_write(lib) as fh:
-                fh.write(out.read_bytes())
-        atomic_write_text(sha, file_sha256(lib) + "\n")
-    return lib
 
 
 def batch_lib(cache_root: Path) -> ctypes.CDLL | None:
@@ -85,7 +55,7 @@ def batch_lib(cache_root: Path) -> ctypes.CDLL | None:
     if _lib is not None or _failed is not None:
         return _lib
     try:
-        lib = ctypes.CDLL(str(_build(cache_root)))
+        lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-batch", Path(cache_root))))
         lib.rampnet_rows.argtypes = [ctypes.c_void_p] * 4 + [
             ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
         lib.rampnet_rows.restype = None

@@ -17,6 +17,7 @@ import numpy as np
 
 from rampnet.control.acados.env import (
     AcadosUnavailableError, _quiet, acados_version, setup_environment)
+from rampnet import native
 from rampnet.fileio import file_lock, file_sha256
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -101,10 +102,8 @@ def ocp_hash(ocp: "AcadosOcp") -> str:
 
 
 def default_cache_root() -> Path:
-    env = os.environ.get("RAMPNET_CACHE")
-    if env:
-        return Path(env).expanduser() / "acados"
-    return Path.home() / ".cache" / "rampnet" / "acados"
+    """The acados solver cache: ``acados`` in the rampnet build cache."""
+    return native.default_cache_root() / "acados"
 
 
 def _lib_path(entry: Path, model_name: str) -> Path:

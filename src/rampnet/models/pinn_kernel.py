@@ -1,0 +1,303 @@
+"""RAMP-Net's batched network pass (values and reverse-mode Jacobian) as one compiled call.
+
+:meth:`rampnet.models.pinn.PinnModel._network_jac` in NumPy is ~20 calls whatever the number
+of stages m (each a few microseconds of dispatch and temporaries). Here the same pass is one
+C function: the GEMMs go to scipy's BLAS through the function pointers that
+``scipy.linalg.cython_blas`` exports (no linking: the library is the process's own), tanh is
+an accurate branch-free expm1 formulation that the compiler vectorises (within a few ulp of
+libm's; NumPy's tanh is as accurate), and the elementwise passes (tanh', the scaling of the
+reverse rows) are plain loops. The arithmetic is the NumPy pass's, operation by operation:
+
+  forward (float64), z1 = [z, 1] (m, nz + 1), each bias the last row of its layer:
+      h_1 = tanh(z1 W_in'),  h_{l+1} = tanh([h_l, 1] W_l'),  N = [h_L, 1] W_out'
+  reverse (``jacobian_dtype``, float32 or float64), rows (stage, output) stacked:
+      G_L = W_out_rows * tanh'(h_L),  G_l = (G_{l+1} W_{l+1}) * tanh'(h_l),  J = G_1 W_in_rows
+
+The source is built once per version into the rampnet build cache (``rampnet.native``);
+where that fails (no compiler, no scipy BLAS) :func:`kernel` returns None, logs the reason
+once, and the model keeps the NumPy pass (``PinnModel.network_pass``).
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+
+import numpy as np
+
+from rampnet.native import compiled_library, default_cache_root
+
+log = logging.getLogger(__name__)
+
+SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* the loops vectorise best with AVX-512 (tanh 2.5 ns per element against 13 with SSE2):
+   one clone per instruction set, picked at load time (GCC on x86-64 ELF) */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__)
+#define RN_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define RN_CLONES
+#endif
+
+typedef void (*dgemm_fn)(const char *, const char *, const int *, const int *, const int *,
+                         const double *, const double *, const int *, const double *,
+                         const int *, const double *, double *, const int *);
+typedef void (*sgemm_fn)(const char *, const char *, const int *, const int *, const int *,
+                         const float *, const float *, const int *, const float *,
+                         const int *, const float *, float *, const int *);
+
+/* tanh: -e / (2 + e), e = expm1(-2|x|) (Cody-Waite reduction, Taylor to r^13 on
+   |r| <= ln2 / 2), the sign of x; |x| > 20 gives +-1 (as libm), NaN stays NaN. */
+static inline double rn_tanh(double x)
+{
+    double a = fabs(x);
+    a = a > 20.0 ? 20.0 : a;
+    double t = -2.0 * a;
+    double y = t * 1.4426950408889634 + 6755399441055744.0; /* + 1.5 * 2^52: rounds */
+    double kf = y - 6755399441055744.0;
+    int64_t kb;
+    memcpy(&kb, &y, 8);
+    int64_t sb = ((kb - 0x4338000000000000LL) + 1023) << 52; /* 2^k, k = kf */
+    double s;
+    memcpy(&s, &sb, 8);
+    double r = (t - kf * 6.93147180369123816490e-01) - kf * 1.90821492927058770002e-10;
+    double p = 1.0 / 6227020800.0;
+    p = 1.0 / 479001600.0 + r * p;
+    p = 1.0 / 39916800.0 + r * p;
+    p = 1.0 / 3628800.0 + r * p;
+    p = 1.0 / 362880.0 + r * p;
+    p = 1.0 / 40320.0 + r * p;
+    p = 1.0 / 5040.0 + r * p;
+    p = 1.0 / 720.0 + r * p;
+    p = 1.0 / 120.0 + r * p;
+    p = 1.0 / 24.0 + r * p;
+    p = 1.0 / 6.0 + r * p;
+    p = 0.5 + r * p;
+    p = r + r * (r * p);                       /* expm1(r) */
+    double e = s * p + (s - 1.0);              /* expm1(t) = 2^k (expm1(r) + 1) - 1 */
+    return copysign(-e / (2.0 + e), x);
+}
+
+RN_CLONES void rampnet_tanh(double *v, long n)
+{
+    for (long i = 0; i < n; i++)
+        v[i] = rn_tanh(v[i]);
+}
+
+/* row-major C (m x n, ldc) = A (m x k, lda) B (k x n, ldb) with column-major BLAS */
+#define RM_GEMM(fn, T, m_, n_, k_, A, lda_, B, ldb_, C, ldc_) do {                       \
+        int rm_m = (m_), rm_n = (n_), rm_k = (k_), rm_a = (lda_), rm_b = (ldb_);          \
+        int rm_c = (ldc_);                                                                 \
+        T rm_one = 1, rm_zero = 0;                                                         \
+        fn("N", "N", &rm_n, &rm_m, &rm_k, &rm_one, (B), &rm_b, (A), &rm_a, &rm_zero, (C),  \
+           &rm_c);                                                                         \
+    } while (0)
+
+/* dims: [nl (hidden layers), nz, x0 (first state column), no (outputs, 13), H_1 .. H_nl]
+   w: [dgemm, gemm_j, W_in' ((nz+1) x H_1), W_l' ((H_l+1) x H_{l+1}) ..., W_out' ((H_nl+1) x no),
+       W_out_rows (no x H_nl, J type), W_{l+1} rows (H_{l+1} x H_l, J type) ...,
+       W_in_rows (H_1 x nz, J type)]
+   work: doubles, m (nz + 1) + sum_l m (H_l + 1); jwork: J type, sum_l m H_l + 2 m no H_max.
+   x (m x 13), u (m x 4) -> F (m x no), J (m x no x nz), z (m x nz);
+   stats: [max |J|, 1 if F and J are finite else 0]. */
+#define PASS(NAME, T, GEMM_T)                                                              \
+RN_CLONES void NAME(const int *dims, void *const *w, int m, const double *x, const double *u,        \
+          double *work, T *jwork, double *F, T *J, double *z, double *stats)               \
+{                                                                                          \
+    const int nl = dims[0], nz = dims[1], x0 = dims[2], no = dims[3];                       \
+    const int *H = dims + 4;                                                               \
+    const int nxs = 13 - x0;                                                               \
+    dgemm_fn dgemm = (dgemm_fn)w[0];                                                       \
+    GEMM_T gemm = (GEMM_T)w[1];                                                            \
+    const double *const *wf = (const double *const *)(w + 2);   /* nl + 1 forward */       \
+    const T *const *wr = (const T *const *)(w + 3 + nl);        /* nl + 1 reverse */       \
+    int hmax = 0;                                                                          \
+    for (int l = 0; l < nl; l++)                                                           \
+        hmax = H[l] > hmax ? H[l] : hmax;                                                  \
+    double *z1 = work;                                                                     \
+    for (int s = 0; s < m; s++) {                                                          \
+        double *row = z1 + (long)s * (nz + 1);                                             \
+        for (int j = 0; j < nxs; j++)                                                      \
+            row[j] = z[(long)s * nz + j] = x[(long)s * 13 + x0 + j];                       \
+        for (int j = 0; j < 4; j++)                                                        \
+            row[nxs + j] = z[(long)s * nz + nxs + j] = u[(long)s * 4 + j];                 \
+        row[nz] = 1.0;                                                                     \
+    }                                                                                      \
+    /* forward: act_l (m x (H_l + 1)), the last column ones */                             \
+    double *act[64];                                                                       \
+    double *prev = z1;                                                                     \
+    int kprev = nz + 1;                                                                    \
+    double *next = z1 + (long)m * (nz + 1);                                                \
+    for (int l = 0; l < nl; l++) {                                                         \
+        int h = H[l];                                                                      \
+        RM_GEMM(dgemm, double, m, h, kprev, prev, kprev, wf[l], h, next, h + 1);           \
+        for (int s = 0; s < m; s++) {                                                      \
+            rampnet_tanh(next + (long)s * (h + 1), h);                                     \
+            next[(long)s * (h + 1) + h] = 1.0;                                             \
+        }                                                                                  \
+        act[l] = next;                                                                     \
+        prev = next;                                                                       \
+        kprev = h + 1;                                                                     \
+        next += (long)m * (h + 1);                                                         \
+    }                                                                                      \
+    RM_GEMM(dgemm, double, m, no, kprev, prev, kprev, wf[nl], no, F, no);                  \
+    /* tanh' = 1 - tanh^2 (m x H_l each) */                                                \
+    T *d[64];                                                                              \
+    T *jw = jwork;                                                                         \
+    for (int l = 0; l < nl; l++) {                                                         \
+        int h = H[l];                                                                      \
+        d[l] = jw;                                                                         \
+        for (int s = 0; s < m; s++)                                                        \
+            for (int j = 0; j < h; j++) {                                                  \
+                double a = act[l][(long)s * (h + 1) + j];                                  \
+                jw[(long)s * h + j] = (T)(1.0 - a * a);                                    \
+            }                                                                              \
+        jw += (long)m * h;                                                                 \
+    }                                                                                      \
+    T *g = jw, *gn = jw + (long)m * no * hmax;                                             \
+    int hl = H[nl - 1];                                                                    \
+    for (int s = 0; s < m; s++)                                                            \
+        for (int o = 0; o < no; o++) {                                                     \
+            T *gr = g + ((long)s * no + o) * hl;                                           \
+            const T *wo = wr[0] + (long)o * hl, *dl = d[nl - 1] + (long)s * hl;            \
+            for (int j = 0; j < hl; j++)                                                   \
+                gr[j] = wo[j] * dl[j];                                                     \
+        }                                                                                  \
+    for (int l = nl - 2; l >= 0; l--) {                                                    \
+        int h = H[l], hn = H[l + 1];                                                       \
+        RM_GEMM(gemm, T, m * no, h, hn, g, hn, wr[nl - 1 - l], h, gn, h);                  \
+        for (int s = 0; s < m; s++)                                                        \
+            for (int o = 0; o < no; o++) {                                                 \
+                T *gr = gn + ((long)s * no + o) * h;                                       \
+                const T *dl = d[l] + (long)s * h;                                          \
+                for (int j = 0; j < h; j++)                                                \
+                    gr[j] *= dl[j];                                                        \
+            }                                                                              \
+        T *tmp = g; g = gn; gn = tmp;                                                      \
+    }                                                                                      \
+    RM_GEMM(gemm, T, m * no, nz, H[0], g, H[0], wr[nl], nz, J, nz);                        \
+    double big = 0.0;                                                                      \
+    int finite = 1;                                                                        \
+    for (long i = 0; i < (long)m * no * nz; i++) {                                         \
+        double a = fabs((double)J[i]);                                                     \
+        if (!(a <= 1.79e308)) finite = 0;                                                  \
+        else if (a > big) big = a;                                                         \
+    }                                                                                      \
+    for (long i = 0; i < (long)m * no; i++)                                                \
+        if (!(fabs(F[i]) <= 1.79e308)) finite = 0;                                         \
+    stats[0] = big;                                                                        \
+    stats[1] = finite;                                                                     \
+}
+
+PASS(rampnet_pinn_pass_f64, double, dgemm_fn)
+PASS(rampnet_pinn_pass_f32, float, sgemm_fn)
+"""
+
+#: compiler flags (part of the library's name): -O3 vectorises the tanh and the loops
+#: (-fno-trapping-math lets it if-convert the clamp; FP exceptions are not trapped anyway);
+#: no -ffast-math (the results must not depend on it)
+FLAGS = ("-O3", "-fno-trapping-math")
+#: the most hidden layers the pass takes (its fixed-size pointer tables)
+MAX_LAYERS = 64
+
+_lib: ctypes.CDLL | None = None
+_failed: str | None = None
+
+
+def _blas_pointers() -> tuple[int, int]:
+    """The addresses of scipy's ``dgemm`` and ``sgemm`` (``scipy.linalg.cython_blas``)."""
+    from scipy.linalg import cython_blas
+
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    out = []
+    for name in ("dgemm", "sgemm"):
+        cap = cython_blas.__pyx_capi__[name]
+        out.append(api.PyCapsule_GetPointer(cap, api.PyCapsule_GetName(cap)))
+    return out[0], out[1]
+
+
+def kernel() -> tuple[ctypes.CDLL, int, int] | None:
+    """(the compiled library, dgemm address, sgemm address), or None where the pass cannot be
+    built or bound here (the reason logged once; see :func:`failure`)."""
+    global _lib, _failed
+    if _lib is None and _failed is None:
+        try:
+            ptrs = _blas_pointers()
+            lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-pinn-pass",
+                                                   default_cache_root() / "native", FLAGS)))
+            for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32):
+                fn.argtypes = [ctypes.c_void_p] * 2 + [ctypes.c_int] + [ctypes.c_void_p] * 8
+                fn.restype = None
+            lib.rampnet_tanh.argtypes = [ctypes.c_void_p, ctypes.c_long]
+            lib.rampnet_tanh.restype = None
+            _lib = (lib, *ptrs)
+        except Exception as exc:  # noqa: BLE001 - any failure: keep the NumPy pass
+            _failed = f"{type(exc).__name__}: {exc}"
+            log.warning("compiled PINN network pass not available (%s); using the NumPy pass",
+                        _failed)
+    return _lib
+
+
+def failure() -> str | None:
+    """Why :func:`kernel` is None (None while it is available or not tried yet)."""
+    return _failed
+
+
+class NetworkPass:
+    """The compiled pass bound to one model's folded weights (see the module doc).
+
+    ``weights``: W_in' ((nz + 1) x H_1), the hidden W_l' ((H_l + 1) x H_{l+1}), W_out'
+    ((H_L + 1) x 13), all float64, each bias its last row; ``reverse``: W_out_rows (13 x H_L),
+    the hidden weights (H_{l+1} x H_l) from the last to the first, W_in_rows (H_1 x nz), all
+    in ``dtype``. ``x0``: the first state column of z (0, or 3 without position input).
+    Reused work buffers per m: not thread-safe (as the NumPy pass's workspace).
+    """
+
+    def __init__(self, weights: list[np.ndarray], reverse: list[np.ndarray], x0: int,
+                 dtype) -> None:
+        lib, dgemm, sgemm = kernel()
+        self.dtype = np.dtype(dtype)
+        f32 = self.dtype == np.float32
+        self._fn = lib.rampnet_pinn_pass_f32 if f32 else lib.rampnet_pinn_pass_f64
+        widths = [w.shape[1] for w in weights[:-1]]
+        self.nl, self.nz, self.no = len(widths), weights[0].shape[0] - 1, weights[-1].shape[1]
+        if not 1 <= self.nl <= MAX_LAYERS:
+            raise ValueError(f"{self.nl} hidden layers (at most {MAX_LAYERS})")
+        self._hold = ([np.ascontiguousarray(w, dtype=np.float64) for w in weights]
+                      + [np.ascontiguousarray(w, dtype=self.dtype) for w in reverse])
+        self._dims = np.array([self.nl, self.nz, x0, self.no, *widths], dtype=np.intc)
+        self._ptrs = (ctypes.c_void_p * (2 + len(self._hold)))(
+            dgemm, sgemm if f32 else dgemm, *(a.ctypes.data for a in self._hold))
+        self._widths = widths
+        self._work: dict = {}
+
+    def _buffers(self, m: int):
+        b = self._work.get(m)
+        if b is None:
+            n_work = m * (self.nz + 1) + sum(m * (h + 1) for h in self._widths)
+            n_j = sum(m * h for h in self._widths) + 2 * m * self.no * max(self._widths)
+            work, jwork, stats = np.empty(n_work), np.empty(n_j, self.dtype), np.empty(2)
+            b = (work, jwork, stats, work.ctypes.data, jwork.ctypes.data, stats.ctypes.data)
+            self._work[m] = b
+        return b
+
+    def __call__(self, x: np.ndarray, u: np.ndarray):
+        """N (m, 13) float64, J (m, 13, nz) ``dtype``, z (m, nz) float64 (fresh arrays), and
+        (max |J|, all finite) of x (m, 13), u (m, 4) C-contiguous float64."""
+        m = x.shape[0]
+        _, _, stats, work, jwork, pstats = self._buffers(m)
+        F = np.empty((m, self.no))
+        J = np.empty((m, self.no, self.nz), self.dtype)
+        z = np.empty((m, self.nz))
+        self._fn(self._dims.ctypes.data, self._ptrs, m, x.ctypes.data, u.ctypes.data, work,
+                 jwork, F.ctypes.data, J.ctypes.data, z.ctypes.data, pstats)
+        return F, J, z, (float(stats[0]), bool(stats[1]))
+
+
+__all__ = ["SOURCE", "NetworkPass", "failure", "kernel"]

@@ -1,0 +1,60 @@
+"""Small C sources compiled once per source version into a cache, and loaded with ctypes.
+
+The helpers of the closed loop that are a few C loops (the acados per-stage loops,
+``control/acados/batch``; the PINN network pass, ``models/pinn_kernel``) are built with the
+system C compiler (``$CC``, default ``cc``) into ``cache_root``: the shared library is named
+by the digest of its source and flags, written atomically under a lock (parallel workers
+build it once) and verified against its checksum on every load. A caller that gets an
+error keeps its Python path; building never runs at import.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from rampnet.fileio import atomic_write, atomic_write_text, file_lock, file_sha256
+
+
+def default_cache_root() -> Path:
+    """The rampnet build cache: ``$RAMPNET_CACHE`` or ``~/.cache/rampnet``."""
+    env = os.environ.get("RAMPNET_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "rampnet"
+
+
+def source_digest(source: str, flags: tuple[str, ...] = ()) -> str:
+    """The 16-hex-digit name of a build of ``source`` with ``flags``."""
+    return hashlib.sha256("\0".join((source, *flags)).encode()).hexdigest()[:16]
+
+
+def compiled_library(source: str, stem: str, root: Path,
+                     flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """The shared library ``root/{stem}-{digest}.so`` of the C ``source`` (built on first
+    use with ``$CC {flags} -shared -fPIC``, verified by its checksum on every call).
+    Raises RuntimeError where no compiler is found or the build fails."""
+    root.mkdir(parents=True, exist_ok=True)
+    name = f"{stem}-{source_digest(source, flags)}"
+    lib, sha = root / f"{name}.so", root / f"{name}.sha256"
+    with file_lock(root, name):
+        if lib.is_file() and sha.is_file() and sha.read_text().strip() == file_sha256(lib):
+            return lib
+        cc = os.environ.get("CC", "cc")
+        if shutil.which(cc) is None:
+            raise RuntimeError(f"C compiler '{cc}' not found")
+        with tempfile.TemporaryDirectory(dir=root, prefix=f".{name}-") as tmp:
+            src, out = Path(tmp) / f"{stem}.c", Path(tmp) / f"{stem}.so"
+            src.write_text(source)
+            res = subprocess.run([cc, *flags, "-shared", "-fPIC", "-o", str(out), str(src)],
+                                 capture_output=True, text=True)
+            if res.returncode != 0 or not out.is_file():
+                raise RuntimeError(f"{cc} failed: {res.stderr[-2000:]}")
+            with atomic_write(lib) as fh:
+                fh.write(out.read_bytes())
+        atomic_write_text(sha, file_sha256(lib) + "\n")
+    return lib
+
+
+__all__ = ["compiled_library", "default_cache_root", "source_digest"]
