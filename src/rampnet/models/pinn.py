@@ -342,7 +342,7 @@ class PinnModel(DynamicsModel):
         (k = 13, or 10 without position input) and z (m, k + 4): fresh arrays. One compiled
         call where :attr:`network_pass` is "compiled", else :meth:`_network_jac_numpy`."""
         if self._pass is not None:
-            F, J, z, _ = self._pass(np.ascontiguousarray(x), np.ascontiguousarray(u))
+            F, J, z, _ = self._pass(x, u)
             return F, J, z
         return self._network_jac_numpy(x, u)
 

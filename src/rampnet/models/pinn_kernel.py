@@ -101,11 +101,19 @@ RN_CLONES void rampnet_tanh(double *v, long n)
        W_in_rows (H_1 x nz, J type)]
    work: doubles, m (nz + 1) + sum_l m (H_l + 1); jwork: J type, sum_l m H_l + 2 m no H_max.
    x (m x 13), u (m x 4) -> F (m x no), J (m x no x nz), z (m x nz);
-   stats: [max |J|, 1 if F and J are finite else 0]. */
+   stats: [max |J|, 1 if F and J are finite else 0].
+   a: [dims, w, x, u, work, jwork, F, J, z, stats] (one table per m: a call is two arguments) */
 #define PASS(NAME, T, GEMM_T)                                                              \
-RN_CLONES void NAME(const int *dims, void *const *w, int m, const double *x, const double *u,        \
-          double *work, T *jwork, double *F, T *J, double *z, double *stats)               \
+RN_CLONES void NAME(void *const *a, int m)                                                 \
 {                                                                                          \
+    const int *dims = (const int *)a[0];                                                   \
+    void *const *w = (void *const *)a[1];                                                  \
+    const double *x = (const double *)a[2], *u = (const double *)a[3];                     \
+    double *work = (double *)a[4];                                                         \
+    T *jwork = (T *)a[5];                                                                  \
+    double *F = (double *)a[6];                                                            \
+    T *J = (T *)a[7];                                                                      \
+    double *z = (double *)a[8], *stats = (double *)a[9];                                   \
     const int nl = dims[0], nz = dims[1], x0 = dims[2], no = dims[3];                       \
     const int *H = dims + 4;                                                               \
     const int nxs = 13 - x0;                                                               \
@@ -232,7 +240,7 @@ def kernel() -> tuple[ctypes.CDLL, int, int] | None:
             lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-pinn-pass",
                                                    default_cache_root() / "native", FLAGS)))
             for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32):
-                fn.argtypes = [ctypes.c_void_p] * 2 + [ctypes.c_int] + [ctypes.c_void_p] * 8
+                fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
                 fn.restype = None
             lib.rampnet_tanh.argtypes = [ctypes.c_void_p, ctypes.c_long]
             lib.rampnet_tanh.restype = None
@@ -277,27 +285,40 @@ class NetworkPass:
         self._widths = widths
         self._work: dict = {}
 
-    def _buffers(self, m: int):
+    def _buffers(self, m: int) -> "_Buffers":
         b = self._work.get(m)
         if b is None:
-            n_work = m * (self.nz + 1) + sum(m * (h + 1) for h in self._widths)
-            n_j = sum(m * h for h in self._widths) + 2 * m * self.no * max(self._widths)
-            work, jwork, stats = np.empty(n_work), np.empty(n_j, self.dtype), np.empty(2)
-            b = (work, jwork, stats, work.ctypes.data, jwork.ctypes.data, stats.ctypes.data)
-            self._work[m] = b
+            b = self._work[m] = _Buffers(self, m)
         return b
 
     def __call__(self, x: np.ndarray, u: np.ndarray):
         """N (m, 13) float64, J (m, 13, nz) ``dtype``, z (m, nz) float64 (fresh arrays), and
-        (max |J|, all finite) of x (m, 13), u (m, 4) C-contiguous float64."""
-        m = x.shape[0]
-        _, _, stats, work, jwork, pstats = self._buffers(m)
-        F = np.empty((m, self.no))
-        J = np.empty((m, self.no, self.nz), self.dtype)
-        z = np.empty((m, self.nz))
-        self._fn(self._dims.ctypes.data, self._ptrs, m, x.ctypes.data, u.ctypes.data, work,
-                 jwork, F.ctypes.data, J.ctypes.data, z.ctypes.data, pstats)
-        return F, J, z, (float(stats[0]), bool(stats[1]))
+        (max |J|, all finite) of x (m, 13), u (m, 4) float64."""
+        b = self._buffers(x.shape[0])
+        np.copyto(b.x, x)
+        np.copyto(b.u, u)
+        self._fn(b.address, b.m)
+        return b.F.copy(), b.J.copy(), b.z.copy(), (float(b.stats[0]), bool(b.stats[1]))
+
+
+class _Buffers:
+    """The inputs, outputs and intermediates of the pass for m stages, and the pointer table
+    of a call (inputs copied in, outputs copied out: one ``ctypes`` address lookup costs
+    more than a small copy)."""
+
+    def __init__(self, p: NetworkPass, m: int) -> None:
+        self.m = m
+        n_work = m * (p.nz + 1) + sum(m * (h + 1) for h in p._widths)
+        n_j = sum(m * h for h in p._widths) + 2 * m * p.no * max(p._widths)
+        self.x, self.u = np.empty((m, 13)), np.empty((m, 4))
+        self.work, self.jwork = np.empty(n_work), np.empty(n_j, p.dtype)
+        self.F, self.J = np.empty((m, p.no)), np.empty((m, p.no, p.nz), p.dtype)
+        self.z, self.stats = np.empty((m, p.nz)), np.empty(2)
+        arrays = (p._dims, None, self.x, self.u, self.work, self.jwork, self.F, self.J, self.z,
+                  self.stats)
+        self.table = (ctypes.c_void_p * len(arrays))(
+            *(ctypes.addressof(p._ptrs) if a is None else a.ctypes.data for a in arrays))
+        self.address = ctypes.addressof(self.table)
 
 
 __all__ = ["SOURCE", "NetworkPass", "failure", "kernel"]

@@ -74,7 +74,7 @@ class AcadosRtiBackend:
             # a reduced linearisation carries its point z = [x[cols], u] (the MPC's X_guess[:n],
             # U_guess): packed as it is, without densifying A and B
             if isinstance(lin, ReducedLinearization) and self.x_cols is not None \
-                    and np.array_equal(lin.x_cols, self.x_cols):
+                    and (lin.x_cols is self.x_cols or np.array_equal(lin.x_cols, self.x_cols)):
                 P = pack_reduced_params(lin.F, lin.J, lin.z, out=self._params)
             else:
                 P = pack_affine_params(lin.F, lin.A, lin.B, X_guess[:n], U_guess, self.x_cols)
