@@ -75,6 +75,17 @@ def model_zoo(af):
     }
 
 
+def horizon_zoo(zoo: dict) -> dict:
+    """The models of the table against N: the zoo, and RAMP-Net on the NumPy network pass
+    (its fallback where the compiled pass cannot be built, and the path before it), for the
+    compiled pass's gain in the same run. Add a model here to give it a column."""
+    from rampnet.models.pinn import PinnModel
+
+    pinn = zoo["ramp-net"]
+    numpy_pass = PinnModel(pinn.net, pinn.airframe, pinn.dt, network_pass="numpy")
+    return {**zoo, "ramp-net (NumPy pass)": numpy_pass}
+
+
 def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
@@ -143,8 +154,10 @@ def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600
     lines.append("| per stage b, ms | " + " | ".join(
         f"{fits[m][1]:.4f} ({fits_cpu[m][1]:.4f})" for m in names) + " |")
     nominal = names[0]
-    lines.append(f"| ratio to {nominal} at N = {horizons[0]} | " + " | ".join(
-        f"{med[m, horizons[0]] / med[nominal, horizons[0]]:.2f}" for m in names) + " |")
+    for n in horizons:
+        lines.append(f"| ratio to {nominal} at N = {n} | " + " | ".join(
+            f"{med[m, n] / med[nominal, n]:.2f} ({med_cpu[m, n] / med_cpu[nominal, n]:.2f})"
+            for m in names) + " |")
     return lines
 
 
@@ -163,6 +176,8 @@ def main() -> None:
     parser.add_argument("--write", help="markdown file to update (section bench_mpc)")
     parser.add_argument("--horizons", default="10,20,40,80",
                         help="comma-separated N of the step-time-against-N table")
+    parser.add_argument("--calls", type=int, default=600,
+                        help="controller calls per model and N in the table against N")
     parser.add_argument("--only-horizons", action="store_true",
                         help="only the table against N (no flights, no old paths)")
     args = parser.parse_args()
@@ -173,7 +188,8 @@ def main() -> None:
     horizons = [int(n) for n in args.horizons.split(",")]
     if args.only_horizons:
         lines = [f"One core; {machine_line()}.", ""]
-        lines += horizon_table(model_zoo(hummingbird()), horizons, args.repeats)
+        lines += horizon_table(horizon_zoo(model_zoo(hummingbird())), horizons, args.repeats,
+                               args.calls)
         sys.stdout.write("\n".join(lines) + "\n")
         return
 
@@ -203,7 +219,7 @@ def main() -> None:
                  f"{wall:.2f} s | - | {wall * 1e3 / base:.0f} |")
     lines += ["", "Goals (issue 2): nominal step <= 0.3 ms median; 20 s flight <= 3 s.", ""]
     zoo = model_zoo(hummingbird())
-    lines += horizon_table(zoo, horizons, args.repeats) + [""]
+    lines += horizon_table(horizon_zoo(zoo), horizons, args.repeats, args.calls) + [""]
     # the path RAMP-Net took before the hybrid model (whole step as affine models), for the
     # before/after ratio in the same run
     old = copy.copy(zoo["ramp-net"])

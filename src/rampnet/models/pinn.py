@@ -12,8 +12,10 @@ through the layers keeping the activations (all layers side by side in one buffe
 block followed by a column of ones, so the next layer's bias row is part of its GEMM), then
 reverse mode through the layers, by hand (``tanh' = 1 - tanh^2``, all layers in one pass),
 on the stacked (N * 13, width) row block: each hidden layer is one GEMM for all stages and
-all 13 outputs; ~20 NumPy calls (4 layers) whatever N: the per-call cost that does not
-scale with N. Reverse mode (13 rows) is cheaper than forward mode (17 columns). The
+all 13 outputs. Reverse mode (13 rows) is cheaper than forward mode (17 columns). The pass
+is one compiled call (:mod:`rampnet.models.pinn_kernel`: the same GEMMs through scipy's BLAS
+pointers, the elementwise passes as C loops) where that can be built, else ~20 NumPy calls
+(4 layers) whatever N (``network_pass``; the same numbers within rounding). The
 "taylor" ansatz adds ``T df/dx`` and ``T df/du`` of the nominal ODE (a CasADi function of
 the exact Jacobians, mapped over the N stages).
 
