@@ -4,11 +4,14 @@ Runs on one core (CPU affinity pinned, one BLAS/torch thread), repeats every mea
 ``--repeats`` times and reports medians, plus ratios to the acados nominal step measured in
 the same run (the machine is shared and noisy: compare ratios, not absolute numbers).
 
-    python bench/bench_mpc.py [--repeats 3] [--horizons 10,20,40,80] [--write docs/performance.md]
+    python bench/bench_mpc.py [--repeats 3] [--horizons 10,20,40,80] [--round-robin]
+                              [--write docs/performance.md]
 
 The step time per model against the horizon N (``--horizons``) comes with its least-squares
 fit time = a + b N: a regression of the fixed part (per call) or of the per-stage part shows
-in a or b. ``--only-horizons`` runs that table alone.
+in a or b. ``--only-horizons`` runs that table alone; ``--round-robin`` calls the models in
+turn at every state instead of one model after the other (on a loaded machine the load then
+hits every column alike; the caches are colder for all).
 """
 from __future__ import annotations
 
@@ -86,27 +89,36 @@ def horizon_zoo(zoo: dict) -> dict:
     return {**zoo, "ramp-net (NumPy pass)": numpy_pass}
 
 
-def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
+def round_robin_step_times(models: dict, calls: int = 600, N: int = 20) -> dict:
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
-    N x 0.05 s. ``cpu``: also the calls' CPU times (ms; this thread), as a second array."""
+    N x 0.05 s, one controller per model, each called in turn at every state (so a change
+    of the machine's load hits all alike): {name: (wall ms, CPU ms of this thread)}."""
     from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    ctrl = MpcController(model, traj, MpcSettings(horizon=N * model.dt, N=N))
+    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N))
+             for name, m in models.items()}
     rng = np.random.default_rng(0)
     times = np.arange(calls) * 0.01 + 2.0
     ref = traj.sample(times, af).state()
-    out, out_cpu = np.empty(calls), np.empty(calls)
+    out = {name: (np.empty(calls), np.empty(calls)) for name in models}
     for k, (t, x) in enumerate(zip(times, ref)):
         x = x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
-        start, start_cpu = time.perf_counter(), time.thread_time()
-        ctrl(float(t), x)
-        out_cpu[k] = 1e3 * (time.thread_time() - start_cpu)
-        out[k] = 1e3 * (time.perf_counter() - start)
+        for name, ctrl in ctrls.items():
+            start, start_cpu = time.perf_counter(), time.thread_time()
+            ctrl(float(t), x)
+            out[name][1][k] = 1e3 * (time.thread_time() - start_cpu)
+            out[name][0][k] = 1e3 * (time.perf_counter() - start)
+    return out
+
+
+def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
+    """:func:`round_robin_step_times` of one model: wall ms (and, with ``cpu``, CPU ms)."""
+    out, out_cpu = round_robin_step_times({"model": model}, calls, N)["model"]
     return (out, out_cpu) if cpu else out
 
 
@@ -116,10 +128,13 @@ def fit_fixed_per_stage(ns, ms) -> tuple[float, float]:
     return float(a), float(b)
 
 
-def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600) -> list[str]:
+def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600,
+                  round_robin: bool = False) -> list[str]:
     """Markdown lines: the median controller call (wall and CPU) per model against N, and the
     fitted fixed and per-stage parts. Repeats outermost (every model and N once per round),
-    so that a change of the machine's load spreads over all cells."""
+    so that a change of the machine's load spreads over all cells; ``round_robin``: the
+    models called in turn at every state (:func:`round_robin_step_times`), not one after
+    the other (for a loaded machine)."""
     for model in zoo.values():  # warm-up: build or load each cached solver
         for n in horizons:
             open_loop_step_times(model, calls=20, N=n)
@@ -127,17 +142,19 @@ def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600
     cpu = {(m, n): [] for m in zoo for n in horizons}
     for _ in range(repeats):
         for n in horizons:
-            for name, model in zoo.items():
-                w, c = open_loop_step_times(model, calls, n, cpu=True)
-                wall[name, n].append(float(np.median(w)))
-                cpu[name, n].append(float(np.median(c)))
+            groups = [zoo] if round_robin else [{name: m} for name, m in zoo.items()]
+            for group in groups:
+                for name, (w, c) in round_robin_step_times(group, calls, n).items():
+                    wall[name, n].append(float(np.median(w)))
+                    cpu[name, n].append(float(np.median(c)))
     med = {k: statistics.median(v) for k, v in wall.items()}
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     names = list(zoo)
     lines = [
         f"Median controller call (ms) against the horizon N x 0.05 s: {calls} calls at states "
-        f"near a circle reference, median of {repeats} rounds (each round every model and N), "
-        "one core; the fit is least squares of time = a + b N over these N (a: fixed part, "
+        f"near a circle reference, median of {repeats} rounds (each round every model and N"
+        + ("; the models called in turn at every state), " if round_robin else "), ")
+        + "one core; the fit is least squares of time = a + b N over these N (a: fixed part, "
         "b: per shooting stage). Wall time, the CPU time of the calls in brackets.",
         "",
         "| N | " + " | ".join(names) + " |",
@@ -178,6 +195,8 @@ def main() -> None:
                         help="comma-separated N of the step-time-against-N table")
     parser.add_argument("--calls", type=int, default=600,
                         help="controller calls per model and N in the table against N")
+    parser.add_argument("--round-robin", action="store_true",
+                        help="table against N: call the models in turn at every state")
     parser.add_argument("--only-horizons", action="store_true",
                         help="only the table against N (no flights, no old paths)")
     args = parser.parse_args()
@@ -189,7 +208,7 @@ def main() -> None:
     if args.only_horizons:
         lines = [f"One core; {machine_line()}.", ""]
         lines += horizon_table(horizon_zoo(model_zoo(hummingbird())), horizons, args.repeats,
-                               args.calls)
+                               args.calls, args.round_robin)
         sys.stdout.write("\n".join(lines) + "\n")
         return
 
@@ -219,7 +238,8 @@ def main() -> None:
                  f"{wall:.2f} s | - | {wall * 1e3 / base:.0f} |")
     lines += ["", "Goals (issue 2): nominal step <= 0.3 ms median; 20 s flight <= 3 s.", ""]
     zoo = model_zoo(hummingbird())
-    lines += horizon_table(horizon_zoo(zoo), horizons, args.repeats, args.calls) + [""]
+    lines += horizon_table(horizon_zoo(zoo), horizons, args.repeats, args.calls,
+                           args.round_robin) + [""]
     # the path RAMP-Net took before the hybrid model (whole step as affine models), for the
     # before/after ratio in the same run
     old = copy.copy(zoo["ramp-net"])
