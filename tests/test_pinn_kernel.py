@@ -83,13 +83,17 @@ def test_compiled_linearization_matches_autograd_and_flags_nan():
 
 def test_without_the_compiled_pass_the_numpy_pass_runs(monkeypatch):
     """Where the pass cannot be built: "auto" falls back to the NumPy pass (same numbers as
-    asking for it), "compiled" refuses with a ConfigError naming the field."""
+    asking for it; counted by reason), "compiled" refuses with a ConfigError naming the
+    field."""
     net = _random_net(seed=45, hidden=(16, 16), position_input=False, ansatz="nominal")
     ds = synthetic_dataset(5, T, AF, seed=46)
     ref = PinnModel(net, AF, T, network_pass="numpy").linearize_correction(ds.x, ds.u)
     monkeypatch.setattr(pinn_kernel, "kernel", lambda: None)
+    monkeypatch.setattr(pinn_kernel, "failure", lambda: "no compiler (test)")
+    before = pinn_kernel.FALLBACKS["no compiler (test)"]
     model = PinnModel(net, AF, T)
     assert model.network_pass == "numpy"
+    assert pinn_kernel.FALLBACKS["no compiler (test)"] == before + 1
     lin = model.linearize_correction(ds.x, ds.u)
     np.testing.assert_array_equal(lin.F, ref.F)
     np.testing.assert_array_equal(lin.J, ref.J)

@@ -120,7 +120,8 @@ class PinnModel(DynamicsModel):
 
     ``network_pass`` (NumPy backend): "auto" (default) runs the batched network pass of
     :meth:`_network_jac` as one compiled call (:mod:`rampnet.models.pinn_kernel`) where it
-    can be built here, else the NumPy pass (logged once; :attr:`network_pass` says which);
+    can be built here, else the NumPy pass (logged once, counted by reason in
+    ``pinn_kernel.FALLBACKS``; :attr:`network_pass` says which);
     "numpy" always the NumPy pass; "compiled" requires the compiled one (ConfigError).
     """
 
@@ -218,6 +219,7 @@ class PinnModel(DynamicsModel):
             if self._network_pass_request == "compiled":
                 raise ConfigError("network_pass", "compiled",
                                   f"a buildable pass ({pinn_kernel.failure()})")
+            pinn_kernel.FALLBACKS[pinn_kernel.failure()] += 1
             return None
         _compiled_pass_loaded()
         return pinn_kernel.NetworkPass(

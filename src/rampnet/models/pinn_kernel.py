@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+from collections import Counter
 
 import numpy as np
 
@@ -212,6 +213,8 @@ MAX_LAYERS = 64
 
 _lib: ctypes.CDLL | None = None
 _failed: str | None = None
+#: models built on the NumPy pass because this one was not available, by reason
+FALLBACKS: Counter[str] = Counter()
 
 
 def _blas_pointers() -> tuple[int, int]:
@@ -321,4 +324,4 @@ class _Buffers:
         self.address = ctypes.addressof(self.table)
 
 
-__all__ = ["SOURCE", "NetworkPass", "failure", "kernel"]
+__all__ = ["FALLBACKS", "SOURCE", "NetworkPass", "failure", "kernel"]
