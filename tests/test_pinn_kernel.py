@@ -115,3 +115,21 @@ def test_a_failed_build_is_logged_once_and_remembered(monkeypatch, caplog, tmp_p
         assert pinn_kernel.kernel() is None
     assert "not found" in pinn_kernel.failure()
     assert sum("compiled PINN network pass" in r.message for r in caplog.records) == 1
+
+
+@needs_kernel
+def test_pickle_and_deepcopy_rebuild_the_compiled_pass():
+    """A PinnModel pickles and deep-copies as before the compiled pass (its C pointers are
+    rebuilt, not copied): the copy runs the compiled pass with the same numbers."""
+    import copy
+    import pickle
+
+    net = _random_net(seed=47, hidden=(16, 16), position_input=False, ansatz="nominal")
+    model = PinnModel(net, AF, T)
+    ds = synthetic_dataset(6, T, AF, seed=48)
+    ref = model.linearize_correction(ds.x, ds.u)
+    for other in (pickle.loads(pickle.dumps(model)), copy.deepcopy(model)):  # noqa: S301
+        assert other.network_pass == "compiled" and other._pass is not model._pass
+        lin = other.linearize_correction(ds.x, ds.u)
+        np.testing.assert_array_equal(lin.F, ref.F)
+        np.testing.assert_array_equal(lin.J, ref.J)

@@ -209,12 +209,24 @@ class PinnModel(DynamicsModel):
         #: which batched network pass :meth:`_network_jac` runs: "compiled" or "numpy"
         self.network_pass = "compiled" if self._pass is not None else "numpy"
 
+    def __getstate__(self) -> dict:
+        # the compiled pass holds C pointers: not copied, rebuilt by __setstate__
+        return {**self.__dict__, "_pass": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._pass = self._compiled_pass()
+        self.network_pass = "compiled" if self._pass is not None else "numpy"
+
     def _compiled_pass(self):
         """The compiled network pass on these folded weights, or None (NumPy pass)."""
         if self._network_pass_request == "numpy" or self.backend != "numpy":
             return None
         from rampnet.models import pinn_kernel
 
+        if len(self._hidden_w) + 1 > pinn_kernel.MAX_LAYERS:
+            pinn_kernel.FALLBACKS[f"more than {pinn_kernel.MAX_LAYERS} hidden layers"] += 1
+            return None
         if pinn_kernel.kernel() is None:
             if self._network_pass_request == "compiled":
                 raise ConfigError("network_pass", "compiled",
