@@ -7,9 +7,9 @@ overhead apiece, ~0.1 ms per step, a quarter of nominal MPC's step; docs/perform
 This acados (comma-deps-acados) has no batched ``set_flat``, so a ten-line C loop does it:
 it takes the acados function to call as a pointer, so it links against nothing and serves
 every solver; it is compiled once per source version with the solvers' compiler into the
-acados build cache (``rampnet.native``: checksummed like the solver entries). Where it cannot be built, the
-callers keep their Python loops (the same calls, in the same order: identical results);
-the reason is logged once.
+acados build cache (``rampnet.native``: checksummed like the solver entries). Where it
+cannot be built, the callers keep their Python loops (the same calls, in the same order:
+identical results); the reason is logged once.
 """
 from __future__ import annotations
 
