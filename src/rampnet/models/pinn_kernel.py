@@ -227,9 +227,15 @@ def _blas_pointers() -> tuple[int, int]:
     api.PyCapsule_GetPointer.restype = ctypes.c_void_p
     api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
     out = []
-    for name in ("dgemm", "sgemm"):
+    for name, real in (("dgemm", "cython_blas_d *"), ("sgemm", "cython_blas_s *")):
         cap = cython_blas.__pyx_capi__[name]
-        out.append(api.PyCapsule_GetPointer(cap, api.PyCapsule_GetName(cap)))
+        sig = api.PyCapsule_GetName(cap)
+        # the C signature the pass calls: (char *, char *, int * x 3, real *, ...) (LP64)
+        want = "void (char *, char *, int *, int *, int *, "
+        if not (sig.decode().startswith(want) and sig.decode().count(real) == 5
+                and sig.decode().count("int *") == 6):
+            raise RuntimeError(f"unexpected scipy {name} signature {sig!r}")
+        out.append(api.PyCapsule_GetPointer(cap, sig))
     return out[0], out[1]
 
 
