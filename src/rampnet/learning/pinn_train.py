@@ -52,9 +52,8 @@ from rampnet.learning.loop import (
     MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer,
     optimizer_step, progress_bar, stop_reason)
 from rampnet.models.pinn_net import (
-    PinnNet, nominal_flow, physics_residual, remainder_targets, rk4_np)
+    PinnNet, base_ode, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.presets import from_preset
-from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -345,20 +344,21 @@ class _Problem:
             t, x0, u = tens(c.t), tens(c.x0), tens(c.u)
             f0 = None
             if self.ansatz == "taylor":
-                f0 = tens(nominal_ode(c.x0, c.u, airframe))
+                f0 = tens(base_ode(airframe, net.ode)(c.x0, c.u))
             elif self.ansatz == "nominal":
                 # the nominal flow and its time derivative do not depend on the weights:
                 # computed once, in float64
                 t64, x64, u64 = (torch.as_tensor(np.asarray(a, dtype=np.float64))
                                  for a in (c.t, c.x0, c.u))
-                f0 = tuple(a.to(dtype) for a in nominal_flow(t64, x64, u64, airframe))
+                f0 = tuple(a.to(dtype) for a in nominal_flow(t64, x64, u64, airframe, net.ode))
             return t, x0, u, f0
 
         def dat(d):
             if d is None:
                 return None
             if self.remainder:
-                target = remainder_targets(d.x, d.u, d.x_next, T, airframe, self.ansatz)
+                target = remainder_targets(d.x, d.u, d.x_next, T, airframe, self.ansatz,
+                                           net.ode)
             else:
                 target = d.x_next - d.x
             return tens(d.x), tens(d.u), tens(target)
@@ -384,7 +384,7 @@ class _Problem:
         self.f_hat = eps * self.noise_std
 
     def _phys_terms(self, P, phi, dphi, f_hat) -> torch.Tensor:
-        r = physics_residual(phi, dphi, P[2], self.airframe, f_hat) * self.phys_w
+        r = physics_residual(phi, dphi, P[2], self.airframe, f_hat, self.net.ode) * self.phys_w
         return (r * r).sum(dim=-1).mean()
 
     def _data_terms(self, D, n_out) -> torch.Tensor:
@@ -443,7 +443,7 @@ def _sizes(cfg: TrainConfig, dataset: TransitionDataset | None) -> None:
 def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDataset | None = None,
                *, T: float | None = None, ranges: StateRanges | None = None,
                val_dataset: TransitionDataset | None = None, init_net: PinnNet | None = None,
-               callback=None) -> TrainResult:
+               callback=None, ode=None) -> TrainResult:
     """Train a PINN flow map over step ``T`` (default: ``dataset.dt``).
 
     Args:
@@ -455,6 +455,9 @@ def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDatas
         val_dataset: explicit validation transitions (default: ``val_fraction`` of D).
         init_net: start from this network (its normalisation is kept; warm start).
         callback: optional ``callback(epoch, record)`` after every epoch.
+        ode: the ODE (x, u) -> dx/dt of the flow map's base and of the physics residual
+            (default None: the airframe's nominal ODE; ``learning/pinn_id_train.py`` passes
+            an identified physics family).
     Returns:
         :class:`TrainResult` with the best validation epoch's weights, in float64.
     """
@@ -479,12 +482,12 @@ def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDatas
         torch.set_num_threads(cfg.threads)
     try:
         return _train(cfg, airframe, dataset, float(T), ranges, val_dataset, init_net, dtype,
-                      callback)
+                      callback, ode)
     finally:
         torch.set_num_threads(old_threads)
 
 
-def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
+def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode=None):
     """The network and the :class:`_Problem` of one run (split, collocation, normalisation),
     before any optimiser step; returns ``(net, prob, data, data_val, colloc, colloc_val,
     ranges)``."""
@@ -525,14 +528,14 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
         ts.append(np.full(len(data), T))
         xs.append(data.x)
         us.append(data.u)
-        rs.append(remainder_targets(data.x, data.u, data.x_next, T, airframe, cfg.ansatz))
+        rs.append(remainder_targets(data.x, data.u, data.x_next, T, airframe, cfg.ansatz, ode))
     if colloc is not None:
         ts.append(colloc.t)
         xs.append(colloc.x0)
         us.append(colloc.u)
         rs.append(remainder_targets(colloc.x0, colloc.u,
-                                    rk4_np(colloc.x0, colloc.u, airframe, T), T, airframe,
-                                    cfg.ansatz))
+                                    rk4_np(colloc.x0, colloc.u, airframe, T, ode=ode), T,
+                                    airframe, cfg.ansatz, ode))
     # "nominal": the remainder over P is only the RK4 truncation (~0); the output scale
     # and the noise unit are the size of what the data add to the nominal flow
     remainders = rs[0] if (cfg.ansatz == "nominal" and data is not None) else np.concatenate(rs)
@@ -541,6 +544,7 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
         torch.manual_seed(cfg.seed)
         net = PinnNet(T, cfg.hidden, cfg.position_input, dtype=torch.float64,
                       ansatz=cfg.ansatz, airframe=airframe)
+        net.ode = ode
         x_all, u_all = np.concatenate(xs), np.concatenate(us)
         # "taylor"/"nominal": output statistics of the remainders above; "increment": default
         targets = None if cfg.ansatz == "increment" else remainders
@@ -548,6 +552,7 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
     else:
         net = PinnNet(T, init_net.hidden, init_net.position_input, dtype=torch.float64,
                       ansatz=init_net.ansatz, airframe=airframe)
+        net.ode = ode
         net.load_state_dict(init_net.state_dict())
     net = net.to(dtype)
     prob = _Problem(net, airframe, cfg, dtype, colloc, colloc_val, data, data_val, gen,
@@ -556,17 +561,18 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype):
 
 
 def build_problem(cfg: TrainConfig, airframe: Airframe, dataset: TransitionDataset,
-                  dtype=None) -> "_Problem":
+                  dtype=None, ode=None) -> "_Problem":
     """The loss of a run of ``cfg`` on ``dataset`` at its initial weights (benchmarks, tests)."""
     if dtype is None:
         dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
-    return _setup(cfg, airframe, dataset, float(dataset.dt), None, None, None, dtype)[1]
+    return _setup(cfg, airframe, dataset, float(dataset.dt), None, None, None, dtype, ode)[1]
 
 
-def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, callback):
+def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, callback,
+           ode=None):
     t_start = time.perf_counter()
     net, prob, data, data_val, colloc, colloc_val, ranges = _setup(
-        cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype)
+        cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode)
     params = [p for p in net.parameters()]
 
     def evaluate():

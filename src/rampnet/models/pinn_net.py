@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -51,6 +51,8 @@ from rampnet.safefile import load_model_file, save_model_file
 # floors of input std per group: t (fraction of T), p (m), q, v (m/s), w (rad/s), u (N)
 _IN_FLOOR = {"t": 0.05, "p": 0.1, "q": 0.01, "v": 0.05, "w": 0.05, "u": 0.05}
 _OUT_FLOOR = 1e-9
+#: an ODE (x, u) -> dx/dt over any array kind (NumPy, torch, CasADi)
+Ode = Callable[[Any, Any], Any]
 _REL_FLOOR = 1e-4  # "taylor": out_scale_j >= 1e-4 x std of f_j over the points
 ANSATZES = ("nominal", "taylor", "increment")
 FLOW_MAPS = {"nominal": "RK4_t(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
@@ -67,47 +69,56 @@ def input_groups(position_input: bool) -> list[str]:
         + ["u"] * NU
 
 
-def rk4_np(x0: np.ndarray, u: np.ndarray, airframe: Airframe, T: float, substeps: int = 4
-           ) -> np.ndarray:
+def base_ode(airframe: Airframe, ode: Ode | None = None) -> Ode:
+    """The ODE of the flow map's base: ``ode`` (e.g. an identified physics family,
+    :mod:`rampnet.quadrotor.idphysics`) or, by default, the nominal ODE of ``airframe``."""
+    if ode is not None:
+        return ode
+    return lambda x, u: nominal_ode(x, u, airframe)
+
+
+def rk4_np(x0: np.ndarray, u: np.ndarray, airframe: Airframe, T: float, substeps: int = 4,
+           ode: Ode | None = None) -> np.ndarray:
     """Nominal RK4 over T (NumPy), for output statistics on collocation points."""
-    return rk4(lambda x, uu: nominal_ode(x, uu, airframe), np.asarray(x0, dtype=np.float64), u,
-               T, substeps)
+    return rk4(base_ode(airframe, ode), np.asarray(x0, dtype=np.float64), u, T, substeps)
 
 
 def remainder_targets(x0: np.ndarray, u: np.ndarray, x_next: np.ndarray, T: float,
-                      airframe: Airframe, ansatz: str = "taylor") -> np.ndarray:
+                      airframe: Airframe, ansatz: str = "taylor", ode: Ode | None = None
+                      ) -> np.ndarray:
     """What the network must output at t = T, (n, 13): ``(x_next - x0 - T f(x0, u)) / T``
     for "taylor", ``(x_next - RK4_T(x0, u)) / T`` for "nominal"."""
     if ansatz == "nominal":
-        base = rk4_np(x0, u, airframe, T, NOMINAL_SUBSTEPS)
+        base = rk4_np(x0, u, airframe, T, NOMINAL_SUBSTEPS, ode)
     else:
-        base = np.asarray(x0) + T * nominal_ode(x0, u, airframe)
+        base = np.asarray(x0) + T * base_ode(airframe, ode)(x0, u)
     return (np.asarray(x_next) - base) / T
 
 
-def nominal_rk4(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe
-                ) -> torch.Tensor:
+def nominal_rk4(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe,
+                ode: Ode | None = None) -> torch.Tensor:
     """The base of the "nominal" ansatz, ``RK4_t(x0, u)``: (n,), (n, 13), (n, 4) -> (n, 13)."""
-    return rk4(lambda x, uu: nominal_ode(x, uu, airframe), x0, u, t.unsqueeze(-1),
-               NOMINAL_SUBSTEPS)
+    return rk4(base_ode(airframe, ode), x0, u, t.unsqueeze(-1), NOMINAL_SUBSTEPS)
 
 
-def nominal_flow(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
+def nominal_flow(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe,
+                 ode: Ode | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`nominal_rk4` and its derivative in t, (n, 13) each.
 
     The derivative is forward mode in the step size t (the exact derivative of the RK4 map,
     not f at its output): with it the physics residual of N = 0 is the RK4 truncation error,
     O(t^4).
     """
-    return jvp(lambda tt: nominal_rk4(tt, x0, u, airframe), (t,), (torch.ones_like(t),))
+    return jvp(lambda tt: nominal_rk4(tt, x0, u, airframe, ode), (t,), (torch.ones_like(t),))
 
 
 class PinnNet(torch.nn.Module):
     """The flow map ``phi(t; x0, u)`` (see the module doc); tensors (...,), (..., 13), (..., 4).
 
     ``airframe`` (the nominal ODE of the "taylor" ansatz) may be given later by
-    :meth:`fit_normalisation` or by assigning ``net.airframe``.
+    :meth:`fit_normalisation` or by assigning ``net.airframe``. ``ode`` ((x, u) -> dx/dt,
+    default None: the airframe's nominal ODE) replaces the ODE of the base (an identified
+    physics family; it is not part of the weights: the model file's owner restores it).
     """
 
     def __init__(self, T: float, hidden=(128, 128, 128, 128), position_input: bool = True,
@@ -121,6 +132,7 @@ class PinnNet(torch.nn.Module):
         self.position_input = bool(position_input)
         self.ansatz = ansatz
         self.airframe = airframe
+        self.ode: Ode | None = None
         self.n_in = len(input_groups(self.position_input))
         dims = [self.n_in, *self.hidden, NX]
         self.linears = torch.nn.ModuleList(
@@ -154,16 +166,15 @@ class PinnNet(torch.nn.Module):
             if self.ansatz == "increment":
                 targets = self.T * nominal_ode(x0, u, airframe)
             else:
-                targets = remainder_targets(x0, u, rk4_np(x0, u, airframe, self.T), self.T,
-                                            airframe, self.ansatz)
+                targets = remainder_targets(x0, u, rk4_np(x0, u, airframe, self.T, ode=self.ode),
+                                            self.T, airframe, self.ansatz, self.ode)
         targets = np.asarray(targets, dtype=np.float64)
         floor = _OUT_FLOOR
         if self.ansatz in ("taylor", "nominal"):
             # a component whose remainder vanishes on these points (e.g. the yaw rate under
             # constant thrusts when jx = jy) must not get a weight of 1e9: floor relative to
             # the component's derivative scale
-            floor = np.maximum(_REL_FLOOR * nominal_ode(x0, u, airframe).std(axis=0),
-                               _OUT_FLOOR)
+            floor = np.maximum(_REL_FLOOR * self._ode(x0, u).std(axis=0), _OUT_FLOOR)
         self.set_normalisation(mean, std, targets.mean(axis=0),
                                np.maximum(targets.std(axis=0), floor))
 
@@ -188,7 +199,7 @@ class PinnNet(torch.nn.Module):
         return self.airframe
 
     def _ode(self, x, u):
-        return nominal_ode(x, u, self._require_airframe())
+        return base_ode(self._require_airframe(), self.ode)(x, u)
 
     def features(self, t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         xs = x0 if self.position_input else x0[..., 3:]
@@ -213,7 +224,8 @@ class PinnNet(torch.nn.Module):
         if self.ansatz == "increment":
             return x0 + s * n
         if self.ansatz == "nominal":
-            return nominal_rk4(t, x0, u, self._require_airframe()) + (t.unsqueeze(-1) * s) * n
+            return (nominal_rk4(t, x0, u, self._require_airframe(), self.ode)
+                    + (t.unsqueeze(-1) * s) * n)
         if f0 is None:
             f0 = self._ode(x0, u)
         tt = t.unsqueeze(-1)
@@ -278,8 +290,8 @@ class PinnNet(torch.nn.Module):
             return x0 + s * n, n[:n_dt] / self.T + sd * dn
         tt = t.unsqueeze(-1)
         if self.ansatz == "nominal":
-            base, dbase = (nominal_flow(t, x0, u, self._require_airframe()) if f0 is None
-                           else f0)
+            base, dbase = (nominal_flow(t, x0, u, self._require_airframe(), self.ode)
+                           if f0 is None else f0)
             return (base + tt * s * n,
                     dbase[:n_dt] + sd * (2.0 * n[:n_dt] + tt[:n_dt] * dn))
         if f0 is None:
@@ -382,9 +394,11 @@ def time_jvp(phi: FlowMap, t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor
 
 
 def physics_residual(phi: torch.Tensor, dphi_dt: torch.Tensor, u: torch.Tensor,
-                     airframe: Airframe, f_hat: torch.Tensor | None = None) -> torch.Tensor:
-    """``dphi/dt - (f(phi, u) + f_hat)`` with f the nominal ODE (paper Eq. 8, 9, 10)."""
-    f = nominal_ode(phi, u, airframe)
+                     airframe: Airframe, f_hat: torch.Tensor | None = None,
+                     ode: Ode | None = None) -> torch.Tensor:
+    """``dphi/dt - (f(phi, u) + f_hat)`` with f the nominal ODE (paper Eq. 8, 9, 10), or
+    ``ode`` where given (:func:`base_ode`)."""
+    f = base_ode(airframe, ode)(phi, u)
     if f_hat is not None:
         f = f + f_hat
     return dphi_dt - f
@@ -427,19 +441,21 @@ MODEL_FORMAT = "rampnet.pinn/1"
 
 def save_pinn(path: str | os.PathLike, net: PinnNet, airframe: Airframe, *,
               training: dict | None = None, data_sha256: str | None = None,
-              extra: dict | None = None) -> Path:
-    """Write the network and its provenance to ``path`` atomically; returns the path."""
+              extra: dict | None = None, fmt: str = MODEL_FORMAT) -> Path:
+    """Write the network and its provenance to ``path`` atomically; returns the path.
+    ``fmt``: the format string (another model built on the PINN network names its own)."""
     arrays = {k: v.detach().to(torch.float64).cpu().contiguous().numpy()
               for k, v in net.state_dict().items()}
-    return save_model_file(path, MODEL_FORMAT, arrays, airframe, net.T, training=training,
+    return save_model_file(path, fmt, arrays, airframe, net.T, training=training,
                            data_sha256=data_sha256, architecture=net.architecture(),
                            extra=extra or {})
 
 
 def load_pinn(path: str | os.PathLike, airframe: Airframe | None = None,
-              T: float | None = None) -> tuple[PinnNet, dict]:
-    """Read a model file; returns ``(net, header)``, the net in float64 and eval mode."""
-    arrays, header = load_model_file(path, MODEL_FORMAT, airframe=airframe, T=T)
+              T: float | None = None, fmt: str = MODEL_FORMAT) -> tuple[PinnNet, dict]:
+    """Read a model file of format ``fmt``; returns ``(net, header)``, the net in float64
+    and eval mode."""
+    arrays, header = load_model_file(path, fmt, airframe=airframe, T=T)
     arch = header.get("architecture", {})
     try:
         ansatz = arch.get("ansatz", "increment")  # files before the "taylor" ansatz
