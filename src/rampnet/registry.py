@@ -35,6 +35,12 @@ def _pinn(airframe, dt, model_file, disturbances):
     return PinnModel.load(model_file, airframe=airframe, dt=dt)
 
 
+def _pinn_id(airframe, dt, model_file, disturbances):
+    from rampnet.models.pinn_id import IdPinnModel
+
+    return IdPinnModel.load(model_file, airframe=airframe, dt=dt)
+
+
 def _knode(airframe, dt, model_file, disturbances):
     from rampnet.models.knode import KnodeModel
 
@@ -84,6 +90,14 @@ def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
     return TrainConfig.preset(preset, **{**sizes, **fields})
 
 
+def _pinn_id_resolve(preset: str, fields: dict, n_points, data_ratio):
+    from rampnet.learning.pinn_id_train import IdTrainConfig
+
+    sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
+             if v is not None}
+    return IdTrainConfig.preset(preset, **{**sizes, **fields})
+
+
 def _knode_resolve(preset: str, fields: dict, n_points, data_ratio):
     from rampnet.learning.knode_train import KnodeTrainConfig
 
@@ -98,22 +112,42 @@ def _gp_resolve(preset: str, fields: dict, n_points, data_ratio):
                                       if k not in ("threads", "progress")})
 
 
+def _trained_pinn(kind, cfg, data, result, model, out, line_extra: str = "") -> Trained:
+    """The saved, judged :class:`Trained` of a PINN-network training (paper or identified)."""
+    _record_data_use(model, cfg, data)
+    path = _save_complete(kind, result, model, out)
+    h = result.history
+    curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
+    final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
+             f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
+    return _judged(Trained(kind, Path(path), _epochs_summary(result),
+                           _epochs_line(kind, result, final) + line_extra, curves),
+                   model, data, cfg.val_fraction, cfg.seed)
+
+
 def _train_pinn(cfg, data, airframe, out) -> Trained:
     from rampnet.learning.pinn_train import train_pinn
     from rampnet.models.pinn import PinnModel
 
     # a run that reads nothing of D but its step is recorded as trained on no dataset
     result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
-    model = PinnModel.from_training(result, airframe)
-    _record_data_use(model, cfg, data)
-    path = _save_complete("pinn", result, model, out)
-    h = result.history
-    curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
-    final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
-             f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
-    return _judged(Trained("pinn", Path(path), _epochs_summary(result),
-                           _epochs_line("pinn", result, final), curves),
-                   model, data, cfg.val_fraction, cfg.seed)
+    return _trained_pinn("pinn", cfg, data, result, PinnModel.from_training(result, airframe),
+                         out)
+
+
+def _train_pinn_id(cfg, data, airframe, out) -> Trained:
+    from rampnet.learning.pinn_id_train import train_pinn_id
+    from rampnet.models.pinn_id import IdPinnModel
+
+    result = train_pinn_id(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
+    model = IdPinnModel.from_training(result, airframe)
+    trained = _trained_pinn("pinn-id", cfg, data, result, model, out,
+                            f"; identified physics: {result.physics.table()}"
+                            + (" (fallback to nominal)" if result.identification.get("fallback")
+                               else ""))
+    trained.summary["physics"] = result.physics.to_dict()
+    trained.summary["identification"] = result.identification
+    return trained
 
 
 def _train_knode(cfg, data, airframe, out) -> Trained:
@@ -194,7 +228,7 @@ def _budget_fields(kind: str, budget: str, data, n_points, data_ratio, fields: d
     if n_points is not None or "n_points" in fields or "n_data" in fields:
         return {}
     rows = len(data)
-    if kind == "pinn":
+    if kind in ("pinn", "pinn-id"):
         r = fields.get("data_ratio", 1.0 if data_ratio is None else data_ratio)
         return {"n_points": max(2, int(-(-rows * (1.0 + r) // r)))}  # |D| >= every row
     if kind == "knode":
@@ -239,6 +273,12 @@ def _pinn_config():
     from rampnet.learning.pinn_train import PRESETS, TrainConfig
 
     return TrainConfig, PRESETS
+
+
+def _pinn_id_config():
+    from rampnet.learning.pinn_id_train import PRESETS, IdTrainConfig
+
+    return IdTrainConfig, PRESETS
 
 
 def _knode_config():
@@ -298,6 +338,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("gp-mpc", "GP-MPC", "tab:green", kind="gp", suffix=".gp", make_model=_gp,
            train=_fit_gp, config=_gp_config, resolve=_gp_resolve),
     Method("pid", "PID", "tab:orange", oracle=True),
+    # not in the paper: RAMP-Net over identified physics (issue 20, docs/pinn.md)
+    Method("ramp-net-id", "RAMP-Net (identified)", "tab:purple", kind="pinn-id",
+           suffix=".pinnid", make_model=_pinn_id, train=_train_pinn_id, config=_pinn_id_config,
+           resolve=_pinn_id_resolve),
 )}
 
 #: ``disturbances=NO_ORACLE``: fly an oracle controller knowing nothing of the plant (Ideal MPC
