@@ -234,7 +234,8 @@ def test_plan_shares_models_and_only_validates():
     fly_keys = [t for t in tasks if t.kind == "fly"]
     assert all(d in {t.key for t in tasks} for t in fly_keys for d in t.deps)
     methods = {t.params["spec"]["controller"] for t in tasks if t.kind == "fly"}
-    assert methods == {"nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid"}
+    assert methods == {"nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid",
+                       "ramp-net-id"}
     full = plan_tasks(build_plan(make_config("full")))
     assert len(full) > len(tasks)
     assert parse_only("fig4, table2") == ["fig4", "fig6"]

@@ -23,7 +23,8 @@ PAPER_FIG4 = {"ramp_vs_knode_lower_error_pct": {3.0: 61.0, 4.0: 59.0},
               "ramp_faster_training_pct": 11.0, "training_time_range_s": (568.0, 1687.0),
               "ratio_1_16_over_100pct": "3 of 4 DTW errors exceed 100 % of nominal"}
 
-FULL = {"ratios": [1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0], "methods": ["ramp-net", "knode-mpc"],
+FULL = {"ratios": [1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0],
+        "methods": ["ramp-net", "ramp-net-id", "knode-mpc"],
         "trajectory": "circle", "radii": [3.0, 4.0], "speed": 1.0}
 QUICK = {**FULL, "ratios": [1 / 16, 1 / 4, 1.0], "radii": [3.0]}
 

@@ -25,7 +25,7 @@ PAPER_FIG5_STD = {"circle": {"ramp-net": 8.45, "knode-mpc": 6.24, "gp-mpc": 4.98
 
 FULL = {"trajectories": ["circle", "lemniscate"], "radii": [2.0, 3.0, 4.0],
         "speeds": [0.5, 0.75, 1.0, 1.25, 1.5, 1.75],
-        "methods": ["ramp-net", "knode-mpc", "gp-mpc"]}
+        "methods": ["ramp-net", "ramp-net-id", "knode-mpc", "gp-mpc"]}
 QUICK = {**FULL, "radii": [3.0], "speeds": [0.5, 1.75]}
 
 NOTES = [
