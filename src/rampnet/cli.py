@@ -759,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                  f"in [1, {MAX_TASKS_CEILING}]"),
                     default=MAX_TASKS,
                     help=f"refuse a grid of more tasks than this (default {MAX_TASKS}; "
-                         "--full --seeds 3 is 2334 tasks)")
+                         "--full --seeds 3 is 4935 tasks)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)

@@ -22,6 +22,10 @@ Experiments (:data:`rampnet.experiments.catalog.MODULES`, in this order):
   * ``generalization`` (not in the paper, ``catalog/generalization.py``) -- references absent
     from D, every controller, in each plant regime of its own ``regimes``: DTW and RMSE % of
     nominal per case.
+  * ``robustness`` (not in the paper, ``catalog/robustness.py``) -- the plant's mass, inertia
+    and one motor's efficiency changed, each alone and combined, every controller, models
+    trained on the changed plant's D and on the unchanged plant's D: RMSE and DTW % of
+    nominal per case.
 
 Every experiment but ``table3`` and ``generalization`` (``PER_REGIME``) is planned once per
 plant regime of ``regimes``: D collected, models trained and flights flown in that regime.
@@ -71,8 +75,9 @@ QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MOD
 MODES = {"quick": QUICK, "full": FULL}
 
 #: the most tasks a planned sweep may have without ``max_tasks`` (``--max-tasks``) raised:
-#: ``--full --seeds 3`` is 2334 tasks; an overrides file with 5000 variants is refused
-MAX_TASKS = 4000
+#: ``--full --seeds 3`` is 4935 tasks (2157 of them the robustness experiment); an overrides
+#: file with 10000 variants is refused
+MAX_TASKS = 6000
 #: the hard ceiling of ``max_tasks`` (a sweep's plan and rows are held in memory)
 MAX_TASKS_CEILING = 1_000_000
 #: the longest list an ``--overrides`` entry may hold (radii, speeds, cases, methods, ...)
@@ -399,7 +404,7 @@ def build_plan(cfg: dict, max_tasks: int = MAX_TASKS) -> dict[str, list[Task]]:
             if len(keys) > max_tasks:
                 raise ConfigError("the sweep's grid", f"more than {max_tasks} tasks",
                                   f"at most {max_tasks} tasks (--max-tasks N raises the cap, "
-                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 2334)")
+                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 4935)")
             tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 
