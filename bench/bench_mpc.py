@@ -51,7 +51,9 @@ def model_zoo(af):
 
     Step cost depends on the architecture, not on the weights: the PINN is an untrained
     4 x 128 network with the trainer's default layout (``TrainConfig``: "nominal" ansatz, no
-    position input), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data.
+    position input), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data;
+    RAMP-Net (identified) the same network over the physics family at a non-nominal theta
+    (every term of the family compiled: drag, wind, efficiencies, inertia).
     """
     from rampnet.learning.pinn_train import TrainConfig
     from rampnet.learning.dataset import synthetic_dataset
@@ -61,17 +63,25 @@ def model_zoo(af):
     from rampnet.models.ideal import IdealModel
     from rampnet.models.knode import KnodeModel, zero_weights
     from rampnet.models.pinn import PinnModel
+    from rampnet.models.pinn_id import IdPinnModel
+    from rampnet.quadrotor.idphysics import PhysicsParams
     from rampnet.sim import Disturbances
 
     gp = fit_gp(GpConfig(n_restarts=0), synthetic_dataset(2000, 0.05, af)).model
     cfg = TrainConfig()
+    d = Disturbances.preset("paper")
+    theta = PhysicsParams.from_physical(1.1, 1.2, d.motor_efficiency, d.drag_linear,
+                                        d.drag_quadratic, d.wind_mean)
+
+    def net():
+        return PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=af)
     return {
         "nominal-mpc": NominalModel(af, 0.05),
         "ideal-mpc": IdealModel(af, 0.05, Disturbances.preset("paper")),
-        "ramp-net": PinnModel(PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz,
-                                      airframe=af), af, 0.05),
+        "ramp-net": PinnModel(net(), af, 0.05),
         "knode-mpc": KnodeModel(af, 0.05, zero_weights(64)),
         "gp-mpc": gp,
+        "ramp-net-id": IdPinnModel(net(), af, 0.05, physics=theta),
     }
 
 
@@ -237,12 +247,16 @@ def main() -> None:
                         "Jacobian",
            "knode-mpc (compiled)": "old path: RK4 + MLP compiled, weights as runtime "
                                    "parameters",
-           "gp-mpc": "compiled, GP constants as runtime parameters"}
+           "gp-mpc": "compiled, GP constants as runtime parameters",
+           "ramp-net-id": "hybrid: identified physics family compiled (theta as constants), "
+                          "network correction as per-stage affine parameters"}
     for name, (med, p99) in steps.items():
         lines.append(f"| {name} | {how[name]} | {med:.3f} ms | {p99:.3f} ms | "
                      f"{med / nominal:.2f} |")
     lines += ["", "Goals: RAMP-Net <= 0.5 ms and KNODE <= 0.6 ms (issue 13); GP <= 0.5 ms "
-              "(issue 4). See the notes below."]
+              "(issue 4); RAMP-Net (identified) <= 1.15 x RAMP-Net (issue 20: "
+              f"{steps['ramp-net-id'][0] / steps['ramp-net'][0]:.2f} x in this run). "
+              "See the notes below."]
     text = "\n".join(lines)
     sys.stdout.write(text + "\n")
     if args.write:

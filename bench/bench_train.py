@@ -12,7 +12,9 @@ same run):
 ``--lbfgs`` also times the L-BFGS optimiser's own work per epoch (two-loop recursion and line
 search bookkeeping) for several history sizes, on a tiny loss with the same 4 x 128 weights.
 ``--train`` also runs whole ``paper``-preset trainings on the data, with the paper's patience
-500 (the old default) and the default 200: wall time, epochs, best epoch and validation loss.
+500 (the old default) and the default 200: wall time, epochs, best epoch and validation loss;
+and the same training of RAMP-Net with identified physics (``ramp-net-id``, its
+identification included), with its time per epoch and ratio to the paper RAMP-Net's.
 
     python bench/bench_train.py [--repeats 30] [--compile] [--lbfgs] [--train]
         [--data D.npz] [--write docs/performance.md]
@@ -130,6 +132,14 @@ def _whole_training(af, ds, args, patience: int):
     return train_pinn(cfg, af, ds)
 
 
+def _whole_id_training(af, ds, args):
+    from rampnet.learning.pinn_id_train import IdTrainConfig, train_pinn_id
+
+    cfg = IdTrainConfig.preset("paper", n_points=args.n_points, hidden=tuple(args.hidden),
+                               progress=False, max_epochs=args.train_epochs)
+    return train_pinn_id(cfg, af, ds)
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30)
@@ -209,6 +219,17 @@ def main(argv=None) -> dict:
             r = _whole_training(af, ds, args, patience)
             lines.append(f"| {patience} | {r.wall_s:.1f} s | {r.epochs_run} | {r.best_epoch} | "
                          f"{r.best_val:.6g} |")
+        ri = _whole_id_training(af, ds, args)
+        id_s = ri.identification.get("wall_s", 0.0)
+        lines += ["", "RAMP-Net with identified physics (`ramp-net-id`, preset `paper`, patience "
+                  f"{TrainConfig().patience}) against the paper RAMP-Net's training above "
+                  "(target: at most 2x):", "",
+                  "| method | wall | identification | epochs | per epoch | wall ratio |",
+                  "|---|---|---|---|---|---|"]
+        for name, res, ident in (("ramp-net", r, 0.0), ("ramp-net-id", ri, id_s)):
+            per = (res.wall_s - ident) / max(res.epochs_run, 1)
+            lines.append(f"| {name} | {res.wall_s:.1f} s | {ident:.1f} s | {res.epochs_run} | "
+                         f"{per * 1e3:.1f} ms | {res.wall_s / r.wall_s:.2f} |")
     text = "\n".join(lines)
     print(text)
     if args.write:

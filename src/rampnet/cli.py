@@ -733,7 +733,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "preset (the default)")
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
     rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
-                                   "ablations,generalization (default: all)")
+                                   "ablations,generalization,robustness (default: all)")
     from rampnet.experiments.paper import MAX_SEEDS
 
     rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,

@@ -16,7 +16,8 @@ from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
-from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, save, spec_of, table
+from rampnet.experiments.report_kit import (Ctx, fmt, mean_std, new_figure, num, save, spec_of,
+                                            table)
 from rampnet.experiments.sweep import collect_task
 from rampnet.registry import COLOR, CONTROLLERS, LABEL, MODEL_OF_CONTROLLER
 
@@ -108,10 +109,12 @@ def plan(cfg: dict, seed: int, tools) -> None:
 def _collect(ctx: Ctx):
     """pct[(metric, training, case, method)] -> seed means over references, per seed."""
     per = defaultdict(lambda: defaultdict(list))  # key -> seed -> values
-    for t in ctx.flights(NAME, "flight"):
-        s, tr = spec_of(t), t.labels["training"]
-        for metric in ("rmse", "dtw"):
-            v = ctx.pct_nominal(NAME, t, metric)
+    for t in ctx.flights(NAME):
+        s, tr = spec_of(t), t.labels.get("training", "none")
+        values = {"m": num(ctx.row(t), "rmse")}  # metres, and % of nominal
+        if t.labels.get("role") == "flight":
+            values.update({metric: ctx.pct_nominal(NAME, t, metric) for metric in ("rmse", "dtw")})
+        for metric, v in values.items():
             for training in ((tr,) if tr != "none" else TRAININGS):
                 per[(metric, training, t.labels["case"], s["controller"])][s["seed"]].append(v)
     return {k: [mean_std(v)[0] for v in seeds.values()] for k, seeds in per.items()}
@@ -150,6 +153,19 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                  else "the unchanged plant's D, flown on the changed plant")
         text += [f"Models trained on {which} — RMSE % (DTW %) of nominal:", "",
                  table(["plant"] + [LABEL[m] for m in methods], body), ""]
+    body = []
+    for i, case in enumerate(cases):
+        cells = [fmt(mean_std(pct.get(("m", "own", i, "nominal-mpc"), []))[0], 3)]
+        for m in methods:
+            own = mean_std(pct.get(("m", "own", i, m), []))[0]
+            if m in MODEL_OF_CONTROLLER:
+                cells.append(f"{fmt(own, 3)} / "
+                             f"{fmt(mean_std(pct.get(('m', 'nominal', i, m), []))[0], 3)}")
+            else:
+                cells.append(fmt(own, 3))
+        body.append([case["name"]] + cells)
+    text += ["RMSE in m (learned models: own D / unchanged D), mean over references and seeds:",
+             "", table(["plant", LABEL["nominal-mpc"]] + [LABEL[m] for m in methods], body), ""]
     path = _figure(ctx, cases, methods, pct)
     text += [f"![Robustness]({path.name})", ""]
     return "\n".join(text), [path]
