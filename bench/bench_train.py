@@ -174,6 +174,16 @@ def main(argv=None) -> dict:
 
     fns = {"autograd tangent (before)": _evaluation(params, baseline),
            "hand-written backward (now)": _evaluation(params, lambda: prob.loss()[0])}
+    # ramp-net-id: the same pass with the residual against the physics family (drag, wind,
+    # efficiencies and inertia all on) instead of the nominal ODE
+    from rampnet.models.pinn_id import family
+    from rampnet.quadrotor.idphysics import PhysicsParams
+
+    theta = PhysicsParams(0.95, (1.02, 0.98, 1.0, 1.0), (0.2, 0.2, 0.4), (0.03, 0.03, 0.05),
+                          (0.5, 0.3, 0.0), 1.1)
+    prob_id = build_problem(cfg, af, ds, ode=family(af, theta))
+    fns["ramp-net-id: family residual"] = _evaluation(list(prob_id.net.parameters()),
+                                                      lambda: prob_id.loss()[0])
     ref = fns["autograd tangent (before)"]()
     now = fns["hand-written backward (now)"]()
     compile_s = None
