@@ -234,12 +234,14 @@ def main(argv=None) -> dict:
         lines += ["", "RAMP-Net with identified physics (`ramp-net-id`, preset `paper`, patience "
                   f"{TrainConfig().patience}) against the paper RAMP-Net's training above "
                   "(target: at most 2x):", "",
-                  "| method | wall | identification | epochs | per epoch | wall ratio |",
-                  "|---|---|---|---|---|---|"]
+                  "| method | wall | identification | epochs | loss evaluations | per evaluation "
+                  "| best validation loss | wall ratio |",
+                  "|---|---|---|---|---|---|---|---|"]
         for name, res, ident in (("ramp-net", r, 0.0), ("ramp-net-id", ri, id_s)):
-            per = (res.wall_s - ident) / max(res.epochs_run, 1)
+            per = (res.wall_s - ident) / max(res.loss_evals, 1)
             lines.append(f"| {name} | {res.wall_s:.1f} s | {ident:.1f} s | {res.epochs_run} | "
-                         f"{per * 1e3:.1f} ms | {res.wall_s / r.wall_s:.2f} |")
+                         f"{res.loss_evals} | {per * 1e3:.1f} ms | {res.best_val:.4g} | "
+                         f"{res.wall_s / r.wall_s:.2f} |")
     text = "\n".join(lines)
     print(text)
     if args.write:
