@@ -103,8 +103,9 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                 r, _, _ = mean_std(pct["rmse"][(regime, i, m)])
                 grid[i, j] = d
                 cells.append(f"{fmt(d, 0)} ({fmt(r, 0)})" if n else "-")
-                if m == "ramp-net" and n and (d > 100 or r > 100):
-                    losses.append(f"{regime}: {case['name']} (DTW {d:.0f} %, RMSE {r:.0f} %)")
+                if m in ("ramp-net", "ramp-net-id") and n and (d > 100 or r > 100):
+                    losses.append(f"{LABEL[m]}, {regime}: {case['name']} (DTW {d:.0f} %, "
+                                  f"RMSE {r:.0f} %)")
             body.append([case["name"]] + cells)
         wins = [sum(1 for i in range(len(cases)) if grid[i, j] <= 100)
                 for j in range(len(methods))]
@@ -126,6 +127,7 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         ax.set_title(f"{regime}: DTW % of nominal", fontsize=9)
     fig.colorbar(img, ax=fig.axes, shrink=0.8, label="log10 DTW % of nominal (2 = nominal)")
     path = save(fig, ctx.out / "generalization.png")
-    text += ["RAMP-Net above nominal: " + ("; ".join(losses) if losses else "none") + ".", "",
+    text += ["RAMP-Net (paper or identified) above nominal: "
+             + ("; ".join(losses) if losses else "none") + ".", "",
              f"![Generalization]({path.name})", ""]
     return "\n".join(text), [path]
