@@ -227,3 +227,6 @@ def test_training_through_the_registry_prints_and_stores_theta(known_plant_data,
     assert isinstance(model, IdPinnModel)
     assert abs(model.physics.thrust_scale - _truth(d).thrust_scale) < 0.01
     assert trained.summary["physics"] == model.physics.to_dict()
+    # flat numbers for a sweep's results row (which keeps a summary's scalars)
+    assert trained.summary["theta_thrust_scale"] == model.physics.thrust_scale
+    assert trained.summary["identification_fallback"] is False

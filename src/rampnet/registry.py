@@ -138,6 +138,7 @@ def _train_pinn(cfg, data, airframe, out) -> Trained:
 def _train_pinn_id(cfg, data, airframe, out) -> Trained:
     from rampnet.learning.pinn_id_train import train_pinn_id
     from rampnet.models.pinn_id import IdPinnModel
+    from rampnet.quadrotor.idphysics import THETA_NAMES
 
     result = train_pinn_id(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = IdPinnModel.from_training(result, airframe)
@@ -147,6 +148,10 @@ def _train_pinn_id(cfg, data, airframe, out) -> Trained:
                                else ""))
     trained.summary["physics"] = result.physics.to_dict()
     trained.summary["identification"] = result.identification
+    # flat numbers too: a sweep's results row keeps the scalars of a summary
+    trained.summary.update({f"theta_{n}": float(v) for n, v in
+                            zip(THETA_NAMES, result.physics.vector())})
+    trained.summary["identification_fallback"] = bool(result.identification.get("fallback"))
     return trained
 
 

@@ -166,9 +166,46 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         body.append([case["name"]] + cells)
     text += ["RMSE in m (learned models: own D / unchanged D), mean over references and seeds:",
              "", table(["plant", LABEL["nominal-mpc"]] + [LABEL[m] for m in methods], body), ""]
+    text += _theta_table(ctx, c["base"], cases)
     path = _figure(ctx, cases, methods, pct)
     text += [f"![Robustness]({path.name})", ""]
     return "\n".join(text), [path]
+
+
+def _theta_table(ctx: Ctx, base: str, cases: list) -> list[str]:
+    """What RAMP-Net (identified) found on each plant's own D against the plant's values
+    (thrust per unit mass, motor 0's relative efficiency, inertia per unit mass)."""
+    from rampnet.quadrotor.idphysics import PhysicsParams
+    from rampnet.sim import Disturbances
+
+    found = defaultdict(lambda: defaultdict(list))  # case -> name -> seeds
+    for t in ctx.tasks(NAME):
+        if t.kind == "train" and t.params.get("model") == MODEL_OF_CONTROLLER.get(
+                "ramp-net-id") and t.labels.get("role") == "model":
+            row = ctx.row(t) or {}
+            if row.get("status") != "ok":
+                continue
+            info = row.get("train_info") or {}
+            for name in ("thrust_scale", "eff0", "inertia_scale"):
+                found[t.labels["case"]][name].append(float(info.get(f"theta_{name}",
+                                                                    math.nan)))
+    if not found:
+        return []
+    rows = []
+    for i, case in enumerate(cases):
+        key = -1 if _is_unchanged(case) else i
+        if key not in found:
+            continue
+        d = Disturbances.from_dict(_plant(base, case))
+        truth = PhysicsParams.from_physical(d.mass_scale, d.inertia_scale, d.motor_efficiency,
+                                            d.drag_linear, d.drag_quadratic, d.wind_mean)
+        rows.append([case["name"]] + [
+            f"{fmt(mean_std(found[key][n])[0], 3)} ({fmt(v, 3)})"
+            for n, v in (("thrust_scale", truth.thrust_scale), ("eff0", truth.efficiency[0]),
+                         ("inertia_scale", truth.inertia_scale))])
+    return ["Physics identified by RAMP-Net (identified) on each plant's own D (the plant's "
+            "value in brackets; per unit mass, docs/pinn.md):", "",
+            table(["plant", "thrust scale", "motor 0 efficiency", "inertia scale"], rows), ""]
 
 
 def _figure(ctx: Ctx, cases: list, methods: list, pct: dict) -> Path:
