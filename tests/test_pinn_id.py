@@ -230,3 +230,23 @@ def test_training_through_the_registry_prints_and_stores_theta(known_plant_data,
     # flat numbers for a sweep's results row (which keeps a summary's scalars)
     assert trained.summary["theta_thrust_scale"] == model.physics.thrust_scale
     assert trained.summary["identification_fallback"] is False
+
+
+@pytest.mark.slow
+def test_identification_on_the_default_dataset_of_a_noise_free_preset():
+    """The default D (circles r = 3, 4 m at 0.5-1.75 m/s, 2500 training rows) of the
+    noise-free `paper-deterministic` plant: measured errors < 0.05 % (thrust, efficiencies,
+    inertia), < 0.1 % (k1), 3 % (k2z, the least excited), 1e-4 m/s (wind); bounds ~3x."""
+    from rampnet.collect import CollectConfig, collect
+
+    d = Disturbances.preset("paper-deterministic")
+    data = collect(CollectConfig(disturbances="paper-deterministic"))
+    train, val = data.split(0.2, 0)
+    got, info = identify_physics(train.subset(2500, 0), data.airframe, val=val)
+    assert not info["fallback"] and info["val_error"] < 1e-3 * info["val_error_nominal"]
+    truth = _truth(d).vector()
+    tol = {"thrust_scale": 2e-3, "eff": 2e-3, "k1": 3e-3, "k2": 0.1 * 0.05, "wind": 3e-3,
+           "inertia_scale": 2e-3}
+    for name, g, t in zip(THETA_NAMES, got.vector(), truth):
+        key = next(k for k in tol if name.startswith(k))
+        assert abs(g - t) <= tol[key], (name, g, t)

@@ -59,13 +59,18 @@ def test_editing_a_plant_preset_reruns_exactly_the_tasks_it_changes(monkeypatch)
     presets["calibrated"] = {**presets["calibrated"], "wind_mean": (1.0, 0.0, 0.0)}
     monkeypatch.setattr(disturbances_mod, "_PRESETS", presets)
     after = _keys()
-    # what depends on the calibrated plant's values: its datasets, the trainings that read
-    # them (not the physics-only one, keyed without data), the flights on it or of those models
+    # what depends on the calibrated plant's values: its datasets (and those of the plants the
+    # robustness experiment derives from it, labelled "calibrated: ..."), the trainings that
+    # read them (not the physics-only one, keyed without data), the flights on it or of those
+    # models
+    def on_it(label):
+        return label.split(":")[0] == "calibrated"
+
     data = {k for k, t in before.items() if t.kind == "collect"
-            and t.params["config"]["disturbances"] == "calibrated"}
+            and on_it(t.params["config"]["disturbances"])}
     trains = {k for k, t in before.items() if t.kind == "train" and t.params["data"] in data}
     flights = {k for k, t in before.items() if t.kind == "fly" and (
-        t.params["spec"]["disturbances"] == "calibrated" or t.params["model"] in trains)}
+        on_it(t.params["spec"]["disturbances"]) or t.params["model"] in trains)}
     assert data and trains and flights
     assert set(before) - set(after) == data | trains | flights
     assert len(set(after) - set(before)) == len(data | trains | flights)
