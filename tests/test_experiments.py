@@ -205,7 +205,8 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
 def test_plan_shares_models_and_only_validates():
     cfg = make_config("quick")
     plan = build_plan(cfg)
-    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization"}
+    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization",
+                         "robustness"}
     default_data = {t.key for t in plan["fig5"] if t.kind == "collect"}
     trains = {e: {t.key for t in ts if t.kind == "train" and t.params["model"] == "pinn"
                   and t.labels["opts"]["data_ratio"] == 1.0 and len(t.labels["opts"]) == 3
@@ -213,6 +214,8 @@ def test_plan_shares_models_and_only_validates():
               for e, ts in plan.items()}
     assert trains["fig4"] == trains["fig5"] == trains["fig6"] == trains["ablations"] \
         == trains["generalization"]
+    # the robustness experiment's unchanged plant is the calibrated regime: its model is fig5's
+    assert trains["robustness"] and trains["robustness"] <= trains["fig5"]
     # Fig. 6 also trains every learned model on D-wide; the generalization suite on each
     # regime's own D; every learned flight of a dataset/regime uses a model of that data
     collects = {t.key: t for t in plan_tasks(plan) if t.kind == "collect"}
