@@ -180,6 +180,12 @@ def test_physics_only_training_keeps_nominal_theta_exactly():
                                max_epochs=2)
     res = train_pinn_id(cfg, AF, None, T=T)
     assert res.physics.is_nominal and res.identification == {"skipped": True}
+    # and the network is the paper RAMP-Net's training, weight for weight
+    from rampnet.learning.pinn_train import train_pinn
+
+    paper = train_pinn(TrainConfig.from_dict(cfg.to_dict()), AF, None, T=T)
+    for (k, a), (_, b) in zip(res.net.state_dict().items(), paper.net.state_dict().items()):
+        assert torch.equal(a, b), k
 
 
 @pytest.fixture(scope="module")
