@@ -233,6 +233,6 @@ def _figure(ctx: Ctx, cases: list, methods: list, pct: dict) -> Path:
         if j == 0:
             ax.set_ylabel("RMSE, % of nominal")
         ax.set_title(f"{factor} (dashed: trained on unchanged D)", fontsize=9)
-    if factors:
+    if factors and fig.axes[-1].get_legend_handles_labels()[0]:
         fig.axes[-1].legend(fontsize=7, loc="best")
     return save(fig, ctx.out / "robustness.png")
