@@ -12,7 +12,9 @@ same run):
 ``--lbfgs`` also times the L-BFGS optimiser's own work per epoch (two-loop recursion and line
 search bookkeeping) for several history sizes, on a tiny loss with the same 4 x 128 weights.
 ``--train`` also runs whole ``paper``-preset trainings on the data, with the paper's patience
-500 (the old default) and the default 200: wall time, epochs, best epoch and validation loss.
+500 (the old default) and the default 200: wall time, epochs, best epoch and validation loss;
+and the same training of RAMP-Net with identified physics (``ramp-net-id``, its
+identification included), with its time per epoch and ratio to the paper RAMP-Net's.
 
     python bench/bench_train.py [--repeats 30] [--compile] [--lbfgs] [--train]
         [--data D.npz] [--write docs/performance.md]
@@ -130,6 +132,14 @@ def _whole_training(af, ds, args, patience: int):
     return train_pinn(cfg, af, ds)
 
 
+def _whole_id_training(af, ds, args):
+    from rampnet.learning.pinn_id_train import IdTrainConfig, train_pinn_id
+
+    cfg = IdTrainConfig.preset("paper", n_points=args.n_points, hidden=tuple(args.hidden),
+                               progress=False, max_epochs=args.train_epochs)
+    return train_pinn_id(cfg, af, ds)
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30)
@@ -164,6 +174,16 @@ def main(argv=None) -> dict:
 
     fns = {"autograd tangent (before)": _evaluation(params, baseline),
            "hand-written backward (now)": _evaluation(params, lambda: prob.loss()[0])}
+    # ramp-net-id: the same pass with the residual against the physics family (drag, wind,
+    # efficiencies and inertia all on) instead of the nominal ODE
+    from rampnet.models.pinn_id import family
+    from rampnet.quadrotor.idphysics import PhysicsParams
+
+    theta = PhysicsParams(0.95, (1.02, 0.98, 1.0, 1.0), (0.2, 0.2, 0.4), (0.03, 0.03, 0.05),
+                          (0.5, 0.3, 0.0), 1.1)
+    prob_id = build_problem(cfg, af, ds, ode=family(af, theta))
+    fns["ramp-net-id: family residual"] = _evaluation(list(prob_id.net.parameters()),
+                                                      lambda: prob_id.loss()[0])
     ref = fns["autograd tangent (before)"]()
     now = fns["hand-written backward (now)"]()
     compile_s = None
@@ -209,6 +229,19 @@ def main(argv=None) -> dict:
             r = _whole_training(af, ds, args, patience)
             lines.append(f"| {patience} | {r.wall_s:.1f} s | {r.epochs_run} | {r.best_epoch} | "
                          f"{r.best_val:.6g} |")
+        ri = _whole_id_training(af, ds, args)
+        id_s = ri.identification.get("wall_s", 0.0)
+        lines += ["", "RAMP-Net with identified physics (`ramp-net-id`, preset `paper`, patience "
+                  f"{TrainConfig().patience}) against the paper RAMP-Net's training above "
+                  "(target: at most 2x):", "",
+                  "| method | wall | identification | epochs | loss evaluations | per evaluation "
+                  "| best validation loss | wall ratio |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for name, res, ident in (("ramp-net", r, 0.0), ("ramp-net-id", ri, id_s)):
+            per = (res.wall_s - ident) / max(res.loss_evals, 1)
+            lines.append(f"| {name} | {res.wall_s:.1f} s | {ident:.1f} s | {res.epochs_run} | "
+                         f"{res.loss_evals} | {per * 1e3:.1f} ms | {res.best_val:.4g} | "
+                         f"{res.wall_s / r.wall_s:.2f} |")
     text = "\n".join(lines)
     print(text)
     if args.write:
