@@ -10,6 +10,7 @@ signal N (130 SIGINT, 143 SIGTERM).
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 from dataclasses import replace
 import logging
@@ -262,7 +263,7 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"s, at most {FLIGHT_DURATION_MAX:g} (default: the trajectory's)")
     p.add_argument("--disturbances", default="paper", choices=PRESETS)
     p.add_argument("--seed", type=_seed("--seed"), default=0,
-                   help="seed of the plant's noise (default 0)")
+                   help="seed of the plant's noise")
     p.add_argument("--trajectory-seed", type=_seed("--trajectory-seed"),
                    help="seed of a seeded reference (random): default --seed, as before; "
                         "refused for a reference without a seed")
@@ -348,7 +349,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         from rampnet.importspec import user_factory
 
         factory = user_factory(args.plant, "plant factory", "--plant")
-    data = collect(config, progress=sys.stderr.isatty(), plant_factory=factory)
+    data = collect(config, progress=True, plant_factory=factory)
     path = data.save(args.out)
     sys.stdout.write(f"{len(data)} transitions over T = {config.dt:g} s from "
                      f"{len(data.meta['flights'])} flights -> {path}\n")
@@ -363,7 +364,7 @@ def _train_settings(args: argparse.Namespace) -> tuple[dict, dict]:
     cls, _ = train_config(args.kind)
     sets = parse_assignments(cls, args.set or [])
     keywords = {"seed": 0 if args.seed is None else args.seed, "threads": args.threads,
-                "progress": sys.stderr.isatty()}
+                "progress": True}
     for name in ("seed", "threads", "progress"):
         if name in sets:
             flag = getattr(args, name, None)
@@ -471,7 +472,7 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
     check_output(args.out, "--out", folder=False)
     airframe = _airframe_of(args)
     result = tune_pid(budget=args.budget, seed=args.seed, out=args.out,
-                      progress=sys.stderr.isatty(),
+                      progress=True,
                       airframe=None if airframe is None else airframe.to_dict())
     sys.stdout.write(f"pid: {result.evaluations} evaluations in {result.wall_s:.1f} s; mean "
                      f"training RMSE {result.initial_score:.4f} -> {result.score:.4f} m "
@@ -521,9 +522,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         # plant regimes: every experiment but table3 and the generalization suite in each
         if args.regimes:
             overrides = {**(overrides or {}), "regimes": list(args.regimes)}
+        from rampnet.experiments.report import REPORT_MD
+
+        sys.stdout.write(f"report:  {args.out / REPORT_MD} (written when the run ends; "
+                         "progress on stderr)\n")
+        sys.stdout.flush()
         result, path = reproduce("full" if args.full else "quick", args.only, args.seeds,
                                  out=args.out, executor=args.executor, workers=args.workers,
-                                 address=args.address, progress=sys.stderr.isatty(),
+                                 address=args.address, progress=True,
                                  overrides=overrides, max_tasks=args.max_tasks)
         line = f"{result.line()}\nresults: {args.out / 'results.jsonl'}\n"
     headline = path.parent / "headline.md"  # the key tables, ours beside the paper's
@@ -562,7 +568,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "max_passes": args.max_passes,
             "airframe": None if airframe is None else airframe.to_dict()}
     cfg = quick_config(**opts) if args.quick else CalibrationConfig(**opts)
-    result = calibrate(cfg, out=args.out, progress=sys.stderr.isatty())
+    result = calibrate(cfg, out=args.out, progress=True)
     best = result.best
     row = ", ".join(f"{t} {best['row'][t]:.2f} ({cfg.target[t]:g})" for t in cfg.trajectories)
     sys.stdout.write((args.out / "calibration.md").read_text() + "\n")
@@ -594,7 +600,45 @@ a quaternion order, rate frame or rate unit the attitude steps contradict, thrus
 not N, a step the positions contradict are refused (exit 2) naming the rule and the row."""
 
 
-class _FieldsHelpParser(argparse.ArgumentParser):
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Every option's help ends with its default (``(default: X)``) unless the default is
+    None or a flag's False; descriptions and epilogs keep their line breaks."""
+
+    @staticmethod
+    def default_text(action: argparse.Action) -> str | None:
+        """How the help shows ``action``'s default; None when it shows none."""
+        default = action.default
+        if (default is None or default is argparse.SUPPRESS or isinstance(default, bool)
+                or not action.option_strings):
+            return None
+        if isinstance(default, (list, tuple)):
+            return ",".join(map(str, default))
+        return str(default)
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text, shown = action.help or "", self.default_text(action)
+        if shown is None or "%(default)" in text or getattr(action, "default_shown", False):
+            return text
+        return f"{text} (default: {shown.replace('%', '%%')})".lstrip()
+
+    def _format_action(self, action: argparse.Action) -> str:
+        shown = self.default_text(action)
+        if not action.help and shown is not None:  # argparse shows no line for help=None
+            action = copy.copy(action)
+            action.help = f"(default: {shown.replace('%', '%%')})"
+            action.default_shown = True
+        return super()._format_action(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Every parser of the command line: :class:`_HelpFormatter` unless told otherwise."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
+class _FieldsHelpParser(_Parser):
     """``--help`` of ``rampnet train KIND``: the fields of KIND's training config, read only
     when help is asked for (importing the trainers costs a second)."""
 
@@ -612,9 +656,10 @@ class _FieldsHelpParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rampnet", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="count", default=0)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="rampnet", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="-v: info, -vv: debug log lines")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     fly = sub.add_parser("fly", help="fly one closed-loop flight and report its tracking metrics")
     _add_flight_arguments(fly)
     fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
@@ -649,11 +694,11 @@ def build_parser() -> argparse.ArgumentParser:
     col.add_argument("--seed", type=_seed("--seed"), default=0)
     col.add_argument("--backend", default="auto", choices=("auto", "acados", "casadi"))
     col.add_argument("--height", type=_positive_float("--height"), default=1.0,
-                     help="hover height of the training flights, m (default 1)")
+                     help="hover height of the training flights, m")
     col.add_argument("--horizon", type=_positive_float("--horizon"), default=1.0,
-                     help="MPC horizon, s (default 1)")
+                     help="MPC horizon, s")
     col.add_argument("--nodes", type=int, default=20,
-                     help="shooting intervals N; the dataset's step T = horizon / N (default 20)")
+                     help="shooting intervals N; the dataset's step T = horizon / N")
     _add_airframe_argument(col, "the vehicle (rampnet's plant; with --plant, the plant's own)")
     col.set_defaults(func=_cmd_collect)
 
@@ -663,8 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
     kinds = tr.add_subparsers(dest="kind", required=True, metavar="KIND",
                               parser_class=_FieldsHelpParser)
     for kind in KINDS:
-        k = kinds.add_parser(kind, help=f"train a {kind} model",
-                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        k = kinds.add_parser(kind, help=f"train a {kind} model")
         k.fields_kind = kind
         k.add_argument("--data", type=Path, required=True, help="dataset D (rampnet collect "
                                                                 "or rampnet import)")
@@ -677,7 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"torch threads (pinn, knode), 1 to {THREADS_MAX}")
         k.add_argument("--budget", default="auto", choices=("auto", "paper", "all"),
                        help="how much of the dataset to fit: paper = the preset's |D| "
-                            "(n_points, data_ratio), all = every transition, auto (default) = "
+                            "(n_points, data_ratio), all = every transition, auto = "
                             "all of an imported dataset, the paper's budget of a collected one")
         _add_airframe_argument(k, "a check: the vehicle the dataset must have been recorded "
                                   "with (the model is always for the dataset's airframe)")
@@ -687,7 +731,6 @@ def build_parser() -> argparse.ArgumentParser:
         k.set_defaults(func=_cmd_train)
 
     im = sub.add_parser("import", help="turn a CSV flight log into a dataset D over step T",
-                        formatter_class=argparse.RawDescriptionHelpFormatter,
                         epilog=_IMPORT_EPILOG)
     im.add_argument("--csv", type=Path, required=True, action="append",
                     help="a flight log (layout below); repeat for several flights")
@@ -700,11 +743,11 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--quat-order", choices=("wxyz", "xyzw"),
                     help="order of q0..q3 columns (default wxyz)")
     im.add_argument("--rate-frame", choices=("body", "world"), default="body",
-                    help="frame of wx,wy,wz (default body)")
+                    help="frame of wx,wy,wz")
     im.add_argument("--command-range", metavar="LO,HI",
                     help="range of m0..m3 commands (default 0,1)")
     im.add_argument("--thrust-curve", type=float, default=1.0,
-                    help="a in T ~ a c^2 + (1 - a) c for m0..m3 (default 1: quadratic)")
+                    help="a in T ~ a c^2 + (1 - a) c for m0..m3 (1: quadratic)")
     im.add_argument("--step-tol", type=float, help="how far T may be from a multiple of the "
                                                    "log's median step, in steps (default 0.02)")
     im.add_argument("--max-gap", type=_positive_float("--max-gap"),
@@ -717,8 +760,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     tp = sub.add_parser("tune-pid", help="tune the PID gains on the training circles")
     tp.add_argument("--out", type=Path, default=Path("pid_gains.json"),
-                    help="gains JSON to write (default: pid_gains.json in the working folder; "
-                         "the package's own gains file is read-only; fly them with "
+                    help="gains JSON to write, in the working folder unless a path is given "
+                         "(the package's own gains file is read-only; fly them with "
                          "--controller pid --model FILE)")
     tp.add_argument("--budget", type=_int_in("--budget", 1, 100000), default=40,
                     help="evaluations (each flies the 8 training circles, ~5 s)")
@@ -758,8 +801,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                  lambda v: 1 <= v <= MAX_TASKS_CEILING,
                                                  f"in [1, {MAX_TASKS_CEILING}]"),
                     default=MAX_TASKS,
-                    help=f"refuse a grid of more tasks than this (default {MAX_TASKS}; "
-                         "--full --seeds 3 is 2334 tasks)")
+                    help="refuse a grid of more tasks than this (--full --seeds 3 is 2334 "
+                         "tasks)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)

@@ -21,6 +21,7 @@ import numpy as np
 
 from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
+from rampnet.progress import track
 
 log = logging.getLogger(__name__)
 
@@ -184,13 +185,9 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
                  else _default_seed(config.trajectory))
     grid = [(r, v) for r in config.radii for v in config.speeds]
     parts, flights = [], []
-    iterator = enumerate(grid)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, total=len(grid), desc="collect", unit="flight")
     airframe = None
-    for i, (radius, speed) in iterator:
+    for i, (radius, speed) in track(enumerate(grid), progress, "collect", "flight",
+                                    total=len(grid)):
         plant = plant_factory(config.seed + 1000 + i)
         if not isinstance(plant, PlantProtocol):
             raise ConfigError("plant_factory", plant_factory, "a function seed -> plant with "

@@ -16,6 +16,7 @@ import numpy as np
 
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.flightlog import FlightLog
+from rampnet.progress import track
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.sim.plant import PlantDivergedError
 
@@ -83,12 +84,7 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
     solve_ms = np.full(steps, np.nan)
     fallback = np.zeros(steps, dtype=np.int8)
     status, event, event_time, flown = "ok", "", float("nan"), steps
-    iterator = range(steps)
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(iterator, desc="flight", unit="step", leave=False)
-    for k in iterator:
+    for k in track(range(steps), progress, "flight", "step", leave=False):
         x = plant.x
         event = crash_event(x, x_ref[k, :3], limits)
         if event:

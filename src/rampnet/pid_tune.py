@@ -95,12 +95,10 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     best_score, _ = score_gains(best, flights, disturbances, airframe=airframe)
     initial = best_score
     history = [{"eval": 0, "score": best_score, "accepted": True}]
-    iterator = range(1, budget)
-    if progress:
-        from tqdm import tqdm
+    from rampnet.progress import progress as progress_of
 
-        iterator = tqdm(iterator, desc="tune-pid", unit="eval")
-    for k in iterator:
+    bar = progress_of(progress, budget - 1, "tune-pid", "eval")
+    for k in range(1, budget):
         step = np.exp(sigma * rng.standard_normal(len(TUNED)))
         cand = replace(best, **{n: getattr(best, n) * s for n, s in zip(TUNED, step)})
         score, _ = score_gains(cand, flights, disturbances, airframe=airframe)
@@ -111,9 +109,12 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
         else:
             sigma = max(sigma * 0.8, 0.05)
         history.append({"eval": k, "score": score, "accepted": bool(accepted)})
-        if progress:
-            iterator.set_postfix_str(f"best={best_score:.4f}", refresh=False)
+        if bar is not None:
+            bar.set_postfix_str(f"best={best_score:.4f}", refresh=False)
+            bar.update(1)
         log.info("tune-pid eval %d score %.4f best %.4f", k, score, best_score)
+    if bar is not None:
+        bar.close()
     result = TuneResult(best, best_score, initial, budget, time.perf_counter() - started,
                         history)
     if out is not None:

@@ -333,13 +333,11 @@ def _search(cfg: CalibrationConfig, out_dir: Path | None, progress: bool, starte
     fkey = cfg.flights_key()
     order: list[dict] = []
     flown = 0
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    from rampnet.progress import progress as progress_of
 
-        total = (math.prod(len(v) for v in cfg.space.values()) if cfg.method == "grid"
-                 else sum(len(v) for v in cfg.space.values()))
-        bar = tqdm(total=total, desc="calibrate", unit="setting")
+    total = (math.prod(len(v) for v in cfg.space.values()) if cfg.method == "grid"
+             else sum(len(v) for v in cfg.space.values()))
+    bar = progress_of(progress, total, "calibrate", "setting")
 
     def run(setting: dict) -> dict:
         nonlocal flown

@@ -20,7 +20,6 @@ import contextlib
 import logging
 import multiprocessing
 import os
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -30,10 +29,13 @@ from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
 from rampnet.fileio import check_no_links, die_with_parent, watch_parent
 from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final
 from rampnet.experiments.sweep import Task, run_task
+from rampnet.progress import progress as progress_of
 
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "ray")
+#: seconds a sweep waits for a finished task before it may say it is still working
+HEARTBEAT_S = 5.0
 
 
 @dataclass
@@ -133,8 +135,8 @@ class _LocalBackend:
     def submit(self, task: Task, out_dir: str, dep_rows: dict):
         return self.pool.submit(run_task, task, out_dir, dep_rows, self.threads)
 
-    def wait(self, futures):
-        done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+    def wait(self, futures, timeout: float | None = None):
+        done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return done
 
     def result(self, fut):
@@ -190,8 +192,8 @@ class _RayBackend:
     def submit(self, task: Task, out_dir: str, dep_rows: dict):
         return self.remote.remote(task, out_dir, dep_rows, self.threads)
 
-    def wait(self, futures):
-        ready, _ = self.ray.wait(list(futures), num_returns=1)
+    def wait(self, futures, timeout: float | None = None):
+        ready, _ = self.ray.wait(list(futures), num_returns=1, timeout=timeout)
         return ready
 
     def result(self, ref):
@@ -311,12 +313,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
             return summary
         backend = (_LocalBackend(workers, threads) if executor == "local"
                    else _RayBackend(workers, threads, address))
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(pending), desc="reproduce", unit="task", file=sys.stderr,
-                       dynamic_ncols=True)
+        bar = progress_of(progress, len(pending), "reproduce", "task")
         in_flight: dict = {}
         # long tasks on the critical path first: datasets, then training, then the rest
         order = {"collect": 0, "train": 1, "latency": 2, "fly": 3}
@@ -345,7 +342,12 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
                                            "never ran: " + ", ".join(t.describe()
                                                                      for t in waiting[:3]))
                     break
-                for fut in backend.wait(list(in_flight)):
+                done = backend.wait(list(in_flight), timeout=HEARTBEAT_S)
+                if not done and bar is not None:
+                    bar.set_postfix_str(f"{len(in_flight)} running, e.g. "
+                                        f"{next(iter(in_flight.values())).describe()[:60]}")
+                    bar.update(0)  # off a terminal: a line when none came for a while
+                for fut in done:
                     task = in_flight.pop(fut)
                     try:
                         row = backend.result(fut)

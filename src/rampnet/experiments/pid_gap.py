@@ -72,13 +72,10 @@ def gap_table(regimes=("paper", "calibrated"), variants=VARIANTS, flights=FLIGHT
               progress: bool = False) -> dict:
     """``{variant label: {regime: mean RMSE (m)}}`` over ``flights``."""
     cells = [(v, r) for v in variants for r in regimes]
-    it = cells
-    if progress:
-        from tqdm import tqdm
+    from rampnet.progress import track
 
-        it = tqdm(cells, desc="pid-gap", unit="cell")
     out: dict = {}
-    for v, r in it:
+    for v, r in track(cells, progress, "pid-gap", "cell"):
         rmse = [fly_variant(v, r, t, s) for t, s in flights]
         out.setdefault(v.label, {})[r] = sum(rmse) / len(rmse)
     return out
@@ -121,7 +118,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     regimes = tuple(r.strip() for r in args.regimes.split(",") if r.strip())
     started = time.perf_counter()
-    table = gap_table(regimes, progress=sys.stderr.isatty())
+    table = gap_table(regimes, progress=True)
     text = table_markdown(table, regimes)
     flights = ", ".join(f"{t} {s:g} m/s" for t, s in FLIGHTS)
     text += f"\nMean over {flights} (r = 3 m, seed 0); {time.perf_counter() - started:.0f} s.\n"

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from rampnet.experiments.catalog import MODULES, prior
 from rampnet.experiments.paper import build_plan, plan_regimes
-from rampnet.experiments.report_kit import Ctx, fmt, table
+from rampnet.experiments.report_kit import Ctx, drop_empty_sections, fmt, table
 from rampnet.experiments.store import audited_results
 from rampnet.fileio import atomic_write_text
 from rampnet.registry import LABEL
@@ -166,8 +166,8 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
             continue
         for i, regime in enumerate(regimes):
             sub = ctx.for_regime(regime, "" if i == 0 else f"_{regime}")
-            if len(regimes) > 1:
-                ctx.headline += [f"`{regime}` plant:", ""]
+            if len(regimes) > 1:  # dropped below when the section adds nothing to it
+                ctx.headline += [f"## `{regime}` plant", ""]
             text, _ = section(sub)
             if len(regimes) > 1:  # say the regime in the section's title
                 first, _, rest = text.partition("\n")
@@ -186,5 +186,5 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
               json.dumps({k: v for k, v in cfg.items() if k != "sweep"}, indent=1), "```", ""]
     path = out / REPORT_MD
     for target, lines in ((path, parts), (out / HEADLINE_MD, ctx.headline)):
-        atomic_write_text(target, "\n".join(lines))
+        atomic_write_text(target, drop_empty_sections("\n".join(lines)))
     return path

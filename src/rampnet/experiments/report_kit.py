@@ -16,8 +16,42 @@ import numpy as np
 from rampnet.experiments.store import ended_normally
 from rampnet.fileio import atomic_write
 
-__all__ = ["Ctx", "fmt", "mean_std", "new_figure", "num", "pm", "ratio_label", "save", "spec_of",
-           "table"]
+__all__ = ["Ctx", "drop_empty_sections", "fmt", "heading_level", "mean_std", "new_figure", "num",
+           "pm", "ratio_label", "save", "spec_of", "table"]
+
+
+# ------------------------------------------------------------------ headings
+def heading_level(line: str) -> int:
+    """The level of a markdown heading line (``## x`` -> 2), 0 for any other line."""
+    hashes = len(line) - len(line.lstrip("#"))
+    return hashes if 0 < hashes <= 6 and line[hashes:hashes + 1] == " " else 0
+
+
+def drop_empty_sections(text: str) -> str:
+    """Markdown ``text`` without the headings that have nothing under them: a heading is
+    kept only when a non-blank line that is not a heading follows it before the next heading
+    of its level or above (its subsections count only when they are kept). Fenced code is
+    content, never a heading."""
+    lines = text.split("\n")
+    while True:
+        fence, heads = False, []  # (index, level) of every heading outside fences
+        for i, line in enumerate(lines):
+            if line.lstrip().startswith("```"):
+                fence = not fence
+            elif not fence and heading_level(line):
+                heads.append((i, heading_level(line)))
+        empty = set()
+        for n, (i, level) in enumerate(heads):
+            end = next((j for j, lv in heads[n + 1:] if lv <= level), len(lines))
+            if all(not lines[k].strip() for k in range(i + 1, end)):
+                empty.add(i)  # a subheading is content until a pass drops it
+        if not empty:
+            return "\n".join(lines)
+        for i in sorted(empty, reverse=True):  # the heading and the blank lines after it
+            j = i + 1
+            while j < len(lines) and not lines[j].strip():
+                j += 1
+            del lines[i:j]
 
 
 # ------------------------------------------------------------------ small helpers

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import signal
-import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,12 +161,11 @@ class BestWeights:
 
 
 def progress_bar(enabled: bool, total: int, desc: str):
-    """A tqdm bar on stderr, or None when ``enabled`` is False."""
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
+    """Epochs on stderr (:func:`rampnet.progress.progress`: a bar on a terminal, else lines
+    with counts and an ETA), or None when ``enabled`` is False."""
+    from rampnet.progress import progress
 
-    return tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, leave=True)
+    return progress(enabled, total, desc, "epoch")
 
 
 class StopFlag:

@@ -1,0 +1,220 @@
+"""Issue 22, class 8: the main job talks - progress off a terminal, the report's path first,
+no empty headings, every --help shows its defaults."""
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import re
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from rampnet.progress import LINE_PERIOD_S, LINE_STEP, LineProgress, progress
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+LINE = re.compile(r"^(\w[\w-]*): (\d+)/(\d+) (\w+)s \((\d+) %\), (\S+) elapsed(, ETA (\S+))?")
+
+
+@pytest.mark.parametrize("total,dt", [(1000, 0.1), (10, 60.0), (243, 0.7), (5000, 0.001)])
+def test_lines_off_a_terminal_have_counts_an_eta_and_a_sensible_rate(total, dt):
+    """Off a terminal: a line at least every LINE_STEP of the total or every LINE_PERIOD_S,
+    and never more often than the union of both; each line has the count, the total, the
+    share and an ETA; the last says total/total."""
+    clock, out = FakeClock(), io.StringIO()
+    bar = LineProgress(total, "reproduce", "task", stream=out, clock=clock)
+    emitted_at = []
+    for _ in range(total):
+        clock.t += dt
+        before = out.getvalue().count("\n")
+        bar.update(1)
+        if out.getvalue().count("\n") > before:
+            emitted_at.append((clock.t, bar.n))
+    bar.close()
+    lines = out.getvalue().splitlines()
+    parsed = [LINE.match(line) for line in lines]
+    assert all(parsed), lines
+    assert int(parsed[-1].group(2)) == total == int(parsed[-1].group(3))
+    for m in parsed[:-1]:
+        assert m.group(8), m.group(0)  # an ETA while unfinished
+        done = int(m.group(2))  # the ETA is the rate so far times what is left
+        assert abs(_seconds(m.group(8)) - dt * (total - done)) <= 1.0, m.group(0)
+    # the rate: no gap longer than the period (plus one task) and no share longer than a step
+    last_t, last_n = 0.0, 0
+    for t, n in emitted_at + [(clock.t, total)]:
+        assert t - last_t <= LINE_PERIOD_S + dt + 1e-9 or n - last_n <= LINE_STEP * total + 1
+        last_t, last_n = t, n
+    most = 1 / LINE_STEP + total * dt / LINE_PERIOD_S + 2
+    assert 2 <= len(lines) <= most, (len(lines), most)
+
+
+def _seconds(text: str) -> float:
+    """``1m15s`` -> 75, ``2h03m`` -> 7380."""
+    units = {"h": 3600, "m": 60, "s": 1}
+    return sum(int(v) * units[u] for v, u in re.findall(r"(\d+)([hms])", text))
+
+
+def test_a_long_task_still_gets_a_line_every_period():
+    """No finished task for minutes (a long training): ``update(0)`` (the sweep's heartbeat)
+    writes a line once a period has passed, and not before."""
+    clock, out = FakeClock(), io.StringIO()
+    bar = LineProgress(40, "reproduce", "task", stream=out, clock=clock)
+    bar.set_postfix_str("1 running, e.g. train pinn")
+    for _ in range(int(3 * LINE_PERIOD_S)):
+        clock.t += 1.0
+        bar.update(0)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3 and all("0/40 tasks" in ln and "train pinn" in ln for ln in lines)
+
+
+def test_a_terminal_gets_a_bar_and_disabled_gets_nothing():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    from tqdm import tqdm
+
+    bar = progress(True, 5, "collect", "flight", stream=Tty())
+    assert isinstance(bar, tqdm)
+    bar.close()
+    assert isinstance(progress(True, 5, "collect", "flight", stream=io.StringIO()), LineProgress)
+    assert progress(False, 5, "collect", "flight") is None
+
+
+SCRIPT = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    import rampnet.experiments as ex
+    from rampnet.experiments.executors import run_sweep
+    from rampnet.experiments.sweep import fly_task
+    out = Path(sys.argv[1])
+    tasks = [fly_task(controller="nominal-mpc", trajectory="circle", radius=3.0,
+                      speed=1.0 + 0.1 * i, duration=5.0, seed=0)
+             for i in range(4)]
+    def reproduce(*a, progress=False, **k):  # the real scheduler, tiny tasks
+        res = run_sweep(tasks, out, workers=0, progress=progress)
+        (out / "report.md").write_text("stub")
+        return res, out / "report.md"
+    ex.reproduce = reproduce
+    from rampnet.cli import main
+    sys.exit(main(["reproduce", "--out", str(out)]))
+""")
+
+
+def test_reproduce_without_a_terminal_says_the_report_first_then_progress_lines(tmp_path):
+    """`rampnet reproduce` from a script (stdout and stderr files, no TTY): the report's path
+    is the first line of stdout, written before any task ran; stderr has counted lines."""
+    out = tmp_path / "sweep"
+    with (tmp_path / "o.txt").open("w") as fo, (tmp_path / "e.txt").open("w") as fe:
+        proc = subprocess.run([sys.executable, "-c", SCRIPT, str(out)], stdout=fo, stderr=fe,
+                              stdin=subprocess.DEVNULL, timeout=300)
+    stdout, stderr = (tmp_path / "o.txt").read_text(), (tmp_path / "e.txt").read_text()
+    assert proc.returncode == 0, stderr
+    assert stdout.splitlines()[0] == f"report:  {out / 'report.md'} (written when the run " \
+                                     "ends; progress on stderr)"
+    counted = [LINE.match(ln) for ln in stderr.splitlines() if ln.startswith("reproduce:")]
+    assert counted and all(counted), stderr
+    assert [int(m.group(2)) for m in counted] == [1, 2, 3, 4]  # 4 tasks: each is 25 %
+    assert "\r" not in stderr  # no bar
+
+
+# ------------------------------------------------------------------ headings
+def empty_headings(text: str) -> list[str]:
+    """Markdown headings with no non-blank, non-heading line before the next heading of their
+    level or above (written independently of report_kit.drop_empty_sections)."""
+    lines, fence, heads = text.split("\n"), False, []
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fence = not fence
+        m = re.match(r"^(#{1,6}) ", line)
+        if m and not fence:
+            heads.append((i, len(m.group(1))))
+    bad = []
+    for n, (i, level) in enumerate(heads):
+        end = next((j for j, lv in heads[n + 1:] if lv <= level), len(lines))
+        body = [ln for k, ln in enumerate(lines[i + 1:end], i + 1)
+                if ln.strip() and k not in {j for j, _ in heads}]
+        if not body:
+            bad.append(lines[i])
+    return bad
+
+
+@pytest.mark.parametrize("only,regimes,fraction", [
+    ("fig4,fig5,fig6,table3,ablations", ["paper", "calibrated"], 1.0),  # the issue's case
+    ("fig4,fig5,fig6,table3,ablations", ["paper", "calibrated"], 0.0),  # nothing ran yet
+    ("fig4,ablations", ["paper", "calibrated"], 1.0),  # no headline at all
+    ("fig5,fig6", ["paper", "calibrated", "paper-deterministic"], 0.5),
+    ("fig4,fig5", ["paper"], 1.0),
+])
+def test_no_heading_without_content_in_the_report_or_the_headline(tmp_path, only, regimes,
+                                                                 fraction):
+    from test_experiments import _fake_rows
+
+    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments.store import ResultStore
+
+    cfg = make_config("quick", only=only, overrides={"regimes": regimes})
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    rng = np.random.default_rng(3)
+    store = ResultStore(tmp_path)
+    rows = _fake_rows(cfg, rng)
+    for r in rows[:int(fraction * len(rows))]:
+        store.append(r)
+    report = write_report(tmp_path).read_text()
+    headline = (tmp_path / "headline.md").read_text()
+    assert empty_headings(report) == [] and empty_headings(headline) == []
+    assert "plant:" not in headline  # the old plain-text regime headers
+    for regime in regimes:  # a regime's heading is there when and only when it has tables
+        has = f"## `{regime}` plant" in headline  # (Fig. 5, Table II: the paper's beside ours)
+        assert has == (("fig5" in only or "fig6" in only) and len(regimes) > 1), headline
+        n_tables = headline.count("Fig. 5: mean DTW") + headline.count("Table II (")
+        assert headline.count("plant\n") <= n_tables
+
+
+# ------------------------------------------------------------------ --help
+def _parsers(parser: argparse.ArgumentParser, name: str = "rampnet"):
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub_name, sub in action.choices.items():
+                yield from _parsers(sub, f"{name} {sub_name}")
+
+
+def test_every_help_shows_every_default():
+    """For every subcommand and every option whose default is not None (nor a flag's False),
+    the --help text says ``default: VALUE`` (generated from the parser, not a list)."""
+    from rampnet.cli import build_parser
+
+    checked = 0
+    for name, parser in _parsers(build_parser()):
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            d = action.default
+            if (not action.option_strings or d is None or d is argparse.SUPPRESS
+                    or isinstance(d, bool)):
+                continue
+            shown = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else str(d)
+            entry = " ".join(parser._get_formatter()._format_action(action).split())
+            assert f"(default: {shown})" in entry, (name, entry)
+            assert entry in text  # the entry is the one --help prints
+            checked += 1
+    assert checked >= 40  # every command has some
+
+
+def test_train_preset_default_is_in_its_help(capsys):
+    from rampnet.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "pinn", "--help"])
+    assert "(default: paper)" in " ".join(capsys.readouterr().out.split())
