@@ -218,3 +218,80 @@ def test_train_preset_default_is_in_its_help(capsys):
     with pytest.raises(SystemExit):
         main(["train", "pinn", "--help"])
     assert "(default: paper)" in " ".join(capsys.readouterr().out.split())
+
+
+# ------------------------------------------------------------------ warnings said once
+def _windless_dataset(tmp_path):
+    """No drag, no wind: the GP's residual is pure noise, its length scale runs to its lower
+    bound, and scikit-learn warns (ConvergenceWarning) on each axis."""
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.quadrotor.params import hummingbird
+
+    data = synthetic_dataset(600, 0.05, hummingbird(), seed=0, drag=0.0, wind_accel=(0, 0, 0))
+    return data, data.save(tmp_path / "D.npz")
+
+
+def test_gp_convergence_warnings_are_counted_and_said_once(tmp_path, capsys, caplog):
+    import logging
+    import warnings
+
+    from rampnet.cli import main
+    from rampnet.learning.gp_fit import GpConfig, body_residuals, fit_gp, fit_sklearn_gp, \
+        select_support
+
+    data, path = _windless_dataset(tmp_path)
+    cfg = GpConfig.preset("quick")
+    # a second count: the same three fits, by hand, warnings recorded
+    train, _ = data.split(cfg.val_fraction, cfg.seed)
+    vb, ab = body_residuals(train)
+    with warnings.catch_warnings(record=True) as direct:
+        warnings.simplefilter("always")
+        for j in range(3):
+            vs, ys = select_support(vb[:, j], ab[:, j], cfg.n_points, cfg.per_bin,
+                                    cfg.quantile)
+            fit_sklearn_gp(vs, ys, cfg.n_restarts, cfg.seed + j)
+    expected = sum(w.category.__name__ == "ConvergenceWarning" for w in direct)
+    assert expected >= 1
+    with warnings.catch_warnings(record=True) as escaped:
+        warnings.simplefilter("always")
+        with caplog.at_level(logging.WARNING, logger="rampnet"):
+            result = fit_gp(cfg, data)
+    assert escaped == []  # none printed one by one
+    assert result.model.header["training"]["warnings"] == {"ConvergenceWarning": expected}
+    said = [r for r in caplog.records if "ConvergenceWarning" in r.getMessage()]
+    assert len(said) == 1 and f"{expected} x ConvergenceWarning" in said[0].getMessage()
+    # the command line: one logged line (stderr), the count in the summary line
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="rampnet"):
+        assert main(["train", "gp", "--data", str(path), "--out", str(tmp_path / "m.gp"),
+                     "--preset", "quick"]) == 0
+    out, err = capsys.readouterr()
+    assert sum("ConvergenceWarning" in r.getMessage() for r in caplog.records) == 1
+    assert "ConvergenceWarning" not in err  # (in-process the log goes to caplog)
+    assert f"{expected} scikit-learn ConvergenceWarnings" in out
+    from rampnet.safefile import header_of
+
+    assert header_of(tmp_path / "m.gp")["training"]["warnings"] == {"ConvergenceWarning":
+                                                                    expected}
+
+
+def test_the_report_sums_the_warnings_of_the_tasks_once(tmp_path):
+    from test_experiments import _fake_rows
+
+    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments.store import ResultStore
+
+    cfg = make_config("quick", only="fig6")
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    rows = _fake_rows(cfg, np.random.default_rng(0))
+    trains = [r for r in rows if r["kind"] == "train"][:3]
+    for r, n in zip(trains, (4, 2, 1)):
+        r["warnings"] = {"ConvergenceWarning": n}
+    trains[0]["warnings"]["RuntimeWarning"] = 5
+    store = ResultStore(tmp_path)
+    for r in rows:
+        store.append(r)
+    text = write_report(tmp_path).read_text()
+    assert text.count("said once here") == 1
+    assert "- 7 x `ConvergenceWarning` in 3 task(s)" in text
+    assert "- 5 x `RuntimeWarning` in 1 task(s)" in text

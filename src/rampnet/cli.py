@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 
 from rampnet.fileio import check_no_links
-from rampnet.errors import (FLIGHT_DURATION_MAX, THREADS_MAX, ConfigError, RampnetError,
-                            TrainingIncomplete)
+from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
+                            RampnetError, TrainingIncomplete, shorten)
 from rampnet.registry import CONTROLLERS, KINDS
 
 log = logging.getLogger("rampnet")
@@ -509,6 +509,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if args.overrides is not None:
             check_input(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
             check_distinct({"--overrides": args.overrides}, {}, {"--out": args.out})
+            from rampnet.filekind import require_kind
+
+            require_kind(args.overrides, ("json",), "--overrides", "a JSON object file")
             try:
                 overrides = json.loads(args.overrides.read_text())
             except (OSError, ValueError) as exc:
@@ -872,11 +875,12 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     except OSError as exc:  # the environment: a full disk, a file that vanished, permissions
         log.debug("rampnet %s failed", args.command, exc_info=True)
-        sys.stderr.write(f"rampnet {args.command}: error: {exc}\n")
+        sys.stderr.write(f"rampnet {args.command}: error: {shorten(exc, MESSAGE_MAX)}\n")
         return EXIT_BAD_INPUT
     except Exception as exc:  # noqa: BLE001 - a bug: one line, the traceback with -vv
         log.debug("rampnet %s failed", args.command, exc_info=True)
-        sys.stderr.write(f"rampnet {args.command}: internal error: {type(exc).__name__}: {exc} "
+        sys.stderr.write(f"rampnet {args.command}: internal error: {type(exc).__name__}: "
+                         f"{shorten(exc, MESSAGE_MAX)} "
                          "(rampnet -vv ... logs the traceback)\n")
         return EXIT_CRASHED
     finally:

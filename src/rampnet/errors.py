@@ -1,9 +1,33 @@
-"""Errors raised for bad input: each names the field, the value and what is allowed."""
+"""Errors raised for bad input: each names the field, the value and what is allowed.
+
+Text a user gave (a value, a CSV header, a file's first line) is quoted in a message only
+shortened (:func:`shorten`): a 40 000-comma header is never echoed whole.
+"""
 from __future__ import annotations
+
+#: most characters of one quoted value in a message
+QUOTE_MAX = 200
+#: most characters of a whole error message
+MESSAGE_MAX = 2000
+
+
+def shorten(text, limit: int = QUOTE_MAX) -> str:
+    """``text`` (str() of anything) cut to ``limit`` characters, saying how long it was."""
+    text = str(text)
+    if len(text) <= limit:
+        return text
+    tail = f"... ({len(text)} characters)"
+    return text[:max(limit - len(tail), 0)] + tail
 
 
 class RampnetError(Exception):
-    """Base class of the errors a user can cause (the CLI turns them into exit code 2)."""
+    """Base class of the errors a user can cause (the CLI turns them into exit code 2); its
+    message is at most :data:`MESSAGE_MAX` characters."""
+
+    def __init__(self, *args) -> None:
+        if args and isinstance(args[0], str):
+            args = (shorten(args[0], MESSAGE_MAX),) + args[1:]
+        super().__init__(*args)
 
 
 class ConfigError(RampnetError, ValueError):
@@ -11,7 +35,8 @@ class ConfigError(RampnetError, ValueError):
 
     def __init__(self, field: str, value, allowed: str) -> None:
         self.field, self.value, self.allowed = field, value, allowed
-        super().__init__(f"{field} = {value!r} is not allowed: expected {allowed}")
+        super().__init__(f"{shorten(field)} = {shorten(repr(value))} is not allowed: "
+                         f"expected {shorten(allowed, MESSAGE_MAX // 2)}")
 
 
 class ShapeError(RampnetError, ValueError):
@@ -19,7 +44,7 @@ class ShapeError(RampnetError, ValueError):
 
     def __init__(self, name: str, shape, expected: str) -> None:
         self.field, self.value, self.allowed = name, shape, expected
-        super().__init__(f"{name} has shape {tuple(shape)}; expected {expected}")
+        super().__init__(f"{shorten(name)} has shape {tuple(shape)}; expected {expected}")
 
 
 class UserCodeError(RampnetError):
@@ -28,7 +53,8 @@ class UserCodeError(RampnetError):
 
     def __init__(self, what: str, spec: str, exc: BaseException) -> None:
         self.what, self.spec, self.exc = what, spec, exc
-        super().__init__(f"your {what} {spec} raised {type(exc).__name__}: {exc}")
+        super().__init__(f"your {what} {shorten(spec)} raised {type(exc).__name__}: "
+                         f"{shorten(exc, MESSAGE_MAX // 2)}")
 
 
 class InfeasibleReferenceError(RampnetError):

@@ -10,6 +10,7 @@ import numpy as np
 
 from rampnet.errors import ModelFileError
 from rampnet.fileio import arrays_sha256, atomic_write
+from rampnet.filekind import require_kind
 
 LOG_FORMAT = "rampnet.flightlog/1"
 
@@ -67,6 +68,8 @@ class FlightLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "FlightLog":
+        require_kind(path, ("zip",), "flight log", "a rampnet flight log (flight.npz, from "
+                     "rampnet fly)")
         try:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))

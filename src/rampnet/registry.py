@@ -141,12 +141,15 @@ def _fit_gp(cfg, data, airframe, out) -> Trained:
         return "/".join(f"{a:.3f}" for a in v)
 
     n_support = "/".join(str(len(g.support)) for g in result.model.gps)
+    warned = result.model.header["training"].get("warnings", {})
     line = (f"gp: fitted in {result.wall_s:.1f} s ({n_support} support points); val "
             f"residual RMSE x/y/z {fmt(result.val_rmse)} m/s^2 (nominal "
-            f"{fmt(result.nominal_val_rmse)})")
+            f"{fmt(result.nominal_val_rmse)})"
+            + "".join(f"; {n} scikit-learn {name}s (a hyperparameter at a bound)"
+                      for name, n in warned.items()))
     summary = {"wall_s": result.wall_s, "val_rmse": list(map(float, result.val_rmse)),
                "nominal_val_rmse": list(map(float, result.nominal_val_rmse)),
-               "stopped_reason": "converged"}
+               "stopped_reason": "converged", "warnings": warned}
     return _judged(Trained("gp", Path(path), summary, line), result.model, data,
                    cfg.val_fraction, cfg.seed)
 

@@ -27,6 +27,7 @@ import numpy as np
 import rampnet
 from rampnet.errors import ModelFileError
 from rampnet.fileio import atomic_write
+from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import STATE_LAYOUT
 from rampnet.quadrotor.params import Airframe, airframe_mismatch
 
@@ -91,8 +92,16 @@ def read_metadata(blob: bytes, path) -> dict:
     return meta
 
 
+def _require_model_file(path) -> None:
+    require_kind(path, ("safetensors",), "model file", "a rampnet model file (.safetensors, "
+                 "from rampnet train)", hints={
+                     "zip": "a dataset? train a model on it: rampnet train KIND --data FILE",
+                     "json": "PID gains? fly them with --controller pid --model FILE"})
+
+
 def header_of(path: str | os.PathLike) -> dict:
     """The JSON header alone (no checks beyond parsing), for inspection tools."""
+    _require_model_file(path)
     blob = Path(path).read_bytes()
     return json.loads(read_metadata(blob, path)[HEADER_KEY])
 
@@ -103,6 +112,7 @@ def load_model_file(path: str | os.PathLike, fmt: str, airframe: Airframe | None
     from safetensors.numpy import load as st_load
 
     path = Path(path)
+    _require_model_file(path)
     try:
         blob = path.read_bytes()
     except FileNotFoundError:

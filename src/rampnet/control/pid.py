@@ -38,6 +38,7 @@ import numpy as np
 from rampnet.control.oracle import oracle_drag_force
 from rampnet.control.reference import ReferenceTable
 from rampnet.errors import ConfigError, ShapeError
+from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_to_matrix
@@ -87,6 +88,9 @@ class PidGains:
     @classmethod
     def load(cls, path: str | Path = GAINS_FILE) -> "PidGains":
         path = Path(path)
+        require_kind(path, ("json",), "pid gains file", "a JSON gains file (from rampnet "
+                     "tune-pid)", hints={"safetensors": "a learned model? fly it with its "
+                                                        "controller (ramp-net, knode-mpc, gp-mpc)"})
         try:
             data = json.loads(path.read_text())
         except FileNotFoundError:

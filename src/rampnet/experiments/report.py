@@ -127,6 +127,18 @@ def _status_section(ctx: Ctx) -> str:
             lines.append(f"- `{k}` {ctx.rows[k].get('method', '')} "
                          f"{json.dumps(ctx.rows[k].get('opts', {}), sort_keys=True)}: {ratios}")
         lines.append("")
+    warned, tasks_warned = Counter(), Counter()
+    for row in ctx.rows.values():
+        for name, n in (row.get("warnings") or {}).items():
+            warned[name] += int(n)
+            tasks_warned[name] += 1
+    if warned:
+        lines += ["Warnings raised inside the tasks, said once here (count x category; GP fits "
+                  "warn with scikit-learn's `ConvergenceWarning` when a hyperparameter ends at "
+                  "a bound of its range):", ""]
+        lines += [f"- {n} x `{name}` in {tasks_warned[name]} task(s)"
+                  for name, n in warned.most_common()]
+        lines.append("")
     if reasons:
         lines += ["Reasons of skipped / failed tasks (count x reason):", ""]
         lines += [f"- {n} x `{r}`" for r, n in reasons.most_common(15)]

@@ -18,6 +18,7 @@ same work asked by two experiments is one task, and a re-run finds it done. Kind
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib
@@ -32,6 +33,7 @@ from pathlib import Path
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
 from rampnet.experiments.store import file_digests
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
+from rampnet.warnsummary import counted_warnings
 
 log = logging.getLogger(__name__)
 
@@ -223,6 +225,8 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
     row = _base_row(task)
     started = time.perf_counter()
     limiter = limit_threads(threads) if threads is not None else None
+    warned = contextlib.ExitStack()
+    seen = warned.enter_context(counted_warnings())  # counted in the row, said once
     try:
         bad = {k: r.get("status") for k, r in dep_rows.items() if r.get("status") != "ok"}
         missing = [k for k in task.deps if k not in dep_rows]
@@ -247,8 +251,12 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         row["error"] = traceback.format_exc(limit=8)
         row["stop_reason"] = getattr(exc, "reason", None) or "error"
     finally:
+        warned.close()
         if limiter is not None:
             limiter.restore()
+    if seen.total:
+        row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + seen.counts.get(k, 0)
+                           for k in {**row.get("warnings", {}), **seen.counts}}
     row["wall_s"] = time.perf_counter() - started
     row.setdefault("error", "")
     row.setdefault("stop_reason", "completed")
@@ -292,6 +300,8 @@ def _run_train(task: Task, out_dir: Path) -> dict:
         row["stop_reason"] = str(info.get("stopped_reason") or "completed")
         if info.get("worse_than_nominal"):
             row["worse_than_nominal"] = True
+        if info.get("warnings"):  # counted by the trainer (a GP fit's ConvergenceWarnings)
+            row["warnings"] = {str(k): int(v) for k, v in info["warnings"].items()}
     if not out.exists():
         row["status"] = f"error: train_model wrote no model file at {out}"
     return row

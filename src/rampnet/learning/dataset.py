@@ -24,6 +24,7 @@ import numpy as np
 
 from rampnet.errors import ConfigError, ModelFileError, ShapeError
 from rampnet.fileio import arrays_sha256, atomic_write
+from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import NU, NX, STATE_LAYOUT
 from rampnet.quadrotor.params import Airframe, airframe_mismatch
 from rampnet.quadrotor.quaternion import rotvec_to_quat
@@ -276,7 +277,8 @@ class TransitionDataset:
         if off > step_tol:
             raise ConfigError("T", T, f"a multiple of the log's step ({step:.6g} s, median): "
                               f"T / step = {T / step:.5g}, {off:.3g} steps off {n_mult} "
-                              f"(rule: within step_tol = {step_tol:g} of a step)")
+                              f"(rule: within step_tol = {step_tol:g} of a step; a jittery "
+                              f"clock: raise it with {STEP_TOL_FLAG})")
         window = max(50, 5 * n_mult)
         drift = 0.0
         for a in range(0, max(1, k - 1), window):
@@ -293,14 +295,16 @@ class TransitionDataset:
                                   f"(t = {t[a]:.6g} s; median {step:.6g} s)",
                                   f"a clock whose local step keeps T = {T:g} s within "
                                   f"step_tol = {step_tol:g} of {n_mult} steps (T / step = "
-                                  f"{T / local:.5g} there)")
+                                  f"{T / local:.5g} there; a jittery clock: raise it with "
+                                  f"{STEP_TOL_FLAG})")
         max_gap = 2.5 * step if max_gap is None else float(max_gap)
         if not (math.isfinite(max_gap) and max_gap > 0):
             raise ConfigError("max_gap", max_gap, "a finite time > 0 s")
         if dts.max() > max_gap + 1e-12:
             i = int(np.argmax(dts > max_gap + 1e-12))
             raise ConfigError("log t", f"a gap of {dts[i]:.6g} s after t = {t[i]:.6g} s "
-                              f"(row {i})", f"rows at most max_gap = {max_gap:g} s apart")
+                              f"(row {i})", f"rows at most max_gap = {max_gap:g} s apart "
+                              "(rampnet import --max-gap S allows longer gaps)")
         norms = np.linalg.norm(x[:, 3:7], axis=1)
         if np.abs(norms - 1.0).max() > 1e-3:
             i = int(np.argmax(np.abs(norms - 1.0)))
@@ -359,6 +363,10 @@ class TransitionDataset:
              dt: float | None = None) -> "TransitionDataset":
         """Read a file written by :meth:`save`, refusing anything that does not match."""
         path = Path(path)
+        require_kind(path, ("zip",), "dataset file", "a rampnet dataset (.npz, from rampnet "
+                     "collect or rampnet import)", hints={"csv": "a flight log? rampnet import "
+                                                          "--csv FILE --dt T --out D.npz makes "
+                                                          "a dataset of it"})
         try:
             with np.load(path, allow_pickle=False) as data:
                 header = json.loads(str(data["meta"][()]))
@@ -489,16 +497,31 @@ def read_log_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.nd
     if not body:
         raise ConfigError("--csv", str(path), "a header line and rows")
     header = [c.strip() for c in body[0][1].split(",")]
-    missing = [c for c in LOG_COLUMNS if c not in header]
-    unknown = [c for c in header if c not in LOG_COLUMNS]
-    repeated = sorted({c for c in header if header.count(c) > 1})
-    if missing or unknown or repeated:
-        what = "; ".join(f"{label} {cols}" for label, cols in
-                         (("missing", missing), ("unknown", unknown), ("repeated", repeated))
-                         if cols)
-        raise ConfigError("CSV columns", what, f"exactly the columns {','.join(LOG_COLUMNS)}")
+    check_columns(header, LOG_COLUMNS, f"exactly the columns {','.join(LOG_COLUMNS)}")
     rows = csv_rows(body, header, LOG_COLUMNS)
     return rows[:, 0], rows[:, 1:1 + NX], rows[:, 1 + NX:]
+
+
+def check_columns(header: list[str], wanted, allowed: str, shown: int = 8) -> None:
+    """ConfigError ("CSV columns", naming what is missing, unknown and repeated, at most
+    ``shown`` of each, and how many) unless ``header`` has each of ``wanted`` once and
+    nothing else; linear in the header's length (a 10^6-column header is refused at once)."""
+    from collections import Counter
+
+    counts = Counter(header)
+    groups = (("missing", [c for c in wanted if c not in counts]),
+              ("unknown", [c for c in counts if c not in set(wanted)]),
+              ("repeated", sorted(c for c, n in counts.items() if n > 1)))
+    parts = [f"{label} {cols[:shown]}" + (f" and {len(cols) - shown} more" if len(cols) > shown
+                                          else "")
+             for label, cols in groups if cols]
+    if parts:
+        raise ConfigError("CSV columns", f"{'; '.join(parts)} ({len(header)} columns)",
+                          allowed)
+
+
+#: how the clock tolerance is set on the command line (named by the clock refusals)
+STEP_TOL_FLAG = "rampnet import --step-tol (the Python API: step_tol=)"
 
 
 def csv_rows(body: list[tuple[int, str]], header: list[str], columns) -> np.ndarray:

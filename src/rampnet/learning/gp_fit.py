@@ -2,6 +2,7 @@
 :class:`rampnet.models.gp.GpModel`; the method is described in :mod:`rampnet.models.gp`)."""
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -15,6 +16,9 @@ from rampnet.models.nominal import NominalModel
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import split
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
+from rampnet.warnsummary import counted_warnings
+
+log = logging.getLogger(__name__)
 
 
 PRESETS: dict[str, dict] = {"paper": {}, "quick": {"n_restarts": 0}}
@@ -116,6 +120,7 @@ class GpFitResult:
 
     def summary(self) -> dict:
         return {"wall_s": self.wall_s, "n_data": self.n_data, "n_val": self.n_val,
+                "warnings": self.model.header["training"].get("warnings", {}),
                 "train_rmse": self.train_rmse, "val_rmse": self.val_rmse,
                 "nominal_val_rmse": self.nominal_val_rmse,
                 "n_support": [len(g.support) for g in self.model.gps],
@@ -128,17 +133,22 @@ def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     train_ds, val_ds = dataset.split(config.val_fraction, config.seed)
     vb, ab = body_residuals(train_ds)
     regs, gps = [], []
-    for j in range(3):
-        vs, ys = select_support(vb[:, j], ab[:, j], config.n_points, config.per_bin,
-                                config.quantile)
-        if len(vs) < 2:
-            raise ConfigError("dataset", f"{len(vs)} support points on body {AXES[j]}",
-                              "a dataset spanning a velocity range")
-        gp = fit_sklearn_gp(vs, ys, config.n_restarts, config.seed + j)
-        regs.append(gp)
-        gps.append(Gp1d.from_sklearn(gp))
+    with counted_warnings() as warned:  # ConvergenceWarnings: counted, said once below
+        for j in range(3):
+            vs, ys = select_support(vb[:, j], ab[:, j], config.n_points, config.per_bin,
+                                    config.quantile)
+            if len(vs) < 2:
+                raise ConfigError("dataset", f"{len(vs)} support points on body {AXES[j]}",
+                                  "a dataset spanning a velocity range")
+            gp = fit_sklearn_gp(vs, ys, config.n_restarts, config.seed + j)
+            regs.append(gp)
+            gps.append(Gp1d.from_sklearn(gp))
+    if warned.total:
+        log.warning("%s", warned.line("gp fit (scikit-learn: a hyperparameter at a bound of "
+                                      "its range)"))
     wall = time.perf_counter() - start
-    header = {"training": {"config": config.to_dict(), "wall_s": wall},
+    header = {"training": {"config": config.to_dict(), "wall_s": wall,
+                           "warnings": warned.to_dict()},
               "data_sha256": dataset.sha256}
     model = GpModel(dataset.airframe, dataset.dt, gps, header=header)
 

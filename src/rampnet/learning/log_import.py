@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError
-from rampnet.learning.dataset import TransitionDataset, csv_rows
+from rampnet.learning.dataset import TransitionDataset, check_columns, csv_rows
 from rampnet.learning.validate import DataRules, attitude_kinematics, kinematic_hint
 from rampnet.quadrotor.params import Airframe
 
@@ -102,16 +102,8 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
                                                       "columns say their order by name")
     inputs = COMMAND_COLUMNS if any(c in header for c in COMMAND_COLUMNS) else THRUST_COLUMNS
     wanted = BASE_COLUMNS + quat + inputs
-    missing = [c for c in wanted if c not in header]
-    unknown = [c for c in header if c not in wanted]
-    repeated = sorted({c for c in header if header.count(c) > 1})
-    if missing or unknown or repeated:
-        what = "; ".join(f"{label} {cols}" for label, cols in
-                         (("missing", missing), ("unknown", unknown), ("repeated", repeated))
-                         if cols)
-        raise ConfigError("CSV columns", what,
-                          "t,px,py,pz,vx,vy,vz,wx,wy,wz, the quaternion as qw,qx,qy,qz or "
-                          "q0..q3, and T0..T3 (N) or m0..m3 (commands), each once")
+    check_columns(header, wanted, "t,px,py,pz,vx,vy,vz,wx,wy,wz, the quaternion as "
+                  "qw,qx,qy,qz or q0..q3, and T0..T3 (N) or m0..m3 (commands), each once")
     rows = csv_rows(body, header, wanted)
     col = {c: rows[:, i] for i, c in enumerate(wanted)}
     q = np.stack([col[c] for c in quat], axis=1)

@@ -29,6 +29,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from rampnet.errors import ConfigError
+from rampnet.filekind import require_kind
 from rampnet.quadrotor.params import Airframe, layout_positions
 
 #: the largest airframe file read, bytes (a few hundred are plenty)
@@ -105,6 +106,7 @@ def load_airframe(path: str | os.PathLike) -> Airframe:
             raise ConfigError("--airframe", str(path), "an existing regular file")
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ConfigError("--airframe", str(path), f"a file of at most {MAX_FILE_BYTES} bytes")
+        require_kind(path, ("json", "text", "csv"), "airframe file", "a TOML or JSON text file")
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("--airframe", str(path), f"a readable text file ({exc})") from None
