@@ -221,7 +221,8 @@ def _edit_summary(out, key, **changes):
     (out / RESULTS_JSONL).write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
-@pytest.mark.parametrize("edit", ["row", "row+summary", "null", "missing"])
+@pytest.mark.parametrize("edit", ["row", "row+summary", "null", "missing", "no_files",
+                                  "no_files_no_path", "no_summary_record", "path_elsewhere"])
 def test_rows_are_checked_against_their_own_flight_files(edit, flown, tmp_path, capsys):
     """An RMSE edited with a recomputed checksum, also in summary.json (with its digest), a
     null RMSE, a row without DTW: refused by --report-only and `rampnet verify` (exit 1),
@@ -238,16 +239,29 @@ def test_rows_are_checked_against_their_own_flight_files(edit, flown, tmp_path, 
         _edit_summary(out, task.key, rmse=0.0100)
     elif edit == "null":
         _rewrite(out / RESULTS_JSONL, task.key, True, rmse=None)
-    else:
+    else:  # the row edited, its checksum recomputed
         rows = [json.loads(line) for line in (out / RESULTS_JSONL).read_text().splitlines()]
-        del rows[0]["dtw"]
+        if edit == "missing":
+            del rows[0]["dtw"]
+        elif edit.startswith("no_files"):  # the record of its flight files deleted
+            del rows[0]["files"]
+            if edit == "no_files_no_path":
+                del rows[0]["path"]
+        elif edit == "no_summary_record":
+            rows[0]["files"] = {k: v for k, v in rows[0]["files"].items()
+                                if not k.endswith("summary.json")}
+        else:
+            rows[0]["path"] = "flights/elsewhere"
         rows[0][ROW_CHECKSUM] = row_checksum(rows[0])
         (out / RESULTS_JSONL).write_text(json.dumps(rows[0]) + "\n")
     assert main(["verify", str(out)]) == 1
     said = capsys.readouterr().out
     assert "would run again: fly nominal-mpc circle" in said and task.key in said
     assert {"row": "summary.json", "row+summary": "recomputed from flights/",
-            "null": "no rmse", "missing": "no dtw"}[edit] in said, said
+            "null": "no rmse", "missing": "no dtw", "no_files": "does not record its flight",
+            "no_files_no_path": "does not record its flight",
+            "no_summary_record": "summary.json of flights/",
+            "path_elsewhere": "is not its own flight folder"}[edit] in said, said
     from rampnet.experiments.report_kit import num
     from rampnet.experiments.store import audited_results
 

@@ -35,6 +35,10 @@ from rampnet.fileio import atomic_write, file_sha256, open_nofollow, pid_alive, 
 log = logging.getLogger(__name__)
 
 RESULTS_JSONL = "results.jsonl"
+#: a sweep's flight folders, ``flights/KEY`` (sweep.flight_dir), and the files each holds
+#: (written by flightspec.run_flight); a flown row records both in ``files``
+FLIGHTS_DIR = "flights"
+FLIGHT_FILES = ("flight.npz", "summary.json")
 TORN_SUFFIX = ".torn"
 ROW_CHECKSUM = "row_sha256"
 #: metrics that, in an ``ok`` row, must be finite numbers in [0, METRIC_MAX] (else the row
@@ -276,11 +280,18 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     other kinds, and flights that were not flown (``infeasible``), have nothing to compare."""
     if row.get("kind") != "fly" or row.get("status") not in ("ok", "crashed"):
         return None
-    if not row.get("path") or not any(str(k).endswith("summary.json")
-                                      for k in (row.get("files") or {})):
-        return None  # a row that recorded no flight files (a test's or a user's fake flight)
-    folder = Path(out_dir) / str(row.get("path"))
-    summary_path = folder / "summary.json"
+    own = f"{FLIGHTS_DIR}/{row.get('key')}"  # where a sweep flies it (sweep.flight_dir)
+    recorded = {str(k) for k in (row.get("files") or {})}
+    if not row.get("path") and not (Path(out_dir) / own).exists():
+        return None  # a row that never had flight files (a test's or a user's fake flight)
+    if row.get("path") not in (None, own):
+        return f"path = {row.get('path')!r} is not its own flight folder {own}"
+    missing = [n for n in FLIGHT_FILES if f"{own}/{n}" not in recorded]
+    if missing:  # a flight row lacking the record of its files: it lacks its artifacts
+        return (f"the row does not record its flight files ({', '.join(missing)} of {own} "
+                "missing from 'files')")
+    folder = Path(out_dir) / own
+    summary_path = folder / FLIGHT_FILES[1]
     try:
         if summary_path.stat().st_size > MAX_SUMMARY_BYTES:
             return f"{summary_path.name} is larger than {MAX_SUMMARY_BYTES} bytes"
@@ -299,7 +310,7 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     from rampnet.metrics import flight_metrics
 
     try:
-        metrics = flight_metrics(FlightLog.load(folder / "flight.npz"))
+        metrics = flight_metrics(FlightLog.load(folder / FLIGHT_FILES[0]))
     except Exception as exc:  # noqa: BLE001 - any unreadable log means: fly it again
         return f"{os.path.relpath(folder / 'flight.npz', out_dir)} is unreadable ({exc})"
     for name in ("rmse", "dtw"):

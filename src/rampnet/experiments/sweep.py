@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
-from rampnet.experiments.store import file_digests
+from rampnet.experiments.store import FLIGHTS_DIR, file_digests
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
 from rampnet.warnsummary import counted_warnings
 
@@ -146,7 +146,7 @@ def model_path(out_dir, key: str, model: str) -> Path:
 
 
 def flight_dir(out_dir, key: str) -> Path:
-    return Path(out_dir) / "flights" / key
+    return Path(out_dir) / FLIGHTS_DIR / key
 
 
 # ------------------------------------------------------------------ train_model lookup
