@@ -295,3 +295,82 @@ def test_the_report_sums_the_warnings_of_the_tasks_once(tmp_path):
     assert text.count("said once here") == 1
     assert "- 7 x `ConvergenceWarning` in 3 task(s)" in text
     assert "- 5 x `RuntimeWarning` in 1 task(s)" in text
+
+
+# ------------------------------------------------------------------ not converged
+class _Run:
+    def __init__(self, val, stopped="max_epochs"):
+        self.history = {"val": list(val)}
+        self.epochs_run = len(val)
+        self.best_epoch = int(np.argmin(val))
+        self.best_val = float(np.min(val))
+        self.stopped_reason = stopped
+
+
+@pytest.mark.parametrize("val,stopped,says", [
+    (np.linspace(1.0, 0.1, 2000), "max_epochs", True),       # falling to the last epoch
+    (np.r_[np.linspace(1, 0.2, 1823), np.full(177, 0.21)], "max_epochs", True),  # best 1822
+    (np.r_[np.linspace(1, 0.2, 500), np.full(1500, 0.3)], "max_epochs", False),  # flat since
+    (np.linspace(1.0, 0.1, 2000), "early_stopping", False),
+    (np.linspace(1.0, 0.1, 2000), "time_budget", False),
+    ([1.0], "max_epochs", False),
+])
+def test_still_improving_at_max_epochs_is_the_best_epoch_in_the_last_tenth(val, stopped, says):
+    from rampnet.errors import STILL_IMPROVING_TAIL
+    from rampnet.learning.loop import still_improving
+
+    run = _Run(val, stopped)
+    note = still_improving(run)
+    assert (note is not None) == says
+    expected = (stopped == "max_epochs" and run.epochs_run >= 2
+                and run.best_epoch >= run.epochs_run * (1 - STILL_IMPROVING_TAIL) - 1)
+    assert says == expected
+    if says:
+        assert f"epoch {run.best_epoch}" in note and f"after {run.epochs_run} epochs" in note
+
+
+def test_a_training_still_improving_at_max_epochs_says_so_everywhere(tmp_path, capsys, caplog):
+    """Output (a WARNING line), the model file's metadata and the sweep row / report."""
+    import logging
+
+    from rampnet.cli import main
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.quadrotor.params import hummingbird
+    from rampnet.safefile import header_of
+
+    path = synthetic_dataset(600, 0.05, hummingbird(), seed=0).save(tmp_path / "D.npz")
+    out = tmp_path / "k.safetensors"
+    with caplog.at_level(logging.WARNING, logger="rampnet"):
+        assert main(["train", "knode", "--data", str(path), "--out", str(out), "--preset",
+                     "quick", "--set", "max_epochs=6"]) == 0
+    said = capsys.readouterr().out
+    training = header_of(out)["training"]
+    assert "WARNING: not converged (still improving at max_epochs)" in said
+    assert "still improving" in training["still_improving"]
+    assert any("still improving" in r.getMessage() for r in caplog.records)
+    # a run that converged (early stopping on a long budget) says nothing
+    out2 = tmp_path / "k2.safetensors"
+    assert main(["train", "knode", "--data", str(path), "--out", str(out2), "--preset",
+                 "quick", "--set", "max_epochs=400", "--set", "patience=3"]) == 0
+    said = capsys.readouterr().out
+    assert "not converged" not in said and header_of(out2)["training"]["still_improving"] is None
+
+
+def test_the_report_lists_trainings_that_did_not_converge(tmp_path):
+    from test_experiments import _fake_rows
+
+    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments.store import ResultStore
+
+    cfg = make_config("quick", only="fig6")
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    rows = _fake_rows(cfg, np.random.default_rng(0))
+    trains = [r for r in rows if r["kind"] == "train"][:2]
+    for r in trains:
+        r["still_improving"] = "stopped at max_epochs after 40 epochs while still improving"
+    store = ResultStore(tmp_path)
+    for r in rows:
+        store.append(r)
+    text = write_report(tmp_path).read_text()
+    assert "**2 training(s) stopped at `max_epochs` while still improving**" in text
+    assert all(f"`{r['key']}`" in text for r in trains)

@@ -68,6 +68,9 @@ class ModelFileError(RampnetError):
 #: stop reasons of a training that ended by its own stop rule; anything else ("interrupted",
 #: "non_finite", no improving epoch) is a failure: never saved under the asked name, never ok
 NORMAL_STOPS = ("max_epochs", "early_stopping", "converged", "time_budget")
+#: a training that ends at ``max_epochs`` with its best validation epoch among this last
+#: share of its epochs was still improving: not converged, and said so (learning.loop)
+STILL_IMPROVING_TAIL = 0.1
 
 
 class TrainingIncomplete(RampnetError):

@@ -76,6 +76,29 @@ def _epochs_summary(result) -> dict:
             "best_epoch": result.best_epoch}
 
 
+def _record_convergence(model, result) -> str | None:
+    """A training that ended at max_epochs while still improving says so in the model file
+    (``training.still_improving``); returns the message (None when it converged)."""
+    from rampnet.learning.loop import still_improving
+
+    note = still_improving(result)
+    model.header.setdefault("training", {})["still_improving"] = note
+    return note
+
+
+def _said_unconverged(trained: Trained, note: str | None) -> Trained:
+    """``trained`` with a training's not-converged ``note`` in its summary, its line and the
+    log (a warning)."""
+    trained.summary["still_improving"] = note is not None
+    if note is not None:
+        import logging
+
+        trained.summary["convergence"] = note
+        logging.getLogger(__name__).warning("the %s training %s", trained.kind, note)
+        trained.line = f"WARNING: not converged (still improving at max_epochs); {trained.line}"
+    return trained
+
+
 def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
     from rampnet.learning.pinn_train import TrainConfig
 
@@ -106,14 +129,15 @@ def _train_pinn(cfg, data, airframe, out) -> Trained:
     result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = PinnModel.from_training(result, airframe)
     _record_data_use(model, cfg, data)
+    note = _record_convergence(model, result)
     path = _save_complete("pinn", result, model, out)
     h = result.history
     curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
     final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
              f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
-    return _judged(Trained("pinn", Path(path), _epochs_summary(result),
-                           _epochs_line("pinn", result, final), curves),
-                   model, data, cfg.val_fraction, cfg.seed)
+    return _judged(_said_unconverged(Trained("pinn", Path(path), _epochs_summary(result),
+                                             _epochs_line("pinn", result, final), curves),
+                                     note), model, data, cfg.val_fraction, cfg.seed)
 
 
 def _train_knode(cfg, data, airframe, out) -> Trained:
@@ -121,13 +145,14 @@ def _train_knode(cfg, data, airframe, out) -> Trained:
 
     result = train_knode(cfg, data, airframe)
     _record_data_use(result.model, cfg, data)
+    note = _record_convergence(result.model, result)
     path = _save_complete("knode", result, result.model, out)
     h = result.history
     curves = {"total": h["loss"], "val": h["val"]}
     final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
-    return _judged(Trained("knode", Path(path), _epochs_summary(result),
-                           _epochs_line("knode", result, final), curves),
-                   result.model, data, cfg.val_fraction, cfg.seed)
+    return _judged(_said_unconverged(Trained("knode", Path(path), _epochs_summary(result),
+                                             _epochs_line("knode", result, final), curves),
+                                     note), result.model, data, cfg.val_fraction, cfg.seed)
 
 
 def _fit_gp(cfg, data, airframe, out) -> Trained:

@@ -25,6 +25,7 @@ from pathlib import Path
 from rampnet.experiments.catalog import MODULES, prior
 from rampnet.experiments.paper import build_plan, plan_regimes
 from rampnet.experiments.report_kit import Ctx, drop_empty_sections, fmt, table
+from rampnet.errors import STILL_IMPROVING_TAIL
 from rampnet.experiments.store import audited_results
 from rampnet.fileio import atomic_write_text
 from rampnet.registry import LABEL
@@ -127,6 +128,15 @@ def _status_section(ctx: Ctx) -> str:
             lines.append(f"- `{k}` {ctx.rows[k].get('method', '')} "
                          f"{json.dumps(ctx.rows[k].get('opts', {}), sort_keys=True)}: {ratios}")
         lines.append("")
+    unconverged = sorted({t.key for tasks in ctx.plan.values() for t in tasks
+                          if (ctx.rows.get(t.key) or {}).get("still_improving")})
+    if unconverged:
+        lines += [f"**{len(unconverged)} training(s) stopped at `max_epochs` while still "
+                  "improving** (best validation epoch in the last "
+                  f"{100 * STILL_IMPROVING_TAIL:g} % of the epochs): not converged; their models fly "
+                  "in the tables below:", ""]
+        lines += [f"- `{k}` {ctx.rows[k].get('method', '')}: {ctx.rows[k]['still_improving']}"
+                  for k in unconverged] + [""]
     warned, tasks_warned = Counter(), Counter()
     for row in ctx.rows.values():
         for name, n in (row.get("warnings") or {}).items():

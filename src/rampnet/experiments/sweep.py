@@ -300,6 +300,8 @@ def _run_train(task: Task, out_dir: Path) -> dict:
         row["stop_reason"] = str(info.get("stopped_reason") or "completed")
         if info.get("worse_than_nominal"):
             row["worse_than_nominal"] = True
+        if info.get("still_improving"):  # ended at max_epochs, not converged
+            row["still_improving"] = str(info.get("convergence") or True)
         if info.get("warnings"):  # counted by the trainer (a GP fit's ConvergenceWarnings)
             row["warnings"] = {str(k): int(v) for k, v in info["warnings"].items()}
     if not out.exists():

@@ -20,7 +20,7 @@ from typing import Callable
 
 import torch
 
-from rampnet.errors import NORMAL_STOPS, TrainingIncomplete
+from rampnet.errors import NORMAL_STOPS, STILL_IMPROVING_TAIL, TrainingIncomplete
 
 #: loss evaluations per L-BFGS line search (one epoch), for every trainer
 MAX_EVAL = 25
@@ -211,6 +211,27 @@ def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
     return "converged" if converged else None
 
 
+def still_improving(result) -> str | None:
+    """Why a training that ended at ``max_epochs`` had not converged (None: it had, or it
+    ended otherwise): its best validation epoch (``best_epoch``) lies in the last
+    :data:`STILL_IMPROVING_TAIL` of its ``epochs_run``; the message gives the validation
+    loss's fall over that stretch (``history["val"]``)."""
+    n, best = int(result.epochs_run), int(result.best_epoch)
+    if result.stopped_reason != "max_epochs" or n < 2 or best < 0:
+        return None
+    tail = max(1, math.ceil(STILL_IMPROVING_TAIL * n))
+    if best < n - tail:
+        return None
+    val = list((getattr(result, "history", None) or {}).get("val") or [])
+    fall = ""
+    if len(val) >= tail + 1 and math.isfinite(val[-tail - 1]) and val[-tail - 1] != 0:
+        drop = (val[-tail - 1] - float(result.best_val)) / abs(val[-tail - 1])
+        fall = f", {100 * drop:.3g} % below its value {tail} epochs before the end"
+    return (f"stopped at max_epochs after {n} epochs while still improving: the best "
+            f"validation loss came at epoch {best}{fall}; more epochs (--set max_epochs=N) "
+            "would likely give a better model")
+
+
 def partial_path(out) -> Path:
     """Where the best weights of an incomplete training go: ``NAME.partial.SUFFIX``."""
     out = Path(out)
@@ -241,4 +262,5 @@ def check_complete(kind: str, result, save: Callable[[], Path]) -> None:
 
 __all__ = ["MAX_EVAL", "TrainingRun", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
            "make_optimizer", "optimizer_step", "progress_bar", "stop_reason", "partial_path",
+           "STILL_IMPROVING_TAIL", "still_improving",
            "check_complete"]
