@@ -98,6 +98,27 @@ def parse_assignments(cls: type, items: list[str]) -> dict:
     return out
 
 
+def defaults_table(cls: type, presets: dict[str, dict] | None = None) -> str:
+    """A markdown table of dataclass ``cls``'s fields: name, default and the value each
+    preset gives it (blank where a preset keeps the default); the docs embed it
+    (``scripts/docs_defaults.py`` writes it, a test compares)."""
+    import dataclasses
+
+    names = list(presets or {})
+
+    def cell(v) -> str:
+        return f"`{v!r}`".replace("|", "\\|")
+
+    lines = ["| field | default | " + " | ".join(f"`{n}`" for n in names) + " |",
+             "|---|---|" + "---|" * len(names)]
+    for f in fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else "(required)"
+        given = [cell(presets[n][f.name]) if f.name in presets[n] and
+                 presets[n][f.name] != default else "" for n in names]
+        lines.append(f"| `{f.name}` | {cell(default)} | " + " | ".join(given) + " |")
+    return "\n".join(lines)
+
+
 def describe_fields(cls: type, presets: dict[str, dict] | None = None) -> str:
     """One line per field of dataclass ``cls``: name, type, default (and presets' values)."""
     import dataclasses
