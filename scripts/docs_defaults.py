@@ -31,7 +31,8 @@ def rewrite(text: str) -> str:
         pattern = re.compile(rf"<!-- defaults: {kind} -->.*?<!-- /defaults: {kind} -->", re.S)
         if not pattern.search(text):
             raise SystemExit(f"{DOC}: no <!-- defaults: {kind} --> block")
-        text = pattern.sub(lambda _: block(kind), text)
+        new = block(kind)
+        text = pattern.sub(lambda _, new=new: new, text)
     return text
 
 
