@@ -34,6 +34,8 @@ from rampnet.progress import progress as progress_of
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "ray")
+#: times Ray runs a task again when its node or worker died under it (--executor ray)
+RAY_MAX_RETRIES = 3
 #: seconds a sweep waits for a finished task before it may say it is still working
 HEARTBEAT_S = 5.0
 
@@ -181,7 +183,9 @@ class _RayBackend:
                 ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
                          configure_logging=False)
             self.started_here = True
-        self.remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        # a task lost with its node or worker process (a system failure) runs again
+        # elsewhere; a task's own exception is its row (run_task catches it), never retried
+        self.remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES)(run_task)
 
     @property
     def slots(self) -> int:
