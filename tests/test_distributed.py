@@ -95,7 +95,12 @@ class _Cluster:
         shutil.rmtree(self.temp, ignore_errors=True)
 
 
-def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(tmp_path):
+@pytest.mark.parametrize("kill", ["raylet", "node"])
+def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(kill, tmp_path):
+    """``raylet``: SIGKILL of the worker node's raylet alone (the issue's case; the task's
+    worker process outlives it and still returns its small result to the driver);
+    ``node``: the raylet and every process under it, the running task's worker included (a
+    machine lost): the task is lost and runs again on the head node."""
     ray = pytest.importorskip("ray", reason="ray not installed (pip install 'rampnet[ray]')")
     import threading
 
@@ -116,7 +121,14 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(tmp_pat
                     if pid in _children({cluster.worker_raylet})]
             if busy:
                 time.sleep(1.0)  # well inside its flight
-                os.kill(cluster.worker_raylet, signal.SIGKILL)
+                victims = [cluster.worker_raylet]
+                if kill == "node":
+                    victims += sorted(_children({cluster.worker_raylet}))
+                for pid in victims:
+                    try:
+                        os.kill(pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
                 killed.append(busy[0])
                 return
             time.sleep(0.1)
