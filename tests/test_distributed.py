@@ -149,3 +149,61 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(kill, t
         [r["status"] for r in rows]
     assert comparable(rows) == comparable(load_results(tmp_path / "local"))
     assert _pids_with(cluster.temp) == {}  # nothing of the cluster left
+
+
+DRIVER = """
+import sys
+from pathlib import Path
+from rampnet.experiments.executors import run_sweep
+from rampnet.experiments.sweep import fly_task
+tasks = [fly_task(controller="nominal-mpc", trajectory="circle", radius=3.0, speed=1.0,
+                  duration=120.0, seed=0)]
+run_sweep(tasks, Path(sys.argv[1]), executor="ray", workers=1, progress=False)
+"""
+
+
+def test_a_killed_driver_leaves_no_process_of_its_local_ray_behind(tmp_path):
+    """SIGKILL of a sweep that started its own local Ray, while a task runs: 0 processes of
+    its session after 20 s (before: Ray's DashboardAgent and RuntimeEnvAgent outlived it by
+    1-3 minutes; rampnet.reaper ends them)."""
+    pytest.importorskip("ray", reason="ray not installed (pip install 'rampnet[ray]')")
+    with (tmp_path / "err.txt").open("w") as err:
+        proc = subprocess.Popen([sys.executable, "-c", DRIVER, str(tmp_path / "out")],
+                                start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
+    sid = proc.pid
+
+    def session():
+        return [p for p in _pids_with("") if _sid(p) == sid and not _zombie(p)]
+
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and not any(
+                "ray::run_task" in _pids_with("ray::run_task").get(p, "") for p in session()):
+            assert proc.poll() is None, (tmp_path / "err.txt").read_text()[-2000:]
+            time.sleep(0.5)
+        assert time.time() < deadline, "the task never started"
+        assert len(session()) >= 4  # gcs, raylet, agents, the task's worker
+        proc.kill()
+        proc.wait(10)
+        time.sleep(20)
+        assert session() == [], {p: _pids_with("").get(p, "")[:80] for p in session()}
+    finally:
+        for pid in session():
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def _sid(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[3])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True

@@ -175,13 +175,18 @@ class _RayBackend:
     def __init__(self, workers: int, threads: int, address: str | None) -> None:
         ray = self.ray = _ray_module()
         self.workers, self.threads = max(1, workers), threads
-        self.started_here = False
+        self.started_here, self.reaper = False, None
         if not ray.is_initialized():
             if address:
                 ray.init(address=address, log_to_driver=False)
-            else:
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
+            else:  # a local Ray of this process: its processes end with it, SIGKILL too
+                from rampnet.reaper import start_reaper
+
+                self.reaper = start_reaper()
+                # "local": a new Ray of its own, never one that runs here already (without
+                # it ray.init joins the machine's running cluster and refuses num_cpus)
+                ray.init(address="local", num_cpus=self.workers, include_dashboard=False,
+                         log_to_driver=False, configure_logging=False)
             self.started_here = True
         # a task lost with its node or worker process (a system failure) runs again
         # elsewhere; a task's own exception is its row (run_task catches it), never retried
@@ -209,6 +214,10 @@ class _RayBackend:
     def close(self, cancel: bool = False) -> None:
         if self.started_here:
             self.ray.shutdown()
+        if self.reaper is not None:  # ended normally: nothing left to reap
+            self.reaper.terminate()
+            self.reaper.wait(timeout=10)
+            self.reaper = None
 
 
 def trusted_results(previous: dict[str, dict], out: Path, reasons: dict | None = None
