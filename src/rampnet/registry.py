@@ -82,6 +82,29 @@ def _epochs_summary(result) -> dict:
             "best_epoch": result.best_epoch}
 
 
+def _record_convergence(model, result) -> str | None:
+    """A training that ended at max_epochs while still improving says so in the model file
+    (``training.still_improving``); returns the message (None when it converged)."""
+    from rampnet.learning.loop import still_improving
+
+    note = still_improving(result)
+    model.header.setdefault("training", {})["still_improving"] = note
+    return note
+
+
+def _said_unconverged(trained: Trained, note: str | None) -> Trained:
+    """``trained`` with a training's not-converged ``note`` in its summary, its line and the
+    log (a warning)."""
+    trained.summary["still_improving"] = note is not None
+    if note is not None:
+        import logging
+
+        trained.summary["convergence"] = note
+        logging.getLogger(__name__).warning("the %s training %s", trained.kind, note)
+        trained.line = f"WARNING: not converged (still improving at max_epochs); {trained.line}"
+    return trained
+
+
 def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
     from rampnet.learning.pinn_train import TrainConfig
 
@@ -115,13 +138,15 @@ def _gp_resolve(preset: str, fields: dict, n_points, data_ratio):
 def _trained_pinn(kind, cfg, data, result, model, out, line_extra: str = "") -> Trained:
     """The saved, judged :class:`Trained` of a PINN-network training (paper or identified)."""
     _record_data_use(model, cfg, data)
+    note = _record_convergence(model, result)
     path = _save_complete(kind, result, model, out)
     h = result.history
     curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
     final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
              f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
-    return _judged(Trained(kind, Path(path), _epochs_summary(result),
-                           _epochs_line(kind, result, final) + line_extra, curves),
+    return _judged(_said_unconverged(Trained(kind, Path(path), _epochs_summary(result),
+                                             _epochs_line(kind, result, final) + line_extra,
+                                             curves), note),
                    model, data, cfg.val_fraction, cfg.seed)
 
 
@@ -160,13 +185,14 @@ def _train_knode(cfg, data, airframe, out) -> Trained:
 
     result = train_knode(cfg, data, airframe)
     _record_data_use(result.model, cfg, data)
+    note = _record_convergence(result.model, result)
     path = _save_complete("knode", result, result.model, out)
     h = result.history
     curves = {"total": h["loss"], "val": h["val"]}
     final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
-    return _judged(Trained("knode", Path(path), _epochs_summary(result),
-                           _epochs_line("knode", result, final), curves),
-                   result.model, data, cfg.val_fraction, cfg.seed)
+    return _judged(_said_unconverged(Trained("knode", Path(path), _epochs_summary(result),
+                                             _epochs_line("knode", result, final), curves),
+                                     note), result.model, data, cfg.val_fraction, cfg.seed)
 
 
 def _fit_gp(cfg, data, airframe, out) -> Trained:
@@ -180,12 +206,15 @@ def _fit_gp(cfg, data, airframe, out) -> Trained:
         return "/".join(f"{a:.3f}" for a in v)
 
     n_support = "/".join(str(len(g.support)) for g in result.model.gps)
+    warned = result.model.header["training"].get("warnings", {})
     line = (f"gp: fitted in {result.wall_s:.1f} s ({n_support} support points); val "
             f"residual RMSE x/y/z {fmt(result.val_rmse)} m/s^2 (nominal "
-            f"{fmt(result.nominal_val_rmse)})")
+            f"{fmt(result.nominal_val_rmse)})"
+            + "".join(f"; {n} scikit-learn {name}s (a hyperparameter at a bound)"
+                      for name, n in warned.items()))
     summary = {"wall_s": result.wall_s, "val_rmse": list(map(float, result.val_rmse)),
                "nominal_val_rmse": list(map(float, result.nominal_val_rmse)),
-               "stopped_reason": "converged"}
+               "stopped_reason": "converged", "warnings": warned}
     return _judged(Trained("gp", Path(path), summary, line), result.model, data,
                    cfg.val_fraction, cfg.seed)
 

@@ -20,7 +20,6 @@ import contextlib
 import logging
 import multiprocessing
 import os
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -30,10 +29,15 @@ from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
 from rampnet.fileio import check_no_links, die_with_parent, watch_parent
 from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final
 from rampnet.experiments.sweep import Task, run_task
+from rampnet.progress import progress as progress_of
 
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "ray")
+#: times Ray runs a task again when its node or worker died under it (--executor ray)
+RAY_MAX_RETRIES = 3
+#: seconds a sweep waits for a finished task before it may say it is still working
+HEARTBEAT_S = 5.0
 
 
 @dataclass
@@ -133,8 +137,8 @@ class _LocalBackend:
     def submit(self, task: Task, out_dir: str, dep_rows: dict):
         return self.pool.submit(run_task, task, out_dir, dep_rows, self.threads)
 
-    def wait(self, futures):
-        done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+    def wait(self, futures, timeout: float | None = None):
+        done, _ = cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return done
 
     def result(self, fut):
@@ -171,15 +175,22 @@ class _RayBackend:
     def __init__(self, workers: int, threads: int, address: str | None) -> None:
         ray = self.ray = _ray_module()
         self.workers, self.threads = max(1, workers), threads
-        self.started_here = False
+        self.started_here, self.reaper = False, None
         if not ray.is_initialized():
             if address:
                 ray.init(address=address, log_to_driver=False)
-            else:
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
+            else:  # a local Ray of this process: its processes end with it, SIGKILL too
+                from rampnet.reaper import start_reaper
+
+                self.reaper = start_reaper()
+                # "local": a new Ray of its own, never one that runs here already (without
+                # it ray.init joins the machine's running cluster and refuses num_cpus)
+                ray.init(address="local", num_cpus=self.workers, include_dashboard=False,
+                         log_to_driver=False, configure_logging=False)
             self.started_here = True
-        self.remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        # a task lost with its node or worker process (a system failure) runs again
+        # elsewhere; a task's own exception is its row (run_task catches it), never retried
+        self.remote = ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES)(run_task)
 
     @property
     def slots(self) -> int:
@@ -190,8 +201,8 @@ class _RayBackend:
     def submit(self, task: Task, out_dir: str, dep_rows: dict):
         return self.remote.remote(task, out_dir, dep_rows, self.threads)
 
-    def wait(self, futures):
-        ready, _ = self.ray.wait(list(futures), num_returns=1)
+    def wait(self, futures, timeout: float | None = None):
+        ready, _ = self.ray.wait(list(futures), num_returns=1, timeout=timeout)
         return ready
 
     def result(self, ref):
@@ -203,6 +214,10 @@ class _RayBackend:
     def close(self, cancel: bool = False) -> None:
         if self.started_here:
             self.ray.shutdown()
+        if self.reaper is not None:  # ended normally: nothing left to reap
+            self.reaper.terminate()
+            self.reaper.wait(timeout=10)
+            self.reaper = None
 
 
 def trusted_results(previous: dict[str, dict], out: Path, reasons: dict | None = None
@@ -311,12 +326,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
             return summary
         backend = (_LocalBackend(workers, threads) if executor == "local"
                    else _RayBackend(workers, threads, address))
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(pending), desc="reproduce", unit="task", file=sys.stderr,
-                       dynamic_ncols=True)
+        bar = progress_of(progress, len(pending), "reproduce", "task")
         in_flight: dict = {}
         # long tasks on the critical path first: datasets, then training, then the rest
         order = {"collect": 0, "train": 1, "latency": 2, "fly": 3}
@@ -345,7 +355,12 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
                                            "never ran: " + ", ".join(t.describe()
                                                                      for t in waiting[:3]))
                     break
-                for fut in backend.wait(list(in_flight)):
+                done = backend.wait(list(in_flight), timeout=HEARTBEAT_S)
+                if not done and bar is not None:
+                    bar.set_postfix_str(f"{len(in_flight)} running, e.g. "
+                                        f"{next(iter(in_flight.values())).describe()[:60]}")
+                    bar.update(0)  # off a terminal: a line when none came for a while
+                for fut in done:
                     task = in_flight.pop(fut)
                     try:
                         row = backend.result(fut)

@@ -24,7 +24,8 @@ from pathlib import Path
 
 from rampnet.experiments.catalog import MODULES, prior
 from rampnet.experiments.paper import build_plan, plan_regimes
-from rampnet.experiments.report_kit import Ctx, fmt, table
+from rampnet.experiments.report_kit import Ctx, drop_empty_sections, fmt, table
+from rampnet.errors import STILL_IMPROVING_TAIL
 from rampnet.experiments.store import audited_results
 from rampnet.fileio import atomic_write_text
 from rampnet.registry import LABEL
@@ -127,6 +128,27 @@ def _status_section(ctx: Ctx) -> str:
             lines.append(f"- `{k}` {ctx.rows[k].get('method', '')} "
                          f"{json.dumps(ctx.rows[k].get('opts', {}), sort_keys=True)}: {ratios}")
         lines.append("")
+    unconverged = sorted({t.key for tasks in ctx.plan.values() for t in tasks
+                          if (ctx.rows.get(t.key) or {}).get("still_improving")})
+    if unconverged:
+        lines += [f"**{len(unconverged)} training(s) stopped at `max_epochs` while still "
+                  "improving** (best validation epoch in the last "
+                  f"{100 * STILL_IMPROVING_TAIL:g} % of the epochs): not converged; their models fly "
+                  "in the tables below:", ""]
+        lines += [f"- `{k}` {ctx.rows[k].get('method', '')}: {ctx.rows[k]['still_improving']}"
+                  for k in unconverged] + [""]
+    warned, tasks_warned = Counter(), Counter()
+    for row in ctx.rows.values():
+        for name, n in (row.get("warnings") or {}).items():
+            warned[name] += int(n)
+            tasks_warned[name] += 1
+    if warned:
+        lines += ["Warnings raised inside the tasks, said once here (count x category; GP fits "
+                  "warn with scikit-learn's `ConvergenceWarning` when a hyperparameter ends at "
+                  "a bound of its range):", ""]
+        lines += [f"- {n} x `{name}` in {tasks_warned[name]} task(s)"
+                  for name, n in warned.most_common()]
+        lines.append("")
     if reasons:
         lines += ["Reasons of skipped / failed tasks (count x reason):", ""]
         lines += [f"- {n} x `{r}`" for r, n in reasons.most_common(15)]
@@ -166,8 +188,8 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
             continue
         for i, regime in enumerate(regimes):
             sub = ctx.for_regime(regime, "" if i == 0 else f"_{regime}")
-            if len(regimes) > 1:
-                ctx.headline += [f"`{regime}` plant:", ""]
+            if len(regimes) > 1:  # dropped below when the section adds nothing to it
+                ctx.headline += [f"## `{regime}` plant", ""]
             text, _ = section(sub)
             if len(regimes) > 1:  # say the regime in the section's title
                 first, _, rest = text.partition("\n")
@@ -186,5 +208,5 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
               json.dumps({k: v for k, v in cfg.items() if k != "sweep"}, indent=1), "```", ""]
     path = out / REPORT_MD
     for target, lines in ((path, parts), (out / HEADLINE_MD, ctx.headline)):
-        atomic_write_text(target, "\n".join(lines))
+        atomic_write_text(target, drop_empty_sections("\n".join(lines)))
     return path
