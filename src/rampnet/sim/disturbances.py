@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
+import numpy as np
+
 from rampnet.errors import ConfigError
 
 
@@ -18,6 +20,68 @@ THRUST_NOISE_READINGS = ("thrust", "rotor-speed")
 
 def _finite(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+#: the fields a :class:`Change` may set, in the order of the parameter vector ``theta``
+#: (:meth:`Disturbances.theta`), with their sizes
+CHANGEABLE: dict[str, int] = {"mass_scale": 1, "inertia_scale": 1, "drag_linear": 3,
+                              "drag_quadratic": 3, "motor_efficiency": 4, "wind_mean": 3}
+#: length of ``theta``
+N_THETA = sum(CHANGEABLE.values())
+#: s: a change at ``time`` acts on sim steps starting at ``time - TIME_TOL`` or later
+TIME_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Change:
+    """A change of the plant during a flight: from ``time`` (s) the fields in ``values`` go
+    linearly, over ``ramp`` s (0 = a step), from what they were to the given values.
+
+    ``values``: ``(name, value)`` pairs of fields of :data:`CHANGEABLE` (a mapping is
+    accepted and stored sorted); each value is checked as the :class:`Disturbances` field.
+    """
+
+    time: float
+    values: tuple = ()
+    ramp: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (_finite(self.time) and 0 <= self.time <= 1e5):
+            raise ConfigError("Change.time", self.time, "a time in [0, 1e5] s")
+        if not (_finite(self.ramp) and 0 <= self.ramp <= 1e5):
+            raise ConfigError("Change.ramp", self.ramp, "a duration in [0, 1e5] s (0 = step)")
+        items = self.values.items() if isinstance(self.values, dict) else self.values
+        try:
+            pairs = sorted((str(k), v) for k, v in items)
+        except (TypeError, ValueError):
+            raise ConfigError("Change.values", self.values,
+                              "a mapping of field names to values") from None
+        if not pairs:
+            raise ConfigError("Change.values", self.values,
+                              "at least one of " + ", ".join(CHANGEABLE))
+        for name, _ in pairs:
+            if name not in CHANGEABLE:
+                raise ConfigError(f"Change.values.{name}", dict(pairs)[name],
+                                  "a field a change may set: " + ", ".join(CHANGEABLE))
+        pairs = [(k, tuple(v) if isinstance(v, list) else v) for k, v in pairs]
+        object.__setattr__(self, "time", float(self.time))
+        object.__setattr__(self, "ramp", float(self.ramp))
+        object.__setattr__(self, "values", tuple(pairs))
+
+    def to_dict(self) -> dict:
+        """``{"time", "ramp", FIELD: value, ...}`` (JSON-able)."""
+        return {"time": self.time, "ramp": self.ramp,
+                **{k: list(v) if isinstance(v, tuple) else v for k, v in self.values}}
+
+    @classmethod
+    def from_dict(cls, data) -> "Change":
+        if isinstance(data, Change):
+            return data
+        if not isinstance(data, dict) or "time" not in data:
+            raise ConfigError("Change", data, "a mapping with 'time', optional 'ramp' and the "
+                              "fields it sets (" + ", ".join(CHANGEABLE) + ")")
+        rest = {k: v for k, v in data.items() if k not in ("time", "ramp")}
+        return cls(time=data["time"], ramp=data.get("ramp", 0.0), values=rest)
 
 
 @dataclass(frozen=True)
@@ -47,6 +111,9 @@ class Disturbances:
         motor_time_constant: s, first-order lag of the rotor thrust to its command; 0 = off.
         mass_scale: plant mass = mass_scale * airframe mass.
         inertia_scale: plant inertia = inertia_scale * airframe inertia.
+        events: :class:`Change` records (or their dicts), in time order, each starting after
+            the previous one's ramp has ended: the plant's deterministic values change during
+            the flight (the fields of :data:`CHANGEABLE`); the other fields hold from t = 0.
     """
 
     thrust_noise_std: float = 0.0
@@ -62,6 +129,7 @@ class Disturbances:
     motor_time_constant: float = 0.0
     mass_scale: float = 1.0
     inertia_scale: float = 1.0
+    events: tuple = ()
 
     def __post_init__(self) -> None:
         def scalar(name: str, ok, allowed: str) -> None:
@@ -95,6 +163,36 @@ class Disturbances:
         scalar("motor_time_constant", lambda v: 0 <= v <= 1, "a number in [0, 1] (s)")
         scalar("mass_scale", lambda v: v > 0, "a finite number > 0")
         scalar("inertia_scale", lambda v: v > 0, "a finite number > 0")
+        self._check_events()
+
+    def _check_events(self) -> None:
+        """Events as Change records, in order, each one's values valid from its time on."""
+        if isinstance(self.events, (str, bytes, dict)):
+            raise ConfigError("Disturbances.events", self.events, "a list of changes")
+        try:
+            raw = tuple(self.events)
+        except TypeError:
+            raise ConfigError("Disturbances.events", self.events, "a list of changes") from None
+        events, state, end = [], self, -math.inf
+        for i, item in enumerate(raw):
+            try:
+                ev = Change.from_dict(item)
+            except ConfigError as exc:
+                field = exc.field.removeprefix("Change.")
+                raise ConfigError(f"Disturbances.events[{i}].{field}", exc.value,
+                                  exc.allowed) from None
+            if ev.time < end - TIME_TOL:
+                raise ConfigError(f"Disturbances.events[{i}].time", ev.time,
+                                  f"a time >= {end:g} s (the previous change's end)")
+            try:
+                state = replace(state, events=(), **dict(ev.values))
+            except ConfigError as exc:
+                raise ConfigError(f"Disturbances.events[{i}].{exc.field.split('.')[-1]}",
+                                  exc.value, exc.allowed) from None
+            events.append(replace(ev, values=tuple((k, getattr(state, k))
+                                                    for k, _ in ev.values)))
+            end = ev.time + ev.ramp
+        object.__setattr__(self, "events", tuple(events))
 
     # --- derived flags -------------------------------------------------------------------
     @property
@@ -105,6 +203,46 @@ class Disturbances:
     def deterministic(self) -> "Disturbances":
         """The same disturbances with every noise process off (what an oracle model knows)."""
         return replace(self, thrust_noise_std=0.0, voltage_noise_std=0.0, wind_gust_std=0.0)
+
+    # --- changes during a flight ---------------------------------------------------------
+    def theta(self) -> np.ndarray:
+        """The changeable values as one vector (N_THETA,), in :data:`CHANGEABLE` order."""
+        return np.concatenate([np.atleast_1d(np.asarray(getattr(self, k), dtype=np.float64))
+                               for k in CHANGEABLE])
+
+    def theta_at(self, times) -> np.ndarray:
+        """``theta`` at ``times`` (n,) s under the events: (n, N_THETA); ramps linear."""
+        t = np.atleast_1d(np.asarray(times, dtype=np.float64))
+        out = np.tile(self.theta(), (t.shape[0], 1))
+        if not self.events:
+            return out
+        offsets = np.cumsum([0] + list(CHANGEABLE.values()))
+        index = {k: slice(offsets[i], offsets[i + 1]) for i, k in enumerate(CHANGEABLE)}
+        for ev in self.events:   # in time order: each starts from the value its start sees
+            if ev.ramp > 0:
+                a = np.clip((t - ev.time) / ev.ramp, 0.0, 1.0)
+            else:
+                a = (t >= ev.time - TIME_TOL).astype(np.float64)
+            for k, v in ev.values:
+                sl = index[k]
+                out[:, sl] += a[:, None] * (np.asarray(v, dtype=np.float64) - out[:, sl])
+        return out
+
+    def at(self, t: float) -> "Disturbances":
+        """The disturbances in force at time ``t`` s: the events applied, ``events=()``."""
+        if not self.events:
+            return self
+        theta = self.theta_at([t])[0]
+        values, i = {}, 0
+        for k, n in CHANGEABLE.items():
+            v = theta[i:i + n]
+            values[k] = float(v[0]) if n == 1 else tuple(float(a) for a in v)
+            i += n
+        return replace(self, events=(), **values)
+
+    def change_times(self) -> list[tuple[float, float]]:
+        """(start, end) s of each change (end = start for a step)."""
+        return [(ev.time, ev.time + ev.ramp) for ev in self.events]
 
     # --- presets and (de)serialisation ------------------------------------------------------
     @classmethod
@@ -119,6 +257,9 @@ class Disturbances:
         for key, value in d.items():
             if isinstance(value, tuple):
                 d[key] = list(value)
+        d["events"] = [ev.to_dict() for ev in self.events]
+        if not d["events"]:  # a plant without changes keeps its dict (and task keys) as before
+            del d["events"]
         return d
 
     @classmethod
@@ -169,5 +310,41 @@ _PRESETS: dict[str, dict] = {
                    "voltage_noise_std": 0.0, "wind_mean": (0.0, 0.0, 0.0),
                    "motor_efficiency": (1.0, 1.0, 1.0, 1.0)},
 }
+
+#: s, when the changes of the ``*-wind-step`` ... presets happen (after the speed ramp-up and
+#: a few seconds of cruise: docs/adaptation.md)
+CHANGE_TIME = 8.0
+#: the four changes of issue 21: a step of the mean wind (to 3 m/s along x), a payload
+#: (+25 % mass and the same share of inertia, a payload spread like the airframe), one motor
+#: losing 15 % of its thrust, a prop guard (linear and quadratic drag x1.5)
+CHANGES: dict[str, str] = {
+    "wind-step": "mean wind steps to (3, 0, 0) m/s",
+    "payload": "mass and inertia x 1.25",
+    "motor-loss": "motor 0's efficiency x 0.85",
+    "prop-guard": "linear and quadratic drag x 1.5 (the paper's drag on a drag-free base)",
+}
+
+
+def _changed(base: dict, change: str) -> dict:
+    """The preset ``base`` with the change ``change`` of :data:`CHANGES` at CHANGE_TIME."""
+    d = Disturbances(**base)
+    if change == "wind-step":
+        values = {"wind_mean": (3.0, 0.0, 0.0)}
+    elif change == "payload":
+        values = {"mass_scale": 1.25 * d.mass_scale, "inertia_scale": 1.25 * d.inertia_scale}
+    elif change == "motor-loss":
+        values = {"motor_efficiency": (0.85 * d.motor_efficiency[0], *d.motor_efficiency[1:])}
+    else:
+        lin = d.drag_linear if any(d.drag_linear) else _PAPER["drag_linear"]
+        quad = d.drag_quadratic if any(d.drag_quadratic) else _PAPER["drag_quadratic"]
+        values = {"drag_linear": tuple(1.5 * v for v in lin),
+                  "drag_quadratic": tuple(1.5 * v for v in quad)}
+    return {**base, "events": ({"time": CHANGE_TIME, **values},)}
+
+
+# each change on the paper plant, and on its noise-free part ("paper-deterministic")
+for _change in CHANGES:
+    _PRESETS[f"paper-{_change}"] = _changed(_PAPER, _change)
+    _PRESETS[f"clean-{_change}"] = _changed(_PRESETS["paper-deterministic"], _change)
 
 PRESETS: tuple[str, ...] = tuple(_PRESETS)

@@ -57,16 +57,18 @@ from rampnet.quadrotor.dynamics import (
     body_torque,
     rigid_body_derivative,
     split,
+    stack,
 )
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
-from rampnet.sim.disturbances import Disturbances
+from rampnet.sim.disturbances import N_THETA, TIME_TOL, Disturbances
 
 #: (m/s)^2 under the square root of the smooth |v| = sqrt(v^2 + eps) of the quadratic drag:
 #: |v| is overestimated by at most 1e-3 m/s (at v = 0) and by eps/(2|v|) = 5e-7 m/s at 1 m/s.
 DRAG_ABS_EPS = 1e-6
 
-__all__ = ["DRAG_ABS_EPS", "Plant", "PlantDivergedError", "plant_ode", "plant_airframe"]
+__all__ = ["DRAG_ABS_EPS", "Plant", "PlantDivergedError", "plant_ode", "plant_ode_theta",
+           "plant_airframe"]
 
 
 class PlantDivergedError(RampnetError):
@@ -126,6 +128,48 @@ def _rotor_ode(x: Any, thrusts: Sequence[Any], frame: Airframe, dist: Disturbanc
     zero = 0.0 * t0
     return rigid_body_derivative(x, force_body, (zero, zero, zero),
                                  body_torque(thrusts, frame), frame, like=like)
+
+
+def _scaled_rotor_ode(x: Any, thrusts: Sequence[Any], airframe: Airframe, mass_scale: Any,
+                      inertia_scale: Any, k1: Sequence[Any], k2: Sequence[Any],
+                      wind: Sequence[Any], like: Any) -> Any:
+    """dx/dt under final rotor thrusts with mass, inertia and drag given as values that may be
+    symbols (the plant's and the oracle's parameters of a flight whose plant changes).
+
+    Mass and inertia scales act exactly: with d1 the rigid body under the forces and torques
+    and d0 under none (gravity and the gyroscopic term only), ``dv = d0 + (d1 - d0) / s_m``
+    and ``dw = d0 + (d1 - d0) / s_J`` (``(s J)^-1 (tau - w x s J w) = J^-1 tau / s - J^-1
+    (w x J w)``).  Drag: ``-(k1 vb + k2 vb sqrt(vb^2 + eps))`` on every axis.
+    """
+    xs = split(x, NX)
+    q = xs[3:7]
+    vb = quat_rotate_inverse(q, [xs[7] - wind[0], xs[8] - wind[1], xs[9] - wind[2]])
+    drag = [-(k1[i] * vb[i] + k2[i] * vb[i] * _sqrt(vb[i] * vb[i] + DRAG_ABS_EPS))
+            for i in range(3)]
+    t0, t1, t2, t3 = thrusts
+    zero = 0.0 * t0
+    force_body = (drag[0], drag[1], (t0 + t1 + t2 + t3) + drag[2])
+    d1 = split(rigid_body_derivative(x, force_body, (zero, zero, zero),
+                                     body_torque(thrusts, airframe), airframe, like=like), NX)
+    d0 = split(rigid_body_derivative(x, (zero, zero, zero), (zero, zero, zero),
+                                     (zero, zero, zero), airframe, like=like), NX)
+    dv = [d0[i] + (d1[i] - d0[i]) / mass_scale for i in range(7, 10)]
+    dw = [d0[i] + (d1[i] - d0[i]) / inertia_scale for i in range(10, 13)]
+    return stack([*d1[:7], *dv, *dw], like)
+
+
+def plant_ode_theta(x: Any, u_actual: Any, airframe: Airframe, theta: Any) -> Any:
+    """:func:`plant_ode` with the changeable values as one vector ``theta`` (N_THETA,) in
+    :data:`rampnet.sim.disturbances.CHANGEABLE` order (numbers or CasADi symbols): what a
+    plant whose disturbances change during a flight, and its oracle, evaluate."""
+    th = [theta[i] for i in range(N_THETA)]
+    us = split(u_actual, NU)
+    thrusts = [us[i] * th[8 + i] for i in range(NU)]
+    like = x
+    if not _is_casadi(x) and _is_casadi(u_actual):
+        like = u_actual
+    return _scaled_rotor_ode(x, thrusts, airframe, th[0], th[1], th[2:5], th[5:8],
+                             th[12:15], like)
 
 
 def plant_ode(x: Any, u_actual: Any, airframe: Airframe, dist: Disturbances,
@@ -227,23 +271,35 @@ class Plant:
         wind = ca.SX.sym("wind", 3)
         ts = [thrust[i] for i in range(NU)]
         ws = [wind[i] for i in range(3)]
+        #: a plant whose disturbances change: mass scale, inertia scale, k1 (3), k2 (3) are
+        #: inputs of the sim step (theta[:8]); efficiencies and wind already are (per step)
+        self._changes = bool(self.disturbances.events)
+        scaled = ca.SX.sym("s", 8)
+        ins = [x, thrust, wind]
 
         def f(xx: Any, _u: Any) -> Any:
+            if self._changes:
+                return _scaled_rotor_ode(xx, ts, self.airframe, scaled[0], scaled[1],
+                                         [scaled[i] for i in range(2, 5)],
+                                         [scaled[i] for i in range(5, 8)], ws, xx)
             return _rotor_ode(xx, ts, frame, self.disturbances, ws, xx)
 
+        if self._changes:
+            ins.append(scaled)
         xn = _renormalise(rk4_step(f, x, thrust, self.h))
-        self._step_fn = ca.Function("plant_step", [x, thrust, wind], [xn])
+        self._step_fn = ca.Function("plant_step", ins, [xn])
         # Fast numeric calls through CasADi's buffer interface (about 2 us per sim step,
         # against about 60 us for a regular Python call): fixed arrays, written in place.
         self._bx, self._bt, self._bw, self._bo = np.zeros(NX), np.zeros(NU), np.zeros(3), np.zeros(NX)
+        self._bs = np.zeros(8)
         self._buf, self._eval = self._step_fn.buffer()
-        for i, arr in enumerate((self._bx, self._bt, self._bw)):
+        for i, arr in enumerate((self._bx, self._bt, self._bw, self._bs)[:len(ins)]):
             self._buf.set_arg(i, memoryview(arr))
         self._buf.set_res(0, memoryview(self._bo))
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_step_fn", "_buf", "_eval", "_bx", "_bt", "_bw", "_bo"):
+        for key in ("_step_fn", "_buf", "_eval", "_bx", "_bt", "_bw", "_bs", "_bo"):
             state.pop(key, None)
         return state
 
@@ -280,6 +336,7 @@ class Plant:
         self._gust = (self._rng_gust.standard_normal(3) * d.wind_gust_std
                       if d.wind_gust_std > 0 else np.zeros(3))
         self._lag: np.ndarray | None = None  # set to the first command (motors in steady state)
+        self._theta_cache = (math.inf, -math.inf, None)  # (from, until, theta) of _theta_steps
         self.thrust = np.zeros(NU)
         self.wind = self._wind_mean + self._gust
 
@@ -323,6 +380,8 @@ class Plant:
         u = self._check_input(u_cmd)
         n = self._substeps(duration)
         d = self.disturbances
+        # the changeable values at each sim step's start (a plant whose disturbances change)
+        theta = self._theta_steps(n) if self._changes else None
         c = np.clip(u, 0.0, self._t_max)
         # rotor thrust before efficiency: lagged command, mean over each sim step
         if self._a_lag > 0.0:
@@ -337,9 +396,9 @@ class Plant:
         if d.voltage_noise_std > 0:
             volt = self._ou(self._rng_volt, self._volt, self._a_volt, d.voltage_noise_std, n)
             self._volt = volt[-1]
-            thrust = base * (self._eff * (1.0 + volt))
+            thrust = base * ((self._eff if theta is None else theta[:, 8:12]) * (1.0 + volt))
         else:
-            thrust = base * self._eff
+            thrust = base * (self._eff if theta is None else theta[:, 8:12])
         if d.thrust_noise_std > 0:
             noise = d.thrust_noise_std * self._rng_thrust.standard_normal((n, NU))
             if d.thrust_noise_reading == "rotor-speed":   # rad/s on omega = sqrt(T / c)
@@ -349,13 +408,14 @@ class Plant:
             else:
                 thrust = thrust + noise
         thrust = np.clip(thrust, 0.0, self._t_max)
+        mean = self._wind_mean if theta is None else theta[:, 12:15]
         if d.wind_gust_std > 0:
             gust = self._ou(self._rng_gust, self._gust, self._a_gust, d.wind_gust_std, n)
             self._gust = gust[-1]
-            wind = self._wind_mean + gust
+            wind = mean + gust
         else:
-            wind = np.broadcast_to(self._wind_mean, (n, 3))
-        xs = self._integrate(self.x, thrust, wind, n)
+            wind = np.broadcast_to(mean, (n, 3))
+        xs = self._integrate(self.x, thrust, wind, n, None if theta is None else theta[:, :8])
         if not np.isfinite(xs).all():
             raise PlantDivergedError(
                 f"plant state became non-finite at t = {self.t:.4f} s (u_cmd = {u.tolist()})")
@@ -366,13 +426,37 @@ class Plant:
         self.t = self.t0 + self.steps * self.h
         return self.x.copy()
 
+    def _theta_steps(self, n: int) -> np.ndarray:
+        """The changeable values (n, N_THETA) at the next n sim steps' starts; between two
+        change boundaries outside a ramp they are constant, computed once per interval."""
+        times = self.t + self.h * np.arange(n)
+        lo, hi, row = self._theta_cache
+        if lo <= times[0] and times[-1] < hi:
+            return np.broadcast_to(row, (n, N_THETA))
+        th = self.disturbances.theta_at(times)
+        bounds = sorted({b for ev in self.disturbances.events
+                         for b in (ev.time - TIME_TOL, ev.time + ev.ramp)})
+        lo = max([b for b in bounds if b <= times[0]], default=-math.inf)
+        hi = min([b for b in bounds if b > times[-1]], default=math.inf)
+        mid = 0.5 * (max(lo, times[0] - 1.0) + min(hi, times[-1] + 1.0))
+        ramping = any(ev.time < mid < ev.time + ev.ramp for ev in self.disturbances.events)
+        if not ramping and (th == th[0]).all():
+            self._theta_cache = (lo, hi, th[0].copy())
+        return th
+
     def _integrate(self, x: np.ndarray, thrust: np.ndarray, wind: np.ndarray,
-                   n: int) -> np.ndarray:
+                   n: int, scaled: np.ndarray | None = None) -> np.ndarray:
+        """n sim steps from x; ``scaled`` (n, 8): mass/inertia scales and drag per step (a
+        plant with changes; default: the values at t = 0)."""
         bx, bt, bw, bo, ev = self._bx, self._bt, self._bw, self._bo, self._eval
+        if self._changes and scaled is None:
+            scaled = np.broadcast_to(self.disturbances.theta()[:8], (n, 8))
         bx[:] = x
         for k in range(n):
             bt[:] = thrust[k]
             bw[:] = wind[k]
+            if scaled is not None:
+                self._bs[:] = scaled[k]
             ev()
             bx[:] = bo
         return bo.copy()
