@@ -119,15 +119,52 @@ def oracle_reference(trajectory, t, airframe: Airframe, dist: Disturbances,
     return ReferenceSample(t=ts, p=d[0], v=d[1], a=d[2], q=q, w=w, u=u)
 
 
+def changing_oracle_reference(trajectory, t, airframe: Airframe, dist: Disturbances):
+    """:func:`oracle_reference` of a plant whose disturbances change (``dist.events``): between
+    changes the reference under the values in force (``dist.at``); during a ramp the blend
+    ``(1 - a) r_before + a r_after`` (a the ramp's fraction; the quaternion renormalised), an
+    approximation of the reference under the ramping values (the oracle's model is exact)."""
+    from rampnet.trajectories import ReferenceSample
+
+    t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    bounds = [-np.inf] + [b for span in dist.change_times() for b in span] + [np.inf]
+    parts = {name: np.zeros((t.shape[0],) + shape)
+             for name, shape in (("p", (3,)), ("v", (3,)), ("a", (3,)), ("q", (4,)),
+                                 ("w", (3,)), ("u", (4,)))}
+    ts = t.copy()
+    for i in range(len(bounds) - 1):
+        lo, hi = bounds[i], bounds[i + 1]
+        sel = (t >= lo) & (t < hi)
+        if not sel.any():
+            continue
+        if i % 2 == 0:  # between changes: the values in force
+            ref = oracle_reference(trajectory, t[sel], airframe, dist.at(max(lo, 0.0)))
+            blend = [(1.0, ref)]
+        else:           # inside a ramp from lo to hi
+            a = (t[sel] - lo) / (hi - lo)
+            r0 = oracle_reference(trajectory, t[sel], airframe, dist.at(lo - 1e-6))
+            r1 = oracle_reference(trajectory, t[sel], airframe, dist.at(hi))
+            blend = [(1.0 - a, r0), (a, r1)]
+        ts[sel] = blend[0][1].t
+        for name in parts:
+            parts[name][sel] = sum(np.asarray(wt)[..., None] * getattr(r, name)
+                                   for wt, r in blend)
+    parts["q"] /= np.linalg.norm(parts["q"], axis=-1, keepdims=True)
+    return ReferenceSample(t=ts, **parts)
+
+
 class OracleReference:
-    """``trajectory`` whose samples are :func:`oracle_reference`'s; duration, metric_start,
-    label and to_dict are the wrapped trajectory's."""
+    """``trajectory`` whose samples are :func:`oracle_reference`'s (a plant with changes:
+    :func:`changing_oracle_reference`'s); duration, metric_start, label and to_dict are the
+    wrapped trajectory's."""
 
     def __init__(self, trajectory, dist: Disturbances) -> None:
         self.trajectory = trajectory
         self.dist = dist
 
     def sample(self, t, airframe: Airframe):
+        if self.dist.events:
+            return changing_oracle_reference(self.trajectory, t, airframe, self.dist)
         return oracle_reference(self.trajectory, t, airframe, self.dist)
 
     def __getattr__(self, name: str):
