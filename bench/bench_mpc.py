@@ -75,17 +75,19 @@ def model_zoo(af):
     }
 
 
-def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
+def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False,
+                         adapt: str = "off"):
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
-    N x 0.05 s. ``cpu``: also the calls' CPU times (ms; this thread), as a second array."""
+    N x 0.05 s. ``cpu``: also the calls' CPU times (ms; this thread), as a second array.
+    ``adapt``: the online adaptation (``MpcSettings.adapt``), updated on every call."""
     from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    ctrl = MpcController(model, traj, MpcSettings(horizon=N * model.dt, N=N))
+    ctrl = MpcController(model, traj, MpcSettings(horizon=N * model.dt, N=N, adapt=adapt))
     rng = np.random.default_rng(0)
     times = np.arange(calls) * 0.01 + 2.0
     ref = traj.sample(times, af).state()
@@ -148,6 +150,41 @@ def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600
     return lines
 
 
+#: the models each adaptation applies to (last-layer: the networks)
+ADAPTATIONS = {"observer": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
+               "params": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
+               "last-layer": ("ramp-net", "knode-mpc")}
+
+
+def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
+    """Markdown lines: the median controller call (N = 20) of each model frozen and with each
+    online adaptation, and the extra cost; frozen and adaptive calls alternate within each
+    round, so the machine's load falls on both."""
+    cells = [(m, a) for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc")
+             for a in ("off", *ADAPTATIONS) if a == "off" or m in ADAPTATIONS[a]]
+    for m, a in cells:  # warm-up: build or load each cached solver
+        open_loop_step_times(zoo[m], calls=20, adapt=a)
+    wall = {c: [] for c in cells}
+    for _ in range(repeats):
+        for m, a in cells:
+            wall[m, a].append(float(np.median(open_loop_step_times(zoo[m], calls, adapt=a))))
+    med = {c: statistics.median(v) for c, v in wall.items()}
+    lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at states near a "
+             f"circle reference (the estimate updated on every call), median of {repeats} "
+             "rounds, one core; in brackets the extra cost over the frozen model.", "",
+             "| model | frozen | " + " | ".join(ADAPTATIONS) + " |",
+             "|---|---|" + "---|" * len(ADAPTATIONS)]
+    for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+        row = [f"{med[m, 'off']:.3f}"]
+        for a in ADAPTATIONS:
+            row.append(f"{med[m, a]:.3f} (+{med[m, a] - med[m, 'off']:.3f})"
+                       if (m, a) in med else "refused")
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    lines += ["", "Targets (issue 21): observer and params <= +0.1 ms median, last-layer of "
+              "the 4 x 128 PINN <= +0.3 ms."]
+    return lines
+
+
 def flight_wall_time() -> float:
     """Wall time (s) of `run_flight` for the default 20 s flight (100 Hz control, 500 Hz plant)."""
     from rampnet.flightspec import FlightSpec, run_flight
@@ -165,12 +202,23 @@ def main() -> None:
                         help="comma-separated N of the step-time-against-N table")
     parser.add_argument("--only-horizons", action="store_true",
                         help="only the table against N (no flights, no old paths)")
+    parser.add_argument("--only-adaptation", action="store_true",
+                        help="only the table of online adaptation's extra cost")
     args = parser.parse_args()
     _pin_one_core()
     from rampnet.benchreport import machine_line, update_section
     from rampnet.quadrotor import hummingbird
 
     horizons = [int(n) for n in args.horizons.split(",")]
+    if args.only_adaptation:
+        lines = [f"One core; {machine_line()}.", ""]
+        lines += adaptation_table(model_zoo(hummingbird()), args.repeats)
+        text = "\n".join(lines)
+        sys.stdout.write(text + "\n")
+        if args.write:
+            update_section(args.write, "bench_adapt",
+                           "## Online adaptation: extra cost per control step\n\n" + text)
+        return
     if args.only_horizons:
         lines = [f"One core; {machine_line()}.", ""]
         lines += horizon_table(model_zoo(hummingbird()), horizons, args.repeats)
@@ -245,8 +293,12 @@ def main() -> None:
               "(issue 4). See the notes below."]
     text = "\n".join(lines)
     sys.stdout.write(text + "\n")
+    adapt_text = "\n".join(adaptation_table(model_zoo(hummingbird()), args.repeats))
+    sys.stdout.write(adapt_text + "\n")
     if args.write:
         update_section(args.write, "bench_mpc", "## MPC step and flight time\n\n" + text)
+        update_section(args.write, "bench_adapt",
+                       "## Online adaptation: extra cost per control step\n\n" + adapt_text)
 
 
 if __name__ == "__main__":

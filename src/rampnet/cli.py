@@ -296,6 +296,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         model_file=str(args.model) if args.model else None,
         allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
         airframe=None if airframe is None else airframe.to_dict(),
+        mpc={"adapt": args.adapt} if getattr(args, "adapt", "off") != "off" else None,
     )
     from rampnet.experiments.store import SweepLock
 
@@ -619,6 +620,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flight_arguments(fly)
     fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
     fly.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from rampnet.control.settings import ADAPT_METHODS
+
+    fly.add_argument("--adapt", default="off", choices=ADAPT_METHODS,
+                     help="online adaptation of the MPC's model (docs/adaptation.md): a "
+                          "disturbance observer, RLS of physical parameters, or RLS of the "
+                          "network's last layer (ramp-net, knode-mpc); default off")
     fly.set_defaults(func=_cmd_fly)
 
     from rampnet.sim import PRESETS

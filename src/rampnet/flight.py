@@ -118,7 +118,9 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
         cfg.setdefault("controller_config", controller.describe())
     if hasattr(controller, "fallback_reasons"):
         cfg["fallback_reasons"] = dict(controller.fallback_reasons)
+    series = controller.series() if hasattr(controller, "series") else {}
     return FlightLog(t=times[:flown], x=xs[:flown], u=us[:flown], x_ref=x_ref[:flown],
                      solve_ms=solve_ms[:flown], fallback=fallback[:flown], status=status,
                      event=event, event_time=event_time,
-                     metric_start=float(getattr(trajectory, "metric_start", 0.0)), config=cfg)
+                     metric_start=float(getattr(trajectory, "metric_start", 0.0)), config=cfg,
+                     series={k: v[:flown] for k, v in series.items()})

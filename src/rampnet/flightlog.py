@@ -30,6 +30,8 @@ class FlightLog:
         event_time: time of that event in s (nan when none).
         metric_start: time in s from which tracking metrics are computed (end of ramp-up).
         config: the resolved settings of the flight (JSON-serialisable).
+        series: further per-step arrays (K, ...) by name, e.g. ``"adapt"``: the online
+            adaptation's estimates (``config["controller_config"]["adaptation"]["names"]``).
     """
 
     t: np.ndarray
@@ -43,8 +45,11 @@ class FlightLog:
     event_time: float = float("nan")
     metric_start: float = 0.0
     config: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
 
     ARRAYS = ("t", "x", "u", "x_ref", "solve_ms", "fallback")
+    #: prefix of the series' arrays in the file
+    SERIES = "series_"
 
     @property
     def failures(self) -> int:
@@ -55,6 +60,7 @@ class FlightLog:
         """Write ``path`` (.npz) atomically: a killed process never leaves half a file."""
         path = Path(path)
         arrays = {k: np.asarray(getattr(self, k)) for k in self.ARRAYS}
+        arrays.update({self.SERIES + k: np.asarray(v) for k, v in sorted(self.series.items())})
         meta = {
             "format": LOG_FORMAT, "sha256": arrays_sha256(*arrays.values()),
             "status": self.status, "event": self.event,
@@ -71,12 +77,16 @@ class FlightLog:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 arrays = {k: data[k] for k in cls.ARRAYS}
+                arrays.update({k: data[k] for k in sorted(data.files)
+                               if k.startswith(cls.SERIES)})
         except Exception as exc:  # zip/CRC errors, truncation, bad JSON, missing arrays
             raise ModelFileError(f"{path}: not a readable rampnet flight log ({exc})") from exc
         if meta.get("format") != LOG_FORMAT:
             raise ModelFileError(f"{path}: format {meta.get('format')!r}, expected {LOG_FORMAT!r}")
-        if arrays_sha256(*(arrays[k] for k in cls.ARRAYS)) != meta.get("sha256"):
+        if arrays_sha256(*arrays.values()) != meta.get("sha256"):
             raise ModelFileError(f"{path}: checksum mismatch (file damaged?)")
+        series = {k[len(cls.SERIES):]: arrays.pop(k) for k in list(arrays)
+                  if k.startswith(cls.SERIES)}
         return cls(**arrays, status=meta["status"], event=meta["event"],
                    event_time=meta["event_time"], metric_start=meta["metric_start"],
-                   config=meta["config"])
+                   config=meta["config"], series=series)

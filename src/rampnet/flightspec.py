@@ -291,7 +291,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)
     summary = {**spec.to_dict(), "key": spec.key(), **flight_metrics(log),
-               "feasible": feasible,
+               **adaptation_counts(log), "feasible": feasible,
                "backend": getattr(getattr(controller, "backend", None), "name", ""),
                "event": log.event, "wall_s": time.perf_counter() - started}
     log_path = plot_path = None
@@ -305,6 +305,18 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
             plot_path = plot_flight(log, out / "flight.png")
         atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return FlightResult(summary=summary, log=log, log_path=log_path, plot_path=plot_path)
+
+
+def adaptation_counts(log) -> dict:
+    """``adapt_updates``, ``adapt_resets``, ``adapt_rejected``, ``adapt_clipped`` of a flight
+    with online adaptation (its safe fallbacks, counted); {} without adaptation."""
+    info = (log.config.get("controller_config") or {}).get("adaptation")
+    if not info:
+        return {}
+    c = info.get("counts", {})
+    return {"adapt_updates": c.get("updates", 0), "adapt_resets": c.get("resets", 0),
+            "adapt_rejected": c.get("rejected_nonfinite", 0) + c.get("rejected_gate", 0),
+            "adapt_clipped": c.get("clipped", 0)}
 
 
 SUMMARY_COLUMNS = (

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from rampnet.control.adapt import make_adapter
 from rampnet.control.reference import ReferenceTable
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.control.settings import MpcSettings
@@ -54,6 +55,8 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
             from rampnet.control.acados.backend import AcadosRtiBackend
 
             try:
+                if settings.adapt.on:  # a compiled step takes the correction as parameters
+                    return AcadosRtiBackend(problem, model, offset=True)
                 return AcadosRtiBackend(problem, model)
             except ConfigError:  # a bad setting is the caller's, not the machine's
                 raise
@@ -79,6 +82,9 @@ class MpcController:
         settings: :class:`MpcSettings`.
         fault_injector: optional ``f(step_index) -> None | "status" | "nan" | "timeout" |
             "model"`` used by reliability tests to inject faults.
+
+    With ``settings.adapt`` on, an :class:`~rampnet.control.adapt.Adapter` corrects the
+    model's prediction from the flight's own transitions (:attr:`adapter`).
     """
 
     def __init__(self, model: DynamicsModel, trajectory, settings: MpcSettings | None = None,
@@ -91,6 +97,7 @@ class MpcController:
         self.airframe = model.airframe
         self.trajectory = trajectory
         self.problem = RtiProblem.from_settings(self.settings, self.airframe)
+        self.adapter = make_adapter(self.settings.adapt, model)
         self.backend = make_backend(self.settings, self.problem, model)
         self.fault_injector = fault_injector
         self.name = f"{model.name}-mpc"
@@ -105,6 +112,8 @@ class MpcController:
         self.fallback_reasons: Counter[str] = Counter()
         self.last_solution: RtiSolution | None = None
         self._table: ReferenceTable | None = None
+        if self.adapter is not None:
+            self.adapter.reset()
 
     # -- reference and warm start -------------------------------------------------------
     def _reference(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,6 +148,13 @@ class MpcController:
         x = np.asarray(x, dtype=float)
         if x.shape != (NX,):
             raise ShapeError("x", x.shape, f"({NX},)")
+        u = self._control(t, x)
+        if self.adapter is not None:
+            self.adapter.record(t, x, u)
+        return u
+
+    def _control(self, t: float, x: np.ndarray) -> np.ndarray:
+        self.model.set_time(t)
         step, self._step = self._step, self._step + 1
         injected = self.fault_injector(step) if self.fault_injector else None
         start = time.perf_counter()
@@ -149,19 +165,27 @@ class MpcController:
         fault = None
         if not np.isfinite(x).all():
             fault = "nonfinite_state"
+        offset = None
+        if self.adapter is not None and fault is None:
+            self.adapter.observe(t, x)
+            offset = self.adapter.correction(X_guess[:-1], U_guess)
         lin = None
         if fault is None and (self.backend.needs_linearization or injected == "model"):
             linearize = (self.model.linearize_correction
                          if getattr(self.backend, "linearization", "full") == "correction"
                          else self.model.linearize)
             lin = linearize(X_guess[:-1], U_guess)
+            if offset is not None:  # the correction enters the affine stages' values F0
+                lin.F = lin.F + offset
+                offset = None
             if injected == "model":
                 lin = Linearization(lin.F * np.nan, lin.A, lin.B)
             if not lin.is_finite() or lin.max_abs_jacobian() > MAX_JACOBIAN:
                 fault = "model_fault"
         sol = None
         if fault is None:
-            sol = self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin)
+            sol = (self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin) if offset is None else
+                   self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin, offset=offset))
             self.last_solution = sol
             elapsed_ms = 1e3 * (time.perf_counter() - start)
             budget = self.settings.time_budget_ms
@@ -182,6 +206,16 @@ class MpcController:
         self.last_fallback = FALLBACK_HOVER
         return self._hover.copy()
 
+    def series(self) -> dict[str, np.ndarray]:
+        """Per-step series of the flight so far: ``"adapt"`` (K, n), the adaptation's
+        estimates (:meth:`Adapter.estimate`, names in ``describe()["adaptation"]``)."""
+        if self.adapter is None or not self.adapter.history:
+            return {}
+        return {"adapt": np.array(self.adapter.history)}
+
     def describe(self) -> dict:
-        return {"controller": self.name, "backend": self.backend.name,
-                "mpc": self.settings.to_dict(), "model": self.model.describe()}
+        d = {"controller": self.name, "backend": self.backend.name,
+             "mpc": self.settings.to_dict(), "model": self.model.describe()}
+        if self.adapter is not None:
+            d["adaptation"] = self.adapter.summary()
+        return d

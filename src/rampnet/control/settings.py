@@ -13,6 +13,87 @@ TABLE_I_Q = (0.5,) * 3 + (0.1,) * 4 + (0.05,) * 3 + (0.01,) * 3
 TABLE_I_R = (0.1,) * 4
 BACKENDS = ("auto", "acados", "casadi")
 CASADI_QP_SOLVERS = ("qrqp", "osqp")
+#: online adaptation methods (``MpcSettings.adapt``; docs/adaptation.md)
+ADAPT_METHODS = ("off", "observer", "params", "last-layer")
+
+
+@dataclass(frozen=True)
+class AdaptSettings:
+    """Online adaptation of the MPC's prediction model (docs/adaptation.md).
+
+    Every method estimates, from the flight's own transitions over one model step (measured
+    x(t) against the model's F(x(t - dt), mean u)), a residual acceleration a(x, u) (world
+    linear, m/s^2, and body angular, rad/s^2) added over the horizon: per stage
+    ``x+ += [dt^2/2 a_lin, 0, dt a_lin, dt a_ang]``.
+
+    Attributes:
+        method: "off" (the frozen model), "observer" (a random-walk Kalman filter of a
+            constant residual: offset-free MPC), "params" (recursive least squares of thrust
+            scale, body linear drag and a world force (the wind's), plus a body angular
+            bias), "last-layer" (RLS of a linear map from the network's last hidden features
+            to the residual, Neural-Fly style; PINN and KNODE models only).
+        measurement_std: std of one residual measurement, m/s^2 (rad/s^2 angular).
+        process_std: observer: random-walk std of the residual per update, m/s^2.
+        forgetting: RLS forgetting factor in (0.9, 1] (params, last-layer).
+        prior_std: RLS: prior std of each parameter (scaled per parameter, see adapt.py).
+        angular: also estimate the body angular acceleration residual.
+        max_acceleration: bound on each linear correction component, m/s^2 (clipped, counted).
+        max_angular: bound on each angular correction component, rad/s^2.
+        gate: a residual measurement beyond this (m/s^2, any component) is rejected, counted.
+    """
+
+    method: str = "off"
+    measurement_std: float = 0.5
+    process_std: float = 0.03
+    forgetting: float = 0.99
+    prior_std: float = 1.0
+    angular: bool = True
+    max_acceleration: float = 8.0
+    max_angular: float = 30.0
+    gate: float = 50.0
+
+    def __post_init__(self) -> None:
+        if self.method not in ADAPT_METHODS:
+            raise ConfigError("adapt.method", self.method, f"one of {', '.join(ADAPT_METHODS)}")
+        for name, lo, hi in (("measurement_std", 1e-6, 1e3), ("process_std", 0.0, 1e3),
+                             ("prior_std", 1e-6, 1e3), ("max_acceleration", 1e-3, 100.0),
+                             ("max_angular", 1e-3, 1e3), ("gate", 1e-3, 1e4)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                    and math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"adapt.{name}", v, f"a number in [{lo:g}, {hi:g}]")
+            object.__setattr__(self, name, float(v))
+        f = self.forgetting
+        if not (isinstance(f, (int, float)) and math.isfinite(f) and 0.9 < f <= 1.0):
+            raise ConfigError("adapt.forgetting", f, "a number in (0.9, 1]")
+        object.__setattr__(self, "forgetting", float(f))
+        if not isinstance(self.angular, bool):
+            raise ConfigError("adapt.angular", self.angular, "true or false")
+
+    @property
+    def on(self) -> bool:
+        return self.method != "off"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def coerce(cls, value) -> "AdaptSettings":
+        """From an AdaptSettings, a method name, a dict of fields or None (off)."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, str):
+            return cls(method=value)
+        if isinstance(value, dict):
+            known = set(cls.__dataclass_fields__)
+            bad = sorted(set(value) - known)
+            if bad:
+                raise ConfigError(f"adapt.{bad[0]}", value[bad[0]],
+                                  "a field of AdaptSettings: " + ", ".join(sorted(known)))
+            return cls(**value)
+        raise ConfigError("adapt", value, "a method name, a dict of AdaptSettings fields or None")
 
 
 @dataclass(frozen=True)
@@ -30,6 +111,8 @@ class MpcSettings:
             "auto" (acados when it loads, else casadi).
         qp_solver: QP solver of the casadi backend.
         time_budget_ms: a solve slower than this counts as a fault (fallback); None: no budget.
+        adapt: online adaptation (:class:`AdaptSettings`, or its method name / dict);
+            default off: the frozen model.
     """
 
     horizon: float = 1.0
@@ -40,6 +123,7 @@ class MpcSettings:
     backend: str = "auto"
     qp_solver: str = "qrqp"
     time_budget_ms: float | None = None
+    adapt: AdaptSettings = field(default_factory=AdaptSettings)
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -66,6 +150,7 @@ class MpcSettings:
         if self.time_budget_ms is not None and not (
                 math.isfinite(self.time_budget_ms) and self.time_budget_ms > 0):
             raise ConfigError("time_budget_ms", self.time_budget_ms, "None or a time > 0 ms")
+        object.__setattr__(self, "adapt", AdaptSettings.coerce(self.adapt))
 
     @property
     def dt(self) -> float:
@@ -75,4 +160,8 @@ class MpcSettings:
     def to_dict(self) -> dict:
         d = asdict(self)
         d.pop("extra")
+        if self.adapt.on:
+            d["adapt"] = self.adapt.to_dict()
+        else:  # the frozen MPC's dict (and every sweep key) as before adaptation existed
+            d.pop("adapt")
         return d

@@ -146,6 +146,15 @@ class DynamicsModel(ABC):
         that form (cheaper to check and pack)."""
         raise NotImplementedError(f"{type(self).__name__} has no base step / correction split")
 
+    def last_features(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """The last hidden layer's activations (n, H) of a network model at (n, 13), (n, 4)
+        (what last-layer adaptation maps linearly); None for a model without one."""
+        return None
+
+    def set_time(self, t: float) -> None:
+        """Told the flight time t (s) before each control step (a model that follows a known
+        schedule, e.g. the oracle of a changing plant, uses it; others ignore it)."""
+
     def describe(self) -> dict:
         """Metadata stored with flight logs."""
         return {"model": self.name, "dt": self.dt, "airframe": self.airframe.name}

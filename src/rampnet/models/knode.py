@@ -143,6 +143,10 @@ class KnodeModel(OdeModel):
         z = network_inputs(x, u)
         return np.tanh(z @ self._W1.T + self._b1) @ self._W2.T + self._b2
 
+    def last_features(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The residual network's hidden activations (n, H) at (n, 13), (n, 4)."""
+        return np.tanh(x[:, 3:] @ self._W1x_t + u @ self._W1u_t + self._b1)
+
     def ode(self, x: Any, u: Any) -> Any:
         f = nominal_ode(x, u, self.airframe)
         g = self.residual(x, u)

@@ -228,6 +228,13 @@ class PinnModel(DynamicsModel):
                 acts.append(h)
         return h @ self._w_out + self._b_out, acts
 
+    def last_features(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The last hidden layer's activations (n, H) at (n, 13), (n, 4) (float64)."""
+        h = np.tanh(np.concatenate([x, u], axis=1) @ self._w_in + self._b_in)
+        for w, b in self._hidden:
+            h = np.tanh(h @ w + b)
+        return h
+
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x, u = check_state_input(x, u)
         lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])

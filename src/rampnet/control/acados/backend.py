@@ -37,9 +37,12 @@ from rampnet.quadrotor.dynamics import NU, NX
 
 
 class AcadosRtiBackend:
+    """``offset``: the solve takes per-stage additive offsets of the step (online adaptation):
+    in F0 of the affine forms, as per-stage parameters after theta of a compiled step."""
+
     name = "acados"
 
-    def __init__(self, problem: RtiProblem, model: DynamicsModel) -> None:
+    def __init__(self, problem: RtiProblem, model: DynamicsModel, offset: bool = False) -> None:
         self.problem = problem
         form = getattr(model, "solver_form", "compiled")
         if form not in ("compiled", "affine"):
@@ -55,21 +58,34 @@ class AcadosRtiBackend:
         self.x_cols = np.asarray(model.correction_x_cols) if base is not None else None
         kind = ("hyb" if base is not None else "aff") if step is None else (
             "par" if theta is not None else "sym")
+        #: a compiled step with an offset parameter (adaptation)
+        self.offset = bool(offset) and step is not None
+        kind += "_off" if self.offset else ""
         name = re.sub(r"\W", "_", f"rampnet_{model.name}_{kind}")
         Q, R = np.diag(problem.Q), np.diag(problem.R)
         ocp = make_tracking_ocp(name, NX, NU, problem.N, problem.N * problem.dt, Q, R,
                                 problem.dt * np.diag(problem.Q_terminal), problem.u_min,
-                                problem.u_max, disc_dyn=step, base_dyn=base, x_cols=self.x_cols)
+                                problem.u_max, disc_dyn=step, base_dyn=base, x_cols=self.x_cols,
+                                offset=self.offset)
         self.solver = build_solver(ocp)
-        if theta is not None:  # the same theta on every stage
-            set_stage_params(self.solver, np.tile(theta, (problem.N + 1, 1)))
+        self._theta = np.zeros(0) if theta is None else np.asarray(theta, dtype=float)
+        if theta is not None or self.offset:  # the same theta on every stage, offsets 0
+            row = np.concatenate([self._theta, np.zeros(NX if self.offset else 0)])
+            set_stage_params(self.solver, np.tile(row, (problem.N + 1, 1)))
         #: the stage parameter rows, reused every solve
         self._params = np.empty((problem.N, int(self.solver.acados_ocp.dims.np)))
 
     def solve(self, x0: np.ndarray, X_guess: np.ndarray, U_guess: np.ndarray,
-              Yx: np.ndarray, Yu: np.ndarray, lin: Linearization | None) -> RtiSolution:
+              Yx: np.ndarray, Yu: np.ndarray, lin: Linearization | None,
+              offset: np.ndarray | None = None) -> RtiSolution:
+        """``offset`` (N, 13): per-stage offsets of a compiled step built with ``offset``."""
         solver, n = self.solver, self.problem.N
         set_tracking_data(solver, x0, np.hstack([Yx[:n], Yu]), Yx[n])
+        if offset is not None and self.offset:
+            P = self._params
+            P[:, :self._theta.shape[0]] = self._theta
+            P[:, self._theta.shape[0]:] = offset
+            set_stage_params(solver, P)
         if self.needs_linearization:
             # a reduced linearisation carries its point z = [x[cols], u] (the MPC's X_guess[:n],
             # U_guess): packed as it is, without densifying A and B

@@ -79,7 +79,7 @@ def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np
                       qp_solver_cond_N: int | None = None,
                       nlp_solver_type: str = "SQP_RTI",
                       base_dyn: "casadi.Function | None" = None,
-                      x_cols: np.ndarray | None = None) -> "AcadosOcp":
+                      x_cols: np.ndarray | None = None, offset: bool = False) -> "AcadosOcp":
     """The MPC's OCP: discrete dynamics, LINEAR_LS tracking of [x; u], bounds on u, SQP-RTI.
 
     Dynamics: ``x_{k+1} = disc_dyn(x_k, u_k[, theta])`` compiled into the solver when ``disc_dyn`` (a CasADi
@@ -89,7 +89,9 @@ def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np
     those columns of A (and entries of x_bar) are parameters. ``base_dyn`` (an SX Function
     x, u -> x_next) makes it the hybrid model ``x_{k+1} = base_dyn(x, u) + F0 + A (x - x_bar)
     + B (u - u_bar)``: the base compiled (acados linearises it in generated code), the
-    affine part the per-stage linearisation of a model's correction.
+    affine part the per-stage linearisation of a model's correction. ``offset`` (with
+    ``disc_dyn``): ``x_{k+1} = disc_dyn(x, u[, theta]) + d`` with a per-stage parameter d (nx)
+    after theta (an online adaptation's correction; the affine forms take it in F0).
 
     Cost: ``y_k = [x_k; u_k]``, ``W = blockdiag(Q, R)`` on stages 0..N-1 (acados multiplies stage
     costs by dt = horizon / N), ``y_N = x_N`` with ``Q_terminal``; references are set per stage
@@ -145,6 +147,11 @@ def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np
             model.disc_dyn_expr = disc_dyn(x, u, model.p)
         else:
             model.disc_dyn_expr = disc_dyn(x, u)
+        if offset:  # an additive per-stage offset d after theta
+            d = sym("d", nx)
+            model.p = d if n_p == 0 else ca.vertcat(model.p, d)
+            model.disc_dyn_expr = model.disc_dyn_expr + d
+            n_p += nx
     else:
         x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
         cols = list(range(nx)) if x_cols is None else [int(c) for c in x_cols]
