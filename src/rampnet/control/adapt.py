@@ -212,7 +212,10 @@ class Adapter:
 
     def observe(self, t: float, x: np.ndarray) -> None:
         """Update the estimate from the transition ending at (t, x)."""
-        win = self._window(t) if np.isfinite(x).all() else None
+        finite = bool(np.isfinite(x).all())
+        if not finite:
+            self.counts["rejected_nonfinite"] += 1
+        win = self._window(t) if finite else None
         if win is not None:
             x_old, u_bar = win
             pred = (self._stage(x_old[None], u_bar[None], copy=False)[0][0]
@@ -298,6 +301,8 @@ class Adapter:
         """The command ``u`` (4,) applied from time t at the measured state x (and one row of
         :meth:`estimate` in :attr:`history`: one per control step)."""
         self.history.append(self.estimate())
+        if self._buffer and t <= self._buffer[-1][0]:  # time went back: a new window
+            self._buffer.clear()
         if np.isfinite(x).all() and np.isfinite(u).all():
             self._buffer.append((float(t), np.array(x, dtype=float), np.array(u, dtype=float)))
 

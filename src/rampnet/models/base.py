@@ -154,6 +154,7 @@ class DynamicsModel(ABC):
     def set_time(self, t: float) -> None:
         """Told the flight time t (s) before each control step (a model that follows a known
         schedule, e.g. the oracle of a changing plant, uses it; others ignore it)."""
+        return None
 
     def describe(self) -> dict:
         """Metadata stored with flight logs."""

@@ -5,5 +5,6 @@ from rampnet.sim.plant import (
     DRAG_ABS_EPS, Plant, PlantDivergedError, plant_airframe, plant_ode, plant_ode_theta)
 from rampnet.sim.protocol import PlantProtocol
 
-__all__ = ["PRESETS", "CHANGEABLE", "N_THETA", "Change", "plant_ode_theta", "Disturbances", "Plant", "PlantDivergedError", "plant_ode",
+__all__ = ["PRESETS", "CHANGEABLE", "N_THETA", "Change", "plant_ode_theta",
+           "Disturbances", "Plant", "PlantDivergedError", "plant_ode",
            "plant_airframe", "DRAG_ABS_EPS", "PlantProtocol"]

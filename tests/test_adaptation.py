@@ -1,0 +1,343 @@
+"""Plants that change during a flight, and the MPC's online adaptation (issue 21)."""
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rampnet.control.adapt import Adapter
+from rampnet.control.settings import AdaptSettings, MpcSettings
+from rampnet.errors import ConfigError
+from rampnet.models.ideal import IdealModel
+from rampnet.models.knode import KnodeModel, zero_weights
+from rampnet.models.nominal import NominalModel
+from rampnet.quadrotor.dynamics import hover_input, hover_state, nominal_ode
+from rampnet.quadrotor.params import hummingbird
+from rampnet.sim import Disturbances, Plant, plant_airframe, plant_ode, plant_ode_theta
+
+AF = hummingbird()
+FIXTURE = Path(__file__).parent / "fixtures" / "frozen_mpc.npz"
+
+
+def _state(rng):
+    x = hover_state()
+    x[3:7] = rng.normal(size=4)
+    x[3:7] /= np.linalg.norm(x[3:7])
+    x[7:13] = rng.normal(size=6)
+    return x
+
+
+# ------------------------------------------------------------------ changing plants
+@pytest.mark.parametrize("event, field", [
+    ({"time": -1.0, "mass_scale": 1.2}, "events[0].time"),
+    ({"time": 1.0, "ramp": -1, "mass_scale": 1.2}, "events[0].ramp"),
+    ({"time": 1.0, "mas_scale": 1.2}, "events[0].values.mas_scale"),
+    ({"time": 1.0, "mass_scale": 0.0}, "events[0].mass_scale"),
+    ({"time": 1.0, "motor_efficiency": [1, 1, 1]}, "events[0].motor_efficiency"),
+    ({"time": 1.0}, "events[0].values"),
+    ({"ramp": 1.0, "mass_scale": 1.2}, "events[0].Change"),
+])
+def test_a_bad_change_names_its_field(event, field):
+    with pytest.raises(ConfigError) as err:
+        Disturbances(events=[event])
+    assert err.value.field == f"Disturbances.{field}"
+
+
+def test_changes_must_come_in_time_order():
+    with pytest.raises(ConfigError, match=r"events\[1\]\.time"):
+        Disturbances(events=[{"time": 5.0, "ramp": 2.0, "mass_scale": 1.2},
+                             {"time": 6.0, "mass_scale": 1.3}])
+
+
+def test_events_round_trip_and_a_plant_without_them_keeps_its_dict():
+    d = Disturbances.preset("paper-payload")
+    assert Disturbances.from_dict(d.to_dict()) == d
+    assert "events" not in Disturbances.preset("paper").to_dict()  # old task keys unchanged
+    assert d.at(0.0) == Disturbances.preset("paper")
+    assert d.at(8.0).mass_scale == pytest.approx(1.25)
+
+
+def test_a_ramp_is_linear_between_its_ends():
+    d = Disturbances(wind_mean=(1.0, 0.0, 0.0),
+                     events=[{"time": 2.0, "ramp": 4.0, "wind_mean": (3.0, -2.0, 0.0)}])
+    w = d.theta_at([0.0, 2.0, 3.0, 5.0, 6.0, 9.0])[:, 12:14]
+    expect = [[1, 0], [1, 0], [1.5, -0.5], [2.5, -1.5], [3, -2], [3, -2]]
+    np.testing.assert_allclose(w, expect, atol=1e-12)
+
+
+def test_the_parametric_plant_ode_is_plant_ode():
+    rng = np.random.default_rng(1)
+    d = Disturbances(drag_linear=(0.3, 0.2, 0.5), drag_quadratic=(0.05, 0.0, 0.02),
+                     motor_efficiency=(0.8, 1.0, 0.95, 1.1), wind_mean=(2.0, -1.0, 0.5),
+                     mass_scale=1.25, inertia_scale=1.4)
+    for _ in range(5):
+        x, u = _state(rng), hover_input(AF) + rng.normal(0, 0.5, 4)
+        np.testing.assert_allclose(plant_ode_theta(x, u, AF, d.theta()),
+                                   plant_ode(x, u, AF, d), rtol=1e-12, atol=1e-12)
+
+
+def test_a_plant_changes_at_the_time_of_its_event():
+    """Before the change the plant flies as the unchanged one; after it as a plant built with
+    the new values from the start (a second implementation: the scaled airframe)."""
+    base = Disturbances.preset("paper-deterministic")
+    new = {"mass_scale": 1.25, "inertia_scale": 1.25, "wind_mean": (3.0, 0.0, 0.0),
+           "motor_efficiency": (0.83, 1.0, 0.96, 0.97)}
+    changing = replace(base, events=({"time": 0.5, **new},))
+    x0, u = hover_state(), hover_input(AF) + np.array([0.05, -0.05, 0.1, 0.0])
+    a, b = Plant(AF, base), Plant(AF, changing)
+    a.reset(x0)
+    b.reset(x0)
+    for _ in range(50):
+        xa, xb = a.step(u, 0.01), b.step(u, 0.01)
+    np.testing.assert_allclose(xb, xa, atol=1e-12)
+    after = Plant(AF, replace(base, **new))
+    after.reset(xb, t0=0.5)
+    for _ in range(50):
+        xb, xc = b.step(u, 0.01), after.step(u, 0.01)
+    for _ in range(50):
+        xa = a.step(u, 0.01)
+    np.testing.assert_allclose(xb, xc, atol=1e-10)
+    assert np.abs(xb - xa).max() > 1e-2  # the change is felt
+
+
+def test_the_ideal_model_follows_the_change_stage_by_stage():
+    d = Disturbances.preset("clean-payload")
+    model = IdealModel(AF, 0.05, d)
+    before, after = IdealModel(AF, 0.05, d.at(0.0)), IdealModel(AF, 0.05, d.at(9.0))
+    rng = np.random.default_rng(2)
+    X = np.stack([_state(rng) for _ in range(20)])
+    U = hover_input(AF) + rng.normal(0, 0.3, (20, 4))
+    model.set_time(7.5)  # stages 0-9 before t = 8 s, 10-19 after
+    lin, l0, l1 = model.linearize(X, U), before.linearize(X, U), after.linearize(X, U)
+    np.testing.assert_allclose(lin.F[:10], l0.F[:10], atol=1e-12)
+    np.testing.assert_allclose(lin.F[10:], l1.F[10:], atol=1e-12)
+    np.testing.assert_allclose(lin.B[10:], l1.B[10:], atol=1e-12)
+    assert not np.allclose(l0.F[10:], l1.F[10:], atol=1e-4)
+
+
+# ------------------------------------------------------------------ settings
+def test_adaptation_settings_validate_and_refuse_what_does_not_apply():
+    with pytest.raises(ConfigError, match="adapt.method"):
+        MpcSettings(adapt="observe")
+    with pytest.raises(ConfigError, match="adapt.forgetting"):
+        AdaptSettings(method="params", forgetting=1.5)
+    with pytest.raises(ConfigError, match="adapt.gaet"):
+        MpcSettings(adapt={"method": "params", "gaet": 3})
+    with pytest.raises(ConfigError, match="last hidden layer"):
+        Adapter(AdaptSettings(method="last-layer"), NominalModel(AF, 0.05))
+    assert "adapt" not in MpcSettings().to_dict()
+    assert MpcSettings(adapt="observer").to_dict()["adapt"]["method"] == "observer"
+
+
+# ------------------------------------------------------------------ estimators, open loop
+def _feed(adapter, true_step, seconds=6.0, seed=0, noise=0.0, v_std=1.5):
+    """Drive ``adapter`` with measured transitions of ``true_step(x, u, h)``: one model step
+    (5 control periods of 0.01 s) from a random state (tilt up to ~0.3 rad, velocity ~1.5
+    m/s, rates ~0.3 rad/s) under random thrusts; ``noise`` (m/s, rad/s) on the measured
+    v, w. No controller: the excitation is chosen. Returns the last measured state."""
+    rng = np.random.default_rng(seed)
+    t = 0.0
+    for _ in range(int(round(seconds / 0.05))):
+        x = hover_state()
+        x[3:7] = np.concatenate([[1.0], rng.normal(0, 0.12, 3)])
+        x[3:7] /= np.linalg.norm(x[3:7])
+        x[7:10] = rng.normal(0, v_std, 3)
+        x[10:13] = rng.normal(0, 0.3, 3)
+        for _ in range(5):
+            u = hover_input(AF) * (1.0 + rng.normal(0, 0.15, 4))
+            adapter.record(t, x, u)
+            x = true_step(x, u, 0.01)
+            t += 0.01
+        x = x.copy()
+        x[7:13] += noise * rng.normal(size=6)
+        adapter.observe(t, x)
+    return x
+
+
+def _rk4(ode, x, u, h, n=5):
+    from rampnet.integrators import rk4_step
+
+    for _ in range(n):
+        x = rk4_step(ode, x, u, h / n)
+    return x
+
+
+def test_the_observer_sees_a_wind_step_as_k1_wind_over_m():
+    """Nominal model, a plant with linear drag only: after the wind steps from 0 to 3 m/s
+    the observed residual acceleration changes by k1 * wind / m on that axis (drag is linear
+    in the air-relative velocity), 0.9 m/s^2 here; the estimate follows to 5 % (the
+    residual varies with the random velocities, 0.3 m/s std: k1 * 0.3 / m = 0.1 m/s^2 per
+    window, averaged over the filter's ~25 windows; 120 windows after the step)."""
+    k1 = (0.216, 0.216, 0.42)
+    calm, windy = Disturbances(drag_linear=k1), Disturbances(drag_linear=k1,
+                                                             wind_mean=(3.0, 0.0, 0.0))
+    ad = Adapter(AdaptSettings(method="observer", process_std=0.02), NominalModel(AF, 0.05))
+
+    def diff(dist):  # the residual at hover attitude and zero velocity
+        x = hover_state()
+        return (plant_ode(x, hover_input(AF), AF, dist) - nominal_ode(x, hover_input(AF), AF))
+
+    est = []
+    for dist in (calm, windy):
+        _feed(ad, lambda x, u, h, d=dist: _rk4(lambda xx, uu: plant_ode(xx, uu, AF, d),
+                                                 x, u, h), seconds=6.0, v_std=0.3)
+        est.append(ad.estimate()[:3].copy())
+    step = est[1] - est[0]
+    expect = (diff(windy) - diff(calm))[7:10]
+    assert expect[0] == pytest.approx(k1[0] * 3.0 / AF.mass)
+    np.testing.assert_allclose(step, expect, atol=0.05 * abs(expect[0]))
+    assert ad.counts["updates"] == 240 and ad.counts["resets"] == 0
+
+
+def test_rls_finds_the_plants_drag_wind_force_and_thrust_scale():
+    """A plant with linear drag, a mean wind and weaker motors, the nominal model: the RLS
+    parameters converge to the plant's (drag k1 on x and y to 5 %, the wind's force
+    k1 * wind to 5 %, the thrust scale error to 0.01)."""
+    k1 = (0.25, 0.2, 0.3)
+    wind = (2.0, -1.0, 0.0)
+    eff = 0.9
+    dist = Disturbances(drag_linear=k1, wind_mean=wind, motor_efficiency=(eff,) * 4)
+    ad = Adapter(AdaptSettings(method="params", forgetting=0.999, angular=False),
+                 NominalModel(AF, 0.05))
+    _feed(ad, lambda x, u, h: _rk4(lambda xx, uu: plant_ode(xx, uu, AF, dist), x, u, h),
+          seconds=20.0)
+    s, kx, ky, _, fx, fy = ad.estimate()
+    assert s == pytest.approx(eff - 1.0, abs=0.01)
+    assert kx == pytest.approx(k1[0], rel=0.05) and ky == pytest.approx(k1[1], rel=0.05)
+    # f = R diag(k) R^T w: the attitude wanders by ~0.3 rad: compare at a few percent
+    assert fx == pytest.approx(k1[0] * wind[0], rel=0.08)
+    assert fy == pytest.approx(k1[1] * wind[1], rel=0.08)
+
+
+def test_last_layer_learns_a_constant_residual_on_a_knode():
+    """A KNODE whose residual net is zero (the nominal model), a plant with a constant world
+    force: the last layer's correction converges to that force over m (its bias feature
+    carries it), 0.02 m/s^2."""
+    force = np.array([0.5, -0.3, 0.2])
+    model = KnodeModel(AF, 0.05, zero_weights(16, seed=1))
+
+    def ode(x, u):
+        d = nominal_ode(x, u, AF)
+        d[7:10] += force / AF.mass
+        return d
+
+    ad = Adapter(AdaptSettings(method="last-layer", forgetting=0.995), model)
+    x = _feed(ad, lambda x, u, h: _rk4(ode, x, u, h), seconds=10.0)
+    a = ad.acceleration(x[None], hover_input(AF)[None])[0]
+    np.testing.assert_allclose(a[:3], force / AF.mass, atol=0.02)
+
+
+def test_estimates_stay_bounded_under_noise_and_garbage_is_rejected_and_counted():
+    dist = Disturbances.preset("paper-deterministic")
+    for method in ("observer", "params"):
+        ad = Adapter(AdaptSettings(method=method), NominalModel(AF, 0.05))
+        _feed(ad, lambda x, u, h: _rk4(lambda xx, uu: plant_ode(xx, uu, AF, dist), x, u, h),
+              seconds=3.0, noise=0.02)
+        assert np.isfinite(ad.estimate()).all()
+        corr = ad.correction(np.tile(hover_state(), (20, 1)), np.tile(hover_input(AF), (20, 1)))
+        assert np.abs(corr[:, 7:10]).max() <= 0.05 * ad.settings.max_acceleration + 1e-12
+        n = ad.counts["updates"]
+        x = hover_state()
+        ad.record(99.95, x, hover_input(AF))
+        bad = x.copy()
+        bad[7] = np.nan
+        ad.observe(100.0, bad)                   # a NaN measurement
+        assert ad.counts["rejected_nonfinite"] == 1
+        ad.record(100.45, x, hover_input(AF))
+        far = x.copy()
+        far[8] = 1e3                             # a garbage velocity: a 2e4 m/s^2 residual
+        ad.observe(100.5, far)
+        assert ad.counts["rejected_gate"] == 1
+        assert ad.counts["updates"] == n and np.isfinite(ad.estimate()).all()
+
+
+class _Stay(NominalModel):
+    """A model that predicts no motion (finite whatever the command)."""
+
+    def casadi_step(self):
+        return None
+
+    def step(self, x, u):
+        return np.array(x, dtype=float)
+
+
+def test_a_diverged_estimator_is_reset_and_counted():
+    """A garbage command (1e300 N) overflows the regressor: the update stays finite; an
+    estimator whose covariance has become NaN is reset on its next update, counted."""
+    ad = Adapter(AdaptSettings(method="params"), _Stay(AF, 0.05))
+    x = hover_state()
+    x1 = x.copy()
+    x1[7] = 0.1
+    ad.record(0.0, x, np.full(4, 1e300))
+    with np.errstate(all="ignore"):
+        ad.observe(0.05, x1)
+    assert np.isfinite(ad.estimate()).all() and ad.counts["resets"] == 0
+    ad._rls.P[:] = np.nan                        # a diverged covariance
+    ad.record(0.05, x, hover_input(AF))
+    ad.observe(0.10, x1)
+    assert ad.counts["resets"] == 1
+    assert np.all(ad.estimate() == 0.0) and np.isfinite(ad._rls.P).all()
+
+
+# ------------------------------------------------------------------ closed loop
+def test_adaptation_off_flies_todays_controller_bit_for_bit():
+    """The spec and the commands of the frozen MPC at commit 20152e6 (fixtures/README.md)."""
+    from rampnet.control.acados import acados_available
+    from rampnet.flightspec import FlightSpec, run_flight
+
+    if not acados_available()[0]:
+        pytest.skip("acados unavailable")
+    spec = FlightSpec(controller="nominal-mpc", trajectory="circle", speed=2.5, duration=6.0,
+                      disturbances="paper", backend="acados", seed=3,
+                      mpc={"adapt": "off"})
+    assert spec.key() == "78fcaac256ee"
+    log = run_flight(spec, plot=False).log
+    with np.load(FIXTURE) as data:
+        assert np.array_equal(log.u, data["u"])
+    assert log.series == {}
+
+
+@pytest.fixture(scope="module")
+def wind_flights():
+    """Nominal MPC on the noise-free plant whose wind steps to 3 m/s at 8 s, frozen and with
+    each adaptation."""
+    from rampnet.flightspec import FlightSpec, run_flight
+
+    out = {}
+    for method in ("off", "observer", "params"):
+        spec = FlightSpec(controller="nominal-mpc", trajectory="circle", speed=2.5,
+                          duration=13.0, disturbances="clean-wind-step",
+                          mpc={"adapt": method})
+        out[method] = run_flight(spec, plot=False)
+    return out
+
+
+def _rmse(log, lo, hi):
+    e = np.linalg.norm(log.x[:, :3] - log.x_ref[:, :3], axis=1)
+    sel = (log.t >= lo) & (log.t < hi)
+    return float(np.sqrt(np.mean(e[sel] ** 2)))
+
+
+def test_adaptive_nominal_mpc_tracks_better_after_the_wind_step(wind_flights):
+    frozen = _rmse(wind_flights["off"].log, 10.0, 13.0)
+    for method in ("observer", "params"):
+        r = wind_flights[method]
+        assert r.summary["status"] == "ok"
+        assert _rmse(r.log, 10.0, 13.0) < 0.5 * frozen
+        assert r.summary["adapt_resets"] == 0 and r.summary["adapt_updates"] > 1000
+
+
+def test_the_observed_residual_follows_the_true_one_in_closed_loop(wind_flights):
+    """The observer's world residual against the truth at the flown states (plant_ode of the
+    values in force minus nominal_ode), averaged over the last 3 s: within 0.1 m/s^2 (the
+    measurement lags the truth by half a model step plus the filter's memory, on a
+    residual that turns with the circle)."""
+    log = wind_flights["observer"].log
+    dist = Disturbances.preset("clean-wind-step")
+    est = log.series["adapt"][:, :3]
+    truth = np.array([(plant_ode(x, u, AF, dist.at(t)) - nominal_ode(x, u, AF))[7:10]
+                      for t, x, u in zip(log.t, log.x, log.u)])
+    late = log.t >= 10.0
+    assert np.abs(est[late] - truth[late]).mean() < 0.1
+    assert np.abs(truth[late]).mean() > 0.5   # the test can fail: the residual is large
+    assert plant_airframe(AF, dist.at(9.0)).mass == AF.mass
