@@ -205,7 +205,8 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
 def test_plan_shares_models_and_only_validates():
     cfg = make_config("quick")
     plan = build_plan(cfg)
-    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization"}
+    assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization",
+                         "adaptation"}
     default_data = {t.key for t in plan["fig5"] if t.kind == "collect"}
     trains = {e: {t.key for t in ts if t.kind == "train" and t.params["model"] == "pinn"
                   and t.labels["opts"]["data_ratio"] == 1.0 and len(t.labels["opts"]) == 3

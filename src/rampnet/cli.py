@@ -740,7 +740,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "preset (the default)")
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
     rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
-                                   "ablations,generalization (default: all)")
+                                   "ablations,generalization,adaptation (default: all)")
     from rampnet.experiments.paper import MAX_SEEDS
 
     rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,
@@ -766,7 +766,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                  f"in [1, {MAX_TASKS_CEILING}]"),
                     default=MAX_TASKS,
                     help=f"refuse a grid of more tasks than this (default {MAX_TASKS}; "
-                         "--full --seeds 3 is 2334 tasks)")
+                         "--full --seeds 3 is 3774 tasks)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)

@@ -272,7 +272,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     ``spec.allow_infeasible``.
     """
     from rampnet.flight import fly
-    from rampnet.metrics import flight_metrics
+    from rampnet.metrics import change_metrics, flight_metrics
 
     if out_dir is not None:  # the summary marks a finished flight: written last, gone first
         (Path(out_dir) / "summary.json").unlink(missing_ok=True)
@@ -290,8 +290,10 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
               "feasible": feasible}
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)
+    changes = spec.disturbance_value.change_times() if not custom else []
     summary = {**spec.to_dict(), "key": spec.key(), **flight_metrics(log),
                **adaptation_counts(log), "feasible": feasible,
+               **(change_metrics(log, changes[0][0]) if changes else {}),
                "backend": getattr(getattr(controller, "backend", None), "name", ""),
                "event": log.event, "wall_s": time.perf_counter() - started}
     log_path = plot_path = None

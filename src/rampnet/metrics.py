@@ -192,3 +192,46 @@ def relative_increase(value, ideal) -> float:
     if math.isinf(v):
         raise ValueError(f"value = {value!r} must be finite (or nan for a missing metric)")
     return abs(v - i) / i
+
+
+#: s: the window before a change whose RMSE is the pre-change error, and the rolling window
+#: of the recovery time
+PRE_CHANGE_WINDOW = 4.0
+RECOVERY_WINDOW = 0.5
+
+
+def change_metrics(log: FlightLog, change_time: float, factor: float = 1.5) -> dict:
+    """Tracking around a change of the plant at ``change_time`` s.
+
+    ``rmse_pre_change``: position RMSE (m) over the :data:`PRE_CHANGE_WINDOW` s before it
+    (from ``metric_start`` at the earliest); ``rmse_post_change``: after it, to the end;
+    ``worst_transient``: the largest position error (m) after it; ``recovery_s``: from the
+    change to the end of the last stretch where the rolling RMS error (over
+    :data:`RECOVERY_WINDOW` s) exceeds ``factor`` x the pre-change RMSE (0: never; nan: not
+    recovered by the end of the flight, or no pre-change error).
+    """
+    t = np.asarray(log.t, dtype=np.float64)
+    x, ref = np.asarray(log.x, dtype=np.float64), np.asarray(log.x_ref, dtype=np.float64)
+    e = np.linalg.norm(x[:, :3] - ref[:, :3], axis=1)
+    ok = np.isfinite(e)
+    pre = ok & (t >= max(log.metric_start, change_time - PRE_CHANGE_WINDOW)) & (t < change_time)
+    post = ok & (t >= change_time)
+    nan = float("nan")
+    out = {"rmse_pre_change": float(np.sqrt(np.mean(e[pre] ** 2))) if pre.any() else nan,
+           "rmse_post_change": float(np.sqrt(np.mean(e[post] ** 2))) if post.any() else nan,
+           "worst_transient": float(e[post].max()) if post.any() else nan, "recovery_s": nan}
+    if not (post.any() and math.isfinite(out["rmse_pre_change"])) or log.status != "ok":
+        return out
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    w = max(1, int(round(RECOVERY_WINDOW / dt)))
+    sq = np.where(ok, e, 0.0) ** 2
+    c = np.concatenate([[0.0], np.cumsum(sq)])
+    k = np.arange(t.size)
+    lo = np.maximum(k - w + 1, 0)
+    rolling = np.sqrt((c[k + 1] - c[lo]) / (k + 1 - lo))
+    above = np.flatnonzero(post & (rolling > factor * out["rmse_pre_change"]))
+    if above.size == 0:
+        out["recovery_s"] = 0.0
+    elif above[-1] < t.size - 1:
+        out["recovery_s"] = float(t[above[-1] + 1] - change_time)
+    return out

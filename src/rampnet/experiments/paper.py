@@ -71,7 +71,7 @@ QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MOD
 MODES = {"quick": QUICK, "full": FULL}
 
 #: the most tasks a planned sweep may have without ``max_tasks`` (``--max-tasks``) raised:
-#: ``--full --seeds 3`` is 2334 tasks; an overrides file with 5000 variants is refused
+#: ``--full --seeds 3`` is 3774 tasks (2334 before the adaptation experiment); an overrides file with 5000 variants is refused
 MAX_TASKS = 4000
 #: the hard ceiling of ``max_tasks`` (a sweep's plan and rows are held in memory)
 MAX_TASKS_CEILING = 1_000_000
@@ -399,7 +399,7 @@ def build_plan(cfg: dict, max_tasks: int = MAX_TASKS) -> dict[str, list[Task]]:
             if len(keys) > max_tasks:
                 raise ConfigError("the sweep's grid", f"more than {max_tasks} tasks",
                                   f"at most {max_tasks} tasks (--max-tasks N raises the cap, "
-                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 2334)")
+                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 3774)")
             tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 

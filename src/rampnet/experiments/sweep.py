@@ -344,7 +344,11 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
     keep = ("rmse", "dtw", "solve_ms_median", "solve_ms_p99", "solve_ms_mean", "failures",
             "steps", "failures_total", "steps_total", "truncated", "status", "feasible",
             "backend", "event")
+    # a plant that changes in flight, online adaptation (issue 21): present only there
+    extra = ("rmse_pre_change", "rmse_post_change", "worst_transient", "recovery_s",
+             "adapt_updates", "adapt_resets", "adapt_rejected", "adapt_clipped")
     row = {k: s.get(k) for k in keep}
+    row.update({k: s[k] for k in extra if k in s})
     row["flight_wall_s"] = s.get("wall_s")
     row["path"] = os.path.relpath(out, out_dir)
     row["inputs"] = inputs

@@ -325,26 +325,32 @@ CHANGES: dict[str, str] = {
 }
 
 
-def _changed(base: dict, change: str) -> dict:
-    """The preset ``base`` with the change ``change`` of :data:`CHANGES` at CHANGE_TIME."""
-    d = Disturbances(**base)
+def with_change(dist: Disturbances, change: str, time: float = CHANGE_TIME,
+                ramp: float = 0.0) -> Disturbances:
+    """``dist`` with the change ``change`` (one of :data:`CHANGES`) at ``time`` s over
+    ``ramp`` s (0 = a step), relative to its own values (e.g. motor 0 to 0.85 of its own)."""
+    if change not in CHANGES:
+        raise ConfigError("change", change, "one of " + ", ".join(CHANGES))
     if change == "wind-step":
         values = {"wind_mean": (3.0, 0.0, 0.0)}
     elif change == "payload":
-        values = {"mass_scale": 1.25 * d.mass_scale, "inertia_scale": 1.25 * d.inertia_scale}
+        values = {"mass_scale": 1.25 * dist.mass_scale,
+                  "inertia_scale": 1.25 * dist.inertia_scale}
     elif change == "motor-loss":
-        values = {"motor_efficiency": (0.85 * d.motor_efficiency[0], *d.motor_efficiency[1:])}
+        values = {"motor_efficiency": (0.85 * dist.motor_efficiency[0],
+                                       *dist.motor_efficiency[1:])}
     else:
-        lin = d.drag_linear if any(d.drag_linear) else _PAPER["drag_linear"]
-        quad = d.drag_quadratic if any(d.drag_quadratic) else _PAPER["drag_quadratic"]
+        lin = dist.drag_linear if any(dist.drag_linear) else _PAPER["drag_linear"]
+        quad = dist.drag_quadratic if any(dist.drag_quadratic) else _PAPER["drag_quadratic"]
         values = {"drag_linear": tuple(1.5 * v for v in lin),
                   "drag_quadratic": tuple(1.5 * v for v in quad)}
-    return {**base, "events": ({"time": CHANGE_TIME, **values},)}
+    return replace(dist, events=(*dist.events, {"time": time, "ramp": ramp, **values}))
 
 
 # each change on the paper plant, and on its noise-free part ("paper-deterministic")
 for _change in CHANGES:
-    _PRESETS[f"paper-{_change}"] = _changed(_PAPER, _change)
-    _PRESETS[f"clean-{_change}"] = _changed(_PRESETS["paper-deterministic"], _change)
+    for _prefix, _base in (("paper", "paper"), ("clean", "paper-deterministic")):
+        _PRESETS[f"{_prefix}-{_change}"] = with_change(
+            Disturbances(**_PRESETS[_base]), _change).to_dict()
 
 PRESETS: tuple[str, ...] = tuple(_PRESETS)

@@ -35,10 +35,12 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from rampnet.experiments.catalog import ablations, fig4, fig5, fig6, generalization, table3
+from rampnet.experiments.catalog import (
+    ablations, adaptation, fig4, fig5, fig6, generalization, table3)
 
 #: every experiment, name -> module, in the paper's order (the order of the report)
 MODULES: dict[str, ModuleType] = {m.NAME: m for m in (fig4, fig5, fig6, table3, ablations,
                                                       generalization)}
+MODULES[adaptation.NAME] = adaptation  # issue 21: plants that change in flight
 
 __all__ = ["MODULES"]
