@@ -165,19 +165,25 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     for m, a in cells:  # warm-up: build or load each cached solver
         open_loop_step_times(zoo[m], calls=20, adapt=a)
     wall = {c: [] for c in cells}
+    cpu = {c: [] for c in cells}
     for _ in range(repeats):
         for m, a in cells:
-            wall[m, a].append(float(np.median(open_loop_step_times(zoo[m], calls, adapt=a))))
+            w, c = open_loop_step_times(zoo[m], calls, adapt=a, cpu=True)
+            wall[m, a].append(float(np.median(w)))
+            cpu[m, a].append(float(np.median(c)))
     med = {c: statistics.median(v) for c, v in wall.items()}
+    med_cpu = {c: statistics.median(v) for c, v in cpu.items()}
     lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at states near a "
              f"circle reference (the estimate updated on every call), median of {repeats} "
-             "rounds, one core; in brackets the extra cost over the frozen model.", "",
+             "rounds, one core: wall time, then the CPU time of the calls (this thread); "
+             "the extra cost over the frozen model in brackets.", "",
              "| model | frozen | " + " | ".join(ADAPTATIONS) + " |",
              "|---|---|" + "---|" * len(ADAPTATIONS)]
     for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
-        row = [f"{med[m, 'off']:.3f}"]
+        row = [f"{med[m, 'off']:.3f} / {med_cpu[m, 'off']:.3f}"]
         for a in ADAPTATIONS:
-            row.append(f"{med[m, a]:.3f} (+{med[m, a] - med[m, 'off']:.3f})"
+            row.append(f"{med[m, a]:.3f} (+{med[m, a] - med[m, 'off']:.3f}) / "
+                       f"{med_cpu[m, a]:.3f} (+{med_cpu[m, a] - med_cpu[m, 'off']:.3f})"
                        if (m, a) in med else "refused")
         lines.append(f"| {m} | " + " | ".join(row) + " |")
     lines += ["", "Targets (issue 21): observer and params <= +0.1 ms median, last-layer of "

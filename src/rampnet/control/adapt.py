@@ -285,17 +285,18 @@ class Adapter:
 
     def correction(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Per-stage additive state offsets (n, 13) at the stage points (n, 13), (n, 4)."""
-        a = self.acceleration(X, U)
+        observer = self.settings.method == "observer"  # one value for every stage
+        a = self.acceleration(X[:1], U[:1]) if observer else self.acceleration(X, U)
         if (np.abs(a) > self._lim).any():
             self.counts["clipped"] += 1
             a = np.clip(a, -self._lim, self._lim)
         self._a0 = a[0]
         dt = self.dt
-        out = np.zeros((X.shape[0], NX))
+        out = np.zeros((a.shape[0], NX))
         out[:, 0:3] = 0.5 * dt * dt * a[:, :3]
         out[:, 7:10] = dt * a[:, :3]
         out[:, 10:13] = dt * a[:, 3:]
-        return out
+        return np.repeat(out, X.shape[0], axis=0) if observer else out
 
     def record(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
         """The command ``u`` (4,) applied from time t at the measured state x (and one row of
