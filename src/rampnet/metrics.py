@@ -197,7 +197,7 @@ def relative_increase(value, ideal) -> float:
 #: s: the window before a change whose RMSE is the pre-change error, and the rolling window
 #: of the recovery time
 PRE_CHANGE_WINDOW = 4.0
-RECOVERY_WINDOW = 0.5
+RECOVERY_WINDOW = 1.0
 
 
 def change_metrics(log: FlightLog, change_time: float, factor: float = 1.5) -> dict:

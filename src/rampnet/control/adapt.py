@@ -16,18 +16,22 @@ Measurement: each control step at time t, the transition over one model step dt 
 control period dividing dt); its residual ``y = (x(t) - F(x(t - dt), u_bar))[v, w] / dt``
 (6) is what the model missed. Three estimators (``AdaptSettings.method``):
 
-* ``observer``: ``a = d`` constant, d a random walk, a Kalman filter per component
+* ``observer``: ``a_lin = d`` constant, d a random walk, a Kalman filter per component
   (offset-free MPC's disturbance observer);
 * ``params``: ``a_lin = Phi(x, u) theta``, theta = [thrust scale error s, body linear drag
   k (3, N/(m/s)), horizontal world force f (2, N: the wind's, f = R diag(k) R^T w)]:
   ``a_lin = s R e3 sum(u) / m - R diag(k) R^T v / m + [f, 0] / m`` (m the airframe's mass),
   fitted by recursive least squares with forgetting, a covariance bound and a box (near
   hover a vertical force would be collinear with s: it is left out, the thrust scale takes
-  a vertical residual); ``a_ang`` as the observer's;
-* ``last-layer``: ``a = Theta^T [h(x, u), 1]``, h the network's last hidden features
-  (:meth:`DynamicsModel.last_features`), Theta ((H + 1) x 6) by RLS with one covariance
-  shared by the six outputs (Neural-Fly's law), forgetting, a covariance bound and a bound on
-  |Theta| (projection: scaled back onto the ball).
+  a vertical residual);
+* ``last-layer``: ``a_lin = Theta^T [h(x, u), 1]``, h the network's last hidden features
+  (:meth:`DynamicsModel.last_features`), Theta ((H + 1) x 3) by RLS with one covariance
+  shared by the three outputs (Neural-Fly's law), forgetting, a covariance bound and a bound
+  on |Theta| (projection: scaled back onto the ball).
+
+The angular residual ``a_ang`` (with ``angular``) is, for every method, a constant with a
+random-walk Kalman filter of its own measurement noise (the rotor-thrust noise makes one
+0.05 s measurement of the body angular acceleration ~10 x noisier than the linear one).
 
 Safety: a measurement that is non-finite or beyond ``gate`` is rejected; an estimate that
 becomes non-finite resets the estimator; the correction is clipped to ``max_acceleration`` /
@@ -107,8 +111,8 @@ class Rls:
 
 class SharedRls:
     """RLS of ``y = Theta^T phi`` (phi (n,), y (m,)) with one covariance P (n, n) for the m
-    outputs (Neural-Fly), forgetting, the covariance bounded by its prior, and Theta
-    projected onto the Frobenius ball of radius ``bound``."""
+    outputs (Neural-Fly), forgetting, each diagonal of the covariance bounded by its prior,
+    and Theta projected onto the Frobenius ball of radius ``bound``."""
 
     def __init__(self, n: int, m: int, prior: float, r: float, forgetting: float,
                  bound: float) -> None:
@@ -129,8 +133,10 @@ class SharedRls:
         if norm > self.bound:
             self.Theta *= self.bound / norm
         P = (self.P - np.outer(K, Pphi)) / self.lam
-        top = float(np.max(np.diag(P)))
-        self.P = P if top <= self.prior2 else P * (self.prior2 / top)
+        # bound each diagonal by the prior, shrinking only the directions beyond it (a
+        # global scale would also kill the gain of the excited directions)
+        scale = np.sqrt(np.maximum(np.diag(P) / self.prior2, 1.0))
+        self.P = P / np.outer(scale, scale)
 
 
 class Adapter:
@@ -147,9 +153,11 @@ class Adapter:
         self.dt = model.dt
         self.mass = model.airframe.mass
         s = settings
-        # observer: the residual itself; params: its angular part (the linear one is the RLS's)
-        n_kf = 6 if s.method == "observer" and s.angular else 3
-        self._kf = RandomWalkKf(n_kf, s.process_std, s.measurement_std, s.max_acceleration)
+        # the linear residual: the observer's KF, else the method's RLS; the angular residual
+        # (every method, with ``angular``): a KF with its own (larger) measurement noise
+        self._kf = RandomWalkKf(3, s.process_std, s.measurement_std, s.max_acceleration)
+        self._kf_ang = RandomWalkKf(3, s.angular_process_std, s.angular_measurement_std,
+                                    s.max_angular)
         self._rls = None
         if s.method == "params":
             # priors: thrust scale 0.3, drag 0.5 N/(m/s), force 0.5 g m N (scaled by prior_std)
@@ -165,9 +173,8 @@ class Adapter:
                 raise ConfigError("adapt.method", s.method, f"observer or params: model "
                                   f"{model.name!r} has no last hidden layer (last-layer "
                                   "adaptation is for the network models: ramp-net, knode)")
-            self._rls = SharedRls(h.shape[1] + 1, 6 if s.angular else 3, s.prior_std,
-                                  s.measurement_std, s.forgetting,
-                                  4.0 * s.max_acceleration)
+            self._rls = SharedRls(h.shape[1] + 1, 3, s.prior_std, s.measurement_std,
+                                  s.forgetting, 4.0 * s.max_acceleration)
         elif s.method != "observer":
             raise ConfigError("adapt.method", s.method, "observer, params or last-layer")
         self.names = self._names()
@@ -187,10 +194,14 @@ class Adapter:
             return ["thrust_scale", "k_x", "k_y", "k_z", "f_x", "f_y"] + ang
         return ["a_x", "a_y", "a_z"] + ang  # last-layer: its correction at the current state
 
-    def reset(self) -> None:
+    def _reset_estimates(self) -> None:
         self._kf.reset()
+        self._kf_ang.reset()
         if self._rls is not None:
             self._rls.reset()
+
+    def reset(self) -> None:
+        self._reset_estimates()
         self._buffer: deque = deque()
         self.counts: Counter[str] = Counter()
         self.history: list[np.ndarray] = []
@@ -231,30 +242,26 @@ class Adapter:
                 self.counts["updates"] += 1
                 if not self._finite():
                     self.counts["resets"] += 1
-                    self._kf.reset()
-                    if self._rls is not None:
-                        self._rls.reset()
+                    self._reset_estimates()
 
     def _update(self, y, x_old, u_bar) -> None:
         method = self.settings.method
+        if self.settings.angular:
+            self._kf_ang.update(y[3:])
         if method == "observer":
-            self._kf.update(y)
-            return
-        if method == "params":
-            Phi = self._regressor(x_old[None], u_bar[None])[0]
-            self._rls.update(Phi, y[:3])
-            if self.settings.angular:
-                self._kf.update(y[3:])
-            return
-        h = self.model.last_features(x_old[None], u_bar[None])[0]
-        self._rls.update(np.append(h, 1.0), y)
+            self._kf.update(y[:3])
+        elif method == "params":
+            self._rls.update(self._regressor(x_old[None], u_bar[None])[0], y[:3])
+        else:
+            h = self.model.last_features(x_old[None], u_bar[None])[0]
+            self._rls.update(np.append(h, 1.0), y[:3])
 
     def _finite(self) -> bool:
-        ok = np.isfinite(self._kf.x).all() and np.isfinite(self._kf.P).all()
+        parts = [self._kf.x, self._kf.P, self._kf_ang.x, self._kf_ang.P]
         if self._rls is not None:
-            est = self._rls.theta if hasattr(self._rls, "theta") else self._rls.Theta
-            ok = ok and np.isfinite(est).all() and np.isfinite(self._rls.P).all()
-        return bool(ok)
+            parts += [getattr(self._rls, "theta", None), getattr(self._rls, "Theta", None),
+                      self._rls.P]
+        return all(np.isfinite(a).all() for a in parts if a is not None)
 
     def _regressor(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Phi (n, 3, 6) of the params method at states (n, 13) and thrusts (n, 4)."""
@@ -273,14 +280,14 @@ class Adapter:
         a = np.zeros((n, 6))
         method = self.settings.method
         if method == "observer":
-            a[:, :len(self._kf.x)] = self._kf.x
+            a[:, :3] = self._kf.x
         elif method == "params":
             a[:, :3] = self._regressor(X, U) @ self._rls.theta
-            if self.settings.angular:
-                a[:, 3:] = self._kf.x
         else:
             h = self.model.last_features(X, U)
-            a[:, :self._rls.m] = h @ self._rls.Theta[:-1] + self._rls.Theta[-1]
+            a[:, :3] = h @ self._rls.Theta[:-1] + self._rls.Theta[-1]
+        if self.settings.angular:
+            a[:, 3:] = self._kf_ang.x
         return a
 
     def correction(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -311,12 +318,12 @@ class Adapter:
     def estimate(self) -> np.ndarray:
         """The current estimates, one per :attr:`names`."""
         s = self.settings
-        ang = self._kf.x[-3:] if s.angular and s.method != "last-layer" else np.zeros(0)
+        ang = self._kf_ang.x if s.angular else np.zeros(0)
         if s.method == "observer":
-            return self._kf.x.copy() if s.angular else self._kf.x[:3].copy()
+            return np.concatenate([self._kf.x, ang])
         if s.method == "params":
             return np.concatenate([self._rls.theta, ang])
-        return self._a0[:len(self.names)].copy()  # last-layer: its correction at the state
+        return np.concatenate([self._a0[:3], ang])  # last-layer: its correction at the state
 
     def summary(self) -> dict:
         """Counts and the estimate names (what a flight's config records)."""

@@ -32,8 +32,11 @@ class AdaptSettings:
             scale, body linear drag and a world force (the wind's), plus a body angular
             bias), "last-layer" (RLS of a linear map from the network's last hidden features
             to the residual, Neural-Fly style; PINN and KNODE models only).
-        measurement_std: std of one residual measurement, m/s^2 (rad/s^2 angular).
-        process_std: observer: random-walk std of the residual per update, m/s^2.
+        measurement_std: std of one linear residual measurement, m/s^2.
+        process_std: observer: random-walk std of the linear residual per update, m/s^2.
+        angular_measurement_std: std of one angular residual measurement, rad/s^2 (1 N of
+            thrust noise per rotor at 500 Hz: ~7 rad/s^2 over 0.05 s on the Hummingbird).
+        angular_process_std: random-walk std of the angular residual per update, rad/s^2.
         forgetting: RLS forgetting factor in (0.9, 1] (params, last-layer).
         prior_std: RLS: prior std of each parameter (scaled per parameter, see adapt.py).
         angular: also estimate the body angular acceleration residual.
@@ -45,6 +48,8 @@ class AdaptSettings:
     method: str = "off"
     measurement_std: float = 0.5
     process_std: float = 0.03
+    angular_measurement_std: float = 7.0
+    angular_process_std: float = 0.2
     forgetting: float = 0.99
     prior_std: float = 1.0
     angular: bool = True
@@ -56,6 +61,8 @@ class AdaptSettings:
         if self.method not in ADAPT_METHODS:
             raise ConfigError("adapt.method", self.method, f"one of {', '.join(ADAPT_METHODS)}")
         for name, lo, hi in (("measurement_std", 1e-6, 1e3), ("process_std", 0.0, 1e3),
+                             ("angular_measurement_std", 1e-6, 1e4),
+                             ("angular_process_std", 0.0, 1e4),
                              ("prior_std", 1e-6, 1e3), ("max_acceleration", 1e-3, 100.0),
                              ("max_angular", 1e-3, 1e3), ("gate", 1e-3, 1e4)):
             v = getattr(self, name)

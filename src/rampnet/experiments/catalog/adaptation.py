@@ -195,7 +195,7 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             "`params` (RLS of thrust scale, drag, wind force), `last-layer` (RLS on the "
             "network's last hidden features). Ideal MPC's oracle follows the change. RMSE "
             f"before: the 4 s before the change; after: the {c['duration'] - c['change_time']:g}"
-            " s after it; recovery: until the 0.5 s rolling RMS error stays within 1.5 x the "
+            " s after it; recovery: until the 1 s rolling RMS error stays within 1.5 x the "
             "pre-change RMSE (- = not recovered); worst transient: the largest error after "
             "the change. Mean ± std over references, speeds and seeds.", ""]
     figures = []
