@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rampnet.experiments.catalog.generalization import regime_tasks
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, num, save, spec_of, table
-from rampnet.experiments.sweep import collect_task
-from rampnet.registry import LABEL, MODEL_OF_CONTROLLER
+from rampnet.registry import LABEL
 
 NAME = "adaptation"
 ALIASES: tuple[str, ...] = ()
@@ -56,10 +56,7 @@ def plan(cfg: dict, seed: int, tools) -> None:
 
     c = cfg[NAME]
     for regime in c["regimes"]:
-        d = tools.add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
-                      role="data", regime=regime)
-        models = {m: tools.add(tools.model(m, d, seed), role="model", regime=regime)
-                  for m in c["methods"] if m in MODEL_OF_CONTROLLER}
+        d, models = regime_tasks(cfg, seed, tools, regime, c["methods"])
         base = Disturbances.preset(regime)
         for change in c["changes"]:
             plant = with_change(base, change, c["change_time"]).to_dict()

@@ -54,15 +54,22 @@ NOTES: list[str] = []
 
 
 # ------------------------------------------------------------------ plan
+def regime_tasks(cfg: dict, seed: int, tools, regime: str, methods) -> tuple:
+    """D collected in plant ``regime`` and the learned models of ``methods`` trained on it
+    (an experiment with its own regimes): (data task, {method: train task})."""
+    d = tools.add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
+                  role="data", regime=regime)
+    models = {m: tools.add(tools.model(m, d, seed), role="model", regime=regime)
+              for m in methods if m in MODEL_OF_CONTROLLER}
+    return d, models
+
+
 def plan(cfg: dict, seed: int, tools) -> None:
     """Per regime of its own list: D collected and the learned models trained in that
     regime, every case flown by every method."""
     c = cfg[NAME]
     for regime in c["regimes"]:
-        d = tools.add(collect_task(seed=seed, **{**cfg["collect"], "disturbances": regime}),
-                      role="data", regime=regime)
-        models = {m: tools.add(tools.model(m, d, seed), role="model", regime=regime)
-                  for m in c["methods"] if m in MODEL_OF_CONTROLLER}
+        d, models = regime_tasks(cfg, seed, tools, regime, c["methods"])
         for i, case in enumerate(c["cases"]):
             geo = {k: v for k, v in case.items() if k != "name"}
             others = [m for m in c["methods"] if m != "nominal-mpc"]
