@@ -156,6 +156,33 @@ ADAPTATIONS = {"observer": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
                "last-layer": ("ramp-net", "knode-mpc")}
 
 
+def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
+    """Median CPU time (ms, this thread) of the adapter's own work per control step
+    (``observe`` + ``correction`` over N stages + ``record``) at states near a circle
+    reference: the extra cost without the solver, which a loaded machine blurs less."""
+    from rampnet.control.adapt import Adapter
+    from rampnet.control.settings import AdaptSettings
+    from rampnet.quadrotor import hummingbird
+    from rampnet.trajectories import circle
+
+    af = hummingbird()
+    traj = circle(radius=3.0, speed=1.0)
+    ad = Adapter(AdaptSettings(method=method), model)
+    times = np.arange(calls + N + 1) * 0.01 + 2.0
+    ref = traj.sample(times, af)
+    X, U = ref.state(), ref.u
+    rng = np.random.default_rng(0)
+    out = np.empty(calls)
+    for k in range(calls):
+        x = X[k] + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
+        start = time.thread_time()
+        ad.observe(float(times[k]), x)
+        ad.correction(X[k:k + N], U[k:k + N])
+        ad.record(float(times[k]), x, U[k])
+        out[k] = 1e3 * (time.thread_time() - start)
+    return float(np.median(out))
+
+
 def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     """Markdown lines: the median controller call (N = 20) of each model frozen and with each
     online adaptation, and the extra cost; frozen and adaptive calls alternate within each
@@ -186,6 +213,14 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
                        f"{med_cpu[m, a]:.3f} (+{med_cpu[m, a] - med_cpu[m, 'off']:.3f})"
                        if (m, a) in med else "refused")
         lines.append(f"| {m} | " + " | ".join(row) + " |")
+    own = {(m, a): min(adapter_cpu_ms(zoo[m], a, calls) for _ in range(repeats))
+           for m, a in cells if a != "off"}
+    lines += ["", "The adapter's own work per control step (observe + correction over 20 "
+              "stages + record), CPU ms, the least of the rounds' medians:", "",
+              "| model | " + " | ".join(ADAPTATIONS) + " |", "|---|" + "---|" * len(ADAPTATIONS)]
+    for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+        lines.append(f"| {m} | " + " | ".join(f"{own[m, a]:.3f}" if (m, a) in own else
+                                               "refused" for a in ADAPTATIONS) + " |")
     lines += ["", "Targets (issue 21): observer and params <= +0.1 ms median, last-layer of "
               "the 4 x 128 PINN <= +0.3 ms."]
     return lines

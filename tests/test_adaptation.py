@@ -262,8 +262,8 @@ class _Stay(NominalModel):
 
 
 def test_a_diverged_estimator_is_reset_and_counted():
-    """A garbage command (1e300 N) overflows the regressor: the update stays finite; an
-    estimator whose covariance has become NaN is reset on its next update, counted."""
+    """A garbage command (1e300 N) overflows the RLS update (inf / NaN): the estimator is
+    reset, counted; so is one whose covariance has become NaN, on its next update."""
     ad = Adapter(AdaptSettings(method="params"), _Stay(AF, 0.05))
     x = hover_state()
     x1 = x.copy()
@@ -271,12 +271,82 @@ def test_a_diverged_estimator_is_reset_and_counted():
     ad.record(0.0, x, np.full(4, 1e300))
     with np.errstate(all="ignore"):
         ad.observe(0.05, x1)
-    assert np.isfinite(ad.estimate()).all() and ad.counts["resets"] == 0
+    assert ad.counts["resets"] == 1 and np.all(ad.estimate() == 0.0)
     ad._rls.P[:] = np.nan                        # a diverged covariance
     ad.record(0.05, x, hover_input(AF))
     ad.observe(0.10, x1)
-    assert ad.counts["resets"] == 1
+    assert ad.counts["resets"] == 2
     assert np.all(ad.estimate() == 0.0) and np.isfinite(ad._rls.P).all()
+
+
+class _NumpyRls:
+    """A second implementation of the params RLS (NumPy, with its regressor from rotation
+    matrices) to check the compiled one against."""
+
+    def __init__(self, prior, r, lam, lo, hi):
+        self.prior2, self.r2, self.lam = np.asarray(prior) ** 2, r * r, lam
+        self.lo, self.hi = np.asarray(lo), np.asarray(hi)
+        self.theta, self.P = np.zeros(len(prior)), np.diag(self.prior2)
+
+    @staticmethod
+    def regressor(x, u, m):
+        from scipy.spatial.transform import Rotation
+
+        q = x[3:7] / np.linalg.norm(x[3:7])
+        R = Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()   # xyzw at the boundary
+        vb = R.T @ x[7:10]
+        Phi = np.zeros((3, 6))
+        Phi[:, 0] = R[:, 2] * u.sum() / m
+        Phi[:, 1:4] = -R * vb / m
+        Phi[0, 4] = Phi[1, 5] = 1.0 / m
+        return Phi
+
+    def update(self, x, u, y, m):
+        Phi = self.regressor(x, u, m)
+        PPt = self.P @ Phi.T
+        K = np.linalg.solve(Phi @ PPt + self.lam * self.r2 * np.eye(3), PPt.T).T
+        self.theta = np.clip(self.theta + K @ (y - Phi @ self.theta), self.lo, self.hi)
+        P = (self.P - K @ PPt.T) / self.lam
+        P = 0.5 * (P + P.T)
+        sc = np.sqrt(np.maximum(np.diag(P) / self.prior2, 1.0))
+        self.P = P / np.outer(sc, sc)
+
+
+def test_the_compiled_params_core_is_the_numpy_rls():
+    from rampnet.control.adapt_params import ParamsCore
+
+    rng = np.random.default_rng(4)
+    prior, lo, hi = np.array([0.3, 0.5, 0.5, 0.2, 3.0, 3.0]), -np.ones(6), 2 * np.ones(6)
+    core, ref = ParamsCore(AF.mass, prior, 0.5, 0.98, lo, hi), _NumpyRls(prior, 0.5, 0.98, lo, hi)
+    P, theta = np.diag(prior ** 2), np.zeros(6)
+    X = np.stack([_state(rng) for _ in range(7)])
+    U = hover_input(AF) + rng.normal(0, 0.5, (7, 4))
+    for x, u in zip(X, U):
+        y = rng.normal(0, 1.0, 3)
+        P, theta = core.update(P, theta, x, u, y)
+        ref.update(x, u, y, AF.mass)
+        np.testing.assert_allclose(theta, ref.theta, atol=1e-12)
+        np.testing.assert_allclose(P, ref.P, atol=1e-12)
+    np.testing.assert_allclose(core.acceleration(X, U, theta),
+                               [ref.regressor(x, u, AF.mass) @ theta for x, u in zip(X, U)],
+                               atol=1e-12)
+
+
+def test_the_params_regressor_is_the_plants_physics_at_level_attitude():
+    """At identity attitude the plant's residual over the nominal ODE (linear drag k1, wind
+    w, efficiency e) is exactly Phi [e - 1, k1, k1_x w_x, k1_y w_y]."""
+    from rampnet.control.adapt_params import ParamsCore
+
+    k1, w, e = (0.25, 0.2, 0.3), (2.0, -1.0, 0.0), 0.9
+    dist = Disturbances(drag_linear=k1, wind_mean=w, motor_efficiency=(e,) * 4)
+    x = hover_state()
+    x[7:10] = [1.5, -0.5, 0.3]
+    u = hover_input(AF) * 1.1
+    truth = (plant_ode(x, u, AF, dist) - nominal_ode(x, u, AF))[7:10]
+    theta = np.array([e - 1.0, *k1, k1[0] * w[0], k1[1] * w[1]])
+    core = ParamsCore(AF.mass, np.ones(6), 0.5, 0.99, -np.ones(6), np.ones(6))
+    np.testing.assert_allclose(core.acceleration(x[None], u[None], theta)[0], truth,
+                               atol=1e-12)
 
 
 # ------------------------------------------------------------------ closed loop

@@ -21,7 +21,8 @@ control period dividing dt); its residual ``y = (x(t) - F(x(t - dt), u_bar))[v, 
 * ``params``: ``a_lin = Phi(x, u) theta``, theta = [thrust scale error s, body linear drag
   k (3, N/(m/s)), horizontal world force f (2, N: the wind's, f = R diag(k) R^T w)]:
   ``a_lin = s R e3 sum(u) / m - R diag(k) R^T v / m + [f, 0] / m`` (m the airframe's mass),
-  fitted by recursive least squares with forgetting, a covariance bound and a box (near
+  fitted by recursive least squares with forgetting, a covariance bound and a box
+  (:mod:`rampnet.control.adapt_params`: compiled, one call per step; near
   hover a vertical force would be collinear with s: it is left out, the thrust scale takes
   a vertical residual);
 * ``last-layer``: ``a_lin = Theta^T [h(x, u), 1]``, h the network's last hidden features
@@ -44,14 +45,14 @@ from collections import Counter, deque
 
 import numpy as np
 
+from rampnet.control.adapt_params import ParamsCore
 from rampnet.control.settings import AdaptSettings
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel
-from rampnet.quadrotor.dynamics import NX
 from rampnet.models.stage_map import StageMap
-from rampnet.quadrotor.quaternion import quat_to_matrix
+from rampnet.quadrotor.dynamics import NX
 
-__all__ = ["Adapter", "make_adapter", "Rls", "RandomWalkKf"]
+__all__ = ["Adapter", "make_adapter", "RandomWalkKf", "SharedRls"]
 
 #: s: how close a buffered time must be to t - dt to start the measured window
 _T_TOL = 1e-6
@@ -78,35 +79,17 @@ class RandomWalkKf:
         self.P *= 1.0 - k
 
 
-class Rls:
-    """Recursive least squares of ``y = Phi theta`` (y (m,), Phi (m, n)) with forgetting.
+class _ParamsState:
+    """theta (6) and its covariance P (6, 6) of the params method (updated by
+    :class:`~rampnet.control.adapt_params.ParamsCore`), from the prior."""
 
-    ``P`` starts at ``diag(prior^2)``; each update divides by the forgetting factor, and the
-    covariance is bounded (each diagonal at most its prior: no wind-up without excitation);
-    theta is projected onto the box ``lo <= theta <= hi``.
-    """
-
-    def __init__(self, prior: np.ndarray, r: float, forgetting: float,
-                 lo: np.ndarray, hi: np.ndarray) -> None:
+    def __init__(self, prior: np.ndarray) -> None:
         self.prior2 = np.asarray(prior, dtype=np.float64) ** 2
-        self.r2, self.lam = r * r, forgetting
-        self.lo, self.hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         self.reset()
 
     def reset(self) -> None:
         self.theta = np.zeros(self.prior2.shape[0])
         self.P = np.diag(self.prior2)
-
-    def update(self, Phi: np.ndarray, y: np.ndarray) -> None:
-        P = self.P
-        PPt = P @ Phi.T                                            # (n, m)
-        S = Phi @ PPt + self.lam * self.r2 * np.eye(Phi.shape[0])  # (m, m)
-        K = np.linalg.solve(S, PPt.T).T                            # (n, m)
-        self.theta = np.clip(self.theta + K @ (y - Phi @ self.theta), self.lo, self.hi)
-        P = (P - K @ PPt.T) / self.lam
-        P = 0.5 * (P + P.T)
-        scale = np.sqrt(np.maximum(np.diag(P) / self.prior2, 1.0))  # bound the diagonal
-        self.P = P / np.outer(scale, scale)
 
 
 class SharedRls:
@@ -159,6 +142,7 @@ class Adapter:
         self._kf_ang = RandomWalkKf(3, s.angular_process_std, s.angular_measurement_std,
                                     s.max_angular)
         self._rls = None
+        self._params = None
         if s.method == "params":
             # priors: thrust scale 0.3, drag 0.5 N/(m/s), force 0.5 g m N (scaled by prior_std)
             g = model.airframe.gravity
@@ -166,7 +150,9 @@ class Adapter:
             f_max = s.max_acceleration * self.mass
             lo = np.array([-0.8, -0.5, -0.5, -0.5, -f_max, -f_max])
             hi = np.array([0.8, 3.0, 3.0, 3.0, f_max, f_max])
-            self._rls = Rls(prior, s.measurement_std, s.forgetting, lo, hi)
+            self._params = ParamsCore(self.mass, prior, s.measurement_std, s.forgetting,
+                                      lo, hi)
+            self._rls = _ParamsState(prior)
         elif s.method == "last-layer":
             h = model.last_features(np.zeros((1, NX)), np.zeros((1, 4)))
             if h is None:
@@ -251,7 +237,8 @@ class Adapter:
         if method == "observer":
             self._kf.update(y[:3])
         elif method == "params":
-            self._rls.update(self._regressor(x_old[None], u_bar[None])[0], y[:3])
+            st = self._rls
+            st.P, st.theta = self._params.update(st.P, st.theta, x_old, u_bar, y[:3])
         else:
             h = self.model.last_features(x_old[None], u_bar[None])[0]
             self._rls.update(np.append(h, 1.0), y[:3])
@@ -263,16 +250,6 @@ class Adapter:
                       self._rls.P]
         return all(np.isfinite(a).all() for a in parts if a is not None)
 
-    def _regressor(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Phi (n, 3, 6) of the params method at states (n, 13) and thrusts (n, 4)."""
-        R = quat_to_matrix(X[:, 3:7])                     # (n, 3, 3) body -> world
-        vb = np.einsum("nji,nj->ni", R, X[:, 7:10])        # R^T v
-        Phi = np.zeros((X.shape[0], 3, 6))
-        Phi[:, :, 0] = R[:, :, 2] * (U.sum(axis=1) / self.mass)[:, None]
-        Phi[:, :, 1:4] = R * (-vb / self.mass)[:, None, :]
-        Phi[:, 0, 4] = Phi[:, 1, 5] = 1.0 / self.mass
-        return Phi
-
     # -- the correction ------------------------------------------------------------------
     def acceleration(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The estimated residual acceleration (n, 6) at (n, 13), (n, 4), unclipped."""
@@ -282,7 +259,7 @@ class Adapter:
         if method == "observer":
             a[:, :3] = self._kf.x
         elif method == "params":
-            a[:, :3] = self._regressor(X, U) @ self._rls.theta
+            a[:, :3] = self._params.acceleration(X, U, self._rls.theta)
         else:
             h = self.model.last_features(X, U)
             a[:, :3] = h @ self._rls.Theta[:-1] + self._rls.Theta[-1]

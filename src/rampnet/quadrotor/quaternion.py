@@ -31,38 +31,14 @@ def quat_rotate_inverse(q: Sequence[Any], v: Sequence[Any]) -> list:
     return quat_rotate((qw, -qx, -qy, -qz), v)
 
 
-def _matrix_map() -> np.ndarray:
-    """M (16, 9): vec(R) = vec(q q^T) M / |q|^2, R's entries as quadratic forms of q."""
-    m = np.zeros((4, 4, 3, 3))
-    w, x, y, z = range(4)
-    for (i, j, r, c, k) in [
-        (w, w, 0, 0, 1), (x, x, 0, 0, 1), (y, y, 0, 0, -1), (z, z, 0, 0, -1),
-        (w, w, 1, 1, 1), (x, x, 1, 1, -1), (y, y, 1, 1, 1), (z, z, 1, 1, -1),
-        (w, w, 2, 2, 1), (x, x, 2, 2, -1), (y, y, 2, 2, -1), (z, z, 2, 2, 1),
-        (x, y, 0, 1, 2), (w, z, 0, 1, -2), (x, z, 0, 2, 2), (w, y, 0, 2, 2),
-        (x, y, 1, 0, 2), (w, z, 1, 0, 2), (y, z, 1, 2, 2), (w, x, 1, 2, -2),
-        (x, z, 2, 0, 2), (w, y, 2, 0, -2), (y, z, 2, 1, 2), (w, x, 2, 1, 2)]:
-        m[i, j, r, c] += k
-    return m.reshape(16, 9)
-
-
-_QQ_TO_R = _matrix_map()
-
-
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3), body -> world, of a quaternion q (4) [w, x, y, z] (normalised
-    here); q (..., 4) gives (..., 3, 3)."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.ndim == 1:
-        w, x, y, z = q / np.linalg.norm(q)
-        return np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ])
-    qq = q[..., :, None] * q[..., None, :]   # batched: vec(q q^T) M, one GEMM
-    r = qq.reshape(q.shape[:-1] + (16,)) @ _QQ_TO_R
-    return (r / np.einsum("...i,...i->...", q, q)[..., None]).reshape(q.shape[:-1] + (3, 3))
+    """Rotation matrix (3, 3), body -> world, of one quaternion q (4) [w, x, y, z] (normalised here)."""
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:
