@@ -44,7 +44,11 @@ NOTES: list[str] = [
     "and 5 s of cruise), relative to the regime's own values; the learned models are the "
     "regime's (trained on D of the unchanged plant). The estimate of every adaptive variant "
     "starts at zero at take-off and adapts before the change too (to the model's error on "
-    "the unchanged plant).",
+    "the unchanged plant), so 'before' compares adaptive and frozen on the unchanged plant.",
+    "Adaptation: Ideal MPC is the floor of what a model can know in advance (the plant's "
+    "deterministic part, following the change), not of the tracking error: on a plant with "
+    "slow random processes (the `paper` plant's 1 s wind gusts and 2 s voltage noise) an "
+    "online estimate also tracks their current value, which the oracle does not know.",
 ]
 
 
@@ -193,8 +197,10 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             "network's last hidden features). Ideal MPC's oracle follows the change. RMSE "
             f"before: the 4 s before the change; after: the {c['duration'] - c['change_time']:g}"
             " s after it; recovery: until the 1 s rolling RMS error stays within 1.5 x the "
-            "pre-change RMSE (- = not recovered); worst transient: the largest error after "
-            "the change. Mean ± std over references, speeds and seeds.", ""]
+            "pre-change RMSE, over the flights that recovered (how many in brackets: an "
+            "adaptive variant's own pre-change error is small, so its bar is strict); worst "
+            "transient: the largest error after the change. Mean ± std over references, "
+            "speeds and seeds.", ""]
     figures = []
     for i, regime in enumerate(c["regimes"]):
         for change in c["changes"]:
@@ -207,8 +213,11 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                     vals = []
                     for q, _, digits in QUANTITIES:
                         mu, sd, n = mean_std(cell[q])
-                        vals.append("-" if not n else (fmt(mu, digits) if n == 1 else
-                                                       f"{fmt(mu, digits)} ± {fmt(sd, digits)}"))
+                        v = "-" if not n else (fmt(mu, digits) if n == 1 else
+                                               f"{fmt(mu, digits)} ± {fmt(sd, digits)}")
+                        if q == "recovery_s":  # over the flights that recovered: say how many
+                            v += f" ({n} of {len(cell[q])})"
+                        vals.append(v)
                     resets = sum(v for v in cell["resets"] if math.isfinite(v))
                     body.append([LABEL[m], a, *vals, f"{resets:g}"])
             if not body:
