@@ -176,9 +176,9 @@ def _figure(ctx: Ctx, cells: dict, regime: str, changes: list, path: Path) -> Pa
         ax.set_ylabel("position error m", fontsize=8)
         ax2.set_xlabel("t s", fontsize=8)
         ax2.set_ylabel("Nominal MPC residual m/s^2", fontsize=8)
-        if j == 0:
-            ax.legend(fontsize=6, ncol=2)
-            ax2.legend(fontsize=6, ncol=2)
+        for a in (ax, ax2) if j == 0 else ():
+            if a.get_legend_handles_labels()[0]:
+                a.legend(fontsize=6, ncol=2)
     return save(fig, path) if drawn else None
 
 
