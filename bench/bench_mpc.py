@@ -99,18 +99,20 @@ def horizon_zoo(zoo: dict) -> dict:
     return {**zoo, "ramp-net (NumPy pass)": numpy_pass}
 
 
-def round_robin_step_times(models: dict, calls: int = 600, N: int = 20) -> dict:
+def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: str = "off"
+                           ) -> dict:
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
     N x 0.05 s, one controller per model, each called in turn at every state (so a change
-    of the machine's load hits all alike): {name: (wall ms, CPU ms of this thread)}."""
+    of the machine's load hits all alike): {name: (wall ms, CPU ms of this thread)}.
+    ``adapt``: the online adaptation (``MpcSettings.adapt``), updated on every call."""
     from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N))
+    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=adapt))
              for name, m in models.items()}
     rng = np.random.default_rng(0)
     times = np.arange(calls) * 0.01 + 2.0
@@ -126,9 +128,10 @@ def round_robin_step_times(models: dict, calls: int = 600, N: int = 20) -> dict:
     return out
 
 
-def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False):
+def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False,
+                         adapt: str = "off"):
     """:func:`round_robin_step_times` of one model: wall ms (and, with ``cpu``, CPU ms)."""
-    out, out_cpu = round_robin_step_times({"model": model}, calls, N)["model"]
+    out, out_cpu = round_robin_step_times({"model": model}, calls, N, adapt)["model"]
     return (out, out_cpu) if cpu else out
 
 
@@ -188,6 +191,82 @@ def horizon_table(zoo: dict, horizons: list[int], repeats: int, calls: int = 600
     return lines
 
 
+#: the models each adaptation applies to (last-layer: the networks)
+ADAPTATIONS = {"observer": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
+               "params": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
+               "last-layer": ("ramp-net", "knode-mpc")}
+
+
+def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
+    """Median CPU time (ms, this thread) of the adapter's own work per control step
+    (``observe`` + ``correction`` over N stages + ``record``) at states near a circle
+    reference: the extra cost without the solver, which a loaded machine blurs less."""
+    from rampnet.control.adapt import Adapter
+    from rampnet.control.settings import AdaptSettings
+    from rampnet.quadrotor import hummingbird
+    from rampnet.trajectories import circle
+
+    af = hummingbird()
+    traj = circle(radius=3.0, speed=1.0)
+    ad = Adapter(AdaptSettings(method=method), model)
+    times = np.arange(calls + N + 1) * 0.01 + 2.0
+    ref = traj.sample(times, af)
+    X, U = ref.state(), ref.u
+    rng = np.random.default_rng(0)
+    out = np.empty(calls)
+    for k in range(calls):
+        x = X[k] + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
+        start = time.thread_time()
+        ad.observe(float(times[k]), x)
+        ad.correction(X[k:k + N], U[k:k + N])
+        ad.record(float(times[k]), x, U[k])
+        out[k] = 1e3 * (time.thread_time() - start)
+    return float(np.median(out))
+
+
+def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
+    """Markdown lines: the median controller call (N = 20) of each model frozen and with each
+    online adaptation, and the extra cost; frozen and adaptive calls alternate within each
+    round, so the machine's load falls on both."""
+    cells = [(m, a) for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc")
+             for a in ("off", *ADAPTATIONS) if a == "off" or m in ADAPTATIONS[a]]
+    for m, a in cells:  # warm-up: build or load each cached solver
+        open_loop_step_times(zoo[m], calls=20, adapt=a)
+    wall = {c: [] for c in cells}
+    cpu = {c: [] for c in cells}
+    for _ in range(repeats):
+        for m, a in cells:
+            w, c = open_loop_step_times(zoo[m], calls, adapt=a, cpu=True)
+            wall[m, a].append(float(np.median(w)))
+            cpu[m, a].append(float(np.median(c)))
+    med = {c: statistics.median(v) for c, v in wall.items()}
+    med_cpu = {c: statistics.median(v) for c, v in cpu.items()}
+    lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at states near a "
+             f"circle reference (the estimate updated on every call), median of {repeats} "
+             "rounds, one core: wall time, then the CPU time of the calls (this thread); "
+             "the extra cost over the frozen model in brackets.", "",
+             "| model | frozen | " + " | ".join(ADAPTATIONS) + " |",
+             "|---|---|" + "---|" * len(ADAPTATIONS)]
+    for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+        row = [f"{med[m, 'off']:.3f} / {med_cpu[m, 'off']:.3f}"]
+        for a in ADAPTATIONS:
+            row.append(f"{med[m, a]:.3f} (+{med[m, a] - med[m, 'off']:.3f}) / "
+                       f"{med_cpu[m, a]:.3f} (+{med_cpu[m, a] - med_cpu[m, 'off']:.3f})"
+                       if (m, a) in med else "refused")
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    own = {(m, a): min(adapter_cpu_ms(zoo[m], a, calls) for _ in range(repeats))
+           for m, a in cells if a != "off"}
+    lines += ["", "The adapter's own work per control step (observe + correction over 20 "
+              "stages + record), CPU ms, the least of the rounds' medians:", "",
+              "| model | " + " | ".join(ADAPTATIONS) + " |", "|---|" + "---|" * len(ADAPTATIONS)]
+    for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+        lines.append(f"| {m} | " + " | ".join(f"{own[m, a]:.3f}" if (m, a) in own else
+                                               "refused" for a in ADAPTATIONS) + " |")
+    lines += ["", "Targets (issue 21): observer and params <= +0.1 ms median, last-layer of "
+              "the 4 x 128 PINN <= +0.3 ms."]
+    return lines
+
+
 def flight_wall_time() -> float:
     """Wall time (s) of `run_flight` for the default 20 s flight (100 Hz control, 500 Hz plant)."""
     from rampnet.flightspec import FlightSpec, run_flight
@@ -209,12 +288,23 @@ def main() -> None:
                         help="table against N: call the models in turn at every state")
     parser.add_argument("--only-horizons", action="store_true",
                         help="only the table against N (no flights, no old paths)")
+    parser.add_argument("--only-adaptation", action="store_true",
+                        help="only the table of online adaptation's extra cost")
     args = parser.parse_args()
     _pin_one_core()
     from rampnet.benchreport import machine_line, update_section
     from rampnet.quadrotor import hummingbird
 
     horizons = [int(n) for n in args.horizons.split(",")]
+    if args.only_adaptation:
+        lines = [f"One core; {machine_line()}.", ""]
+        lines += adaptation_table(model_zoo(hummingbird()), args.repeats)
+        text = "\n".join(lines)
+        sys.stdout.write(text + "\n")
+        if args.write:
+            update_section(args.write, "bench_adapt",
+                           "## Online adaptation: extra cost per control step\n\n" + text)
+        return
     if args.only_horizons:
         lines = [f"One core; {machine_line()}.", ""]
         lines += horizon_table(horizon_zoo(model_zoo(hummingbird())), horizons, args.repeats,
@@ -295,8 +385,12 @@ def main() -> None:
               "See the notes below."]
     text = "\n".join(lines)
     sys.stdout.write(text + "\n")
+    adapt_text = "\n".join(adaptation_table(model_zoo(hummingbird()), args.repeats))
+    sys.stdout.write(adapt_text + "\n")
     if args.write:
         update_section(args.write, "bench_mpc", "## MPC step and flight time\n\n" + text)
+        update_section(args.write, "bench_adapt",
+                       "## Online adaptation: extra cost per control step\n\n" + adapt_text)
 
 
 if __name__ == "__main__":

@@ -297,6 +297,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         model_file=str(args.model) if args.model else None,
         allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
         airframe=None if airframe is None else airframe.to_dict(),
+        mpc={"adapt": args.adapt} if getattr(args, "adapt", "off") != "off" else None,
     )
     from rampnet.experiments.store import SweepLock
 
@@ -667,6 +668,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flight_arguments(fly)
     fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
     fly.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from rampnet.control.settings import ADAPT_METHODS
+
+    fly.add_argument("--adapt", default="off", choices=ADAPT_METHODS,
+                     help="online adaptation of the MPC's model (docs/adaptation.md): a "
+                          "disturbance observer, RLS of physical parameters, or RLS of the "
+                          "network's last layer (ramp-net, knode-mpc); default off")
     fly.set_defaults(func=_cmd_fly)
 
     from rampnet.sim import PRESETS
@@ -778,9 +785,10 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--quick", action="store_true", help="reduced grids, quick training "
                                                            "preset (the default)")
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
-    rp.add_argument("--only", help="comma-separated subset of fig4,fig5,fig6,table2,table3,"
-                                   "ablations,generalization,robustness (default: all)")
-    from rampnet.experiments.paper import MAX_SEEDS
+    from rampnet.experiments.paper import ALIASES, EXPERIMENTS, MAX_SEEDS
+
+    rp.add_argument("--only", help="comma-separated subset of "
+                                   f"{','.join(EXPERIMENTS + tuple(ALIASES))} (default: all)")
 
     rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,
                     help=f"seeds per point (mean +- std), 1 to {MAX_SEEDS}")
@@ -804,8 +812,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                  lambda v: 1 <= v <= MAX_TASKS_CEILING,
                                                  f"in [1, {MAX_TASKS_CEILING}]"),
                     default=MAX_TASKS,
-                    help="refuse a grid of more tasks than this (--full --seeds 3 is 4935 "
-                         "tasks)")
+                    help="refuse a grid of more tasks than this (docs/reproduce.md: the "
+                         "task counts of --full)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
     rp.set_defaults(func=_cmd_reproduce)

@@ -272,7 +272,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     ``spec.allow_infeasible``.
     """
     from rampnet.flight import fly
-    from rampnet.metrics import flight_metrics
+    from rampnet.metrics import change_metrics, flight_metrics
 
     if out_dir is not None:  # the summary marks a finished flight: written last, gone first
         (Path(out_dir) / "summary.json").unlink(missing_ok=True)
@@ -290,8 +290,10 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
               "feasible": feasible}
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)
+    changes = spec.disturbance_value.change_times() if not custom else []
     summary = {**spec.to_dict(), "key": spec.key(), **flight_metrics(log),
-               "feasible": feasible,
+               **adaptation_counts(log), "feasible": feasible,
+               **(change_metrics(log, changes[0][0]) if changes else {}),
                "backend": getattr(getattr(controller, "backend", None), "name", ""),
                "event": log.event, "wall_s": time.perf_counter() - started}
     log_path = plot_path = None
@@ -305,6 +307,18 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
             plot_path = plot_flight(log, out / "flight.png")
         atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return FlightResult(summary=summary, log=log, log_path=log_path, plot_path=plot_path)
+
+
+def adaptation_counts(log) -> dict:
+    """``adapt_updates``, ``adapt_resets``, ``adapt_rejected``, ``adapt_clipped`` of a flight
+    with online adaptation (its safe fallbacks, counted); {} without adaptation."""
+    info = (log.config.get("controller_config") or {}).get("adaptation")
+    if not info:
+        return {}
+    c = info.get("counts", {})
+    return {"adapt_updates": c.get("updates", 0), "adapt_resets": c.get("resets", 0),
+            "adapt_rejected": c.get("rejected_nonfinite", 0) + c.get("rejected_gate", 0),
+            "adapt_clipped": c.get("clipped", 0)}
 
 
 SUMMARY_COLUMNS = (

@@ -75,9 +75,8 @@ QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MOD
 MODES = {"quick": QUICK, "full": FULL}
 
 #: the most tasks a planned sweep may have without ``max_tasks`` (``--max-tasks``) raised:
-#: ``--full --seeds 3`` is 4935 tasks (2157 of them the robustness experiment); an overrides
-#: file with 10000 variants is refused
-MAX_TASKS = 6000
+#: ``--full --seeds 3`` is 6375 tasks; an overrides file with 10000 variants is refused
+MAX_TASKS = 8000
 #: the hard ceiling of ``max_tasks`` (a sweep's plan and rows are held in memory)
 MAX_TASKS_CEILING = 1_000_000
 #: the longest list an ``--overrides`` entry may hold (radii, speeds, cases, methods, ...)
@@ -404,7 +403,7 @@ def build_plan(cfg: dict, max_tasks: int = MAX_TASKS) -> dict[str, list[Task]]:
             if len(keys) > max_tasks:
                 raise ConfigError("the sweep's grid", f"more than {max_tasks} tasks",
                                   f"at most {max_tasks} tasks (--max-tasks N raises the cap, "
-                                  f"up to {MAX_TASKS_CEILING}; --full --seeds 3 is 4935)")
+                                  f"up to {MAX_TASKS_CEILING})")
             tasks.append(_labelled(t, exp, **labels))  # noqa: B023 - called in this iteration only
             return t
 
