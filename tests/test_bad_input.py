@@ -16,6 +16,7 @@ from rampnet.errors import ConfigError, RampnetError, ShapeError
 from rampnet.flightspec import FlightSpec
 from rampnet.models import NominalModel
 from rampnet.quadrotor import Airframe, hover_state, hummingbird
+from rampnet.registry import CONTROLLERS
 from rampnet.sim import Disturbances, Plant
 from rampnet.trajectories import make_trajectory
 
@@ -36,8 +37,7 @@ def test_flight_spec_names_the_bad_field(field, value):
 
 
 @FAST
-@given(name=st.text(min_size=1, max_size=12).filter(
-    lambda s: s not in ("nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid")))
+@given(name=st.text(min_size=1, max_size=12).filter(lambda s: s not in CONTROLLERS))
 def test_unknown_controller_names_are_refused(name):
     with pytest.raises(ConfigError, match="controller"):
         FlightSpec(controller=name)

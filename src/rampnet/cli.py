@@ -788,7 +788,7 @@ def build_parser() -> argparse.ArgumentParser:
     from rampnet.experiments.paper import ALIASES, EXPERIMENTS, MAX_SEEDS
 
     rp.add_argument("--only", help="comma-separated subset of "
-                                   f"{','.join(EXPERIMENTS + tuple(ALIASES))} (default: all)")
+                                   f"{', '.join(EXPERIMENTS + tuple(ALIASES))} (default: all)")
 
     rp.add_argument("--seeds", type=_int_in("--seeds", 1, MAX_SEEDS), default=1,
                     help=f"seeds per point (mean +- std), 1 to {MAX_SEEDS}")
