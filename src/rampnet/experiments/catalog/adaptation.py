@@ -123,16 +123,17 @@ def _verdicts(cells: dict, regime: str, change: str, methods: dict) -> list[str]
     return out
 
 
-def _truth_residual(log, plant: dict) -> np.ndarray:
+def _truth_residual(log, spec: dict) -> np.ndarray:
     """The nominal model's true residual acceleration (K, 3), world, m/s^2, at the flown
     states and commands: the plant's deterministic part (the values in force at each time)
-    minus the nominal ODE (what the observer of Nominal MPC estimates)."""
+    minus the nominal ODE (what the observer of Nominal MPC estimates), both for the flight's
+    own airframe (``spec``: the fly task's resolved FlightSpec fields)."""
     from rampnet.quadrotor.dynamics import nominal_ode
-    from rampnet.quadrotor.params import hummingbird
+    from rampnet.quadrotor.params import Airframe
     from rampnet.sim import Disturbances, plant_ode_theta
 
-    af = hummingbird()
-    dist = Disturbances.from_dict(plant)
+    af = Airframe.from_dict(spec["airframe"])
+    dist = Disturbances.from_dict(spec["plant"])
     theta = dist.theta_at(log.t)
     return np.array([(plant_ode_theta(x, u, af, th) - nominal_ode(x, u, af))[7:10]
                      for x, u, th in zip(log.x, log.u, theta)])
@@ -165,7 +166,7 @@ def _figure(ctx: Ctx, cells: dict, regime: str, changes: list, path: Path) -> Pa
             ax.plot(log.t, e, styles.get(a, "-"), lw=0.9, label=f"{LABEL[m]} {a}")
             drawn = True
             if m == "nominal-mpc" and a == "observer" and "adapt" in log.series:
-                truth = _truth_residual(log, spec_of(task)["plant"])
+                truth = _truth_residual(log, spec_of(task))
                 est = log.series["adapt"][:, :3]
                 for i, axis in enumerate("xyz"):
                     ax2.plot(log.t, truth[:, i], lw=0.8, color=f"C{i}", label=f"true a_{axis}")
