@@ -1,5 +1,9 @@
-"""Shared test fixtures."""
+"""Shared test fixtures, and a check at the end of the run that no test truncated a file
+this process has mapped (a shared library damaged in place ends the run by SIGBUS at exit,
+after every test passed: CI exit 135)."""
+import os
 import signal
+import stat
 
 import pytest
 import torch
@@ -22,3 +26,36 @@ def default_sigint():
     old = signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
     signal.signal(signal.SIGINT, old)
+
+
+def truncated_mappings(maps: str = "/proc/self/maps") -> list[str]:
+    """Files mapped by this process that now end before one of their mappings begins: cut in
+    place (a file replaced by a rename keeps the mapped one whole), so touching those pages
+    raises SIGBUS. (A segment's mapping may run past the end of an intact file, so only a
+    mapping that begins at or past the end counts.)"""
+    try:
+        lines = open(maps).read().splitlines()
+    except OSError:  # not Linux: nothing to check
+        return []
+    bad = set()
+    for line in lines:
+        parts = line.split(maxsplit=5)
+        if len(parts) < 6 or parts[4] == "0" or not parts[5].startswith("/"):
+            continue
+        span, offset, path = parts[0], int(parts[2], 16), parts[5]
+        try:  # the mapped file itself, even where its name was since replaced or deleted
+            st = os.stat(f"/proc/self/map_files/{span}")
+        except OSError:
+            continue
+        if stat.S_ISREG(st.st_mode) and (st.st_size == 0 or st.st_size <= offset):
+            bad.add(path)
+    return sorted(bad)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    bad = truncated_mappings()
+    if bad:
+        session.config.pluginmanager.get_plugin("terminalreporter").write_line(
+            "ERROR: a test truncated files this process has mapped; the interpreter will "
+            "die by SIGBUS at exit: " + ", ".join(bad), red=True)
+        session.exitstatus = 1

@@ -18,7 +18,12 @@ def test_build_once_reuse_and_rebuild_a_damaged_library(tmp_path):
     mismatch) is rebuilt; the name follows the source and the flags."""
     lib = compiled_library(SOURCE, "t", tmp_path)
     assert lib.name == f"t-{source_digest(SOURCE, ('-O2',))}.so"
-    assert ctypes.CDLL(str(lib)).rampnet_test_add(2, 3) == 5
+    # load a copy: damaging a library this process has mapped (below) would end the whole
+    # pytest run by SIGBUS at exit, when the loader runs the library's finalizers
+    probe = tmp_path / "probe" / lib.name
+    probe.parent.mkdir()
+    shutil.copyfile(lib, probe)
+    assert ctypes.CDLL(str(probe)).rampnet_test_add(2, 3) == 5
     stamp = lib.stat().st_mtime_ns
     assert compiled_library(SOURCE, "t", tmp_path) == lib and lib.stat().st_mtime_ns == stamp
     lib.write_bytes(b"not a library")

@@ -1,0 +1,39 @@
+"""The run's own guard (conftest.truncated_mappings) sees a library damaged in place under a
+process, and not one replaced by a rename; checked in a child process (the damage would end
+this one by SIGBUS)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+CHILD = r"""
+import ctypes, os, shutil, sys
+from conftest import truncated_mappings
+src, a, b = sys.argv[1], sys.argv[2], sys.argv[3]
+shutil.copyfile(src, a); shutil.copyfile(src, b)
+ctypes.CDLL(a); ctypes.CDLL(b)
+assert truncated_mappings() == [], truncated_mappings()
+open(a, "wb").write(b"x")                      # damaged in place
+tmp = b + ".new"; shutil.copyfile(src, tmp); os.replace(tmp, b)  # replaced: harmless
+print(truncated_mappings())
+os._exit(0)                                    # never run the damaged library's finalizers
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc")
+def test_guard_names_a_library_truncated_in_place_only(tmp_path):
+    src = next((p for p in ("/lib/x86_64-linux-gnu/libm.so.6", "/usr/lib64/libm.so.6",
+                            "/lib64/libm.so.6") if Path(p).is_file()), None)
+    if src is None:
+        pytest.skip("no libm file to copy")
+    a, b = tmp_path / "a.so", tmp_path / "b.so"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        filter(None, [str(Path(__file__).parent), os.environ.get("PYTHONPATH")]))}
+    res = subprocess.run([sys.executable, "-c", CHILD, src, str(a), str(b)],
+                         capture_output=True, text=True, timeout=60, env=env)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == repr([str(a)])
