@@ -6,16 +6,18 @@ samples it on its own clock.
 """
 from __future__ import annotations
 
+import functools
 import logging
 import re
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from rampnet.cli import main
 from rampnet.errors import ConfigError
-from rampnet.integrators import rk4
+from rampnet.integrators import rk4_step
 from rampnet.learning.dataset import TransitionDataset, synthetic_dataset
 from rampnet.learning.log_import import fit_thrust_map, import_log, read_flight_csv
 from rampnet.learning.validate import DataRules, validate_dataset
@@ -28,9 +30,34 @@ DRAG = 0.3  # 1/s, linear drag of the test plant
 
 
 def _plant(x, u):
+    """The test plant's derivative on CasADi symbols (x (13,), u (4,))."""
     d = nominal_ode(x, u, AF)
-    d[..., 7:10] += -DRAG * x[..., 7:10]
-    return d
+    return ca.vertcat(d[0:7], d[7:10] - DRAG * x[7:10], d[10:13])
+
+
+def _rk4_step_fn() -> ca.Function:
+    """(x, u, h) -> one RK4 step of the plant over h: the same rk4_step on the same ODE as
+    NumPy, ~100x faster for one state (a log is ~10^4 single-state steps)."""
+    x, u, h = ca.SX.sym("x", 13), ca.SX.sym("u", 4), ca.SX.sym("h")
+    return ca.Function("rk4", [x, u, h], [rk4_step(_plant, x, u, h)])
+
+
+_RK4 = _rk4_step_fn()
+
+
+@functools.lru_cache(maxsize=None)
+def _rk4_fn(substeps: int) -> ca.Function:
+    """(x, u, h) -> ``substeps`` RK4 steps over h: one call of ``substeps`` calls of _RK4."""
+    x, u, h = ca.MX.sym("x", 13), ca.MX.sym("u", 4), ca.MX.sym("h")
+    xs = x
+    for _ in range(substeps):
+        xs = _RK4(xs, u, h / substeps)
+    return ca.Function(f"rk4_{substeps}", [x, u, h], [xs])
+
+
+def _step(x, u, h, substeps):
+    """``substeps`` RK4 steps of the plant over h from x under u."""
+    return np.asarray(_rk4_fn(substeps)(x, u, h)).ravel()
 
 
 def _controller(x, k, tick, rng):
@@ -64,12 +91,12 @@ def _simulate(times: np.ndarray, tick: float, seed: int = 0, cmds=None):
         cmds[0] = _controller(x, 0, tick, rng)
     for i, s in enumerate(times):
         while (k + 1) * tick <= s + 1e-12:
-            x = rk4(_plant, x, cmds[k], tick, max(1, int(round(tick / 1e-3))))
+            x = _step(x, cmds[k], tick, max(1, int(round(tick / 1e-3))))
             k += 1
             if new:
                 cmds[k] = _controller(x, k, tick, rng)
         rem = s - k * tick
-        out[i] = rk4(_plant, x, cmds[k], rem, max(1, int(np.ceil(rem / 1e-3)))) \
+        out[i] = _step(x, cmds[k], rem, max(1, int(np.ceil(rem / 1e-3)))) \
             if rem > 1e-15 else x
     return out, cmds
 
