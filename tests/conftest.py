@@ -40,7 +40,10 @@ def truncated_mappings(maps: str = "/proc/self/maps") -> list[str]:
     bad = set()
     for line in lines:
         parts = line.split(maxsplit=5)
-        if len(parts) < 6 or parts[4] == "0" or not parts[5].startswith("/"):
+        # only readable mappings: the loader's PROT_NONE reservations ("---p") may lie past
+        # the end of an intact file and are never touched
+        if (len(parts) < 6 or parts[4] == "0" or not parts[5].startswith("/")
+                or not parts[1].startswith("r")):
             continue
         span, offset, path = parts[0], int(parts[2], 16), parts[5]
         try:  # the mapped file itself, even where its name was since replaced or deleted

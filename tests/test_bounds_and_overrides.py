@@ -101,13 +101,14 @@ def test_fly_duration_is_bounded(tmp_path, no_work):
 
 
 def test_a_grid_beyond_the_cap_is_refused_and_the_flag_raises_it(tmp_path, no_work, capsys):
-    from rampnet.experiments.paper import MAX_TASKS, build_plan, make_config
+    from rampnet.experiments.paper import MAX_TASKS, build_plan, make_config, plan_regimes
 
-    # 12 tasks a variant (x 2 regimes x 3 seeds, a training and a flight): past the cap
-    variants = {f"v{i}": {"sigma": 0.001 * i} for i in range(MAX_TASKS // 12 + 100)}
+    # a training and a flight a variant, per regime and seed (9 seeds): past the cap
+    per_variant = 2 * len(plan_regimes(make_config("quick"))) * 9
+    variants = {f"v{i}": {"sigma": 0.001 * i} for i in range(MAX_TASKS // per_variant + 100)}
     path = tmp_path / "big.json"
     path.write_text(json.dumps({"ablations": {"variants": variants}}))
-    assert main(["reproduce", "--only", "ablations", "--seeds", "3", "--overrides", str(path),
+    assert main(["reproduce", "--only", "ablations", "--seeds", "9", "--overrides", str(path),
                  "--out", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err
     assert "--max-tasks" in err and "internal error" not in err

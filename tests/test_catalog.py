@@ -71,7 +71,8 @@ def test_one_module_is_an_experiment_for_the_planner_and_the_report(tmp_path, mo
 
     fake.plan, fake.section = plan, section
     monkeypatch.setitem(catalog.MODULES, "fake", fake)
-    cfg = {**paper.make_config("quick", "table3"), "fake": fake.QUICK}
+    cfg = {**paper.make_config("quick", "table3", overrides={"regimes": ["paper", "calibrated"]}),
+           "fake": fake.QUICK}
     cfg["experiments"] = ["table3", "fake"]
     plan_ = paper.build_plan(cfg)
     regimes = paper.plan_regimes(cfg)

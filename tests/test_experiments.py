@@ -19,7 +19,7 @@ from rampnet.experiments import (
 from rampnet.experiments import sweep as sweep_mod
 from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
 from rampnet.experiments.catalog.table3 import PAPER_TABLE3
-from rampnet.experiments.paper import parse_only
+from rampnet.experiments.paper import FULL, parse_only
 from rampnet.experiments.store import LOCK_FILE, ResultStore, SweepLock
 from rampnet.experiments.sweep import collect_task, fly_task, train_task
 
@@ -203,7 +203,7 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
 
 # ------------------------------------------------------------------ plan
 def test_plan_shares_models_and_only_validates():
-    cfg = make_config("quick")
+    cfg = make_config("full")
     plan = build_plan(cfg)
     assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization",
                          "robustness", "adaptation"}
@@ -239,8 +239,8 @@ def test_plan_shares_models_and_only_validates():
     methods = {t.params["spec"]["controller"] for t in tasks if t.kind == "fly"}
     assert methods == {"nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid",
                        "ramp-net-id"}
-    full = plan_tasks(build_plan(make_config("full")))
-    assert len(full) > len(tasks)
+    quick = plan_tasks(build_plan(make_config("quick")))
+    assert len(quick) < len(tasks)
     assert parse_only("fig4, table2") == ["fig4", "fig6"]
     with pytest.raises(ConfigError, match="--only"):
         parse_only("fig7")
@@ -329,7 +329,7 @@ def test_report_runs_every_experiment_in_each_regime(tmp_path):
     figures and a side-by-side table of the key numbers."""
     regimes = ["paper", "paper-deterministic"]
     cfg = make_config("quick", only="fig5,fig6,table3,generalization",
-                      overrides={"regimes": regimes})
+                      overrides={"regimes": regimes, "fig6": {"datasets": FULL["fig6"]["datasets"]}})
     plan = build_plan(cfg)
     for exp in ("fig5", "fig6"):
         for t in plan[exp]:
@@ -359,7 +359,7 @@ def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
     """The prior section counts, over Fig. 5, Fig. 6 and the generalization suite in every
     regime, the references where RAMP-Net's seed-mean DTW / RMSE exceeds nominal's; the
     expected counts are computed here from the plan directly (a second grouping)."""
-    cfg = make_config("quick", seeds=2)
+    cfg = make_config("quick", seeds=2, overrides={"regimes": ["paper", "calibrated"]})
     (tmp_path / "config.json").write_text(json.dumps(cfg))
     rows = _fake_rows(cfg, np.random.default_rng(2))
     plan = build_plan(cfg)
@@ -393,7 +393,7 @@ def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
                 for m in ("ramp-net", "nominal-mpc")}
         above_dtw += mean["ramp-net"][0] > mean["nominal-mpc"][0]
         above_rmse += mean["ramp-net"][1] > mean["nominal-mpc"][1]
-    assert above_dtw >= 1 and above_rmse >= 2 and n > 30
+    assert above_dtw >= 1 and above_rmse >= 2 and n >= 10
     store = ResultStore(tmp_path)
     for r in rows:
         store.append(r)
@@ -439,6 +439,6 @@ def test_every_planned_flight_builds_its_reference(mode):
     specs = {json.dumps(t.params["spec"], sort_keys=True)
              for t in plan_tasks(build_plan(make_config(mode)))
              if t.kind == "fly" and t.params["spec"]["controller"] == "nominal-mpc"}
-    assert len(specs) > 20
+    assert len(specs) > 10
     for text in specs:
         FlightSpec(**json.loads(text)).build_trajectory()

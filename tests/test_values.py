@@ -60,11 +60,12 @@ def test_editing_a_plant_preset_reruns_exactly_the_tasks_it_changes(monkeypatch)
     monkeypatch.setattr(disturbances_mod, "_PRESETS", presets)
     after = _keys()
     # what depends on the calibrated plant's values: its datasets (and those of the plants the
-    # robustness experiment derives from it, labelled "calibrated: ..."), the trainings that
+    # robustness and adaptation experiments derive from it, labelled "calibrated: ..." and
+    # "calibrated+change"), the trainings that
     # read them (not the physics-only one, keyed without data), the flights on it or of those
     # models
-    def on_it(label):
-        return label.split(":")[0] == "calibrated"
+    def on_it(label):  # "calibrated", "calibrated: mass x1.3", "calibrated+payload"
+        return label.split(":")[0].split("+")[0] == "calibrated"
 
     data = {k for k, t in before.items() if t.kind == "collect"
             and on_it(t.params["config"]["disturbances"])}

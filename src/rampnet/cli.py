@@ -799,7 +799,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", type=Path, default=Path("runs/reproduce"))
     rp.add_argument("--regimes", type=_preset_list,
                     help="comma-separated plant presets, each experiment run in each (default: "
-                         "paper; e.g. paper,calibrated - docs/calibration.md)")
+                         "--quick calibrated, --full paper,calibrated - docs/calibration.md)")
     rp.add_argument("--overrides", type=Path,
                     help="JSON object merged into the grids (docs/reproduce.md), e.g. "
                          '{"generalization": {"cases": [{"name": "mine", "trajectory": '

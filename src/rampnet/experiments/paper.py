@@ -66,9 +66,13 @@ COMMON_QUICK: dict = {
     **COMMON_FULL,
     "train_preset": "quick",
     "n_points": 1000,
-    # flights capped at 10 s (a full lap at 0.5 m/s is 38-50 s) but Fig. 6's (speed ramps):
-    # the quick run is a smoke reproduction of every section, not the paper's numbers
-    "flight": {**COMMON_FULL["flight"], "duration": 10.0},
+    # flights capped at 6 s (a full lap at 0.5 m/s is 38-50 s) but Fig. 6's (speed ramps),
+    # one plant regime, the calibrated one of the headline: the quick run is a smoke
+    # reproduction of every section in about 3 minutes, not the paper's numbers (--full)
+    "flight": {**COMMON_FULL["flight"], "duration": 6.0},
+    "regimes": ["calibrated"],
+    # D on three of the six speeds: ~2300 transitions, still more than n_points
+    "collect": {**COMMON_FULL["collect"], "speeds": [0.5, 1.0, 1.75]},
 }
 FULL: dict = copy.deepcopy({**COMMON_FULL, **{name: m.FULL for name, m in MODULES.items()}})
 QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MODULES.items()}})

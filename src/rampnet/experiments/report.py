@@ -197,6 +197,8 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
             body += [text, ""]
     if len(regimes) > 1:
         parts += [_side_by_side(ctx, regimes), ""]
+        # the prior's count spans every regime: not under the last regime's heading
+        ctx.headline += ["## Every regime", ""]
     prior_text, _ = prior.section(ctx)
     if prior_text:
         parts += [prior_text, ""]

@@ -23,7 +23,9 @@ FULL = {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
                      "w_physics = 1 (paper)": {"w_physics": 1.0},
                      "taylor ansatz": {"ansatz": "taylor"}},
         "trajectory": "circle", "radius": 3.0, "speed": 1.0}
-QUICK = FULL
+#: the quick run: the two halves of the loss against the whole
+QUICK = {**FULL, "variants": {k: FULL["variants"][k]
+                              for k in ("ramp-net", "physics only", "data only")}}
 
 #: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
 #: each variant is fields of the PINN's TrainConfig

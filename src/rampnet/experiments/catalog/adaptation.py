@@ -36,16 +36,19 @@ FULL = {"regimes": ["paper", "paper-deterministic"],
         "changes": ["wind-step", "payload", "motor-loss", "prop-guard"],
         "trajectories": ["circle", "lemniscate"], "speeds": [2.5, 5.0], "radius": 3.0,
         "change_time": 8.0, "duration": 16.0, "methods": METHODS}
-QUICK = {**FULL, "regimes": ["paper"], "changes": ["wind-step", "payload"],
-         "trajectories": ["circle"], "speeds": [2.5], "duration": 14.0,
+#: the quick run: on the calibrated plant of the other experiments (its D and models shared)
+QUICK = {**FULL, "regimes": ["calibrated"], "changes": ["payload"],
+         "trajectories": ["circle"], "speeds": [2.5], "change_time": 5.0,
+         "duration": 10.0,
          "methods": {m: METHODS[m] for m in ("nominal-mpc", "ideal-mpc", "ramp-net")}}
 
 NOTES: list[str] = [
-    "Adaptation: the plant changes once, at `change_time` (8 s: after the 2.5 s speed ramp "
-    "and 5 s of cruise), relative to the regime's own values; the learned models are the "
-    "regime's (trained on D of the unchanged plant). The estimate of every adaptive variant "
-    "starts at zero at take-off and adapts before the change too (to the model's error on "
-    "the unchanged plant), so 'before' compares adaptive and frozen on the unchanged plant.",
+    "Adaptation: the plant changes once, at `change_time` (`--full`: 8 s, after the 2.5 s "
+    "speed ramp and 5 s of cruise; the quick run: 5 s), relative to the regime's own "
+    "values; the learned models are the regime's (trained on D of the unchanged plant). "
+    "The estimate of every adaptive variant starts at zero at take-off and adapts before "
+    "the change too (to the model's error on the unchanged plant), so 'before' compares "
+    "adaptive and frozen on the unchanged plant.",
     "Adaptation: Ideal MPC is the floor of what a model can know in advance (the plant's "
     "deterministic part, following the change), not of the tracking error: on a plant with "
     "slow random processes (the `paper` plant's 1 s wind gusts and 2 s voltage noise) an "

@@ -26,7 +26,7 @@ PAPER_FIG4 = {"ramp_vs_knode_lower_error_pct": {3.0: 61.0, 4.0: 59.0},
 FULL = {"ratios": [1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0],
         "methods": ["ramp-net", "ramp-net-id", "knode-mpc"],
         "trajectory": "circle", "radii": [3.0, 4.0], "speed": 1.0}
-QUICK = {**FULL, "ratios": [1 / 16, 1 / 4, 1.0], "radii": [3.0]}
+QUICK = {**FULL, "ratios": [1 / 4, 1.0], "radii": [3.0]}
 
 #: the second note is the rule of every "% of nominal" of the report (Fig. 4, 5, ablations)
 NOTES = [

@@ -41,7 +41,10 @@ FULL = {"trajectories": ["random", "circle", "lemniscate"], "radius": 3.0,
         # dataset name -> overrides of "collect"
         "datasets": {name: {k: list(v) for k, v in DATASETS[name].items()}
                      for name in ("D", "D-wide")}}
-QUICK = {**FULL, "speeds": [2.5, 5.0]}
+#: the quick run: one speed, and only D-wide (the models trained on D fly fig4/fig5; the
+#: extrapolation table of D is --full's)
+QUICK = {**FULL, "speeds": [5.0],
+         "datasets": {"D-wide": {"speeds": [0.5, 1.0, 1.75, 2.5, 5.0, 7.5]}}}
 
 #: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
 #: each dataset is fields of CollectConfig (overrides of "collect")

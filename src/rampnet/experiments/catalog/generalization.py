@@ -45,7 +45,7 @@ CASES = [
 
 FULL = {"regimes": ["paper", "paper-deterministic", "calibrated"],
         "methods": list(CONTROLLERS), "cases": CASES}
-QUICK = {**FULL, "regimes": ["paper", "calibrated"], "cases": [CASES[i] for i in (2, 4, 6)]}
+QUICK = {**FULL, "regimes": ["calibrated"], "cases": [CASES[6]]}
 
 #: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
 #: each case is a FlightSpec's fields (and its "name")

@@ -43,8 +43,10 @@ TRAININGS = ("own", "nominal")
 
 FULL = {"base": "calibrated", "trajectories": ["circle", "lemniscate"], "radius": 3.0,
         "speeds": [2.5, 5.0], "methods": list(CONTROLLERS), "cases": CASES}
-QUICK = {**FULL, "trajectories": ["circle"], "speeds": [2.5],
-         "cases": [CASES[0], CASES[5], CASES[-2]]}
+#: the quick run: one changed plant, and the methods of the claim under test (the paper's
+#: RAMP-Net and the identified one) between the nominal and the ideal MPC
+QUICK = {**FULL, "trajectories": ["circle"], "speeds": [2.5], "cases": [CASES[-2]],
+         "methods": ["nominal-mpc", "ideal-mpc", "ramp-net", "ramp-net-id"]}
 
 NOTES = [
     "Robustness: the unchanged plant is `robustness.base` (default `calibrated`); a case "
