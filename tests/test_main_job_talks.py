@@ -374,3 +374,27 @@ def test_the_report_lists_trainings_that_did_not_converge(tmp_path):
     text = write_report(tmp_path).read_text()
     assert "**2 training(s) stopped at `max_epochs` while still improving**" in text
     assert all(f"`{r['key']}`" in text for r in trains)
+
+
+def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
+    """Only the baseline flown: the section says so and draws nothing (it drew a heatmap of
+    no columns, and matplotlib warned 'identical low and high xlims')."""
+    import warnings
+
+    from test_experiments import _fake_rows
+
+    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments.store import ResultStore
+
+    cfg = make_config("quick", only="generalization",
+                      overrides={"generalization": {"methods": ["nominal-mpc"]}})
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    store = ResultStore(tmp_path)
+    for r in _fake_rows(cfg, np.random.default_rng(4)):
+        store.append(r)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        text = write_report(tmp_path).read_text()
+    assert "Only Nominal MPC was flown" in text
+    assert not (tmp_path / "generalization.png").exists()
+    assert [str(w.message) for w in seen if "xlim" in str(w.message)] == []

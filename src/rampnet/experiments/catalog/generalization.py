@@ -98,6 +98,9 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             "trajectory seeds >= 1000 (never used for D). In each plant regime D is collected "
             "and the models trained in that regime. DTW (RMSE) as % of Nominal MPC's on the "
             "same reference, plant and seed; below 100 = better than nominal.", ""]
+    if not methods:  # only the baseline flew: no column to draw (matplotlib warned on it)
+        text += ["Only Nominal MPC was flown: no method to compare with it.", ""]
+        return "\n".join(text), []
     losses = []
     fig = new_figure(4.2 + 0.9 * len(methods) * len(regimes), 0.45 * len(cases) + 1.8)
     for ir, regime in enumerate(regimes):
