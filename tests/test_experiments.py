@@ -203,7 +203,11 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
 
 # ------------------------------------------------------------------ plan
 def test_plan_shares_models_and_only_validates():
-    cfg = make_config("full")
+    # the quick grids in both regimes, Fig. 6 on D and D-wide (the quick run's own default is
+    # one regime and D-wide only)
+    both = ["paper", "calibrated"]
+    cfg = make_config("quick", overrides={"regimes": both, "generalization": {"regimes": both},
+                                          "fig6": {"datasets": FULL["fig6"]["datasets"]}})
     plan = build_plan(cfg)
     assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization",
                          "robustness", "adaptation"}
@@ -233,9 +237,9 @@ def test_plan_shares_models_and_only_validates():
     regimes = {t.params["spec"]["disturbances"] for t in plan["generalization"] if t.kind == "fly"}
     assert regimes == set(cfg["generalization"]["regimes"])
     tasks = plan_tasks(plan)
-    assert len({t.key for t in tasks}) == len(tasks)
-    fly_keys = [t for t in tasks if t.kind == "fly"]
-    assert all(d in {t.key for t in tasks} for t in fly_keys for d in t.deps)
+    keys = {t.key for t in tasks}
+    assert len(keys) == len(tasks)
+    assert all(d in keys for t in tasks if t.kind == "fly" for d in t.deps)
     methods = {t.params["spec"]["controller"] for t in tasks if t.kind == "fly"}
     assert methods == {"nominal-mpc", "ideal-mpc", "ramp-net", "knode-mpc", "gp-mpc", "pid",
                        "ramp-net-id"}
