@@ -398,3 +398,21 @@ def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
     assert "Only Nominal MPC was flown" in text
     assert not (tmp_path / "generalization.png").exists()
     assert [str(w.message) for w in seen if "xlim" in str(w.message)] == []
+
+
+def test_no_side_by_side_table_without_an_experiment_run_per_regime(tmp_path):
+    """`--full --only adaptation` (its own regimes; nothing run per plant regime) wrote a
+    "Plant regimes side by side" heading over a table with no rows."""
+    from test_experiments import _fake_rows
+
+    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments.store import ResultStore
+
+    cfg = make_config("quick", only="adaptation", overrides={"regimes": ["paper", "calibrated"]})
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    store = ResultStore(tmp_path)
+    for r in _fake_rows(cfg, np.random.default_rng(5)):
+        store.append(r)
+    text = write_report(tmp_path).read_text()
+    assert "## Online adaptation" in text and "side by side" not in text
+    assert "| quantity | method |" not in text

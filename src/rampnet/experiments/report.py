@@ -61,6 +61,8 @@ def _side_by_side(ctx: Ctx, regimes: list[str]) -> str:
             vals = [ctx.summary.get((r, q), {}).get(m, float("nan")) for r in regimes]
             if any(math.isfinite(v) for v in vals):
                 rows.append([q, LABEL[m]] + [fmt(v, 2) for v in vals])
+    if not rows:  # no experiment run per regime (e.g. --only adaptation): no empty table
+        return ""
     head = " and ".join(f"`{r}`" for r in regimes)
     return "\n".join([f"## Plant regimes side by side: {head}",
                       "Mean over seeds; the sections below give the spread and the paper's "
@@ -195,8 +197,8 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
                 first, _, rest = text.partition("\n")
                 text = f"{first} — `{regime}` plant\n{rest}"
             body += [text, ""]
-    if len(regimes) > 1:
-        parts += [_side_by_side(ctx, regimes), ""]
+    if len(regimes) > 1 and (side := _side_by_side(ctx, regimes)):
+        parts += [side, ""]
         # the prior's count spans every regime: not under the last regime's heading
         ctx.headline += ["## Every regime", ""]
     prior_text, _ = prior.section(ctx)
