@@ -24,7 +24,18 @@ os._exit(0)                                    # never run the damaged library's
 """
 
 
-@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc")
+def _map_files_readable() -> bool:
+    """Whether this kernel lets a process stat its own /proc/self/map_files entries (older
+    kernels and some containers need CAP_SYS_ADMIN: the guard then checks nothing)."""
+    try:
+        span = open("/proc/self/maps").readline().split()[0]
+        os.stat(f"/proc/self/map_files/{span}")
+        return True
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.skipif(not _map_files_readable(), reason="needs a readable /proc/self/map_files")
 def test_guard_names_a_library_truncated_in_place_only(tmp_path):
     src = next((p for p in ("/lib/x86_64-linux-gnu/libm.so.6", "/usr/lib64/libm.so.6",
                             "/lib64/libm.so.6") if Path(p).is_file()), None)
