@@ -197,9 +197,11 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
                 first, _, rest = text.partition("\n")
                 text = f"{first} — `{regime}` plant\n{rest}"
             body += [text, ""]
-    if len(regimes) > 1 and (side := _side_by_side(ctx, regimes)):
-        parts += [side, ""]
-        # the prior's count spans every regime: not under the last regime's heading
+    if len(regimes) > 1:
+        side = _side_by_side(ctx, regimes)
+        parts += [side, ""] if side else []
+        # the prior's count spans every regime: not under the last regime's heading (an
+        # empty heading is dropped below)
         ctx.headline += ["## Every regime", ""]
     prior_text, _ = prior.section(ctx)
     if prior_text:
