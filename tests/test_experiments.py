@@ -304,6 +304,15 @@ def _fake_rows(cfg: dict, rng) -> list[dict]:
     return rows
 
 
+def _report_of(out: Path, cfg: dict, rows: list[dict]) -> str:
+    """The text of the report of a run of ``cfg`` in ``out`` whose store holds ``rows``."""
+    (out / "config.json").write_text(json.dumps(cfg))
+    store = ResultStore(out)
+    for r in rows:
+        store.append(r)
+    return write_report(out).read_text()
+
+
 def test_report_has_every_section_and_figure(tmp_path):
     cfg = make_config("quick", seeds=2)
     (tmp_path / "config.json").write_text(json.dumps(cfg))
@@ -344,11 +353,7 @@ def test_report_runs_every_experiment_in_each_regime(tmp_path):
         assert {t.labels["regime"] for t in plan[exp]} == set(regimes)
     one = build_plan(make_config("quick", only="fig5", overrides={"regimes": ["paper"]}))
     assert {t.key for t in one["fig5"]} < {t.key for t in plan["fig5"]}  # paper tasks shared
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    store = ResultStore(tmp_path)
-    for r in _fake_rows(cfg, np.random.default_rng(1)):
-        store.append(r)
-    text = write_report(tmp_path).read_text()
+    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(1)))
     assert "## Plant regimes side by side" in text and "Table II average (D)" in text
     for regime in regimes:
         assert f"## Fig. 5 — DTW heatmaps, % of nominal — `{regime}` plant" in text

@@ -159,19 +159,13 @@ def empty_headings(text: str) -> list[str]:
 ])
 def test_no_heading_without_content_in_the_report_or_the_headline(tmp_path, only, regimes,
                                                                  fraction):
-    from test_experiments import _fake_rows
+    from test_experiments import _fake_rows, _report_of
 
-    from rampnet.experiments import make_config, write_report
-    from rampnet.experiments.store import ResultStore
+    from rampnet.experiments import make_config
 
     cfg = make_config("quick", only=only, overrides={"regimes": regimes})
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    rng = np.random.default_rng(3)
-    store = ResultStore(tmp_path)
-    rows = _fake_rows(cfg, rng)
-    for r in rows[:int(fraction * len(rows))]:
-        store.append(r)
-    report = write_report(tmp_path).read_text()
+    rows = _fake_rows(cfg, np.random.default_rng(3))
+    report = _report_of(tmp_path, cfg, rows[:int(fraction * len(rows))])
     headline = (tmp_path / "headline.md").read_text()
     assert empty_headings(report) == [] and empty_headings(headline) == []
     assert "plant:" not in headline  # the old plain-text regime headers
@@ -381,20 +375,16 @@ def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
     no columns, and matplotlib warned 'identical low and high xlims')."""
     import warnings
 
-    from test_experiments import _fake_rows
+    from test_experiments import _fake_rows, _report_of
 
-    from rampnet.experiments import make_config, write_report
-    from rampnet.experiments.store import ResultStore
+    from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="generalization",
                       overrides={"generalization": {"methods": ["nominal-mpc"]}})
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    store = ResultStore(tmp_path)
-    for r in _fake_rows(cfg, np.random.default_rng(4)):
-        store.append(r)
+    rows = _fake_rows(cfg, np.random.default_rng(4))
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        text = write_report(tmp_path).read_text()
+        text = _report_of(tmp_path, cfg, rows)
     assert "Only Nominal MPC was flown" in text
     assert not (tmp_path / "generalization.png").exists()
     assert [str(w.message) for w in seen if "xlim" in str(w.message)] == []
@@ -403,16 +393,11 @@ def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
 def test_no_side_by_side_table_without_an_experiment_run_per_regime(tmp_path):
     """`--full --only adaptation` (its own regimes; nothing run per plant regime) wrote a
     "Plant regimes side by side" heading over a table with no rows."""
-    from test_experiments import _fake_rows
+    from test_experiments import _fake_rows, _report_of
 
-    from rampnet.experiments import make_config, write_report
-    from rampnet.experiments.store import ResultStore
+    from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="adaptation", overrides={"regimes": ["paper", "calibrated"]})
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    store = ResultStore(tmp_path)
-    for r in _fake_rows(cfg, np.random.default_rng(5)):
-        store.append(r)
-    text = write_report(tmp_path).read_text()
+    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(5)))
     assert "## Online adaptation" in text and "side by side" not in text
     assert "| quantity | method |" not in text
