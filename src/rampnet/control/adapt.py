@@ -42,6 +42,7 @@ summary.
 from __future__ import annotations
 
 from collections import Counter, deque
+from itertools import islice
 
 import numpy as np
 
@@ -203,7 +204,7 @@ class Adapter:
         if not buf or abs(buf[0][0] - (t - self.dt)) > _T_TOL:
             return None
         u_sum = buf[0][2].copy()
-        for e in list(buf)[1:]:
+        for e in islice(buf, 1, None):  # no copy of the window per control step
             u_sum += e[2]
         return buf[0][1], u_sum / len(buf)
 
