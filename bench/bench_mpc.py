@@ -99,32 +99,38 @@ def horizon_zoo(zoo: dict) -> dict:
     return {**zoo, "ramp-net (NumPy pass)": numpy_pass}
 
 
-def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: str = "off"
-                           ) -> dict:
+def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: str = "off",
+                           block: int = 1) -> dict:
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
     N x 0.05 s, one controller per model, each called in turn at every state (so a change
     of the machine's load hits all alike): {name: (wall ms, CPU ms of this thread)}.
-    ``adapt``: the online adaptation (``MpcSettings.adapt``), updated on every call."""
+    ``adapt``: the online adaptation (``MpcSettings.adapt``), updated on every call; a
+    value of ``models`` may be a (model, adapt) pair of its own. ``block``: each controller
+    takes ``block`` consecutive states in its turn (the same states for all), so its caches
+    are as warm as in a flight of its own while load changes still fall on all alike."""
     from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=adapt))
-             for name, m in models.items()}
+    pairs = {name: m if isinstance(m, tuple) else (m, adapt) for name, m in models.items()}
+    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=a))
+             for name, (m, a) in pairs.items()}
     rng = np.random.default_rng(0)
     times = np.arange(calls) * 0.01 + 2.0
-    ref = traj.sample(times, af).state()
+    states = [x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
+              for x in traj.sample(times, af).state()]
     out = {name: (np.empty(calls), np.empty(calls)) for name in models}
-    for k, (t, x) in enumerate(zip(times, ref)):
-        x = x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
+    for first in range(0, calls, block):
         for name, ctrl in ctrls.items():
-            start, start_cpu = time.perf_counter(), time.thread_time()
-            ctrl(float(t), x)
-            out[name][1][k] = 1e3 * (time.thread_time() - start_cpu)
-            out[name][0][k] = 1e3 * (time.perf_counter() - start)
+            wall, cpu = out[name]
+            for k in range(first, min(first + block, calls)):
+                start, start_cpu = time.perf_counter(), time.thread_time()
+                ctrl(float(times[k]), states[k])
+                cpu[k] = 1e3 * (time.thread_time() - start_cpu)
+                wall[k] = 1e3 * (time.perf_counter() - start)
     return out
 
 
@@ -199,8 +205,9 @@ ADAPTATIONS = {"observer": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
 
 def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
     """Median CPU time (ms, this thread) of the adapter's own work per control step
-    (``observe`` + ``correction`` over N stages + ``record``) at states near a circle
-    reference: the extra cost without the solver, which a loaded machine blurs less."""
+    (``observe_correction`` over N stages + ``record``, as the MPC calls them) at states near
+    a circle reference: the extra cost without the solver, which a loaded machine blurs
+    less."""
     from rampnet.control.adapt import Adapter
     from rampnet.control.settings import AdaptSettings
     from rampnet.quadrotor import hummingbird
@@ -217,41 +224,59 @@ def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
     for k in range(calls):
         x = X[k] + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
         start = time.thread_time()
-        ad.observe(float(times[k]), x)
-        ad.correction(X[k:k + N], U[k:k + N])
+        ad.observe_correction(float(times[k]), x, X[k:k + N], U[k:k + N])
         ad.record(float(times[k]), x, U[k])
         out[k] = 1e3 * (time.thread_time() - start)
     return float(np.median(out))
 
 
+#: consecutive calls of one controller in the adaptation table's round robin
+ADAPT_BLOCK = 50
+
+
 def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     """Markdown lines: the median controller call (N = 20) of each model frozen and with each
-    online adaptation, and the extra cost; frozen and adaptive calls alternate within each
-    round, so the machine's load falls on both."""
-    cells = [(m, a) for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc")
-             for a in ("off", *ADAPTATIONS) if a == "off" or m in ADAPTATIONS[a]]
-    for m, a in cells:  # warm-up: build or load each cached solver
-        open_loop_step_times(zoo[m], calls=20, adapt=a)
+    online adaptation, and the extra cost. Per model, the frozen and the adaptive
+    controllers take turns of :data:`ADAPT_BLOCK` consecutive states
+    (:func:`round_robin_step_times`), so the machine's load falls on all alike and each runs
+    with its own caches as in a flight; the extra cost is the median of the paired
+    differences (adaptive minus frozen at the same state)."""
+    models = ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc")
+    cells = [(m, a) for m in models for a in ("off", *ADAPTATIONS)
+             if a == "off" or m in ADAPTATIONS[a]]
     wall = {c: [] for c in cells}
     cpu = {c: [] for c in cells}
-    for _ in range(repeats):
-        for m, a in cells:
-            w, c = open_loop_step_times(zoo[m], calls, adapt=a, cpu=True)
-            wall[m, a].append(float(np.median(w)))
-            cpu[m, a].append(float(np.median(c)))
+    extra = {c: [] for c in cells}
+    extra_cpu = {c: [] for c in cells}
+    for r in range(repeats + 1):  # round 0: warm-up (build or load each cached solver)
+        for m in models:
+            group = {a: (zoo[m], a) for mm, a in cells if mm == m}
+            res = round_robin_step_times(group, 20 if r == 0 else calls, block=ADAPT_BLOCK)
+            if r == 0:
+                continue
+            for a, (w, c) in res.items():
+                wall[m, a].append(float(np.median(w)))
+                cpu[m, a].append(float(np.median(c)))
+                extra[m, a].append(float(np.median(w - res["off"][0])))
+                extra_cpu[m, a].append(float(np.median(c - res["off"][1])))
     med = {c: statistics.median(v) for c, v in wall.items()}
     med_cpu = {c: statistics.median(v) for c, v in cpu.items()}
+    med_x = {c: statistics.median(v) for c, v in extra.items()}
+    med_xc = {c: statistics.median(v) for c, v in extra_cpu.items()}
     lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at states near a "
              f"circle reference (the estimate updated on every call), median of {repeats} "
-             "rounds, one core: wall time, then the CPU time of the calls (this thread); "
-             "the extra cost over the frozen model in brackets.", "",
+             f"rounds, one core; per model the frozen and the adaptive controllers take turns "
+             f"of {ADAPT_BLOCK} consecutive states (the same for all): wall time, then the CPU "
+             "time of the calls (this thread); "
+             "in brackets the extra cost over the frozen model, the median of the paired "
+             "differences at the same states.", "",
              "| model | frozen | " + " | ".join(ADAPTATIONS) + " |",
              "|---|---|" + "---|" * len(ADAPTATIONS)]
-    for m in ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"):
+    for m in models:
         row = [f"{med[m, 'off']:.3f} / {med_cpu[m, 'off']:.3f}"]
         for a in ADAPTATIONS:
-            row.append(f"{med[m, a]:.3f} (+{med[m, a] - med[m, 'off']:.3f}) / "
-                       f"{med_cpu[m, a]:.3f} (+{med_cpu[m, a] - med_cpu[m, 'off']:.3f})"
+            row.append(f"{med[m, a]:.3f} (+{med_x[m, a]:.3f}) / "
+                       f"{med_cpu[m, a]:.3f} (+{med_xc[m, a]:.3f})"
                        if (m, a) in med else "refused")
         lines.append(f"| {m} | " + " | ".join(row) + " |")
     own = {(m, a): min(adapter_cpu_ms(zoo[m], a, calls) for _ in range(repeats))

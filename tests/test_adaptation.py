@@ -1,4 +1,5 @@
 """Plants that change during a flight, and the MPC's online adaptation (issue 21)."""
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -209,6 +210,36 @@ def test_rls_finds_the_plants_drag_wind_force_and_thrust_scale():
     assert fy == pytest.approx(k1[1] * wind[1], rel=0.08)
 
 
+def test_the_shared_rls_is_the_textbook_update():
+    """SharedRls (an in-place BLAS rank-1 update of P) against the update written out
+    (Neural-Fly's law with forgetting, the diagonal bound, the projection), 1e-12 relative
+    over 200 updates; also on a P that is not C-contiguous (the in-place path cannot be
+    taken there)."""
+    from rampnet.control.adapt import SharedRls
+
+    rng = np.random.default_rng(7)
+    n, lam, r2, prior2, bound = 33, 0.98, 0.25, 4.0, 3.0
+    for fortran in (False, True):
+        rls = SharedRls(n, 3, 2.0, 0.5, lam, bound)
+        if fortran:
+            rls.P = np.asfortranarray(rls.P)
+        Theta, P = np.zeros((n, 3)), np.eye(n) * prior2
+        for _ in range(200):
+            phi = np.append(np.tanh(rng.normal(size=n - 1)), 1.0)
+            y = rng.normal(size=3)
+            rls.update(phi, y)
+            Pphi = P @ phi
+            K = Pphi / (lam * r2 + phi @ Pphi)
+            Theta = Theta + np.outer(K, y - phi @ Theta)
+            Theta *= min(1.0, bound / np.linalg.norm(Theta))
+            P = (P - np.outer(K, Pphi)) / lam
+            s = np.sqrt(np.maximum(np.diag(P) / prior2, 1.0))
+            P = P / np.outer(s, s)
+        np.testing.assert_allclose(rls.P, P, rtol=1e-12, atol=1e-12 * prior2)
+        np.testing.assert_allclose(rls.Theta, Theta, rtol=1e-10, atol=1e-12)
+        assert np.diag(P).max() <= prior2 * (1 + 1e-12)
+
+
 def test_last_layer_learns_a_constant_residual_on_a_knode():
     """A KNODE whose residual net is zero (the nominal model), a plant with a constant world
     force: the last layer's correction converges to that force over m (its bias feature
@@ -312,40 +343,107 @@ class _NumpyRls:
         self.P = P / np.outer(sc, sc)
 
 
-def test_the_compiled_params_core_is_the_numpy_rls():
-    from rampnet.control.adapt_params import ParamsCore
+def _params_core(prior, r, lam, lo, hi):
+    from rampnet.control.adapt_compiled import AdapterCore
 
+    settings = AdaptSettings(method="params", measurement_std=r, forgetting=lam, angular=False)
+    return AdapterCore(settings, None, 0.05, AF.mass, prior, lo, hi)
+
+
+def test_the_compiled_params_update_is_the_numpy_rls():
+    """The compiled adapter's RLS update and regressor (with no model step: the prediction
+    comes whole as c) against the NumPy RLS, 1e-12."""
     rng = np.random.default_rng(4)
     prior, lo, hi = np.array([0.3, 0.5, 0.5, 0.2, 3.0, 3.0]), -np.ones(6), 2 * np.ones(6)
-    core, ref = ParamsCore(AF.mass, prior, 0.5, 0.98, lo, hi), _NumpyRls(prior, 0.5, 0.98, lo, hi)
-    P, theta = np.diag(prior ** 2), np.zeros(6)
+    core, ref = _params_core(prior, 0.5, 0.98, lo, hi), _NumpyRls(prior, 0.5, 0.98, lo, hi)
+    s = core.s
+    np.testing.assert_array_equal(s[6:42].reshape(6, 6, order="F"), ref.P)
     X = np.stack([_state(rng) for _ in range(7)])
     U = hover_input(AF) + rng.normal(0, 0.5, (7, 4))
     for x, u in zip(X, U):
         y = rng.normal(0, 1.0, 3)
-        P, theta = core.update(P, theta, x, u, y)
+        c = np.zeros(13)
+        c[7:10] = -0.05 * y        # measured 0, predicted c: y = (0 - c) / dt
+        assert core.update(x, u, np.zeros(13), c) == 1
         ref.update(x, u, y, AF.mass)
-        np.testing.assert_allclose(theta, ref.theta, atol=1e-12)
-        np.testing.assert_allclose(P, ref.P, atol=1e-12)
-    np.testing.assert_allclose(core.acceleration(X, U, theta),
-                               [ref.regressor(x, u, AF.mass) @ theta for x, u in zip(X, U)],
+        np.testing.assert_allclose(s[:6], ref.theta, atol=1e-12)
+        np.testing.assert_allclose(s[6:42].reshape(6, 6, order="F"), ref.P, atol=1e-12)
+    np.testing.assert_allclose(core.acceleration(X, U)[:, :3],
+                               [ref.regressor(x, u, AF.mass) @ s[:6] for x, u in zip(X, U)],
                                atol=1e-12)
+
+
+def test_the_compiled_observer_is_the_numpy_kalman_filter():
+    """The compiled observer (its update from a model step, its offsets) against the NumPy
+    random-walk KF on the residuals of the same model step."""
+    from rampnet.control.adapt import RandomWalkKf
+    from rampnet.control.adapt_compiled import AdapterCore
+
+    model = NominalModel(AF, 0.05)
+    st = AdaptSettings(method="observer")
+    core = AdapterCore(st, model.casadi_step(), 0.05, AF.mass)
+    lin = RandomWalkKf(3, st.process_std, st.measurement_std, st.max_acceleration)
+    ang = RandomWalkKf(3, st.angular_process_std, st.angular_measurement_std, st.max_angular)
+    s, rng = core.s, np.random.default_rng(5)
+    for _ in range(6):
+        xo, u = _state(rng), hover_input(AF) + rng.normal(0, 0.3, 4)
+        x = model.step(xo, u) + np.concatenate([np.zeros(7), rng.normal(0, 0.05, 6)])
+        assert core.update(xo, u, x) == 1
+        y = (x - model.step(xo, u))[7:13] / 0.05
+        lin.update(y[:3])
+        ang.update(y[3:])
+        np.testing.assert_allclose(s, np.concatenate([lin.x, lin.P, ang.x, ang.P]),
+                                   rtol=1e-12, atol=1e-12)
+    D, clipped, a0 = core.offsets(np.zeros((4, 13)), np.zeros((4, 4)))
+    assert not clipped and D.shape == (4, 13)
+    np.testing.assert_allclose(D[:, 7:10], np.tile(0.05 * lin.x, (4, 1)), atol=1e-15)
+    np.testing.assert_allclose(D[:, 0:3], np.tile(0.5 * 0.05 ** 2 * lin.x, (4, 1)), atol=1e-15)
+    np.testing.assert_allclose(D[:, 10:13], np.tile(0.05 * ang.x, (4, 1)), atol=1e-15)
+    np.testing.assert_allclose(a0, np.concatenate([lin.x, ang.x]), atol=1e-15)
+    assert np.all(D[:, 3:7] == 0.0)
+
+
+def test_the_compiled_update_rejects_resets_and_clips_by_code():
+    """Codes of the compiled update: a non-finite or gated residual keeps the state, a
+    non-finite update resets it to the prior; a correction past its bound is clipped."""
+    from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET,
+                                                AdapterCore)
+
+    st = AdaptSettings(method="observer", angular=False)
+    core = AdapterCore(st, None, 0.05, AF.mass)
+    s = core.s
+    x = hover_state()
+    s[0:3] = [1.0, 2.0, 3.0]
+    kept = s.copy()
+    bad = x.copy()
+    bad[7] = np.nan
+    assert core.update(x, hover_input(AF), bad, x) == REJECTED_NONFINITE
+    far = x.copy()
+    far[8] = 1e3                                 # 2e4 m/s^2 past the 50 gate
+    assert core.update(x, hover_input(AF), far, x) == REJECTED_GATE
+    np.testing.assert_array_equal(s, kept)
+    s[3] = np.inf                                # a diverged covariance
+    assert core.update(x, hover_input(AF), x, x) == RESET
+    np.testing.assert_array_equal(s, core.s0)
+    s[0] = 2.0 * st.max_acceleration
+    D, clipped, a0 = core.offsets(np.zeros((3, 13)), np.zeros((3, 4)))
+    assert clipped and a0[0] == st.max_acceleration
+    assert D[0, 7] == pytest.approx(0.05 * st.max_acceleration)
+    assert core.acceleration(np.zeros((3, 13)), np.zeros((3, 4)))[0, 0] == s[0]
 
 
 def test_the_params_regressor_is_the_plants_physics_at_level_attitude():
     """At identity attitude the plant's residual over the nominal ODE (linear drag k1, wind
     w, efficiency e) is exactly Phi [e - 1, k1, k1_x w_x, k1_y w_y]."""
-    from rampnet.control.adapt_params import ParamsCore
-
     k1, w, e = (0.25, 0.2, 0.3), (2.0, -1.0, 0.0), 0.9
     dist = Disturbances(drag_linear=k1, wind_mean=w, motor_efficiency=(e,) * 4)
     x = hover_state()
     x[7:10] = [1.5, -0.5, 0.3]
     u = hover_input(AF) * 1.1
     truth = (plant_ode(x, u, AF, dist) - nominal_ode(x, u, AF))[7:10]
-    theta = np.array([e - 1.0, *k1, k1[0] * w[0], k1[1] * w[1]])
-    core = ParamsCore(AF.mass, np.ones(6), 0.5, 0.99, -np.ones(6), np.ones(6))
-    np.testing.assert_allclose(core.acceleration(x[None], u[None], theta)[0], truth,
+    core = _params_core(np.ones(6), 0.5, 0.99, -np.ones(6), np.ones(6))
+    core.s[:6] = [e - 1.0, *k1, k1[0] * w[0], k1[1] * w[1]]
+    np.testing.assert_allclose(core.acceleration(x[None], u[None])[0, :3], truth,
                                atol=1e-12)
 
 
@@ -411,3 +509,62 @@ def test_the_observed_residual_follows_the_true_one_in_closed_loop(wind_flights)
     assert np.abs(est[late] - truth[late]).mean() < 0.1
     assert np.abs(truth[late]).mean() > 0.5   # the test can fail: the residual is large
     assert plant_airframe(AF, dist.at(9.0)).mass == AF.mass
+
+
+@pytest.mark.parametrize("method", ["observer", "last-layer"])
+def test_the_point_joined_to_the_linearisation_flies_as_the_adapters_own_prediction(
+        method, monkeypatch):
+    """RAMP-Net (hybrid): the MPC appends the adapter's measurement point to its batched
+    correction linearisation and hands the adapter the correction's value and features
+    there and at the stages. A flight so flown equals, to 1e-9, the one where the adapter
+    predicts with the model's own correction_value / last_features (a second path)."""
+    import torch
+
+    from rampnet.control import MpcController
+    from rampnet.control.adapt import Adapter as Adapter_
+    from rampnet.flight import fly
+    from rampnet.learning.pinn_train import TrainConfig
+    from rampnet.models.pinn import PinnModel
+    from rampnet.models.pinn_net import PinnNet
+    from rampnet.trajectories import circle
+
+    torch.manual_seed(3)
+    cfg = TrainConfig()
+    net = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=AF)
+    with torch.no_grad():  # a small network output: the flight stays near the circle
+        net.linears[-1].weight.mul_(0.01)
+    model = PinnModel(net, AF, 0.05)
+    traj = circle(radius=3.0, speed=2.5)
+    calls = Counter()
+    feats = model.last_features
+
+    def counted(x, u):
+        calls[x.shape[0]] += 1
+        return feats(x, u)
+
+    monkeypatch.setattr(model, "last_features", counted)
+    logs = {}
+    for joined in (True, False):
+        monkeypatch.setattr(Adapter_, "joins_linearization",
+                            property(lambda self, j=joined: j and self._numeric is not None))
+        ctrl = MpcController(model, traj, MpcSettings(adapt=method))
+        if not joined:  # the stages' features from the model too
+            monkeypatch.setattr(model, "linearize_correction",
+                                _without_features(model.linearize_correction))
+        calls.clear()
+        logs[joined] = (fly(ctrl, Plant(AF, Disturbances.preset("paper-payload")), traj,
+                            duration=3.0), dict(ctrl.adapter.counts), dict(calls))
+    (a, ca_, na), (b, cb, nb) = logs[True], logs[False]
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9)
+    np.testing.assert_allclose(a.series["adapt"], b.series["adapt"], atol=1e-9)
+    assert ca_ == cb and ca_["updates"] > 250
+    if method == "last-layer":  # joined: no feature pass of its own at the stages or point
+        assert na.get(20, 0) <= 1 and nb[20] > 250 and nb[1] > 250
+
+
+def _without_features(linearize):
+    def lin(x, u):
+        out = linearize(x, u)
+        out.features = None
+        return out
+    return lin

@@ -41,12 +41,13 @@ summary.
 """
 from __future__ import annotations
 
-from collections import Counter, deque
-from itertools import islice
+from collections import Counter
 
 import numpy as np
+from scipy.linalg import blas
 
-from rampnet.control.adapt_params import ParamsCore
+from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET, UPDATED,
+                                            AdapterCore, kf_update)
 from rampnet.control.settings import AdaptSettings
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel
@@ -74,23 +75,17 @@ class RandomWalkKf:
         self.P = np.full(self.n, self.p0)
 
     def update(self, y: np.ndarray) -> None:
-        self.P += self.q2
-        k = self.P / (self.P + self.r2)
-        self.x += k * (y - self.x)
-        self.P *= 1.0 - k
+        self.x, self.P = kf_update(self.x, self.P, y, self.q2, self.r2)
 
 
-class _ParamsState:
-    """theta (6) and its covariance P (6, 6) of the params method (updated by
-    :class:`~rampnet.control.adapt_params.ParamsCore`), from the prior."""
+class _ParamsView:
+    """theta (6) and its covariance P (6, 6) of the params method: views of the compiled
+    core's state vector (:class:`~rampnet.control.adapt_compiled.Layout`)."""
 
-    def __init__(self, prior: np.ndarray) -> None:
-        self.prior2 = np.asarray(prior, dtype=np.float64) ** 2
-        self.reset()
-
-    def reset(self) -> None:
-        self.theta = np.zeros(self.prior2.shape[0])
-        self.P = np.diag(self.prior2)
+    def __init__(self, s: np.ndarray) -> None:
+        n = 6
+        self.theta = s[:n]
+        self.P = s[n:n + n * n].reshape(n, n, order="F")  # a view: s is contiguous
 
 
 class SharedRls:
@@ -109,18 +104,64 @@ class SharedRls:
         self.P = np.eye(self.n) * self.prior2
 
     def update(self, phi: np.ndarray, y: np.ndarray) -> None:
-        Pphi = self.P @ phi
-        denom = self.lam * self.r2 + phi @ Pphi
-        K = Pphi / denom
+        P = self.P
+        Pphi = P @ phi
+        K = Pphi / (self.lam * self.r2 + phi @ Pphi)
         self.Theta += np.outer(K, y - phi @ self.Theta)
         norm = np.linalg.norm(self.Theta)
         if norm > self.bound:
             self.Theta *= self.bound / norm
-        P = (self.P - np.outer(K, Pphi)) / self.lam
+        # P <- (P - K Pphi^T) / lam, in place: P.T is P's Fortran-order view, so BLAS's
+        # rank-1 update writes P itself (NumPy has no in-place outer-product update)
+        out = blas.dger(-1.0, Pphi, K, a=P.T, overwrite_a=True)
+        if not np.may_share_memory(out, P):  # f2py copied: a P not C-contiguous float64
+            P[...] = out.T
         # bound each diagonal by the prior, shrinking only the directions beyond it (a
         # global scale would also kill the gain of the excited directions)
-        scale = np.sqrt(np.maximum(np.diag(P) / self.prior2, 1.0))
-        self.P = P / np.outer(scale, scale)
+        scale = np.maximum(P.diagonal() / (self.lam * self.prior2), 1.0)
+        if scale.max() > 1.0:
+            root = np.sqrt(scale)
+            P /= self.lam * np.outer(root, root)
+        else:
+            P /= self.lam
+
+
+class _Window:
+    """The recorded (t, x, u) of the last control steps, rows in time order in preallocated
+    arrays (a ring would split the window; rows are moved to the front when full)."""
+
+    def __init__(self, capacity: int = 256) -> None:
+        self.t = np.empty(capacity)
+        self.x = np.empty((capacity, NX))
+        self.u = np.empty((capacity, 4))
+        self.start = self.end = 0
+
+    def append(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
+        """Add a row; a time not after the last one starts a new window (time went back)."""
+        if self.end > self.start and t <= self.t[self.end - 1]:
+            self.start = self.end = 0
+        if self.end == self.t.shape[0]:  # full: keep the newest half at the front
+            keep = self.end - self.start
+            if keep > self.t.shape[0] // 2:
+                self.start = self.end - self.t.shape[0] // 2
+                keep = self.end - self.start
+            for a in (self.t, self.x, self.u):
+                a[:keep] = a[self.start:self.end]
+            self.start, self.end = 0, keep
+        i = self.end
+        self.t[i], self.x[i], self.u[i] = t, x, u
+        self.end = i + 1
+
+    def window(self, t0: float):
+        """(x at t0, the mean u of the rows from t0 on) with rows before t0 dropped; None
+        when no row is at t0 (within 1e-6 s)."""
+        times, i = self.t, self.start
+        while i < self.end and times[i] < t0 - _T_TOL:
+            i += 1
+        self.start = i
+        if i == self.end or abs(times[i] - t0) > _T_TOL:
+            return None
+        return self.x[i], self.u[i:self.end].sum(axis=0) / (self.end - i)
 
 
 class Adapter:
@@ -130,6 +171,10 @@ class Adapter:
     :meth:`correction` for the per-stage offsets, then :meth:`record` with the command
     applied. :attr:`history` holds one row of :meth:`estimate` per :meth:`record` (one per
     control step).
+
+    ``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`: one
+    CasADi call for the measurement update, one for the offsets); ``last-layer`` in NumPy
+    (its features are the network's own pass).
     """
 
     def __init__(self, settings: AdaptSettings, model: DynamicsModel) -> None:
@@ -137,24 +182,17 @@ class Adapter:
         self.dt = model.dt
         self.mass = model.airframe.mass
         s = settings
-        # the linear residual: the observer's KF, else the method's RLS; the angular residual
-        # (every method, with ``angular``): a KF with its own (larger) measurement noise
-        self._kf = RandomWalkKf(3, s.process_std, s.measurement_std, s.max_acceleration)
-        self._kf_ang = RandomWalkKf(3, s.angular_process_std, s.angular_measurement_std,
-                                    s.max_angular)
-        self._rls = None
-        self._params = None
-        if s.method == "params":
-            # priors: thrust scale 0.3, drag 0.5 N/(m/s), force 0.5 g m N (scaled by prior_std)
-            g = model.airframe.gravity
-            prior = s.prior_std * np.array([0.3, 0.5, 0.5, 0.2] + [0.5 * g * self.mass] * 2)
-            f_max = s.max_acceleration * self.mass
-            lo = np.array([-0.8, -0.5, -0.5, -0.5, -f_max, -f_max])
-            hi = np.array([0.8, 3.0, 3.0, 3.0, f_max, f_max])
-            self._params = ParamsCore(self.mass, prior, s.measurement_std, s.forgetting,
-                                      lo, hi)
-            self._rls = _ParamsState(prior)
-        elif s.method == "last-layer":
+        if s.method not in ("observer", "params", "last-layer"):
+            raise ConfigError("adapt.method", s.method, "observer, params or last-layer")
+        # the model's one-step prediction S(x, u) + c(x, u): S its symbolic step (or base
+        # step, c then the value of its learned correction), else S = 0 and c its NumPy step
+        step = model.casadi_step()
+        self._numeric = None
+        if step is None:
+            step = model.casadi_base_step()
+            self._numeric = model.correction_value if step is not None else model.step
+        self._core = self._rls = self._kf_ang = self._stage = None
+        if s.method == "last-layer":
             h = model.last_features(np.zeros((1, NX)), np.zeros((1, 4)))
             if h is None:
                 raise ConfigError("adapt.method", s.method, f"observer or params: model "
@@ -162,15 +200,29 @@ class Adapter:
                                   "adaptation is for the network models: ramp-net, knode)")
             self._rls = SharedRls(h.shape[1] + 1, 3, s.prior_std, s.measurement_std,
                                   s.forgetting, 4.0 * s.max_acceleration)
-        elif s.method != "observer":
-            raise ConfigError("adapt.method", s.method, "observer, params or last-layer")
+            self._kf_ang = RandomWalkKf(3, s.angular_process_std, s.angular_measurement_std,
+                                        s.max_angular)
+            #: S over one stage through a buffered CasADi map (~100x the NumPy ODE's speed)
+            self._stage = StageMap(step) if step is not None else None
+        else:
+            prior = lo = hi = None
+            if s.method == "params":
+                # priors: thrust scale 0.3, drag 0.5 N/(m/s), force 0.5 g m N (x prior_std)
+                g = model.airframe.gravity
+                prior = s.prior_std * np.array([0.3, 0.5, 0.5, 0.2] + [0.5 * g * self.mass] * 2)
+                f_max = s.max_acceleration * self.mass
+                lo = np.array([-0.8, -0.5, -0.5, -0.5, -f_max, -f_max])
+                hi = np.array([0.8, 3.0, 3.0, 3.0, f_max, f_max])
+            self._core = AdapterCore(s, step, self.dt, self.mass, prior, lo, hi)
+            #: the compiled estimator's state (:class:`~rampnet.control.adapt_compiled.Layout`)
+            self._s = self._core.s
+            lay = self._core.layout
+            ang = list(range(lay.ang.start, lay.ang.stop)) if s.angular else []
+            self._estimate_idx = np.array(list(range(lay.n_lin)) + ang, dtype=np.intp)
+            if s.method == "params":
+                self._rls = _ParamsView(self._s)
         self.names = self._names()
         self._lim = np.array([s.max_acceleration] * 3 + [s.max_angular] * 3)
-        step = model.casadi_step()
-        #: the model's one-step prediction of one state: its symbolic step through a buffered
-        #: CasADi map where it has one (the same RK4 expression, ~100x faster than the NumPy
-        #: ODE for one state), else ``model.step``
-        self._stage = StageMap(step) if step is not None else None
         self.reset()
 
     def _names(self) -> list[str]:
@@ -182,14 +234,15 @@ class Adapter:
         return ["a_x", "a_y", "a_z"] + ang  # last-layer: its correction at the current state
 
     def _reset_estimates(self) -> None:
-        self._kf.reset()
+        if self._core is not None:
+            self._core.reset()  # in place: the views of _rls stay valid
+            return
         self._kf_ang.reset()
-        if self._rls is not None:
-            self._rls.reset()
+        self._rls.reset()
 
     def reset(self) -> None:
         self._reset_estimates()
-        self._buffer: deque = deque()
+        self._buffer = _Window()
         self.counts: Counter[str] = Counter()
         self.history: list[np.ndarray] = []
         self._a0 = np.zeros(6)  # the correction at stage 0 of the last step (m/s^2, rad/s^2)
@@ -198,80 +251,123 @@ class Adapter:
     def _window(self, t: float):
         """(x_old, u_bar) of the model step ending at t (the state dt ago and the mean of the
         commands applied since), or None."""
-        buf = self._buffer
-        while buf and buf[0][0] < t - self.dt - _T_TOL:
-            buf.popleft()
-        if not buf or abs(buf[0][0] - (t - self.dt)) > _T_TOL:
+        return self._buffer.window(t - self.dt)
+
+    @property
+    def joins_linearization(self) -> bool:
+        """Whether the model's prediction has a learned correction (hybrid model) whose
+        value at the measurement point, and features there and at the stages, the MPC may
+        take from its own batched linearisation of the correction (the point appended as
+        one more row): :meth:`update_correction`'s ``c``, ``h_point`` and ``h_stages``."""
+        return self._numeric is not None and self._numeric == self.model.correction_value
+
+    def measurement(self, t: float, x: np.ndarray):
+        """The start (x_old (13), u_bar (4)) of the model step ending at the measured (t, x),
+        or None (no such step recorded; a non-finite x is counted as rejected)."""
+        if not np.isfinite(x).all():
+            self.counts["rejected_nonfinite"] += 1
             return None
-        u_sum = buf[0][2].copy()
-        for e in islice(buf, 1, None):  # no copy of the window per control step
-            u_sum += e[2]
-        return buf[0][1], u_sum / len(buf)
+        return self._window(t)
 
     def observe(self, t: float, x: np.ndarray) -> None:
         """Update the estimate from the transition ending at (t, x)."""
-        finite = bool(np.isfinite(x).all())
-        if not finite:
-            self.counts["rejected_nonfinite"] += 1
-        win = self._window(t) if finite else None
-        if win is not None:
-            x_old, u_bar = win
-            pred = (self._stage(x_old[None], u_bar[None], copy=False)[0][0]
-                    if self._stage is not None else self.model.step(x_old[None], u_bar[None])[0])
-            r = (x - pred) / self.dt
-            y = np.concatenate([r[7:10], r[10:13]]) if self.settings.angular else r[7:10]
-            if not np.isfinite(y).all():
-                self.counts["rejected_nonfinite"] += 1
-            elif np.abs(y).max() > self.settings.gate:
-                self.counts["rejected_gate"] += 1
-            else:
-                self._update(y, x_old, u_bar)
-                self.counts["updates"] += 1
-                if not self._finite():
-                    self.counts["resets"] += 1
-                    self._reset_estimates()
+        point = self.measurement(t, x)
+        if point is not None:
+            self._update(point, x)
 
-    def _update(self, y, x_old, u_bar) -> None:
-        method = self.settings.method
-        if self.settings.angular:
-            self._kf_ang.update(y[3:])
-        if method == "observer":
-            self._kf.update(y[:3])
-        elif method == "params":
-            st = self._rls
-            st.P, st.theta = self._params.update(st.P, st.theta, x_old, u_bar, y[:3])
+    def _update(self, point, x: np.ndarray, c: np.ndarray | None = None,
+                h_point: np.ndarray | None = None) -> None:
+        x_old, u_bar = point
+        if c is None and self._numeric is not None:
+            c = self._numeric(x_old[None], u_bar[None])[0]
+        if self._core is not None:
+            self._count(self._core.update(x_old, u_bar, x, c))
+            return
+        pred = (x_old if self._stage is None
+                else self._stage(x_old[None], u_bar[None], copy=False)[0][0])
+        pred = pred + c if c is not None else pred
+        r = (x - pred) / self.dt
+        y = np.concatenate([r[7:10], r[10:13]]) if self.settings.angular else r[7:10]
+        if not np.isfinite(y).all():
+            self._count(REJECTED_NONFINITE)
+        elif np.abs(y).max() > self.settings.gate:
+            self._count(REJECTED_GATE)
         else:
-            h = self.model.last_features(x_old[None], u_bar[None])[0]
+            if self.settings.angular:
+                self._kf_ang.update(y[3:])
+            h = (self.model.last_features(x_old[None], u_bar[None])[0] if h_point is None
+                 else h_point)
             self._rls.update(np.append(h, 1.0), y[:3])
+            finite = all(np.isfinite(a).all() for a in (self._kf_ang.x, self._kf_ang.P,
+                                                        self._rls.Theta, self._rls.P))
+            if not finite:
+                self._reset_estimates()
+            self._count(UPDATED if finite else RESET)
 
-    def _finite(self) -> bool:
-        parts = [self._kf.x, self._kf.P, self._kf_ang.x, self._kf_ang.P]
-        if self._rls is not None:
-            parts += [getattr(self._rls, "theta", None), getattr(self._rls, "Theta", None),
-                      self._rls.P]
-        return all(np.isfinite(a).all() for a in parts if a is not None)
+    def observe_correction(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray
+                           ) -> np.ndarray:
+        """:meth:`observe` (t, x), then :meth:`correction` (X, U)."""
+        return self.update_correction(self.measurement(t, x), x, X, U)
+
+    def update_correction(self, point, x: np.ndarray, X: np.ndarray, U: np.ndarray,
+                          c: np.ndarray | None = None, h_point: np.ndarray | None = None,
+                          h_stages: np.ndarray | None = None) -> np.ndarray:
+        """The update from the transition ``point`` (:meth:`measurement`, or None: no
+        update) -> x, then the per-stage offsets (n, 13) at X (n, 13), U (n, 4). ``c``: the
+        value of the model's correction at the point, ``h_point`` and ``h_stages`` (n, H)
+        its last features there and at the stages, where the caller has them (see
+        :attr:`joins_linearization`; None: computed here). Compiled methods: one call, and
+        the offsets a view of its output buffer, valid until the adapter's next call."""
+        if self._core is None or point is None:
+            if point is not None:
+                self._update(point, x, c, h_point)
+            return self.correction(X, U, h_stages)
+        x_old, u_bar = point
+        if c is None and self._numeric is not None:
+            c = self._numeric(x_old[None], u_bar[None])[0]
+        code, D, clipped, self._a0 = self._core.update_offsets(x_old, u_bar, x, c, X, U)
+        self._count(code)
+        if clipped:
+            self.counts["clipped"] += 1
+        return D
+
+    def _count(self, code: int) -> None:
+        counts = self.counts
+        if code == UPDATED:
+            counts["updates"] += 1
+        elif code == RESET:
+            counts["updates"] += 1
+            counts["resets"] += 1
+        elif code == REJECTED_GATE:
+            counts["rejected_gate"] += 1
+        else:
+            counts["rejected_nonfinite"] += 1
 
     # -- the correction ------------------------------------------------------------------
-    def acceleration(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """The estimated residual acceleration (n, 6) at (n, 13), (n, 4), unclipped."""
+    def acceleration(self, X: np.ndarray, U: np.ndarray, h: np.ndarray | None = None
+                     ) -> np.ndarray:
+        """The estimated residual acceleration (n, 6) at (n, 13), (n, 4), unclipped; ``h``
+        (last-layer): the model's last features there, where the caller has them."""
+        if self._core is not None:
+            return self._core.acceleration(X, U)
         n = X.shape[0]
         a = np.zeros((n, 6))
-        method = self.settings.method
-        if method == "observer":
-            a[:, :3] = self._kf.x
-        elif method == "params":
-            a[:, :3] = self._params.acceleration(X, U, self._rls.theta)
-        else:
-            h = self.model.last_features(X, U)
-            a[:, :3] = h @ self._rls.Theta[:-1] + self._rls.Theta[-1]
+        h = self.model.last_features(X, U) if h is None else h
+        a[:, :3] = h @ self._rls.Theta[:-1] + self._rls.Theta[-1]
         if self.settings.angular:
             a[:, 3:] = self._kf_ang.x
         return a
 
-    def correction(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Per-stage additive state offsets (n, 13) at the stage points (n, 13), (n, 4)."""
-        observer = self.settings.method == "observer"  # one value for every stage
-        a = self.acceleration(X[:1], U[:1]) if observer else self.acceleration(X, U)
+    def correction(self, X: np.ndarray, U: np.ndarray, h: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """Per-stage additive state offsets (n, 13) at the stage points (n, 13), (n, 4);
+        ``h``: as :meth:`acceleration`'s."""
+        if self._core is not None:
+            D, clipped, self._a0 = self._core.offsets(X, U)
+            if clipped:
+                self.counts["clipped"] += 1
+            return D.copy()
+        a = self.acceleration(X, U, h)
         if (np.abs(a) > self._lim).any():
             self.counts["clipped"] += 1
             a = np.clip(a, -self._lim, self._lim)
@@ -281,26 +377,21 @@ class Adapter:
         out[:, 0:3] = 0.5 * dt * dt * a[:, :3]
         out[:, 7:10] = dt * a[:, :3]
         out[:, 10:13] = dt * a[:, 3:]
-        return np.repeat(out, X.shape[0], axis=0) if observer else out
+        return out
 
     def record(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
         """The command ``u`` (4,) applied from time t at the measured state x (and one row of
         :meth:`estimate` in :attr:`history`: one per control step)."""
         self.history.append(self.estimate())
-        if self._buffer and t <= self._buffer[-1][0]:  # time went back: a new window
-            self._buffer.clear()
         if np.isfinite(x).all() and np.isfinite(u).all():
-            self._buffer.append((float(t), np.array(x, dtype=float), np.array(u, dtype=float)))
+            self._buffer.append(float(t), x, u)
 
     # -- what it knows -------------------------------------------------------------------
     def estimate(self) -> np.ndarray:
         """The current estimates, one per :attr:`names`."""
-        s = self.settings
-        ang = self._kf_ang.x if s.angular else np.zeros(0)
-        if s.method == "observer":
-            return np.concatenate([self._kf.x, ang])
-        if s.method == "params":
-            return np.concatenate([self._rls.theta, ang])
+        if self._core is not None:
+            return self._s[self._estimate_idx]
+        ang = self._kf_ang.x if self.settings.angular else np.zeros(0)
         return np.concatenate([self._a0[:3], ang])  # last-layer: its correction at the state
 
     def summary(self) -> dict:

@@ -1,6 +1,6 @@
-"""The ``params`` adaptation's numbers (:mod:`rampnet.control.adapt`) as buffered CasADi
-functions: its regressor, the correction over N stages and the RLS update, each one call per
-control step (a few microseconds, where the same arithmetic in NumPy is ~60 small calls).
+"""The ``params`` adaptation's symbolic pieces (:mod:`rampnet.control.adapt`), compiled by
+:mod:`rampnet.control.adapt_compiled`: its regressor and the RLS update, and the buffered
+call of a CasADi function on NumPy arrays that the compiled adapter uses.
 
 Regressor (3 x 6) at a state x and thrusts u, m the airframe's mass::
 
@@ -42,62 +42,43 @@ def regressor(x, u, mass: float):
     return ca.horzcat(*cols)
 
 
-class _Buffered:
+def rls_update(P, theta, Phi, y, forgetting: float, r: float, prior2, lo, hi):
+    """``(P+, theta+)`` of the RLS update (module docstring) as CasADi expressions: P (n, n),
+    theta (n), Phi (3, n), y (3); ``prior2`` the prior variances (n), [lo, hi] the box."""
+    PPt = P @ Phi.T
+    S = Phi @ PPt + forgetting * r * r * ca.DM.eye(3)
+    K = ca.solve(S, PPt.T).T
+    th_new = ca.fmin(ca.fmax(theta + K @ (y - Phi @ theta), ca.DM(lo)), ca.DM(hi))
+    Pn = (P - K @ PPt.T) / forgetting
+    Pn = 0.5 * (Pn + Pn.T)
+    scale = ca.sqrt(ca.fmax(ca.diag(Pn) / ca.DM(prior2), 1.0))
+    return Pn / (scale @ scale.T), th_new
+
+
+class Buffered:
     """``fn`` evaluated through CasADi's buffer interface on fixed NumPy arrays (dense
     inputs and outputs, column-major): ``__call__(*arrays) -> outputs`` (views, valid until
-    the next call)."""
+    the next call). ``bound``: {input index: a contiguous float64 array} read in place on
+    every call (no copy); ``__call__`` then takes the other inputs, in order."""
 
-    def __init__(self, fn: ca.Function) -> None:
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+    def __init__(self, fn: ca.Function, bound: dict[int, np.ndarray] | None = None) -> None:
+        self.fn = fn
+        bound = bound or {}
+        self.args = [bound[i] if i in bound else np.zeros(fn.nnz_in(i))
+                     for i in range(fn.n_in())]
         self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._copied = [a for i, a in enumerate(self.args) if i not in bound]
         self.buf, self.trig = fn.buffer()
         for i, a in enumerate(self.args):
+            if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != fn.nnz_in(i):
+                raise ValueError(f"Buffered: input {i} of {fn.name()} wants a contiguous "
+                                 f"float64 array of {fn.nnz_in(i)}")
             self.buf.set_arg(i, memoryview(a))
         for i, a in enumerate(self.res):
             self.buf.set_res(i, memoryview(a))
 
     def __call__(self, *arrays) -> list[np.ndarray]:
-        for buf, a in zip(self.args, arrays):
+        for buf, a in zip(self._copied, arrays):
             buf[:] = a
         self.trig()
         return self.res
-
-
-class ParamsCore:
-    """The regressor's correction over N stages and the RLS update of one airframe."""
-
-    def __init__(self, mass: float, prior: np.ndarray, r: float, forgetting: float,
-                 lo: np.ndarray, hi: np.ndarray) -> None:
-        self.mass = float(mass)
-        self.prior2 = np.asarray(prior, dtype=np.float64) ** 2
-        self._acc: dict[int, _Buffered] = {}
-        x, u, y = ca.SX.sym("x", 13), ca.SX.sym("u", 4), ca.SX.sym("y", 3)
-        th, P = ca.SX.sym("theta", N_PARAMS), ca.SX.sym("P", N_PARAMS, N_PARAMS)
-        Phi = regressor(x, u, self.mass)
-        PPt = P @ Phi.T
-        S = Phi @ PPt + forgetting * r * r * ca.DM.eye(3)
-        K = ca.solve(S, PPt.T).T
-        th_new = ca.fmin(ca.fmax(th + K @ (y - Phi @ th), ca.DM(lo)), ca.DM(hi))
-        Pn = (P - K @ PPt.T) / forgetting
-        Pn = 0.5 * (Pn + Pn.T)
-        scale = ca.sqrt(ca.fmax(ca.diag(Pn) / ca.DM(self.prior2), 1.0))
-        Pn = Pn / (scale @ scale.T)
-        self._update = _Buffered(ca.Function("rls_update", [P, th, x, u, y], [Pn, th_new]))
-
-    def update(self, P: np.ndarray, theta: np.ndarray, x: np.ndarray, u: np.ndarray,
-               y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P+, theta+) after the measurement y (3) at (x (13), u (4)): fresh arrays."""
-        Pn, th = self._update(P.ravel(order="F"), theta, x, u, y)
-        return Pn.reshape(N_PARAMS, N_PARAMS, order="F").copy(), th.copy()
-
-    def acceleration(self, X: np.ndarray, U: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """``Phi(x_k, u_k) theta`` (n, 3) at states (n, 13) and thrusts (n, 4)."""
-        n = X.shape[0]
-        fn = self._acc.get(n)
-        if fn is None:
-            Xs, Us = ca.SX.sym("X", 13, n), ca.SX.sym("U", 4, n)
-            th = ca.SX.sym("theta", N_PARAMS)
-            out = ca.horzcat(*[regressor(Xs[:, k], Us[:, k], self.mass) @ th
-                               for k in range(n)])
-            fn = self._acc[n] = _Buffered(ca.Function("params_acc", [Xs, Us, th], [out]))
-        return fn(X.ravel(), U.ravel(), theta)[0].reshape(n, 3).copy()

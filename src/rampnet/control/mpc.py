@@ -165,23 +165,34 @@ class MpcController:
         fault = None
         if not np.isfinite(x).all():
             fault = "nonfinite_state"
-        offset = None
-        if self.adapter is not None and fault is None:
-            self.adapter.observe(t, x)
-            offset = self.adapter.correction(X_guess[:-1], U_guess)
-        lin = None
+        adapter = self.adapter if fault is None else None
+        point = adapter.measurement(t, x) if adapter is not None else None
+        lin = at_point = None
         if fault is None and (self.backend.needs_linearization or injected == "model"):
-            linearize = (self.model.linearize_correction
-                         if getattr(self.backend, "linearization", "full") == "correction"
-                         else self.model.linearize)
-            lin = linearize(X_guess[:-1], U_guess)
-            if offset is not None:  # the correction enters the affine stages' values F0
-                lin.F = lin.F + offset
-                offset = None
+            hybrid = getattr(self.backend, "linearization", "full") == "correction"
+            linearize = self.model.linearize_correction if hybrid else self.model.linearize
+            Xs, Us = X_guess[:-1], U_guess
+            if hybrid and point is not None and adapter.joins_linearization:
+                # the adapter's measurement point as one more row of the batched pass: the
+                # correction's value (and features) there come with the stages'
+                Xs, Us = np.vstack([Xs, point[0]]), np.vstack([Us, point[1]])
+            lin = linearize(Xs, Us)
+            if Xs.shape[0] > U_guess.shape[0]:
+                feats = lin.features
+                at_point = (lin.F[-1], None if feats is None else feats[-1])
+                lin = lin.head(U_guess.shape[0])
             if injected == "model":
                 lin = Linearization(lin.F * np.nan, lin.A, lin.B)
             if not lin.is_finite() or lin.max_abs_jacobian() > MAX_JACOBIAN:
                 fault = "model_fault"
+        offset = None
+        if adapter is not None:
+            c, h_point = at_point if at_point is not None else (None, None)
+            offset = adapter.update_correction(point, x, X_guess[:-1], U_guess, c, h_point,
+                                               None if lin is None else lin.features)
+            if lin is not None:  # the correction enters the affine stages' values F0
+                lin.F = lin.F + offset
+                offset = None
         sol = None
         if fault is None:
             sol = (self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin) if offset is None else

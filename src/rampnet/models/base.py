@@ -45,6 +45,13 @@ class Linearization:
         """The largest |entry| of A and B."""
         return float(max(np.abs(self.A).max(), np.abs(self.B).max()))
 
+    def head(self, n: int) -> "Linearization":
+        """The first n points (views)."""
+        return Linearization(self.F[:n], self.A[:n], self.B[:n])
+
+    #: no network features (see :attr:`ReducedLinearization.features`)
+    features = None
+
 
 @dataclass
 class ReducedLinearization:
@@ -56,13 +63,21 @@ class ReducedLinearization:
         z: (N, k + 4) the points [x[x_cols], u] (float64).
         x_cols: (k,) increasing state indices; dF/dx is zero in the other columns.
     ``A`` (N, 13, 13) and ``B`` (N, 13, 4) are the dense float64 Jacobians, built on access,
-    so it reads as a :class:`Linearization`.
+    so it reads as a :class:`Linearization`; ``features``: see below.
     """
 
     F: np.ndarray
     J: np.ndarray
     z: np.ndarray
     x_cols: np.ndarray
+    #: (N, H) a network model's last hidden features at the points (what last-layer
+    #: adaptation maps, :meth:`DynamicsModel.last_features`), or None
+    features: np.ndarray | None = None
+
+    def head(self, n: int) -> "ReducedLinearization":
+        """The first n points (views; the same ``x_cols`` object)."""
+        feats = None if self.features is None else self.features[:n]
+        return ReducedLinearization(self.F[:n], self.J[:n], self.z[:n], self.x_cols, feats)
 
     @property
     def A(self) -> np.ndarray:
@@ -145,6 +160,15 @@ class DynamicsModel(ABC):
         a :class:`ReducedLinearization` in ``correction_x_cols`` and u where the model gives
         that form (cheaper to check and pack)."""
         raise NotImplementedError(f"{type(self).__name__} has no base step / correction split")
+
+    def correction_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The value of c = F - B (n, 13) at (n, 13), (n, 4) (see :meth:`casadi_base_step`);
+        this default evaluates both (a model with a cheaper way overrides it)."""
+        base = self.casadi_base_step()
+        if base is None:
+            raise NotImplementedError(f"{type(self).__name__} has no base step / correction split")
+        x, u = check_state_input(x, u)
+        return self.step(x, u) - np.asarray(base.map(x.shape[0])(x.T, u.T)).T
 
     def last_features(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
         """The last hidden layer's activations (n, H) of a network model at (n, 13), (n, 4)

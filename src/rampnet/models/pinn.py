@@ -292,6 +292,11 @@ class PinnModel(DynamicsModel):
             h = np.tanh(h @ w + b)
         return h
 
+    def correction_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The network's part of the step (n, 13) at (n, 13), (n, 4): F minus
+        :meth:`casadi_base_step` (float64)."""
+        return self._forward(np.concatenate([x, u], axis=1))[0]
+
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x, u = check_state_input(x, u)
         lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
@@ -439,7 +444,15 @@ class PinnModel(DynamicsModel):
             A[:, np.arange(NX), np.arange(NX)] -= 1.0
             return Linearization(F - x, A, B)
         with self._blas_limit():
-            return ReducedLinearization(*self._network_jac(x, u), self._x_cols)
+            F, J, z = self._network_jac(x, u)
+        return ReducedLinearization(F, J, z, self._x_cols, self._pass_features(x.shape[0]))
+
+    def _pass_features(self, m: int) -> np.ndarray:
+        """The last hidden layer's activations (m, H) of the latest :meth:`_network_jac`
+        over m points (a copy; what :meth:`last_features` computes)."""
+        if self._pass is not None:
+            return self._pass.last_activations(m)
+        return self._workspace(m)["h"][-1].copy()
 
     def _linearize_torch(self, x: np.ndarray, u: np.ndarray):
         """The same analytic pass as the NumPy one on torch matmuls."""

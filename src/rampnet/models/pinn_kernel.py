@@ -310,6 +310,15 @@ class NetworkPass:
         return b.F.copy(), b.J.copy(), b.z.copy(), (float(b.stats[0]), bool(b.stats[1]))
 
 
+    def last_activations(self, m: int) -> np.ndarray:
+        """The last hidden layer's activations (m, H_L) of the latest call over m stages
+        (a copy)."""
+        b = self._buffers(m)
+        start = m * (self.nz + 1) + sum(m * (h + 1) for h in self._widths[:-1])
+        h = self._widths[-1]
+        return b.work[start:start + m * (h + 1)].reshape(m, h + 1)[:, :h].copy()
+
+
 class _Buffers:
     """The inputs, outputs and intermediates of the pass for m stages, and the pointer table
     of a call (inputs copied in, outputs copied out: one ``ctypes`` address lookup costs
