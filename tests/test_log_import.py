@@ -513,3 +513,23 @@ def test_import_records_the_airframe_file(clean_log, tmp_path, caplog):
     assert d.airframe == heavy and d.flights[0]["airframe_name"] == "heavy"
     # this log flew the Hummingbird: against a frame 30 % heavier, its thrusts fall short
     assert any("needs 1.3" in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_import_without_an_airframe_says_which_vehicle_it_assumed(clean_log, tmp_path,
+                                                                  caplog):
+    t, x, u = clean_log
+    csv = _csv(tmp_path / "log.csv", t, x, u)
+    with caplog.at_level(logging.WARNING, logger="rampnet"):
+        assert main(["import", "--csv", str(csv), "--dt", "0.05",
+                     "--out", str(tmp_path / "D.npz")]) == 0
+    said = [r.getMessage() for r in caplog.records if "no --airframe" in r.getMessage()]
+    assert len(said) == 1 and AF.name in said[0] and f"{AF.mass:.3g} kg" in said[0]
+    caplog.clear()
+    frame = tmp_path / "hb.json"
+    from rampnet.quadrotor import save_airframe
+
+    save_airframe(AF, frame)
+    with caplog.at_level(logging.WARNING, logger="rampnet"):
+        assert main(["import", "--csv", str(csv), "--dt", "0.05", "--airframe", str(frame),
+                     "--out", str(tmp_path / "D2.npz")]) == 0
+    assert not any("no --airframe" in r.getMessage() for r in caplog.records)

@@ -421,7 +421,12 @@ def _cmd_import(args: argparse.Namespace) -> int:
         check_input(csv, "--csv")
     check_output(args.out, "--out", folder=False)
     check_distinct({f"--csv {c}": c for c in args.csv}, {"--out": args.out})
-    airframe = _airframe_of(args) or hummingbird()
+    airframe = _airframe_of(args)
+    if airframe is None:  # a log is read against a vehicle: say which one was assumed
+        airframe = hummingbird()
+        log.warning("no --airframe: the logs are read as the %s's (mass %.3g kg, max thrust "
+                    "%.3g N per rotor); give your vehicle's file (README: Your own vehicle)",
+                    airframe.name, airframe.mass, airframe.max_thrust)
     rng = (0.0, 1.0)
     if args.command_range:
         try:
@@ -748,8 +753,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the model step T, s (0.05 for the paper's MPC): a multiple of the "
                          "log's step")
     im.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
-    im.add_argument("--airframe", type=Path, help="airframe file (.toml/.json; "
-                                                  "default the Hummingbird)")
+    im.add_argument("--airframe", type=Path, help="airframe file (.toml/.json) of the "
+                    "vehicle that flew the logs (default the Hummingbird, with a warning)")
     im.add_argument("--quat-order", choices=("wxyz", "xyzw"),
                     help="order of q0..q3 columns (default wxyz)")
     im.add_argument("--rate-frame", choices=("body", "world"), default="body",
