@@ -568,3 +568,72 @@ def _without_features(linearize):
         out.features = None
         return out
     return lin
+
+
+def _drive(ad, rng, steps=160, N=6):
+    """A control loop's calls on ``ad``: observe_correction, record, at 100 Hz, with a NaN
+    state, a gated one, time going back once; returns the offsets and estimates."""
+    out, t, x = [], 0.0, hover_state()
+    X, U = np.tile(hover_state(), (N, 1)), np.tile(hover_input(AF), (N, 1))
+    for k in range(steps):
+        x = x.copy()
+        x[7:13] += rng.normal(0, 0.3, 6)
+        meas = x.copy()
+        if k == 40:
+            meas[8] = np.nan
+        if k == 60:
+            meas[7] = 1e3
+        if k == 90:
+            t -= 0.5                              # the clock went back: a new window
+        X[:, 7:10] = rng.normal(0, 1.0, (N, 3))
+        D = ad.observe_correction(t, meas, X, U)
+        u = hover_input(AF) * (1 + rng.normal(0, 0.1, 4))
+        if k == 70:
+            u[2] = np.inf                         # not recorded
+        ad.record(t, meas, u)
+        out.append((D.copy(), ad.estimate().copy()))
+        t += 0.01
+    return out
+
+
+@pytest.mark.parametrize("method", ["observer", "params"])
+def test_the_compiled_step_is_the_python_path(method, monkeypatch):
+    """The adapter's C step (window, checks, update, offsets, record) against its Python
+    path on the same calls: offsets and estimates to 1e-12, the same counts; with a window
+    of 8 rows, so that the rows are moved to the front (both paths share that code's
+    arrays)."""
+    import rampnet.control.adapt as adapt_mod
+    from rampnet.control import adapt_native
+
+    monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
+    settings = AdaptSettings(method=method, max_acceleration=0.5)   # clipping happens too
+    model = NominalModel(AF, 0.05)
+    native = Adapter(settings, model)
+    a = _drive(native, np.random.default_rng(8))
+    assert native._native and all(v is not None for v in native._native.values())
+    monkeypatch.setattr(adapt_mod, "native_step", lambda *args: None)
+    python = Adapter(settings, model)
+    b = _drive(python, np.random.default_rng(8))
+    assert python._native == {6: None}
+    for (Da, ea), (Db, eb) in zip(a, b):
+        np.testing.assert_allclose(Da, Db, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ea, eb, rtol=1e-12, atol=1e-15)
+    assert native.counts == python.counts
+    c = native.counts
+    assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
+    assert c["updates"] > 100
+
+
+def test_without_a_compiler_the_adapter_runs_its_python_path(monkeypatch, tmp_path, caplog):
+    import logging
+
+    from rampnet.control import adapt_native
+
+    monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(adapt_native, "_failed", [])
+    ad = Adapter(AdaptSettings(method="observer"), NominalModel(AF, 0.05))
+    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt_native"):
+        out = _drive(ad, np.random.default_rng(9), steps=30)
+    assert ad._native == {6: None} and "Python path" in caplog.text
+    assert ad.counts["updates"] > 20 and np.isfinite(out[-1][1]).all()

@@ -48,6 +48,7 @@ from scipy.linalg import blas
 
 from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET, UPDATED,
                                             AdapterCore, kf_update)
+from rampnet.control.adapt_native import COUNTS, Ring, native_step
 from rampnet.control.settings import AdaptSettings
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel
@@ -55,9 +56,6 @@ from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NX
 
 __all__ = ["Adapter", "make_adapter", "RandomWalkKf", "SharedRls"]
-
-#: s: how close a buffered time must be to t - dt to start the measured window
-_T_TOL = 1e-6
 
 
 class RandomWalkKf:
@@ -124,44 +122,6 @@ class SharedRls:
             P /= self.lam * np.outer(root, root)
         else:
             P /= self.lam
-
-
-class _Window:
-    """The recorded (t, x, u) of the last control steps, rows in time order in preallocated
-    arrays (a ring would split the window; rows are moved to the front when full)."""
-
-    def __init__(self, capacity: int = 256) -> None:
-        self.t = np.empty(capacity)
-        self.x = np.empty((capacity, NX))
-        self.u = np.empty((capacity, 4))
-        self.start = self.end = 0
-
-    def append(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
-        """Add a row; a time not after the last one starts a new window (time went back)."""
-        if self.end > self.start and t <= self.t[self.end - 1]:
-            self.start = self.end = 0
-        if self.end == self.t.shape[0]:  # full: keep the newest half at the front
-            keep = self.end - self.start
-            if keep > self.t.shape[0] // 2:
-                self.start = self.end - self.t.shape[0] // 2
-                keep = self.end - self.start
-            for a in (self.t, self.x, self.u):
-                a[:keep] = a[self.start:self.end]
-            self.start, self.end = 0, keep
-        i = self.end
-        self.t[i], self.x[i], self.u[i] = t, x, u
-        self.end = i + 1
-
-    def window(self, t0: float):
-        """(x at t0, the mean u of the rows from t0 on) with rows before t0 dropped; None
-        when no row is at t0 (within 1e-6 s)."""
-        times, i = self.t, self.start
-        while i < self.end and times[i] < t0 - _T_TOL:
-            i += 1
-        self.start = i
-        if i == self.end or abs(times[i] - t0) > _T_TOL:
-            return None
-        return self.x[i], self.u[i:self.end].sum(axis=0) / (self.end - i)
 
 
 class Adapter:
@@ -242,8 +202,14 @@ class Adapter:
 
     def reset(self) -> None:
         self._reset_estimates()
-        self._buffer = _Window()
-        self.counts: Counter[str] = Counter()
+        if not hasattr(self, "_buffer"):
+            self._buffer = Ring()
+            self._counts = np.zeros(len(COUNTS))  # by COUNTS (the compiled step's array too)
+            self._native: dict = {}  # the compiled step per stage count (None: Python path)
+            self._record_native = None
+        else:  # in place: a compiled step holds these arrays
+            self._buffer.clear()
+            self._counts[:] = 0.0
         self.history: list[np.ndarray] = []
         self._a0 = np.zeros(6)  # the correction at stage 0 of the last step (m/s^2, rad/s^2)
 
@@ -265,7 +231,7 @@ class Adapter:
         """The start (x_old (13), u_bar (4)) of the model step ending at the measured (t, x),
         or None (no such step recorded; a non-finite x is counted as rejected)."""
         if not np.isfinite(x).all():
-            self.counts["rejected_nonfinite"] += 1
+            self._counts[3] += 1
             return None
         return self._window(t)
 
@@ -304,10 +270,24 @@ class Adapter:
                 self._reset_estimates()
             self._count(UPDATED if finite else RESET)
 
-    def observe_correction(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray
-                           ) -> np.ndarray:
-        """:meth:`observe` (t, x), then :meth:`correction` (X, U)."""
-        return self.update_correction(self.measurement(t, x), x, X, U)
+    def observe_correction(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray,
+                           h_stages: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`observe` (t, x), then :meth:`correction` (X, U) (``h_stages``: see
+        :meth:`update_correction`). A compiled method of a model with a symbolic step runs
+        both as one C call (:mod:`rampnet.control.adapt_native`; the offsets then a view,
+        valid until the adapter's next call)."""
+        if self._core is not None and self._numeric is None:
+            n = X.shape[0]
+            nat = self._native.get(n, False)
+            if nat is False:
+                nat = self._native[n] = native_step(self._core, n, self._buffer, self._counts)
+                if nat is not None and self._record_native is None:
+                    self._record_native = nat.record
+            if nat is not None:
+                D = nat.step(t, x, X, U)
+                self._a0 = nat.a0
+                return D
+        return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)
 
     def update_correction(self, point, x: np.ndarray, X: np.ndarray, U: np.ndarray,
                           c: np.ndarray | None = None, h_point: np.ndarray | None = None,
@@ -328,20 +308,26 @@ class Adapter:
         code, D, clipped, self._a0 = self._core.update_offsets(x_old, u_bar, x, c, X, U)
         self._count(code)
         if clipped:
-            self.counts["clipped"] += 1
+            self._counts[4] += 1
         return D
 
+    @property
+    def counts(self) -> Counter:
+        """Updates, resets, rejected measurements (non-finite, beyond the gate) and clipped
+        corrections so far."""
+        return Counter({k: int(v) for k, v in zip(COUNTS, self._counts) if v})
+
     def _count(self, code: int) -> None:
-        counts = self.counts
+        counts = self._counts
         if code == UPDATED:
-            counts["updates"] += 1
+            counts[0] += 1
         elif code == RESET:
-            counts["updates"] += 1
-            counts["resets"] += 1
+            counts[0] += 1
+            counts[1] += 1
         elif code == REJECTED_GATE:
-            counts["rejected_gate"] += 1
+            counts[2] += 1
         else:
-            counts["rejected_nonfinite"] += 1
+            counts[3] += 1
 
     # -- the correction ------------------------------------------------------------------
     def acceleration(self, X: np.ndarray, U: np.ndarray, h: np.ndarray | None = None
@@ -365,11 +351,11 @@ class Adapter:
         if self._core is not None:
             D, clipped, self._a0 = self._core.offsets(X, U)
             if clipped:
-                self.counts["clipped"] += 1
+                self._counts[4] += 1
             return D.copy()
         a = self.acceleration(X, U, h)
         if (np.abs(a) > self._lim).any():
-            self.counts["clipped"] += 1
+            self._counts[4] += 1
             a = np.clip(a, -self._lim, self._lim)
         self._a0 = a[0]
         dt = self.dt
@@ -383,7 +369,9 @@ class Adapter:
         """The command ``u`` (4,) applied from time t at the measured state x (and one row of
         :meth:`estimate` in :attr:`history`: one per control step)."""
         self.history.append(self.estimate())
-        if np.isfinite(x).all() and np.isfinite(u).all():
+        if self._record_native is not None:
+            self._record_native(t, x, u)
+        else:
             self._buffer.append(float(t), x, u)
 
     # -- what it knows -------------------------------------------------------------------

@@ -185,12 +185,9 @@ class AdapterCore:
             fn = self._offsets[n] = Buffered(self._offsets_casadi(n), {0: self.s})
         return fn
 
-    def _fused_fn(self, n: int) -> Buffered:
+    def _fused_casadi(self, n: int) -> ca.Function:
         """(xo, ub, x, c, s[, X, U]) -> (s+, code, D, clipped, a0): the update, then the
-        offsets of the updated estimate, in one call."""
-        fn = self._fused.get(n)
-        if fn is not None:
-            return fn
+        offsets of the updated estimate."""
         sym = self._sym
         ins = [sym("xo", NX), sym("ub", NU), sym("x", NX), sym("c", NX),
                sym("s", self.layout.size)]
@@ -198,8 +195,13 @@ class AdapterCore:
         points = [] if self.settings.method == "observer" else [sym("X", NX, n),
                                                                sym("U", NU, n)]
         D, clipped, a0, _ = self._offsets_casadi(n)(s_next, *points)
-        fn = self._fused[n] = Buffered(ca.Function(f"adapt_fused_{n}", ins + points,
-                                                   [s_next, code, D, clipped, a0]), {4: self.s})
+        return ca.Function(f"adapt_fused_{n}", ins + points, [s_next, code, D, clipped, a0])
+
+    def _fused_fn(self, n: int) -> Buffered:
+        """:meth:`_fused_casadi` over n stages, buffered on :attr:`s`."""
+        fn = self._fused.get(n)
+        if fn is None:
+            fn = self._fused[n] = Buffered(self._fused_casadi(n), {4: self.s})
         return fn
 
     # -- the calls ----------------------------------------------------------------------

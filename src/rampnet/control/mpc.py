@@ -166,13 +166,17 @@ class MpcController:
         if not np.isfinite(x).all():
             fault = "nonfinite_state"
         adapter = self.adapter if fault is None else None
-        point = adapter.measurement(t, x) if adapter is not None else None
+        linearized = fault is None and (self.backend.needs_linearization or injected == "model")
+        hybrid = linearized and getattr(self.backend, "linearization", "full") == "correction"
+        # a hybrid model's adapter measures through this step's linearisation (below);
+        # any other adapter observes and corrects in one call after it
+        joined = adapter is not None and hybrid and adapter.joins_linearization
+        point = adapter.measurement(t, x) if joined else None
         lin = at_point = None
-        if fault is None and (self.backend.needs_linearization or injected == "model"):
-            hybrid = getattr(self.backend, "linearization", "full") == "correction"
+        if linearized:
             linearize = self.model.linearize_correction if hybrid else self.model.linearize
             Xs, Us = X_guess[:-1], U_guess
-            if hybrid and point is not None and adapter.joins_linearization:
+            if point is not None:
                 # the adapter's measurement point as one more row of the batched pass: the
                 # correction's value (and features) there come with the stages'
                 Xs, Us = np.vstack([Xs, point[0]]), np.vstack([Us, point[1]])
@@ -187,9 +191,13 @@ class MpcController:
                 fault = "model_fault"
         offset = None
         if adapter is not None:
-            c, h_point = at_point if at_point is not None else (None, None)
-            offset = adapter.update_correction(point, x, X_guess[:-1], U_guess, c, h_point,
-                                               None if lin is None else lin.features)
+            feats = None if lin is None else lin.features
+            if joined:
+                c, h_point = at_point if at_point is not None else (None, None)
+                offset = adapter.update_correction(point, x, X_guess[:-1], U_guess, c,
+                                                   h_point, feats)
+            else:
+                offset = adapter.observe_correction(t, x, X_guess[:-1], U_guess, feats)
             if lin is not None:  # the correction enters the affine stages' values F0
                 lin.F = lin.F + offset
                 offset = None
