@@ -22,9 +22,8 @@ control period dividing dt); its residual ``y = (x(t) - F(x(t - dt), u_bar))[v, 
   k (3, N/(m/s)), horizontal world force f (2, N: the wind's, f = R diag(k) R^T w)]:
   ``a_lin = s R e3 sum(u) / m - R diag(k) R^T v / m + [f, 0] / m`` (m the airframe's mass),
   fitted by recursive least squares with forgetting, a covariance bound and a box
-  (:mod:`rampnet.control.adapt_params`: compiled, one call per step; near
-  hover a vertical force would be collinear with s: it is left out, the thrust scale takes
-  a vertical residual);
+  (:mod:`rampnet.control.adapt_params`; near hover a vertical force would be collinear with
+  s: it is left out, the thrust scale takes a vertical residual);
 * ``last-layer``: ``a_lin = Theta^T [h(x, u), 1]``, h the network's last hidden features
   (:meth:`DynamicsModel.last_features`), Theta ((H + 1) x 3) by RLS with one covariance
   shared by the three outputs (Neural-Fly's law), forgetting, a covariance bound and a bound
@@ -33,6 +32,9 @@ control period dividing dt); its residual ``y = (x(t) - F(x(t - dt), u_bar))[v, 
 The angular residual ``a_ang`` (with ``angular``) is, for every method, a constant with a
 random-walk Kalman filter of its own measurement noise (the rotor-thrust noise makes one
 0.05 s measurement of the body angular acceleration ~10 x noisier than the linear one).
+
+``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`), on a model
+with a symbolic step as one C call per control step (:mod:`rampnet.control.adapt_native`).
 
 Safety: a measurement that is non-finite or beyond ``gate`` is rejected; an estimate that
 becomes non-finite resets the estimator; the correction is clipped to ``max_acceleration`` /
