@@ -518,22 +518,12 @@ def test_the_point_joined_to_the_linearisation_flies_as_the_adapters_own_predict
     correction linearisation and hands the adapter the correction's value and features
     there and at the stages. A flight so flown equals, to 1e-9, the one where the adapter
     predicts with the model's own correction_value / last_features (a second path)."""
-    import torch
-
     from rampnet.control import MpcController
     from rampnet.control.adapt import Adapter as Adapter_
     from rampnet.flight import fly
-    from rampnet.learning.pinn_train import TrainConfig
-    from rampnet.models.pinn import PinnModel
-    from rampnet.models.pinn_net import PinnNet
     from rampnet.trajectories import circle
 
-    torch.manual_seed(3)
-    cfg = TrainConfig()
-    net = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=AF)
-    with torch.no_grad():  # a small network output: the flight stays near the circle
-        net.linears[-1].weight.mul_(0.01)
-    model = PinnModel(net, AF, 0.05)
+    model = _small_pinn()
     traj = circle(radius=3.0, speed=2.5)
     calls = Counter()
     feats = model.last_features
@@ -596,9 +586,26 @@ def _drive(ad, rng, steps=160, N=6):
     return out
 
 
+def _small_pinn(seed=3):
+    import torch
+
+    from rampnet.learning.pinn_train import TrainConfig
+    from rampnet.models.pinn import PinnModel
+    from rampnet.models.pinn_net import PinnNet
+
+    torch.manual_seed(seed)
+    cfg = TrainConfig()
+    net = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=AF)
+    with torch.no_grad():  # a small network output: the flight stays near the circle
+        net.linears[-1].weight.mul_(0.01)
+    return PinnModel(net, AF, 0.05)
+
+
 @pytest.mark.parametrize("method", ["observer", "params"])
-def test_the_compiled_step_is_the_python_path(method, monkeypatch):
-    """The adapter's C step (window, checks, update, offsets, record) against its Python
+@pytest.mark.parametrize("kind", ["nominal", "pinn"])
+def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
+    """The adapter's C step (window, checks, update, offsets, record; on the hybrid PINN
+    with the network's value at the window's start between two C calls) against its Python
     path on the same calls: offsets and estimates to 1e-12, the same counts; with a window
     of 8 rows, so that the rows are moved to the front (both paths share that code's
     arrays)."""
@@ -607,7 +614,7 @@ def test_the_compiled_step_is_the_python_path(method, monkeypatch):
 
     monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
     settings = AdaptSettings(method=method, max_acceleration=0.5)   # clipping happens too
-    model = NominalModel(AF, 0.05)
+    model = NominalModel(AF, 0.05) if kind == "nominal" else _small_pinn()
     native = Adapter(settings, model)
     a = _drive(native, np.random.default_rng(8))
     assert native._native and all(v is not None for v in native._native.values())

@@ -133,3 +133,26 @@ def test_pickle_and_deepcopy_rebuild_the_compiled_pass():
         lin = other.linearize_correction(ds.x, ds.u)
         np.testing.assert_array_equal(lin.F, ref.F)
         np.testing.assert_array_equal(lin.J, ref.J)
+
+
+@needs_kernel
+@pytest.mark.parametrize("position_input,hidden,ansatz", [
+    (False, (64, 48, 64, 32), "nominal"), (True, (40, 40), "taylor"), (False, (24,), "nominal")])
+def test_the_forward_part_alone_and_the_pass_features_are_the_numpy_ones(position_input,
+                                                                         hidden, ansatz):
+    """``correction_value`` (the compiled forward part alone, for few points) and the last
+    hidden features a correction linearisation carries, against the NumPy forward and
+    ``last_features``: 1e-13 of their scale, on both passes, at 1, 2 and 20 points."""
+    net = _random_net(seed=43, hidden=hidden, position_input=position_input, ansatz=ansatz)
+    for network_pass in ("compiled", "numpy"):
+        model = PinnModel(net, AF, T, network_pass=network_pass)
+        for n in (1, 2, 20):
+            ds = synthetic_dataset(n, T, AF, seed=50 + n)
+            ref = model._forward(np.concatenate([ds.x, ds.u], axis=1))[0]
+            np.testing.assert_allclose(model.correction_value(ds.x, ds.u), ref, rtol=0,
+                                       atol=1e-13 * np.abs(ref).max())
+            if ansatz == "increment":
+                continue
+            feats = model.linearize_correction(ds.x, ds.u).features
+            np.testing.assert_allclose(feats, model.last_features(ds.x, ds.u), rtol=0,
+                                       atol=1e-13)

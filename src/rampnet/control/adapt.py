@@ -223,11 +223,14 @@ class Adapter:
 
     @property
     def joins_linearization(self) -> bool:
-        """Whether the model's prediction has a learned correction (hybrid model) whose
-        value at the measurement point, and features there and at the stages, the MPC may
-        take from its own batched linearisation of the correction (the point appended as
-        one more row): :meth:`update_correction`'s ``c``, ``h_point`` and ``h_stages``."""
-        return self._numeric is not None and self._numeric == self.model.correction_value
+        """Whether the MPC should hand this adapter the model's learned correction at the
+        measurement point and its features there and at the stages from its own batched
+        linearisation of the correction (the point appended as one more row):
+        :meth:`update_correction`'s ``c``, ``h_point`` and ``h_stages``. Last-layer on a
+        hybrid model (RAMP-Net), which needs the features; observer and params compute
+        the value at the point themselves (cheaper than a row of the Jacobian pass)."""
+        return (self.settings.method == "last-layer" and self._numeric is not None
+                and self._numeric == self.model.correction_value)
 
     def measurement(self, t: float, x: np.ndarray):
         """The start (x_old (13), u_bar (4)) of the model step ending at the measured (t, x),
@@ -278,7 +281,7 @@ class Adapter:
         :meth:`update_correction`). A compiled method of a model with a symbolic step runs
         both as one C call (:mod:`rampnet.control.adapt_native`; the offsets then a view,
         valid until the adapter's next call)."""
-        if self._core is not None and self._numeric is None:
+        if self._core is not None:
             n = X.shape[0]
             nat = self._native.get(n, False)
             if nat is False:
@@ -286,7 +289,8 @@ class Adapter:
                 if nat is not None and self._record_native is None:
                     self._record_native = nat.record
             if nat is not None:
-                D = nat.step(t, x, X, U)
+                D = (nat.step(t, x, X, U) if self._numeric is None
+                     else nat.step_with(self._numeric, t, x, X, U))
                 self._a0 = nat.a0
                 return D
         return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)

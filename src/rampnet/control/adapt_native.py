@@ -40,7 +40,8 @@ _WRAPPER = r"""
 /* p: [0] t (cap), [1] x (cap x 13), [2] u (cap x 4), [3] long long [start, end, cap],
    [4] s (ns), [5] X (13 n), [6] U (4 n), [7] D (13 n), [8] a0 (6), [9] counts (5),
    [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ns, points], [13] w, [14] iw,
-   [15] s_next (ns), [16] A (6 n), [17] c (13, zeros) */
+   [15] s_next (ns), [16] A (6 n), [17] c (13: the prediction's numeric part, else 0),
+   [18] xo (13), [19] ub (4): the window's start */
 static int rn_all_finite(const double *v, int n)
 {
     for (int i = 0; i < n; i++)
@@ -71,57 +72,71 @@ int rampnet_adapt_record(void **p, double t)
     return 1;
 }
 
-/* returns the update code (0: no update) */
-int rampnet_adapt_step(void **p, double t)
+/* the window of the model step ending at (t, x_in): 1 and its start state and mean
+   command in p[18], p[19]; 0 where there is none (a non-finite x_in counted) */
+int rampnet_adapt_window(void **p, double t)
 {
     double *rt = (double *)p[0], *rx = (double *)p[1], *ru = (double *)p[2];
     long long *ix = (long long *)p[3];
+    double *counts = (double *)p[9], *par = (double *)p[12];
+    double *xo = (double *)p[18], *ub = (double *)p[19];
+    if (!rn_all_finite((const double *)p[10], 13)) {
+        counts[3] += 1.0;
+        return 0;
+    }
+    double t0 = t - par[0];
+    long long i = ix[0];
+    while (i < ix[1] && rt[i] < t0 - par[1]) i++;
+    ix[0] = i;
+    if (!(i < ix[1] && fabs(rt[i] - t0) <= par[1])) return 0;
+    long long k = ix[1] - i;
+    for (int j = 0; j < 4; j++) {
+        double acc = ru[4 * i + j];
+        for (long long r = i + 1; r < ix[1]; r++) acc += ru[4 * r + j];
+        ub[j] = acc / (double)k;
+    }
+    memcpy(xo, rx + 13 * i, 13 * sizeof(double));
+    return 1;
+}
+
+/* with a window (have): the update from it (prediction's numeric part in p[17]) and the
+   offsets; else the offsets alone. Returns the update code (0: no update), -1 on failure */
+int rampnet_adapt_update(void **p, int have)
+{
     double *s = (double *)p[4], *counts = (double *)p[9], *par = (double *)p[12];
-    const double *x = (const double *)p[10];
     double *w = (double *)p[13];
     long long *iw = (long long *)p[14];
-    const int ns = (int)par[2], points = (int)par[3];
-    double clipped = 0.0, code = 0.0, ub[4];
+    const int ns = (int)par[2];
+    double clipped = 0.0, code = 0.0;
     const double *arg[16];
     double *res[16];
-    int have = 0;
-    if (!rn_all_finite(x, 13)) {
-        counts[3] += 1.0;
+    if (have) {
+        arg[0] = (const double *)p[18]; arg[1] = (const double *)p[19];
+        arg[2] = (const double *)p[10]; arg[3] = (const double *)p[17];
+        arg[4] = s; arg[5] = (const double *)p[5]; arg[6] = (const double *)p[6];
+        res[0] = (double *)p[15]; res[1] = &code; res[2] = (double *)p[7];
+        res[3] = &clipped; res[4] = (double *)p[8];
+        if (rn_fused(arg, res, iw, w, 0)) return -1;
+        memcpy(s, p[15], ns * sizeof(double));
+        int c = (int)code;
+        if (c == 1) counts[0] += 1.0;
+        else if (c == 4) { counts[0] += 1.0; counts[1] += 1.0; }
+        else if (c == 3) counts[2] += 1.0;
+        else counts[3] += 1.0;
     } else {
-        double t0 = t - par[0];
-        long long i = ix[0];
-        while (i < ix[1] && rt[i] < t0 - par[1]) i++;
-        ix[0] = i;
-        if (i < ix[1] && fabs(rt[i] - t0) <= par[1]) {
-            long long k = ix[1] - i;
-            for (int j = 0; j < 4; j++) {
-                double acc = ru[4 * i + j];
-                for (long long r = i + 1; r < ix[1]; r++) acc += ru[4 * r + j];
-                ub[j] = acc / (double)k;
-            }
-            arg[0] = rx + 13 * i; arg[1] = ub; arg[2] = x; arg[3] = (const double *)p[17];
-            arg[4] = s; arg[5] = (const double *)p[5]; arg[6] = (const double *)p[6];
-            res[0] = (double *)p[15]; res[1] = &code; res[2] = (double *)p[7];
-            res[3] = &clipped; res[4] = (double *)p[8];
-            if (rn_fused(arg, res, iw, w, 0)) return -1;
-            memcpy(s, p[15], ns * sizeof(double));
-            int c = (int)code;
-            if (c == 1) counts[0] += 1.0;
-            else if (c == 4) { counts[0] += 1.0; counts[1] += 1.0; }
-            else if (c == 3) counts[2] += 1.0;
-            else counts[3] += 1.0;
-            have = 1;
-        }
-    }
-    if (!have) {
         arg[0] = s; arg[1] = (const double *)p[5]; arg[2] = (const double *)p[6];
         res[0] = (double *)p[7]; res[1] = &clipped; res[2] = (double *)p[8];
         res[3] = (double *)p[16];
         if (rn_offsets(arg, res, iw, w, 0)) return -1;
     }
-    (void)points;
     if (clipped != 0.0) counts[4] += 1.0;
     return (int)code;
+}
+
+/* window and update in one call (no numeric part: p[17] stays 0) */
+int rampnet_adapt_step(void **p, double t)
+{
+    return rampnet_adapt_update(p, rampnet_adapt_window(p, t));
 }
 
 int rampnet_adapt_work(long long *out)
@@ -199,6 +214,7 @@ class NativeStep:
         self.D, self.a0, self.A = np.zeros((n, NX)), np.zeros(6), np.zeros(6 * n)
         self.x, self.u = np.zeros(NX), np.zeros(NU)
         self.s_next, self.c = np.zeros(core.s.shape[0]), np.zeros(NX)
+        self.xo, self.ub = np.zeros(NX), np.zeros(NU)
         self.points = core.settings.method != "observer"
         self.par = np.array([core.dt, T_TOL, core.s.shape[0], float(self.points)])
         sizes = np.zeros(8, dtype=np.int64)
@@ -211,12 +227,18 @@ class NativeStep:
         self.iw = np.zeros(int(max(sizes[2], sizes[6], 1)), dtype=np.int64)
         arrays = (ring.t, ring.x, ring.u, ring.idx, core.s, self.X, self.U, self.D, self.a0,
                   counts, self.x, self.u, self.par, self.w, self.iw, self.s_next, self.A,
-                  self.c)
+                  self.c, self.xo, self.ub)
         self._keep = arrays
         self.table = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
         self._step = lib.rampnet_adapt_step
         self._step.argtypes = [ctypes.c_void_p, ctypes.c_double]
         self._step.restype = ctypes.c_int
+        self._window = lib.rampnet_adapt_window
+        self._window.argtypes = [ctypes.c_void_p, ctypes.c_double]
+        self._window.restype = ctypes.c_int
+        self._update = lib.rampnet_adapt_update
+        self._update.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        self._update.restype = ctypes.c_int
         self._record = lib.rampnet_adapt_record
         self._record.argtypes = [ctypes.c_void_p, ctypes.c_double]
         self._record.restype = ctypes.c_int
@@ -230,6 +252,21 @@ class NativeStep:
             self.X[:] = X
             self.U[:] = U
         if self._step(self._address, t) < 0:
+            raise RuntimeError("the compiled adapter step failed")
+        return self.D
+
+    def step_with(self, numeric, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray
+                  ) -> np.ndarray:
+        """:meth:`step` of a model whose prediction has a numeric part: ``numeric(xo, ub)``
+        ((1, 13), (1, 4) -> (1, 13)) evaluated at the window's start between the two C calls."""
+        self.x[:] = x
+        if self.points:
+            self.X[:] = X
+            self.U[:] = U
+        have = self._window(self._address, t)
+        if have:
+            self.c[:] = numeric(self.xo[None], self.ub[None])[0]
+        if self._update(self._address, have) < 0:
             raise RuntimeError("the compiled adapter step failed")
         return self.D
 

@@ -295,6 +295,10 @@ class PinnModel(DynamicsModel):
     def correction_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The network's part of the step (n, 13) at (n, 13), (n, 4): F minus
         :meth:`casadi_base_step` (float64)."""
+        if self._pass is not None and x.shape[0] <= 64:  # one compiled call, no Jacobian
+            with self._blas_limit():
+                return self._pass.forward(np.ascontiguousarray(x, dtype=np.float64),
+                                          np.ascontiguousarray(u, dtype=np.float64))
         return self._forward(np.concatenate([x, u], axis=1))[0]
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:

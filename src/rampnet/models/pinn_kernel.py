@@ -103,9 +103,10 @@ RN_CLONES void rampnet_tanh(double *v, long n)
    work: doubles, m (nz + 1) + sum_l m (H_l + 1); jwork: J type, sum_l m H_l + 2 m no H_max.
    x (m x 13), u (m x 4) -> F (m x no), J (m x no x nz), z (m x nz);
    stats: [max |J|, 1 if F and J are finite else 0].
-   a: [dims, w, x, u, work, jwork, F, J, z, stats] (one table per m: a call is two arguments) */
+   a: [dims, w, x, u, work, jwork, F, J, z, stats] (one table per m: a call is two arguments);
+   NAME_forward: the forward part alone (F, and stats[1] whether F is finite) */
 #define PASS(NAME, T, GEMM_T)                                                              \
-RN_CLONES void NAME(void *const *a, int m)                                                 \
+RN_CLONES static void NAME##_impl(void *const *a, int m, int forward_only)                 \
 {                                                                                          \
     const int *dims = (const int *)a[0];                                                   \
     void *const *w = (void *const *)a[1];                                                  \
@@ -152,6 +153,14 @@ RN_CLONES void NAME(void *const *a, int m)                                      
         next += (long)m * (h + 1);                                                         \
     }                                                                                      \
     RM_GEMM(dgemm, double, m, no, kprev, prev, kprev, wf[nl], no, F, no);                  \
+    if (forward_only) {                                                                    \
+        int ok = 1;                                                                        \
+        for (long i = 0; i < (long)m * no; i++)                                            \
+            if (!(fabs(F[i]) <= 1.79e308)) ok = 0;                                         \
+        stats[0] = 0.0;                                                                    \
+        stats[1] = ok;                                                                     \
+        return;                                                                            \
+    }                                                                                      \
     /* tanh' = 1 - tanh^2 (m x H_l each) */                                                \
     T *d[64];                                                                              \
     T *jw = jwork;                                                                         \
@@ -198,7 +207,9 @@ RN_CLONES void NAME(void *const *a, int m)                                      
         if (!(fabs(F[i]) <= 1.79e308)) finite = 0;                                         \
     stats[0] = big;                                                                        \
     stats[1] = finite;                                                                     \
-}
+}                                                                                          \
+void NAME(void *const *a, int m) { NAME##_impl(a, m, 0); }                                 \
+void NAME##_forward(void *const *a, int m) { NAME##_impl(a, m, 1); }
 
 PASS(rampnet_pinn_pass_f64, double, dgemm_fn)
 PASS(rampnet_pinn_pass_f32, float, sgemm_fn)
@@ -248,7 +259,8 @@ def kernel() -> tuple[ctypes.CDLL, int, int] | None:
             ptrs = _blas_pointers()
             lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-pinn-pass",
                                                    default_cache_root() / "native", FLAGS)))
-            for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32):
+            for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32,
+                       lib.rampnet_pinn_pass_f64_forward, lib.rampnet_pinn_pass_f32_forward):
                 fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
                 fn.restype = None
             lib.rampnet_tanh.argtypes = [ctypes.c_void_p, ctypes.c_long]
@@ -282,6 +294,8 @@ class NetworkPass:
         self.dtype = np.dtype(dtype)
         f32 = self.dtype == np.float32
         self._fn = lib.rampnet_pinn_pass_f32 if f32 else lib.rampnet_pinn_pass_f64
+        self._forward = (lib.rampnet_pinn_pass_f32_forward if f32
+                         else lib.rampnet_pinn_pass_f64_forward)
         widths = [w.shape[1] for w in weights[:-1]]
         self.nl, self.nz, self.no = len(widths), weights[0].shape[0] - 1, weights[-1].shape[1]
         if not 1 <= self.nl <= MAX_LAYERS:
@@ -309,6 +323,15 @@ class NetworkPass:
         self._fn(b.address, b.m)
         return b.F.copy(), b.J.copy(), b.z.copy(), (float(b.stats[0]), bool(b.stats[1]))
 
+
+    def forward(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """N (m, 13) float64 of x (m, 13), u (m, 4) float64: the forward part alone (a
+        fresh array; the buffers then hold its activations)."""
+        b = self._buffers(x.shape[0])
+        np.copyto(b.x, x)
+        np.copyto(b.u, u)
+        self._forward(b.address, b.m)
+        return b.F.copy()
 
     def last_activations(self, m: int) -> np.ndarray:
         """The last hidden layer's activations (m, H_L) of the latest call over m stages
