@@ -285,8 +285,8 @@ def native_step(core, n: int, ring: Ring, counts: np.ndarray) -> NativeStep | No
         cg = ca.CodeGenerator("rampnet_adapt.c", {"with_header": False})
         cg.add(_renamed(core._fused_casadi(n), "rn_fused"))
         cg.add(_renamed(core._offsets_casadi(n), "rn_offsets"))
-        lib_path = compiled_library(cg.dump() + _WRAPPER, "rampnet_adapt",
-                                    default_cache_root())
+        lib_path = compiled_library(cg.dump() + _WRAPPER, "rampnet-adapt",
+                                    default_cache_root() / "native")
         return NativeStep(ctypes.CDLL(str(lib_path)), core, n, ring, counts)
     except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
         _failed.append(f"{type(exc).__name__}: {exc}")
