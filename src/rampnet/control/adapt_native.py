@@ -230,18 +230,11 @@ class NativeStep:
                   self.c, self.xo, self.ub)
         self._keep = arrays
         self.table = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
-        self._step = lib.rampnet_adapt_step
-        self._step.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        self._step.restype = ctypes.c_int
-        self._window = lib.rampnet_adapt_window
-        self._window.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        self._window.restype = ctypes.c_int
-        self._update = lib.rampnet_adapt_update
-        self._update.argtypes = [ctypes.c_void_p, ctypes.c_int]
-        self._update.restype = ctypes.c_int
-        self._record = lib.rampnet_adapt_record
-        self._record.argtypes = [ctypes.c_void_p, ctypes.c_double]
-        self._record.restype = ctypes.c_int
+        for name, second in (("step", ctypes.c_double), ("window", ctypes.c_double),
+                             ("update", ctypes.c_int), ("record", ctypes.c_double)):
+            fn = getattr(lib, f"rampnet_adapt_{name}")
+            fn.argtypes, fn.restype = [ctypes.c_void_p, second], ctypes.c_int
+            setattr(self, f"_{name}", fn)
         self._address = ctypes.addressof(self.table)
 
     def step(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray) -> np.ndarray:
