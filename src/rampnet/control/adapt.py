@@ -119,9 +119,10 @@ class SharedRls:
         # bound each diagonal by the prior, shrinking only the directions beyond it (a
         # global scale would also kill the gain of the excited directions)
         scale = np.maximum(P.diagonal() / (self.lam * self.prior2), 1.0)
-        if scale.max() > 1.0:
-            root = np.sqrt(scale)
-            P /= self.lam * np.outer(root, root)
+        if scale.max() > 1.0:  # P_ij / (lam r_i r_j), r = sqrt(scale): two row/column scalings
+            w = 1.0 / np.sqrt(self.lam * scale)
+            P *= w[:, None]
+            P *= w
         else:
             P /= self.lam
 
