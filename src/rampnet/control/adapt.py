@@ -59,6 +59,12 @@ from rampnet.quadrotor.dynamics import NX
 
 __all__ = ["Adapter", "make_adapter", "RandomWalkKf", "SharedRls"]
 
+#: the counters (:data:`~rampnet.control.adapt_native.COUNTS`) each update code adds to
+_COUNTED = {UPDATED: ("updates",), RESET: ("updates", "resets"),
+            REJECTED_GATE: ("rejected_gate",), REJECTED_NONFINITE: ("rejected_nonfinite",)}
+_COUNT_INDEX = {name: i for i, name in enumerate(COUNTS)}
+_CLIPPED = _COUNT_INDEX["clipped"]
+
 
 class RandomWalkKf:
     """Independent scalar Kalman filters of n random-walk states (measured directly).
@@ -237,7 +243,7 @@ class Adapter:
         """The start (x_old (13), u_bar (4)) of the model step ending at the measured (t, x),
         or None (no such step recorded; a non-finite x is counted as rejected)."""
         if not np.isfinite(x).all():
-            self._counts[3] += 1
+            self._count(REJECTED_NONFINITE)
             return None
         return self._window(t)
 
@@ -247,11 +253,18 @@ class Adapter:
         if point is not None:
             self._update(point, x)
 
+    def _numeric_at(self, point, c: np.ndarray | None) -> np.ndarray | None:
+        """The numeric part of the prediction from ``point``: ``c`` where the caller has it,
+        else the model's (None for a model whose step is symbolic)."""
+        if c is None and self._numeric is not None:
+            x_old, u_bar = point
+            c = self._numeric(x_old[None], u_bar[None])[0]
+        return c
+
     def _update(self, point, x: np.ndarray, c: np.ndarray | None = None,
                 h_point: np.ndarray | None = None) -> None:
         x_old, u_bar = point
-        if c is None and self._numeric is not None:
-            c = self._numeric(x_old[None], u_bar[None])[0]
+        c = self._numeric_at(point, c)
         if self._core is not None:
             self._count(self._core.update(x_old, u_bar, x, c))
             return
@@ -290,8 +303,7 @@ class Adapter:
                 if nat is not None and self._record_native is None:
                     self._record_native = nat.record
             if nat is not None:
-                D = (nat.step(t, x, X, U) if self._numeric is None
-                     else nat.step_with(self._numeric, t, x, X, U))
+                D = nat.step(t, x, X, U, self._numeric)
                 self._a0 = nat.a0
                 return D
         return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)
@@ -309,13 +321,11 @@ class Adapter:
             if point is not None:
                 self._update(point, x, c, h_point)
             return self.correction(X, U, h_stages)
-        x_old, u_bar = point
-        if c is None and self._numeric is not None:
-            c = self._numeric(x_old[None], u_bar[None])[0]
-        code, D, clipped, self._a0 = self._core.update_offsets(x_old, u_bar, x, c, X, U)
+        code, D, clipped, self._a0 = self._core.update_offsets(
+            *point, x, self._numeric_at(point, c), X, U)
         self._count(code)
         if clipped:
-            self._counts[4] += 1
+            self._counts[_CLIPPED] += 1
         return D
 
     @property
@@ -325,16 +335,10 @@ class Adapter:
         return Counter({k: int(v) for k, v in zip(COUNTS, self._counts) if v})
 
     def _count(self, code: int) -> None:
-        counts = self._counts
-        if code == UPDATED:
-            counts[0] += 1
-        elif code == RESET:
-            counts[0] += 1
-            counts[1] += 1
-        elif code == REJECTED_GATE:
-            counts[2] += 1
-        else:
-            counts[3] += 1
+        """Count an update code (:mod:`~rampnet.control.adapt_compiled`) by :data:`COUNTS`,
+        as the compiled step does."""
+        for name in _COUNTED[code]:
+            self._counts[_COUNT_INDEX[name]] += 1
 
     # -- the correction ------------------------------------------------------------------
     def acceleration(self, X: np.ndarray, U: np.ndarray, h: np.ndarray | None = None
@@ -358,11 +362,11 @@ class Adapter:
         if self._core is not None:
             D, clipped, self._a0 = self._core.offsets(X, U)
             if clipped:
-                self._counts[4] += 1
+                self._counts[_CLIPPED] += 1
             return D.copy()
         a = self.acceleration(X, U, h)
         if (np.abs(a) > self._lim).any():
-            self._counts[4] += 1
+            self._counts[_CLIPPED] += 1
             a = np.clip(a, -self._lim, self._lim)
         self._a0 = a[0]
         dt = self.dt

@@ -39,7 +39,7 @@ _WRAPPER = r"""
 
 /* p: [0] t (cap), [1] x (cap x 13), [2] u (cap x 4), [3] long long [start, end, cap],
    [4] s (ns), [5] X (13 n), [6] U (4 n), [7] D (13 n), [8] a0 (6), [9] counts (5),
-   [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ns, points], [13] w, [14] iw,
+   [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ns], [13] w, [14] iw,
    [15] s_next (ns), [16] A (6 n), [17] c (13: the prediction's numeric part, else 0),
    [18] xo (13), [19] ub (4): the window's start */
 static int rn_all_finite(const double *v, int n)
@@ -216,7 +216,7 @@ class NativeStep:
         self.s_next, self.c = np.zeros(core.s.shape[0]), np.zeros(NX)
         self.xo, self.ub = np.zeros(NX), np.zeros(NU)
         self.points = core.settings.method != "observer"
-        self.par = np.array([core.dt, T_TOL, core.s.shape[0], float(self.points)])
+        self.par = np.array([core.dt, T_TOL, core.s.shape[0]])
         sizes = np.zeros(8, dtype=np.int64)
         lib.rampnet_adapt_work.argtypes = [ctypes.c_void_p]
         lib.rampnet_adapt_work.restype = ctypes.c_int
@@ -237,29 +237,24 @@ class NativeStep:
             setattr(self, f"_{name}", fn)
         self._address = ctypes.addressof(self.table)
 
-    def step(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    def step(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray, numeric=None
+             ) -> np.ndarray:
         """The update from the window ending at (t, x) and the offsets at X (n, 13), U (n, 4):
-        D (n, 13), a view valid until the next call."""
+        D (n, 13), a view valid until the next call. ``numeric(xo, ub)`` ((1, 13), (1, 4) ->
+        (1, 13)): the numeric part of the model's prediction, evaluated at the window's
+        start between two C calls (None: one C call, the part is 0)."""
         self.x[:] = x
         if self.points:
             self.X[:] = X
             self.U[:] = U
-        if self._step(self._address, t) < 0:
-            raise RuntimeError("the compiled adapter step failed")
-        return self.D
-
-    def step_with(self, numeric, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray
-                  ) -> np.ndarray:
-        """:meth:`step` of a model whose prediction has a numeric part: ``numeric(xo, ub)``
-        ((1, 13), (1, 4) -> (1, 13)) evaluated at the window's start between the two C calls."""
-        self.x[:] = x
-        if self.points:
-            self.X[:] = X
-            self.U[:] = U
-        have = self._window(self._address, t)
-        if have:
-            self.c[:] = numeric(self.xo[None], self.ub[None])[0]
-        if self._update(self._address, have) < 0:
+        if numeric is None:
+            code = self._step(self._address, t)
+        else:
+            have = self._window(self._address, t)
+            if have:
+                self.c[:] = numeric(self.xo[None], self.ub[None])[0]
+            code = self._update(self._address, have)
+        if code < 0:
             raise RuntimeError("the compiled adapter step failed")
         return self.D
 

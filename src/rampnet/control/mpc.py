@@ -181,7 +181,7 @@ class MpcController:
                 # correction's value (and features) there come with the stages'
                 Xs, Us = np.vstack([Xs, point[0]]), np.vstack([Us, point[1]])
             lin = linearize(Xs, Us)
-            if Xs.shape[0] > U_guess.shape[0]:
+            if point is not None:
                 feats = lin.features
                 at_point = (lin.F[-1], None if feats is None else feats[-1])
                 lin = lin.head(U_guess.shape[0])

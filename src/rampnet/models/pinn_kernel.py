@@ -153,12 +153,12 @@ RN_CLONES static void NAME##_impl(void *const *a, int m, int forward_only)      
         next += (long)m * (h + 1);                                                         \
     }                                                                                      \
     RM_GEMM(dgemm, double, m, no, kprev, prev, kprev, wf[nl], no, F, no);                  \
+    int finite = 1;                                                                        \
+    for (long i = 0; i < (long)m * no; i++)                                                \
+        if (!(fabs(F[i]) <= 1.79e308)) finite = 0;                                         \
     if (forward_only) {                                                                    \
-        int ok = 1;                                                                        \
-        for (long i = 0; i < (long)m * no; i++)                                            \
-            if (!(fabs(F[i]) <= 1.79e308)) ok = 0;                                         \
         stats[0] = 0.0;                                                                    \
-        stats[1] = ok;                                                                     \
+        stats[1] = finite;                                                                 \
         return;                                                                            \
     }                                                                                      \
     /* tanh' = 1 - tanh^2 (m x H_l each) */                                                \
@@ -197,14 +197,11 @@ RN_CLONES static void NAME##_impl(void *const *a, int m, int forward_only)      
     }                                                                                      \
     RM_GEMM(gemm, T, m * no, nz, H[0], g, H[0], wr[nl], nz, J, nz);                        \
     double big = 0.0;                                                                      \
-    int finite = 1;                                                                        \
     for (long i = 0; i < (long)m * no * nz; i++) {                                         \
         double a = fabs((double)J[i]);                                                     \
         if (!(a <= 1.79e308)) finite = 0;                                                  \
         else if (a > big) big = a;                                                         \
     }                                                                                      \
-    for (long i = 0; i < (long)m * no; i++)                                                \
-        if (!(fabs(F[i]) <= 1.79e308)) finite = 0;                                         \
     stats[0] = big;                                                                        \
     stats[1] = finite;                                                                     \
 }                                                                                          \
@@ -322,7 +319,6 @@ class NetworkPass:
         np.copyto(b.u, u)
         self._fn(b.address, b.m)
         return b.F.copy(), b.J.copy(), b.z.copy(), (float(b.stats[0]), bool(b.stats[1]))
-
 
     def forward(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """N (m, 13) float64 of x (m, 13), u (m, 4) float64: the forward part alone (a
