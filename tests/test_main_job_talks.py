@@ -390,6 +390,29 @@ def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
     assert [str(w.message) for w in seen if "xlim" in str(w.message)] == []
 
 
+def test_robustness_without_a_single_factor_case_has_no_empty_figure(tmp_path):
+    """The quick grid flies the combined change alone: there is no factor axis, and the
+    section wrote a blank robustness.png and linked it. It now says so and draws nothing;
+    with a single-factor case the figure is drawn."""
+    from test_experiments import _fake_rows, _report_of
+
+    from rampnet.experiments import make_config
+
+    cfg = make_config("quick", only="robustness")
+    assert all(c["factor"] not in ("mass", "inertia", "motor")
+               for c in cfg["robustness"]["cases"])
+    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(5)))
+    assert "No single-factor change was flown" in text
+    assert not (tmp_path / "robustness.png").exists() and "robustness.png" not in text
+    full = make_config("full", only="robustness")
+    one = [c for c in full["robustness"]["cases"] if c["factor"] == "mass"][:2]
+    cfg = make_config("quick", only="robustness", overrides={"robustness": {"cases": one}})
+    (tmp_path / "mass").mkdir()
+    text = _report_of(tmp_path / "mass", cfg, _fake_rows(cfg, np.random.default_rng(6)))
+    assert "](robustness.png)" in text
+    assert (tmp_path / "mass" / "robustness.png").stat().st_size > 10_000
+
+
 def test_no_side_by_side_table_without_an_experiment_run_per_regime(tmp_path):
     """`--full --only adaptation` (its own regimes; nothing run per plant regime) wrote a
     "Plant regimes side by side" heading over a table with no rows."""

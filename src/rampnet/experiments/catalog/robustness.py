@@ -170,6 +170,10 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
              "", table(["plant", LABEL["nominal-mpc"]] + [LABEL[m] for m in methods], body), ""]
     text += _theta_table(ctx, c["base"], cases)
     path = _figure(ctx, cases, methods, pct)
+    if path is None:  # e.g. the quick grid's combined change alone: no axis to draw
+        text += ["No single-factor change was flown: no figure (the tables above hold the "
+                 "cases flown).", ""]
+        return "\n".join(text), []
     text += [f"![Robustness]({path.name})", ""]
     return "\n".join(text), [path]
 
@@ -210,11 +214,14 @@ def _theta_table(ctx: Ctx, base: str, cases: list) -> list[str]:
             table(["plant", "thrust scale", "motor 0 efficiency", "inertia scale"], rows), ""]
 
 
-def _figure(ctx: Ctx, cases: list, methods: list, pct: dict) -> Path:
-    """RMSE % of nominal against each factor's value (solid: own D, dashed: unchanged D)."""
+def _figure(ctx: Ctx, cases: list, methods: list, pct: dict) -> Path | None:
+    """RMSE % of nominal against each factor's value (solid: own D, dashed: unchanged D);
+    None when no single-factor case was flown."""
     factors = [f for f in ("mass", "inertia", "motor") if any(c["factor"] == f for c in cases)]
+    if not factors:
+        return None
     key = {"mass": "mass_scale", "inertia": "inertia_scale", "motor": "motor"}
-    fig = new_figure(4.0 * max(len(factors), 1) + 1.5, 3.4)
+    fig = new_figure(4.0 * len(factors) + 1.5, 3.4)
     for j, factor in enumerate(factors):
         ax = fig.add_subplot(1, len(factors), j + 1)
         idx = [i for i, cs in enumerate(cases) if cs["factor"] in (factor, "none")]
@@ -235,6 +242,6 @@ def _figure(ctx: Ctx, cases: list, methods: list, pct: dict) -> Path:
         if j == 0:
             ax.set_ylabel("RMSE, % of nominal")
         ax.set_title(f"{factor} (dashed: trained on unchanged D)", fontsize=9)
-    if factors and fig.axes[-1].get_legend_handles_labels()[0]:
+    if fig.axes[-1].get_legend_handles_labels()[0]:
         fig.axes[-1].legend(fontsize=7, loc="best")
     return save(fig, ctx.out / "robustness.png")
