@@ -25,12 +25,23 @@ import time
 import numpy as np
 
 
+#: the BLAS limit of the whole run (kept referenced: threadpoolctl restores on collection)
+_BLAS_LIMIT = None
+
+
 def _pin_one_core() -> None:
+    """One core, one torch thread, one BLAS thread per library (before this limit, the
+    benches pinned the core but left OpenBLAS at its default: two threads on one core,
+    which stalled the adapter's small products; docs/performance.md, Notes)."""
+    global _BLAS_LIMIT
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import scipy.linalg  # noqa: F401 - load scipy's BLAS before limiting it
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
+    _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
 
 
 def step_times(backend: str, steps: int = 1500):

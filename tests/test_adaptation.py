@@ -210,34 +210,43 @@ def test_rls_finds_the_plants_drag_wind_force_and_thrust_scale():
     assert fy == pytest.approx(k1[1] * wind[1], rel=0.08)
 
 
-def test_the_shared_rls_is_the_textbook_update():
-    """SharedRls (an in-place BLAS rank-1 update of P) against the update written out
-    (Neural-Fly's law with forgetting, the diagonal bound, the projection), 1e-12 relative
-    over 200 updates; also on a P that is not C-contiguous (the in-place path cannot be
-    taken there)."""
+@pytest.mark.parametrize("path", ["compiled", "numpy", "numpy-fortran"])
+def test_the_shared_rls_is_the_textbook_update(path):
+    """SharedRls (one C call, or NumPy's in-place BLAS rank-1 update of P) against the
+    update written out (Neural-Fly's law with forgetting, the diagonal bound, the
+    projection), 1e-12 relative over 200 updates, with the bound and the projection both
+    taken; also on a P that is not C-contiguous (NumPy's in-place path cannot be taken
+    there). A non-finite measurement reports a non-finite step."""
+    from rampnet.control import rls_native
     from rampnet.control.adapt import SharedRls
 
     rng = np.random.default_rng(7)
     n, lam, r2, prior2, bound = 33, 0.98, 0.25, 4.0, 3.0
-    for fortran in (False, True):
-        rls = SharedRls(n, 3, 2.0, 0.5, lam, bound)
-        if fortran:
-            rls.P = np.asfortranarray(rls.P)
-        Theta, P = np.zeros((n, 3)), np.eye(n) * prior2
-        for _ in range(200):
-            phi = np.append(np.tanh(rng.normal(size=n - 1)), 1.0)
-            y = rng.normal(size=3)
-            rls.update(phi, y)
-            Pphi = P @ phi
-            K = Pphi / (lam * r2 + phi @ Pphi)
-            Theta = Theta + np.outer(K, y - phi @ Theta)
-            Theta *= min(1.0, bound / np.linalg.norm(Theta))
-            P = (P - np.outer(K, Pphi)) / lam
-            s = np.sqrt(np.maximum(np.diag(P) / prior2, 1.0))
-            P = P / np.outer(s, s)
-        np.testing.assert_allclose(rls.P, P, rtol=1e-12, atol=1e-12 * prior2)
-        np.testing.assert_allclose(rls.Theta, Theta, rtol=1e-10, atol=1e-12)
-        assert np.diag(P).max() <= prior2 * (1 + 1e-12)
+    rls = SharedRls(n, 3, 2.0, 0.5, lam, bound, compiled=path == "compiled")
+    if path == "compiled":
+        assert rls_native.rls_step() is not None, rls_native._failed
+    if path == "numpy-fortran":
+        rls.P = np.asfortranarray(rls.P)
+    Theta, P = np.zeros((n, 3)), np.eye(n) * prior2
+    bounded = projected = 0
+    for _ in range(200):
+        phi = np.append(np.tanh(rng.normal(size=n - 1)), 1.0)
+        y = rng.normal(size=3)
+        assert rls.update(phi, y)
+        Pphi = P @ phi
+        K = Pphi / (lam * r2 + phi @ Pphi)
+        Theta = Theta + np.outer(K, y - phi @ Theta)
+        projected += np.linalg.norm(Theta) > bound
+        Theta *= min(1.0, bound / np.linalg.norm(Theta))
+        P = (P - np.outer(K, Pphi)) / lam
+        s = np.sqrt(np.maximum(np.diag(P) / prior2, 1.0))
+        bounded += s.max() > 1.0
+        P = P / np.outer(s, s)
+    np.testing.assert_allclose(rls.P, P, rtol=1e-12, atol=1e-12 * prior2)
+    np.testing.assert_allclose(rls.Theta, Theta, rtol=1e-10, atol=1e-12)
+    assert np.diag(P).max() <= prior2 * (1 + 1e-12)
+    assert bounded > 5 and projected > 5  # both branches were taken
+    assert not rls.update(np.full(n, np.nan), np.zeros(3))
 
 
 def test_last_layer_learns_a_constant_residual_on_a_knode():
@@ -511,15 +520,14 @@ def test_the_observed_residual_follows_the_true_one_in_closed_loop(wind_flights)
     assert plant_airframe(AF, dist.at(9.0)).mass == AF.mass
 
 
-@pytest.mark.parametrize("method", ["observer", "last-layer"])
-def test_the_point_joined_to_the_linearisation_flies_as_the_adapters_own_prediction(
-        method, monkeypatch):
-    """RAMP-Net (hybrid): the MPC appends the adapter's measurement point to its batched
-    correction linearisation and hands the adapter the correction's value and features
-    there and at the stages. A flight so flown equals, to 1e-9, the one where the adapter
-    predicts with the model's own correction_value / last_features (a second path)."""
+def test_last_layer_on_the_pinn_takes_the_features_from_the_mpcs_linearisation(monkeypatch):
+    """RAMP-Net (hybrid) with last-layer: the MPC hands the adapter the last features at
+    the stages from its batched linearisation of the network, and the adapter takes the
+    correction's value and the features at its measurement point from one forward pass
+    (``correction_and_features``). A flight so flown equals, to 1e-9, the one where the
+    adapter computes the stages' features with the model's own ``last_features`` (a second
+    path), and no feature pass of its own runs at the stages or at the point."""
     from rampnet.control import MpcController
-    from rampnet.control.adapt import Adapter as Adapter_
     from rampnet.flight import fly
     from rampnet.trajectories import circle
 
@@ -535,10 +543,8 @@ def test_the_point_joined_to_the_linearisation_flies_as_the_adapters_own_predict
     monkeypatch.setattr(model, "last_features", counted)
     logs = {}
     for joined in (True, False):
-        monkeypatch.setattr(Adapter_, "joins_linearization",
-                            property(lambda self, j=joined: j and self._numeric is not None))
-        ctrl = MpcController(model, traj, MpcSettings(adapt=method))
-        if not joined:  # the stages' features from the model too
+        ctrl = MpcController(model, traj, MpcSettings(adapt="last-layer"))
+        if not joined:  # the stages' features from the model
             monkeypatch.setattr(model, "linearize_correction",
                                 _without_features(model.linearize_correction))
         calls.clear()
@@ -548,8 +554,23 @@ def test_the_point_joined_to_the_linearisation_flies_as_the_adapters_own_predict
     np.testing.assert_allclose(a.x, b.x, atol=1e-9)
     np.testing.assert_allclose(a.series["adapt"], b.series["adapt"], atol=1e-9)
     assert ca_ == cb and ca_["updates"] > 250
-    if method == "last-layer":  # joined: no feature pass of its own at the stages or point
-        assert na.get(20, 0) <= 1 and nb[20] > 250 and nb[1] > 250
+    assert na.get(20, 0) <= 1 and na.get(1, 0) == 0 and nb[20] > 250
+
+
+def test_the_pinns_correction_and_features_are_its_two_numpy_passes():
+    """PinnModel.correction_and_features (one compiled forward pass) against
+    correction_value and last_features computed separately in NumPy, 1e-12."""
+    from rampnet.models.pinn import PinnModel
+
+    model = _small_pinn()
+    numpy_model = PinnModel(model.net, model.airframe, model.dt, network_pass="numpy")
+    rng = np.random.default_rng(3)
+    for n in (1, 5):
+        x = np.tile(hover_state(), (n, 1)) + rng.normal(0, 0.3, (n, 13))
+        u = np.tile(hover_input(AF), (n, 1)) + rng.normal(0, 0.3, (n, 4))
+        c, h = model.correction_and_features(x, u)
+        np.testing.assert_allclose(c, numpy_model.correction_value(x, u), atol=1e-12)
+        np.testing.assert_allclose(h, numpy_model.last_features(x, u), atol=1e-12)
 
 
 def _without_features(linearize):

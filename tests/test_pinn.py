@@ -695,11 +695,12 @@ def test_reduced_linearization_flags_non_finite_values():
 
 
 def test_blas_limit_sets_and_restores_the_thread_count():
-    """PinnModel's BLAS limit: at most ``blas_threads`` inside, the previous count after
-    (also after an exception); a count already below the limit is left alone."""
+    """The BLAS limit (PinnModel's, the last-layer adapter's): at most n threads inside,
+    the previous count after (also after an exception); a count already below the limit is
+    left alone."""
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    from rampnet.models.pinn import _BlasLimit
+    from rampnet.blas import BlasLimit as _BlasLimit
 
     def blas():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]

@@ -48,9 +48,11 @@ from collections import Counter
 import numpy as np
 from scipy.linalg import blas
 
+from rampnet.blas import BlasLimit, rescan as rescan_blas
 from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET, UPDATED,
                                             AdapterCore, kf_update)
 from rampnet.control.adapt_native import COUNTS, Ring, native_step
+from rampnet.control.rls_native import address, rls_step
 from rampnet.control.settings import AdaptSettings
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel
@@ -97,19 +99,43 @@ class _ParamsView:
 class SharedRls:
     """RLS of ``y = Theta^T phi`` (phi (n,), y (m,)) with one covariance P (n, n) for the m
     outputs (Neural-Fly), forgetting, each diagonal of the covariance bounded by its prior,
-    and Theta projected onto the Frobenius ball of radius ``bound``."""
+    and Theta projected onto the Frobenius ball of radius ``bound``. One C call per update
+    (:mod:`rampnet.control.rls_native`) where it builds, else NumPy (also for a P or Theta
+    replaced by an array of another layout)."""
 
     def __init__(self, n: int, m: int, prior: float, r: float, forgetting: float,
-                 bound: float) -> None:
+                 bound: float, compiled: bool = True) -> None:
         self.n, self.m, self.prior2 = n, m, prior * prior
         self.r2, self.lam, self.bound = r * r, forgetting, bound
+        self._c = rls_step() if compiled else None
+        rescan_blas()  # scipy's BLAS (the NumPy update's dger) among the libraries limited
+        #: one BLAS thread for the NumPy update's 129 x 129 products (:mod:`rampnet.blas`:
+        #: several threads stall them on a busy machine)
+        self._blas = BlasLimit(1)
         self.reset()
 
     def reset(self) -> None:
         self.Theta = np.zeros((self.n, self.m))
         self.P = np.eye(self.n) * self.prior2
+        if self._c is not None:
+            self._io = np.zeros(self.n + self.m + 2 * self.n)  # phi, y, the C step's work
+            self._phi, self._y = self._io[:self.n], self._io[self.n:self.n + self.m]
+            io = address(self._io)
+            self._args = (self.n, self.m, address(self.P), address(self.Theta), io,
+                          io + 8 * self.n, self.lam, self.r2, self.prior2, self.bound,
+                          io + 8 * (self.n + self.m))
+            self._bound_to = (self.P, self.Theta)
 
-    def update(self, phi: np.ndarray, y: np.ndarray) -> None:
+    def update(self, phi: np.ndarray, y: np.ndarray) -> bool:
+        """One update in place; whether P and Theta are finite after it."""
+        if self._c is not None and self._bound_to[0] is self.P and self._bound_to[1] is self.Theta:
+            self._phi[:] = phi
+            self._y[:] = y
+            return bool(self._c(*self._args))
+        with self._blas:
+            return self._update_numpy(phi, y)
+
+    def _update_numpy(self, phi: np.ndarray, y: np.ndarray) -> bool:
         P = self.P
         Pphi = P @ phi
         K = Pphi / (self.lam * self.r2 + phi @ Pphi)
@@ -131,6 +157,7 @@ class SharedRls:
             P *= w
         else:
             P /= self.lam
+        return bool(np.isfinite(norm) and np.isfinite(P).all())
 
 
 class Adapter:
@@ -143,7 +170,9 @@ class Adapter:
 
     ``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`: one
     CasADi call for the measurement update, one for the offsets); ``last-layer`` in NumPy
-    (its features are the network's own pass).
+    around a compiled RLS (:mod:`rampnet.control.rls_native`), its features at the stages
+    from the MPC's linearisation where it has them, at the measurement point from one
+    forward pass with the correction's value (:meth:`DynamicsModel.correction_and_features`).
     """
 
     def __init__(self, settings: AdaptSettings, model: DynamicsModel) -> None:
@@ -156,10 +185,11 @@ class Adapter:
         # the model's one-step prediction S(x, u) + c(x, u): S its symbolic step (or base
         # step, c then the value of its learned correction), else S = 0 and c its NumPy step
         step = model.casadi_step()
-        self._numeric = None
+        self._numeric, self._hybrid = None, False
         if step is None:
             step = model.casadi_base_step()
-            self._numeric = model.correction_value if step is not None else model.step
+            self._hybrid = step is not None
+            self._numeric = model.correction_value if self._hybrid else model.step
         self._core = self._rls = self._kf_ang = self._stage = None
         if s.method == "last-layer":
             h = model.last_features(np.zeros((1, NX)), np.zeros((1, 4)))
@@ -228,17 +258,6 @@ class Adapter:
         commands applied since), or None."""
         return self._buffer.window(t - self.dt)
 
-    @property
-    def joins_linearization(self) -> bool:
-        """Whether the MPC should hand this adapter the model's learned correction at the
-        measurement point and its features there and at the stages from its own batched
-        linearisation of the correction (the point appended as one more row):
-        :meth:`update_correction`'s ``c``, ``h_point`` and ``h_stages``. Last-layer on a
-        hybrid model (RAMP-Net), which needs the features; observer and params compute
-        the value at the point themselves (cheaper than a row of the Jacobian pass)."""
-        return (self.settings.method == "last-layer" and self._numeric is not None
-                and self._numeric == self.model.correction_value)
-
     def measurement(self, t: float, x: np.ndarray):
         """The start (x_old (13), u_bar (4)) of the model step ending at the measured (t, x),
         or None (no such step recorded; a non-finite x is counted as rejected)."""
@@ -253,21 +272,24 @@ class Adapter:
         if point is not None:
             self._update(point, x)
 
-    def _numeric_at(self, point, c: np.ndarray | None) -> np.ndarray | None:
-        """The numeric part of the prediction from ``point``: ``c`` where the caller has it,
-        else the model's (None for a model whose step is symbolic)."""
-        if c is None and self._numeric is not None:
-            x_old, u_bar = point
-            c = self._numeric(x_old[None], u_bar[None])[0]
-        return c
-
-    def _update(self, point, x: np.ndarray, c: np.ndarray | None = None,
-                h_point: np.ndarray | None = None) -> None:
+    def _numeric_at(self, point) -> np.ndarray | None:
+        """The numeric part of the prediction from ``point`` (None for a model whose step is
+        symbolic)."""
+        if self._numeric is None:
+            return None
         x_old, u_bar = point
-        c = self._numeric_at(point, c)
+        return self._numeric(x_old[None], u_bar[None])[0]
+
+    def _update(self, point, x: np.ndarray) -> None:
+        x_old, u_bar = point
         if self._core is not None:
-            self._count(self._core.update(x_old, u_bar, x, c))
+            self._count(self._core.update(x_old, u_bar, x, self._numeric_at(point)))
             return
+        if self._hybrid:  # the correction's value and the features from one network pass
+            c, h = self.model.correction_and_features(x_old[None], u_bar[None])
+            c, h = c[0], h[0]
+        else:
+            c, h = self._numeric_at(point), None
         pred = (x_old if self._stage is None
                 else self._stage(x_old[None], u_bar[None], copy=False)[0][0])
         pred = pred + c if c is not None else pred
@@ -280,11 +302,11 @@ class Adapter:
         else:
             if self.settings.angular:
                 self._kf_ang.update(y[3:])
-            h = (self.model.last_features(x_old[None], u_bar[None])[0] if h_point is None
-                 else h_point)
-            self._rls.update(np.append(h, 1.0), y[:3])
-            finite = all(np.isfinite(a).all() for a in (self._kf_ang.x, self._kf_ang.P,
-                                                        self._rls.Theta, self._rls.P))
+            if h is None:
+                h = self.model.last_features(x_old[None], u_bar[None])[0]
+            finite = self._rls.update(np.append(h, 1.0), y[:3])
+            finite = finite and bool(np.isfinite(self._kf_ang.x).all()
+                                     and np.isfinite(self._kf_ang.P).all())
             if not finite:
                 self._reset_estimates()
             self._count(UPDATED if finite else RESET)
@@ -309,20 +331,19 @@ class Adapter:
         return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)
 
     def update_correction(self, point, x: np.ndarray, X: np.ndarray, U: np.ndarray,
-                          c: np.ndarray | None = None, h_point: np.ndarray | None = None,
                           h_stages: np.ndarray | None = None) -> np.ndarray:
         """The update from the transition ``point`` (:meth:`measurement`, or None: no
-        update) -> x, then the per-stage offsets (n, 13) at X (n, 13), U (n, 4). ``c``: the
-        value of the model's correction at the point, ``h_point`` and ``h_stages`` (n, H)
-        its last features there and at the stages, where the caller has them (see
-        :attr:`joins_linearization`; None: computed here). Compiled methods: one call, and
-        the offsets a view of its output buffer, valid until the adapter's next call."""
+        update) -> x, then the per-stage offsets (n, 13) at X (n, 13), U (n, 4);
+        ``h_stages`` (n, H): the model's last features at the stages where the caller has
+        them (the MPC's batched linearisation of a network's correction gives them), else
+        None (computed here). Compiled methods: one call, and the offsets a view of its
+        output buffer, valid until the adapter's next call."""
         if self._core is None or point is None:
             if point is not None:
-                self._update(point, x, c, h_point)
+                self._update(point, x)
             return self.correction(X, U, h_stages)
         code, D, clipped, self._a0 = self._core.update_offsets(
-            *point, x, self._numeric_at(point, c), X, U)
+            *point, x, self._numeric_at(point), X, U)
         self._count(code)
         if clipped:
             self._counts[_CLIPPED] += 1

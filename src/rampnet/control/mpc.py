@@ -168,36 +168,19 @@ class MpcController:
         adapter = self.adapter if fault is None else None
         linearized = fault is None and (self.backend.needs_linearization or injected == "model")
         hybrid = linearized and getattr(self.backend, "linearization", "full") == "correction"
-        # a hybrid model's adapter measures through this step's linearisation (below);
-        # any other adapter observes and corrects in one call after it
-        joined = adapter is not None and hybrid and adapter.joins_linearization
-        point = adapter.measurement(t, x) if joined else None
-        lin = at_point = None
+        lin = None
         if linearized:
             linearize = self.model.linearize_correction if hybrid else self.model.linearize
-            Xs, Us = X_guess[:-1], U_guess
-            if point is not None:
-                # the adapter's measurement point as one more row of the batched pass: the
-                # correction's value (and features) there come with the stages'
-                Xs, Us = np.vstack([Xs, point[0]]), np.vstack([Us, point[1]])
-            lin = linearize(Xs, Us)
-            if point is not None:
-                feats = lin.features
-                at_point = (lin.F[-1], None if feats is None else feats[-1])
-                lin = lin.head(U_guess.shape[0])
+            lin = linearize(X_guess[:-1], U_guess)
             if injected == "model":
                 lin = Linearization(lin.F * np.nan, lin.A, lin.B)
             if not lin.is_finite() or lin.max_abs_jacobian() > MAX_JACOBIAN:
                 fault = "model_fault"
         offset = None
         if adapter is not None:
+            # a network's features at the stages come with its linearisation (last-layer)
             feats = None if lin is None else lin.features
-            if joined:
-                c, h_point = at_point if at_point is not None else (None, None)
-                offset = adapter.update_correction(point, x, X_guess[:-1], U_guess, c,
-                                                   h_point, feats)
-            else:
-                offset = adapter.observe_correction(t, x, X_guess[:-1], U_guess, feats)
+            offset = adapter.observe_correction(t, x, X_guess[:-1], U_guess, feats)
             if lin is not None:  # the correction enters the affine stages' values F0
                 lin.F = lin.F + offset
                 offset = None

@@ -45,10 +45,6 @@ class Linearization:
         """The largest |entry| of A and B."""
         return float(max(np.abs(self.A).max(), np.abs(self.B).max()))
 
-    def head(self, n: int) -> "Linearization":
-        """The first n points (views)."""
-        return Linearization(self.F[:n], self.A[:n], self.B[:n])
-
     #: no network features (see :attr:`ReducedLinearization.features`)
     features = None
 
@@ -73,11 +69,6 @@ class ReducedLinearization:
     #: (N, H) a network model's last hidden features at the points (what last-layer
     #: adaptation maps, :meth:`DynamicsModel.last_features`), or None
     features: np.ndarray | None = None
-
-    def head(self, n: int) -> "ReducedLinearization":
-        """The first n points (views; the same ``x_cols`` object)."""
-        feats = None if self.features is None else self.features[:n]
-        return ReducedLinearization(self.F[:n], self.J[:n], self.z[:n], self.x_cols, feats)
 
     @property
     def A(self) -> np.ndarray:
@@ -174,6 +165,12 @@ class DynamicsModel(ABC):
         """The last hidden layer's activations (n, H) of a network model at (n, 13), (n, 4)
         (what last-layer adaptation maps linearly); None for a model without one."""
         return None
+
+    def correction_and_features(self, x: np.ndarray, u: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(:meth:`correction_value`, :meth:`last_features`) at (n, 13), (n, 4): (n, 13) and
+        (n, H) or None; a model whose one pass gives both overrides it."""
+        return self.correction_value(x, u), self.last_features(x, u)
 
     def set_time(self, t: float) -> None:
         """Told the flight time t (s) before each control step (a model that follows a known

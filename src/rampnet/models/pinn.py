@@ -39,11 +39,12 @@ from __future__ import annotations
 
 import contextlib
 import os
-from functools import cache, cached_property
+from functools import cached_property
 
 import numpy as np
 import torch
 
+from rampnet import blas
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
 from rampnet.models.base import (
@@ -58,56 +59,15 @@ from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
 
-@cache
-def _blas_controller():
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # pragma: no cover - scikit-learn brings it
-        return None
-    return ThreadpoolController()
-
-
 def _compiled_pass_loaded() -> None:
     """After the compiled pass first binds scipy's BLAS: see its library in the thread limit."""
     global _blas_rescanned
     if not _blas_rescanned:
         _blas_rescanned = True
-        _blas_controller.cache_clear()
-        _blas_libs.cache_clear()
+        blas.rescan()
 
 
 _blas_rescanned = False
-
-
-@cache
-def _blas_libs() -> tuple:
-    """threadpoolctl's controllers of the loaded BLAS libraries (empty without threadpoolctl)."""
-    ctl = _blas_controller()
-    return () if ctl is None else tuple(ctl.select(user_api="blas").lib_controllers)
-
-
-class _BlasLimit:
-    """At most ``n`` BLAS threads inside the block, restored after it. One get (and, where
-    more are set, two sets) per library on controllers bound once: ~2 us, where
-    threadpoolctl's ``limit`` re-inspects every library (~25 us idle, 90 us loaded)."""
-
-    __slots__ = ("n", "saved")
-
-    def __init__(self, n: int) -> None:
-        self.n, self.saved = n, ()
-
-    def __enter__(self) -> None:
-        saved = []
-        for lib in _blas_libs():
-            k = lib.get_num_threads()
-            if k is not None and k > self.n:
-                lib.set_num_threads(self.n)
-                saved.append((lib, k))
-        self.saved = saved
-
-    def __exit__(self, *exc) -> None:
-        for lib, k in self.saved:
-            lib.set_num_threads(k)
 
 
 class PinnModel(DynamicsModel):
@@ -301,6 +261,15 @@ class PinnModel(DynamicsModel):
                                           np.ascontiguousarray(u, dtype=np.float64))
         return self._forward(np.concatenate([x, u], axis=1))[0]
 
+    def correction_and_features(self, x: np.ndarray, u: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`correction_value` and :meth:`last_features` at (n, 13), (n, 4) from one
+        compiled forward pass (small n), else the NumPy ones."""
+        if self._pass is not None and x.shape[0] <= 64:
+            c = self.correction_value(x, u)
+            return c, self._pass.last_activations(x.shape[0])
+        return self.correction_value(x, u), self.last_features(x, u)
+
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x, u = check_state_input(x, u)
         lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
@@ -324,7 +293,7 @@ class PinnModel(DynamicsModel):
         """Context limiting BLAS to ``blas_threads`` (see the class doc)."""
         if self.blas_threads is None or self.backend == "torch":
             return contextlib.nullcontext()
-        return _BlasLimit(self.blas_threads)
+        return blas.BlasLimit(self.blas_threads)
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> Linearization:
         x, u = check_state_input(x, u)

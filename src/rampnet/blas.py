@@ -1,0 +1,61 @@
+"""At most n BLAS threads inside a block, cheaply enough to wrap every control step.
+
+The matrix products of one control step are small (a 260 x 128 GEMM of the PINN pass, a
+129 x 129 GEMV of last-layer adaptation). OpenBLAS splits them over its threads, and on a
+machine with fewer free cores than threads (a busy box, a process pinned to one core, the
+workers of a sweep) the calling thread then spins until its helpers are scheduled: measured
+5x the one-thread time for last-layer adaptation's update with two threads on one busy core
+(docs/performance.md, Notes). One thread is as fast when idle.
+"""
+from __future__ import annotations
+
+from functools import cache
+
+__all__ = ["BlasLimit", "rescan"]
+
+
+@cache
+def _controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - scikit-learn brings it
+        return None
+    return ThreadpoolController()
+
+
+@cache
+def _libs() -> tuple:
+    """threadpoolctl's controllers of the loaded BLAS libraries (empty without threadpoolctl)."""
+    ctl = _controller()
+    return () if ctl is None else tuple(ctl.select(user_api="blas").lib_controllers)
+
+
+def rescan() -> None:
+    """See the BLAS libraries loaded since the first :class:`BlasLimit` (e.g. scipy's, bound
+    by a compiled pass or by ``scipy.linalg.blas``)."""
+    _controller.cache_clear()
+    _libs.cache_clear()
+
+
+class BlasLimit:
+    """At most ``n`` BLAS threads inside the ``with`` block, restored after it. One get (and,
+    where more are set, two sets) per library on controllers bound once: ~2 us, where
+    threadpoolctl's ``limit`` re-inspects every library (~25 us idle, 90 us loaded)."""
+
+    __slots__ = ("n", "saved")
+
+    def __init__(self, n: int) -> None:
+        self.n, self.saved = n, ()
+
+    def __enter__(self) -> None:
+        saved = []
+        for lib in _libs():
+            k = lib.get_num_threads()
+            if k is not None and k > self.n:
+                lib.set_num_threads(self.n)
+                saved.append((lib, k))
+        self.saved = saved
+
+    def __exit__(self, *exc) -> None:
+        for lib, k in self.saved:
+            lib.set_num_threads(k)
