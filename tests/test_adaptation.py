@@ -665,3 +665,28 @@ def test_without_a_compiler_the_adapter_runs_its_python_path(monkeypatch, tmp_pa
         out = _drive(ad, np.random.default_rng(9), steps=30)
     assert ad._native == {6: None} and "Python path" in caplog.text
     assert ad.counts["updates"] > 20 and np.isfinite(out[-1][1]).all()
+
+
+def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path, caplog):
+    """No C compiler: the shared RLS says so once and runs its NumPy update, whose steps
+    equal the compiled one's (1e-12) where it builds."""
+    import logging
+
+    from rampnet.control import rls_native
+    from rampnet.control.adapt import SharedRls
+
+    compiled = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
+    monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(rls_native, "_fn", None)
+    monkeypatch.setattr(rls_native, "_failed", None)
+    with caplog.at_level(logging.INFO, logger="rampnet.control.rls_native"):
+        fallback = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
+    assert fallback._c is None and "NumPy update runs" in caplog.text
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        phi, y = np.append(np.tanh(rng.normal(size=8)), 1.0), rng.normal(size=3)
+        assert compiled.update(phi, y) and fallback.update(phi, y)
+    if compiled._c is not None:
+        np.testing.assert_allclose(fallback.P, compiled.P, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(fallback.Theta, compiled.Theta, rtol=1e-10, atol=1e-13)
