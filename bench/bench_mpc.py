@@ -111,7 +111,8 @@ def horizon_zoo(zoo: dict) -> dict:
 
 
 def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: str = "off",
-                           block: int = 1) -> dict:
+                           block: int = 1, states: tuple | None = None,
+                           qp_iterations: dict | None = None) -> dict:
     """Controller call times (ms) at states near a circle reference (independent of how well
     the model tracks: an untrained network costs the same as a trained one), horizon
     N x 0.05 s, one controller per model, each called in turn at every state (so a change
@@ -119,7 +120,10 @@ def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: s
     ``adapt``: the online adaptation (``MpcSettings.adapt``), updated on every call; a
     value of ``models`` may be a (model, adapt) pair of its own. ``block``: each controller
     takes ``block`` consecutive states in its turn (the same states for all), so its caches
-    are as warm as in a flight of its own while load changes still fall on all alike."""
+    are as warm as in a flight of its own while load changes still fall on all alike.
+    ``states``: (times (calls,), states (calls, 13)) to call at instead (e.g. a flight's,
+    :func:`flight_states`); ``qp_iterations``: filled with each controller's QP iterations
+    per call (acados), where given."""
     from rampnet.control import MpcController, MpcSettings
     from rampnet.quadrotor import hummingbird
     from rampnet.trajectories import circle
@@ -129,11 +133,17 @@ def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: s
     pairs = {name: m if isinstance(m, tuple) else (m, adapt) for name, m in models.items()}
     ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=a))
              for name, (m, a) in pairs.items()}
-    rng = np.random.default_rng(0)
-    times = np.arange(calls) * 0.01 + 2.0
-    states = [x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
-              for x in traj.sample(times, af).state()]
+    if states is None:
+        rng = np.random.default_rng(0)
+        times = np.arange(calls) * 0.01 + 2.0
+        states = [x + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4),
+                                      rng.normal(0, 0.05, 6)])
+                  for x in traj.sample(times, af).state()]
+    else:
+        times, states = states[0][:calls], list(states[1][:calls])
+        calls = len(times)
     out = {name: (np.empty(calls), np.empty(calls)) for name in models}
+    iters = {name: np.zeros(calls) for name in models}
     for first in range(0, calls, block):
         for name, ctrl in ctrls.items():
             wall, cpu = out[name]
@@ -142,7 +152,34 @@ def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: s
                 ctrl(float(times[k]), states[k])
                 cpu[k] = 1e3 * (time.thread_time() - start_cpu)
                 wall[k] = 1e3 * (time.perf_counter() - start)
+                if qp_iterations is not None and hasattr(ctrl.backend, "solver"):
+                    iters[name][k] = np.sum(ctrl.backend.solver.get_stats("qp_iter"))
+    if qp_iterations is not None:
+        qp_iterations.update(iters)
     return out
+
+
+def flight_states(calls: int, start: float = 2.0):
+    """(times, states) of a flight: the frozen nominal MPC on the ``paper-payload`` plant
+    (noise, wind, the payload at 8 s) along the benches' circle, at its control steps from
+    ``start`` s on. An adapter called there sees the transitions of a flight (its estimates
+    those it would have), where the benches' noisy reference states give transitions no
+    plant makes: estimates driven by noise, clipped corrections, QPs with more active
+    bounds."""
+    from rampnet.control import MpcController, MpcSettings
+    from rampnet.flight import fly
+    from rampnet.models import NominalModel
+    from rampnet.quadrotor import hummingbird
+    from rampnet.sim import Disturbances, Plant
+    from rampnet.trajectories import circle
+
+    af = hummingbird()
+    traj = circle(radius=3.0, speed=1.0)
+    ctrl = MpcController(NominalModel(af, 0.05), traj, MpcSettings())
+    log = fly(ctrl, Plant(af, Disturbances.preset("paper-payload"), seed=0), traj,
+              duration=start + calls * 0.01)
+    keep = log.t >= start - 1e-9
+    return log.t[keep][:calls], log.x[keep][:calls]
 
 
 def open_loop_step_times(model, calls: int = 600, N: int = 20, cpu: bool = False,
@@ -216,9 +253,10 @@ ADAPTATIONS = {"observer": ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc"),
 
 def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
     """Median CPU time (ms, this thread) of the adapter's own work per control step
-    (``observe_correction`` over N stages + ``record``, as the MPC calls them) at states near
-    a circle reference: the extra cost without the solver, which a loaded machine blurs
-    less."""
+    (``observe_correction`` over N stages + ``record``, as the MPC calls them: with the
+    stages' features from the model's linearisation, computed outside the timing, where the
+    MPC has them) at states near a circle reference: the extra cost without the solver,
+    which a loaded machine blurs less."""
     from rampnet.control.adapt import Adapter
     from rampnet.control.settings import AdaptSettings
     from rampnet.quadrotor import hummingbird
@@ -232,10 +270,13 @@ def adapter_cpu_ms(model, method: str, calls: int = 600, N: int = 20) -> float:
     X, U = ref.state(), ref.u
     rng = np.random.default_rng(0)
     out = np.empty(calls)
+    hybrid = model.casadi_step() is None and model.casadi_base_step() is not None
     for k in range(calls):
         x = X[k] + np.concatenate([rng.normal(0, 0.02, 3), np.zeros(4), rng.normal(0, 0.05, 6)])
+        feats = (model.linearize_correction(X[k:k + N], U[k:k + N]).features if hybrid
+                 else None)
         start = time.thread_time()
-        ad.observe_correction(float(times[k]), x, X[k:k + N], U[k:k + N])
+        ad.observe_correction(float(times[k]), x, X[k:k + N], U[k:k + N], feats)
         ad.record(float(times[k]), x, U[k])
         out[k] = 1e3 * (time.thread_time() - start)
     return float(np.median(out))
@@ -251,7 +292,10 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     controllers take turns of :data:`ADAPT_BLOCK` consecutive states
     (:func:`round_robin_step_times`), so the machine's load falls on all alike and each runs
     with its own caches as in a flight; the extra cost is the median of the paired
-    differences (adaptive minus frozen at the same state)."""
+    differences (adaptive minus frozen at the same state). The states are a flight's
+    (:func:`flight_states`), so each adapter's estimates are those of a flight; the QP
+    iterations per call are in their own table (a correction changes the QP the solver
+    meets, which is not the adapter's overhead)."""
     models = ("nominal-mpc", "ramp-net", "knode-mpc", "gp-mpc")
     cells = [(m, a) for m in models for a in ("off", *ADAPTATIONS)
              if a == "off" or m in ADAPTATIONS[a]]
@@ -259,12 +303,18 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     cpu = {c: [] for c in cells}
     extra = {c: [] for c in cells}
     extra_cpu = {c: [] for c in cells}
+    iters = {c: [] for c in cells}
+    states = flight_states(calls)
     for r in range(repeats + 1):  # round 0: warm-up (build or load each cached solver)
         for m in models:
             group = {a: (zoo[m], a) for mm, a in cells if mm == m}
-            res = round_robin_step_times(group, 20 if r == 0 else calls, block=ADAPT_BLOCK)
+            qp: dict = {}
+            res = round_robin_step_times(group, 20 if r == 0 else calls, block=ADAPT_BLOCK,
+                                         states=states, qp_iterations=qp)
             if r == 0:
                 continue
+            for a, it in qp.items():
+                iters[m, a].append(float(np.mean(it)))
             for a, (w, c) in res.items():
                 wall[m, a].append(float(np.median(w)))
                 cpu[m, a].append(float(np.median(c)))
@@ -274,8 +324,10 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     med_cpu = {c: statistics.median(v) for c, v in cpu.items()}
     med_x = {c: statistics.median(v) for c, v in extra.items()}
     med_xc = {c: statistics.median(v) for c, v in extra_cpu.items()}
-    lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at states near a "
-             f"circle reference (the estimate updated on every call), median of {repeats} "
+    lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at the states of a "
+             "flight (frozen nominal MPC, `paper-payload` plant, circle r = 3 m at 1 m/s, from "
+             f"t = 2 s: the payload lands at 8 s; the estimate updated on every call), median "
+             f"of {repeats} "
              f"rounds, one core; per model the frozen and the adaptive controllers take turns "
              f"of {ADAPT_BLOCK} consecutive states (the same for all): wall time, then the CPU "
              "time of the calls (this thread); "
@@ -290,6 +342,13 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
                        f"{med_cpu[m, a]:.3f} (+{med_xc[m, a]:.3f})"
                        if (m, a) in med else "refused")
         lines.append(f"| {m} | " + " | ".join(row) + " |")
+    lines += ["", "QP iterations per call (HPIPM, the mean over the calls, median of the rounds):",
+              "", "| model | frozen | " + " | ".join(ADAPTATIONS) + " |",
+              "|---|---|" + "---|" * len(ADAPTATIONS)]
+    for m in models:
+        lines.append(f"| {m} | " + " | ".join(
+            f"{statistics.median(iters[m, a]):.2f}" if (m, a) in iters else "refused"
+            for a in ("off", *ADAPTATIONS)) + " |")
     own = {(m, a): min(adapter_cpu_ms(zoo[m], a, calls) for _ in range(repeats))
            for m, a in cells if a != "off"}
     lines += ["", "The adapter's own work per control step (observe + correction over 20 "
