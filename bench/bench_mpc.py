@@ -65,7 +65,9 @@ def model_zoo(af):
 
     Step cost depends on the architecture, not on the weights: the PINN is an untrained
     4 x 128 network with the trainer's default layout (``TrainConfig``: "nominal" ansatz, no
-    position input), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data;
+    position input), seeded, its output layer scaled down to keep it near the nominal model
+    (a random network's predictions would have the adapters reject most measurements at
+    their gate: another path than a flight's), KNODE a zero-residual 1 x 64 MLP, GP fitted on synthetic data;
     RAMP-Net (identified) the same network over the physics family at a non-nominal theta
     (every term of the family compiled: drag, wind, efficiencies, inertia).
     """
@@ -87,8 +89,15 @@ def model_zoo(af):
     theta = PhysicsParams.from_physical(1.1, 1.2, d.motor_efficiency, d.drag_linear,
                                         d.drag_quadratic, d.wind_mean)
 
+    import torch
+
+    torch.manual_seed(0)
+
     def net():
-        return PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=af)
+        out = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=af)
+        with torch.no_grad():  # near the nominal model: adapters see a flight's residuals
+            out.linears[-1].weight.mul_(0.01)
+        return out
     return {
         "nominal-mpc": NominalModel(af, 0.05),
         "ideal-mpc": IdealModel(af, 0.05, Disturbances.preset("paper")),
