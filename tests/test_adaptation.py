@@ -652,6 +652,56 @@ def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
     assert c["updates"] > 100
 
 
+class _NumericOnly(KnodeModel):
+    """A network model without a symbolic step (its prediction is NumPy's alone)."""
+
+    def casadi_step(self):
+        return None
+
+    def casadi_step_parametric(self):
+        return None
+
+
+@pytest.mark.parametrize("kind", ["pinn", "knode", "numeric"])
+def test_the_compiled_last_layer_step_is_the_python_path(kind, monkeypatch):
+    """Last-layer's C step (window, prediction, checks, angular filter, RLS, offsets,
+    record; the features and the numeric part at the window's start between its two calls)
+    against its Python path on the same calls: offsets and estimates to 1e-12, the same
+    counts, on the hybrid PINN, on a model with a symbolic step (KNODE) and on one with
+    none; with a window of 8 rows (rows moved), a NaN state, a gated one, an infinite
+    command, time going back, clipping and a diverged covariance (reset)."""
+    import rampnet.control.adapt as adapt_mod
+    from rampnet.control import adapt_native
+
+    monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
+    settings = AdaptSettings(method="last-layer", max_acceleration=0.5)
+    model = (_small_pinn() if kind == "pinn" else
+             (KnodeModel if kind == "knode" else _NumericOnly)(AF, 0.05, zero_weights(16)))
+    orig, calls = Adapter.observe_correction, Counter()
+
+    def diverging(self, t, x, X, U, h_stages=None):
+        calls[id(self)] += 1
+        if calls[id(self)] == 120:
+            self._rls.P[:] = np.nan                # in place: the C step's arrays
+        return orig(self, t, x, X, U, h_stages)
+
+    monkeypatch.setattr(Adapter, "observe_correction", diverging)
+    native = Adapter(settings, model)
+    a = _drive(native, np.random.default_rng(8))
+    assert native._native and all(v is not None for v in native._native.values())
+    monkeypatch.setattr(adapt_mod, "last_layer_step", lambda *args: None)
+    python = Adapter(settings, model)
+    b = _drive(python, np.random.default_rng(8))
+    assert python._native == {6: None}
+    for (Da, ea), (Db, eb) in zip(a, b):
+        np.testing.assert_allclose(Da, Db, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(ea, eb, rtol=1e-12, atol=1e-15)
+    assert native.counts == python.counts
+    c = native.counts
+    assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
+    assert c["resets"] >= 1 and c["updates"] > 100
+
+
 def test_without_a_compiler_the_adapter_runs_its_python_path(monkeypatch, tmp_path, caplog):
     import logging
 
@@ -690,3 +740,34 @@ def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path,
     if compiled._c is not None:
         np.testing.assert_allclose(fallback.P, compiled.P, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(fallback.Theta, compiled.Theta, rtol=1e-10, atol=1e-13)
+
+
+def test_without_a_compiler_last_layer_runs_its_python_step(monkeypatch, tmp_path, caplog):
+    import logging
+
+    from rampnet.control import adapt_last_layer
+
+    monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(adapt_last_layer, "_failed", [])
+    ad = Adapter(AdaptSettings(method="last-layer"), KnodeModel(AF, 0.05, zero_weights(16)))
+    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt_last_layer"):
+        out = _drive(ad, np.random.default_rng(9), steps=30)
+    assert ad._native == {6: None} and "Python path" in caplog.text
+    assert ad.counts["updates"] > 20 and np.isfinite(out[-1][1]).all()
+
+
+@pytest.mark.parametrize("method", ["observer", "last-layer"])
+def test_a_model_without_a_symbolic_step_adapts_as_the_same_model_with_one(method):
+    """The prediction of a model with no symbolic step is its NumPy step alone: its adapter
+    gives the offsets and estimates of the same model offering its CasADi step (1e-9; the
+    Python last-layer path once added the window's start state to it)."""
+    w = zero_weights(16, seed=2)
+    w["W2"] = np.random.default_rng(5).normal(0, 0.1, w["W2"].shape)  # a non-zero residual
+    settings = AdaptSettings(method=method)
+    a = _drive(Adapter(settings, KnodeModel(AF, 0.05, w)), np.random.default_rng(3))
+    b = _drive(Adapter(settings, _NumericOnly(AF, 0.05, w)), np.random.default_rng(3))
+    for (Da, ea), (Db, eb) in zip(a, b):
+        np.testing.assert_allclose(Da, Db, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ea, eb, rtol=1e-9, atol=1e-12)
+    assert np.abs(a[-1][1]).max() > 1e-3  # the estimates moved

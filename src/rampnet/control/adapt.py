@@ -51,6 +51,7 @@ from scipy.linalg import blas
 from rampnet.blas import BlasLimit, rescan as rescan_blas
 from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET, UPDATED,
                                             AdapterCore, kf_update)
+from rampnet.control.adapt_last_layer import last_layer_step
 from rampnet.control.adapt_native import COUNTS, Ring, native_step
 from rampnet.control.rls_native import address, rls_step
 from rampnet.control.settings import AdaptSettings
@@ -71,19 +72,21 @@ _CLIPPED = _COUNT_INDEX["clipped"]
 class RandomWalkKf:
     """Independent scalar Kalman filters of n random-walk states (measured directly).
 
-    ``x_{k+1} = x_k + w``, ``w ~ N(0, q^2)``; ``y = x + v``, ``v ~ N(0, r^2)``.
+    ``x_{k+1} = x_k + w``, ``w ~ N(0, q^2)``; ``y = x + v``, ``v ~ N(0, r^2)``. ``x`` and
+    ``P`` (n,) are updated in place (a compiled step holds them).
     """
 
     def __init__(self, n: int, q: float, r: float, p0: float) -> None:
         self.n, self.q2, self.r2, self.p0 = n, q * q, r * r, p0 * p0
+        self.x, self.P = np.zeros(n), np.zeros(n)
         self.reset()
 
     def reset(self) -> None:
-        self.x = np.zeros(self.n)
-        self.P = np.full(self.n, self.p0)
+        self.x[:] = 0.0
+        self.P[:] = self.p0
 
     def update(self, y: np.ndarray) -> None:
-        self.x, self.P = kf_update(self.x, self.P, y, self.q2, self.r2)
+        self.x[:], self.P[:] = kf_update(self.x, self.P, y, self.q2, self.r2)
 
 
 class _ParamsView:
@@ -112,19 +115,21 @@ class SharedRls:
         #: one BLAS thread for the NumPy update's 129 x 129 products (:mod:`rampnet.blas`:
         #: several threads stall them on a busy machine)
         self._blas = BlasLimit(1)
+        self.Theta, self.P = np.zeros((n, m)), np.zeros((n, n))
+        if self._c is not None:
+            self._io = np.zeros(n + m + 2 * n)  # phi, y, the C step's work
+            self._phi, self._y = self._io[:n], self._io[n:n + m]
+            io = address(self._io)
+            self._args = (n, m, address(self.P), address(self.Theta), io, io + 8 * n,
+                          self.lam, self.r2, self.prior2, self.bound, io + 8 * (n + m))
+            self._bound_to = (self.P, self.Theta)
         self.reset()
 
     def reset(self) -> None:
-        self.Theta = np.zeros((self.n, self.m))
-        self.P = np.eye(self.n) * self.prior2
-        if self._c is not None:
-            self._io = np.zeros(self.n + self.m + 2 * self.n)  # phi, y, the C step's work
-            self._phi, self._y = self._io[:self.n], self._io[self.n:self.n + self.m]
-            io = address(self._io)
-            self._args = (self.n, self.m, address(self.P), address(self.Theta), io,
-                          io + 8 * self.n, self.lam, self.r2, self.prior2, self.bound,
-                          io + 8 * (self.n + self.m))
-            self._bound_to = (self.P, self.Theta)
+        """Theta to 0, P to the prior, in place (a compiled step holds them)."""
+        self.Theta[...] = 0.0
+        self.P[...] = 0.0
+        np.fill_diagonal(self.P, self.prior2)
 
     def update(self, phi: np.ndarray, y: np.ndarray) -> bool:
         """One update in place; whether P and Theta are finite after it."""
@@ -190,7 +195,7 @@ class Adapter:
             step = model.casadi_base_step()
             self._hybrid = step is not None
             self._numeric = model.correction_value if self._hybrid else model.step
-        self._core = self._rls = self._kf_ang = self._stage = None
+        self._core = self._rls = self._kf_ang = self._stage = self._stage_fn = None
         if s.method == "last-layer":
             h = model.last_features(np.zeros((1, NX)), np.zeros((1, 4)))
             if h is None:
@@ -203,6 +208,7 @@ class Adapter:
                                         s.max_angular)
             #: S over one stage through a buffered CasADi map (~100x the NumPy ODE's speed)
             self._stage = StageMap(step) if step is not None else None
+            self._stage_fn = step  # the C step's symbolic part (None: the prediction is c)
         else:
             prior = lo = hi = None
             if s.method == "params":
@@ -290,7 +296,8 @@ class Adapter:
             c, h = c[0], h[0]
         else:
             c, h = self._numeric_at(point), None
-        pred = (x_old if self._stage is None
+        # S (0 where the model has no symbolic step: the prediction is then c alone)
+        pred = (0.0 if self._stage is None
                 else self._stage(x_old[None], u_bar[None], copy=False)[0][0])
         pred = pred + c if c is not None else pred
         r = (x - pred) / self.dt
@@ -328,7 +335,30 @@ class Adapter:
                 D = nat.step(t, x, X, U, self._numeric)
                 self._a0 = nat.a0
                 return D
+        else:
+            n = X.shape[0]
+            nat = self._native.get(n, False)
+            if nat is False:
+                nat = self._native[n] = last_layer_step(
+                    self._stage_fn, n, self._rls.n - 1, self.dt, self.settings, self._buffer,
+                    self._counts, self._rls, self._kf_ang)
+                if nat is not None and self._record_native is None:
+                    self._record_native = nat.record
+            if nat is not None and nat.intact():
+                h = self.model.last_features(X, U) if h_stages is None else h_stages
+                D = nat.step(t, x, h, self._point)
+                self._a0 = nat.a0
+                return D
         return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)
+
+    def _point(self, x_old: np.ndarray, u_bar: np.ndarray):
+        """(the prediction's numeric part (1, 13) or None, the features (1, H)) at the
+        window's start (1, 13), (1, 4): last-layer's C step asks for them between its two
+        calls."""
+        if self._hybrid:
+            return self.model.correction_and_features(x_old, u_bar)
+        c = None if self._numeric is None else self._numeric(x_old, u_bar)
+        return c, self.model.last_features(x_old, u_bar)
 
     def update_correction(self, point, x: np.ndarray, X: np.ndarray, U: np.ndarray,
                           h_stages: np.ndarray | None = None) -> np.ndarray:

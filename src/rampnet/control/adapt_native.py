@@ -32,16 +32,15 @@ COUNTS = ("updates", "resets", "rejected_gate", "rejected_nonfinite", "clipped")
 #: the window's time tolerance (s): a recorded time within it of t - dt starts the window
 T_TOL = 1e-6
 
-_WRAPPER = r"""
+#: the window's C functions (record, window) on the pointer table ``p``: [0] t (cap),
+#: [1] x (cap x 13), [2] u (cap x 4), [3] long long [start, end, cap], [9] counts (5),
+#: [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ...], [18] xo (13), [19] ub (4): the
+#: window's start (shared with :mod:`rampnet.control.adapt_last_layer`)
+RING_SOURCE = r"""
 #include <float.h>
 #include <math.h>
 #include <string.h>
 
-/* p: [0] t (cap), [1] x (cap x 13), [2] u (cap x 4), [3] long long [start, end, cap],
-   [4] s (ns), [5] X (13 n), [6] U (4 n), [7] D (13 n), [8] a0 (6), [9] counts (5),
-   [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ns], [13] w, [14] iw,
-   [15] s_next (ns), [16] A (6 n), [17] c (13: the prediction's numeric part, else 0),
-   [18] xo (13), [19] ub (4): the window's start */
 static int rn_all_finite(const double *v, int n)
 {
     for (int i = 0; i < n; i++)
@@ -98,6 +97,12 @@ int rampnet_adapt_window(void **p, double t)
     memcpy(xo, rx + 13 * i, 13 * sizeof(double));
     return 1;
 }
+"""
+
+_WRAPPER = RING_SOURCE + r"""
+/* p: the window's slots (RING_SOURCE), and [4] s (ns), [5] X (13 n), [6] U (4 n),
+   [7] D (13 n), [8] a0 (6), [12] par [dt, tol, ns], [13] w, [14] iw, [15] s_next (ns),
+   [16] A (6 n), [17] c (13: the prediction's numeric part, else 0) */
 
 /* with a window (have): the update from it (prediction's numeric part in p[17]) and the
    offsets; else the offsets alone. Returns the update code (0: no update), -1 on failure */
