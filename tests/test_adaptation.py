@@ -626,7 +626,8 @@ def _small_pinn(seed=3):
 @pytest.mark.parametrize("kind", ["nominal", "pinn"])
 def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
     """The adapter's C step (window, checks, update, offsets, record; on the hybrid PINN
-    with the network's value at the window's start between two C calls) against its Python
+    with the network's value at the window's start from its compiled forward pass, called
+    inside the same C call) against its Python
     path on the same calls: offsets and estimates to 1e-12, the same counts; with a window
     of 8 rows, so that the rows are moved to the front (both paths share that code's
     arrays)."""
@@ -639,6 +640,9 @@ def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
     native = Adapter(settings, model)
     a = _drive(native, np.random.default_rng(8))
     assert native._native and all(v is not None for v in native._native.values())
+    # on the PINN one C call, with the network's compiled forward pass inside it
+    assert all((v._entry_limit is not None) == (kind == "pinn")
+               for v in native._native.values())
     monkeypatch.setattr(adapt_mod, "native_step", lambda *args: None)
     python = Adapter(settings, model)
     b = _drive(python, np.random.default_rng(8))

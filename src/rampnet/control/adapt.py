@@ -328,7 +328,9 @@ class Adapter:
             n = X.shape[0]
             nat = self._native.get(n, False)
             if nat is False:
-                nat = self._native[n] = native_step(self._core, n, self._buffer, self._counts)
+                entry = self.model.correction_entry() if self._hybrid else None
+                nat = self._native[n] = native_step(self._core, n, self._buffer, self._counts,
+                                                    entry)
                 if nat is not None and self._record_native is None:
                     self._record_native = nat.record
             if nat is not None:

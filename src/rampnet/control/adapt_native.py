@@ -144,6 +144,22 @@ int rampnet_adapt_step(void **p, double t)
     return rampnet_adapt_update(p, rampnet_adapt_window(p, t));
 }
 
+/* window, the numeric part at its start from the model's compiled entry (p[20] its
+   function, p[21] its argument, p[22] its x (13), p[23] its u (4), p[24] the value (13)
+   it writes) into p[17], and update: one call */
+typedef void (*rn_entry_fn)(void *, int);
+int rampnet_adapt_step_entry(void **p, double t)
+{
+    int have = rampnet_adapt_window(p, t);
+    if (have) {
+        memcpy(p[22], p[18], 13 * sizeof(double));
+        memcpy(p[23], p[19], 4 * sizeof(double));
+        ((rn_entry_fn)p[20])(p[21], 1);
+        memcpy(p[17], p[24], 13 * sizeof(double));
+    }
+    return rampnet_adapt_update(p, have);
+}
+
 int rampnet_adapt_work(long long *out)
 {
     long long a, r, i, w;
@@ -213,7 +229,8 @@ class NativeStep:
     on the state ``core.s``, the counters ``counts`` (5, float64, :data:`COUNTS`) and the
     window ``ring``. Build it with :func:`native_step` (None where it cannot be built)."""
 
-    def __init__(self, lib: ctypes.CDLL, core, n: int, ring: Ring, counts: np.ndarray) -> None:
+    def __init__(self, lib: ctypes.CDLL, core, n: int, ring: Ring, counts: np.ndarray,
+                 entry=None) -> None:
         self.lib, self.core, self.n, self.ring, self.counts = lib, core, n, ring, counts
         self.X, self.U = np.zeros((n, NX)), np.zeros((n, NU))
         self.D, self.a0, self.A = np.zeros((n, NX)), np.zeros(6), np.zeros(6 * n)
@@ -233,10 +250,18 @@ class NativeStep:
         arrays = (ring.t, ring.x, ring.u, ring.idx, core.s, self.X, self.U, self.D, self.a0,
                   counts, self.x, self.u, self.par, self.w, self.iw, self.s_next, self.A,
                   self.c, self.xo, self.ub)
+        addresses = [a.ctypes.data for a in arrays] + [None] * 5
+        #: the BLAS limit around a model's compiled entry (None: no entry)
+        self._entry_limit = None
+        if entry is not None:  # (fn, arg, x (1, 13), u (1, 4), c (1, 13), BLAS limit)
+            fn, arg, ex, eu, ec, self._entry_limit = entry
+            addresses[20:] = [fn, arg, ex.ctypes.data, eu.ctypes.data, ec.ctypes.data]
+            arrays = (*arrays, ex, eu, ec)
         self._keep = arrays
-        self.table = (ctypes.c_void_p * len(arrays))(*(a.ctypes.data for a in arrays))
+        self.table = (ctypes.c_void_p * len(addresses))(*addresses)
         for name, second in (("step", ctypes.c_double), ("window", ctypes.c_double),
-                             ("update", ctypes.c_int), ("record", ctypes.c_double)):
+                             ("update", ctypes.c_int), ("record", ctypes.c_double),
+                             ("step_entry", ctypes.c_double)):
             fn = getattr(lib, f"rampnet_adapt_{name}")
             fn.argtypes, fn.restype = [ctypes.c_void_p, second], ctypes.c_int
             setattr(self, f"_{name}", fn)
@@ -247,12 +272,16 @@ class NativeStep:
         """The update from the window ending at (t, x) and the offsets at X (n, 13), U (n, 4):
         D (n, 13), a view valid until the next call. ``numeric(xo, ub)`` ((1, 13), (1, 4) ->
         (1, 13)): the numeric part of the model's prediction, evaluated at the window's
-        start between two C calls (None: one C call, the part is 0)."""
+        start between two C calls (None: one C call, the part is 0). Built with the model's
+        compiled ``entry``, the part comes from it inside one C call instead."""
         self.x[:] = x
         if self.points:
             self.X[:] = X
             self.U[:] = U
-        if numeric is None:
+        if self._entry_limit is not None:
+            with self._entry_limit():
+                code = self._step_entry(self._address, t)
+        elif numeric is None:
             code = self._step(self._address, t)
         else:
             have = self._window(self._address, t)
@@ -269,9 +298,12 @@ class NativeStep:
         self._record(self._address, t)
 
 
-def native_step(core, n: int, ring: Ring, counts: np.ndarray) -> NativeStep | None:
+def native_step(core, n: int, ring: Ring, counts: np.ndarray, entry=None
+                ) -> NativeStep | None:
     """The C step of ``core`` over n stages, or None (no compiler, a failed build: logged
-    once; the Python path runs)."""
+    once; the Python path runs). ``entry``: the model's compiled correction
+    (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`) for the prediction's
+    numeric part, or None."""
     if _failed:
         return None
     try:
@@ -280,7 +312,7 @@ def native_step(core, n: int, ring: Ring, counts: np.ndarray) -> NativeStep | No
         cg.add(_renamed(core._offsets_casadi(n), "rn_offsets"))
         lib_path = compiled_library(cg.dump() + _WRAPPER, "rampnet-adapt",
                                     default_cache_root() / "native")
-        return NativeStep(ctypes.CDLL(str(lib_path)), core, n, ring, counts)
+        return NativeStep(ctypes.CDLL(str(lib_path)), core, n, ring, counts, entry)
     except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
         _failed.append(f"{type(exc).__name__}: {exc}")
         log.info("compiled adapter step unavailable (%s); the Python path runs",

@@ -166,6 +166,12 @@ class DynamicsModel(ABC):
         (what last-layer adaptation maps linearly); None for a model without one."""
         return None
 
+    def correction_entry(self):
+        """The learned correction's value at one state (see :meth:`correction_value`) as a C
+        entry for a caller's own C step, or None (this default: the model has none).
+        See :meth:`rampnet.models.pinn.PinnModel.correction_entry`."""
+        return None
+
     def correction_and_features(self, x: np.ndarray, u: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray | None]:
         """(:meth:`correction_value`, :meth:`last_features`) at (n, 13), (n, 4): (n, 13) and

@@ -261,6 +261,15 @@ class PinnModel(DynamicsModel):
                                           np.ascontiguousarray(u, dtype=np.float64))
         return self._forward(np.concatenate([x, u], axis=1))[0]
 
+    def correction_entry(self):
+        """:meth:`correction_value` at one state as a C entry (the compiled pass's forward
+        part): (fn address, argument address, x (1, 13), u (1, 4), c (1, 13), the BLAS
+        limit to hold around the call), ``fn(arg, 1)`` computing c from x and u; None on the
+        NumPy pass."""
+        if self._pass is None:
+            return None
+        return (*self._pass.forward_entry(1), self._blas_limit)
+
     def correction_and_features(self, x: np.ndarray, u: np.ndarray
                                 ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`correction_value` and :meth:`last_features` at (n, 13), (n, 4) from one

@@ -329,6 +329,15 @@ class NetworkPass:
         self._forward(b.address, b.m)
         return b.F.copy()
 
+    def forward_entry(self, m: int) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray]:
+        """The forward part over m rows as a C entry for a caller's own C code: (the
+        function's address, its argument's address, then the x (m, 13) and u (m, 4) it
+        reads and the N (m, 13) it writes); ``fn(arg, m)`` is :meth:`forward` without the
+        copies. The buffers live as long as this pass."""
+        b = self._buffers(m)
+        fn = ctypes.cast(self._forward, ctypes.c_void_p).value
+        return fn, b.address, b.x, b.u, b.F
+
     def last_activations(self, m: int) -> np.ndarray:
         """The last hidden layer's activations (m, H_L) of the latest call over m stages
         (a copy)."""
