@@ -693,6 +693,9 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, monkeypatch):
     native = Adapter(settings, model)
     a = _drive(native, np.random.default_rng(8))
     assert native._native and all(v is not None for v in native._native.values())
+    # on the PINN one C call, with the network's compiled forward pass inside it
+    assert all((v._entry_limit is not None) == (kind == "pinn")
+               for v in native._native.values())
     monkeypatch.setattr(adapt_mod, "last_layer_step", lambda *args: None)
     python = Adapter(settings, model)
     b = _drive(python, np.random.default_rng(8))

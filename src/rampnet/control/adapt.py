@@ -341,9 +341,10 @@ class Adapter:
             n = X.shape[0]
             nat = self._native.get(n, False)
             if nat is False:
+                entry = self.model.correction_entry() if self._hybrid else None
                 nat = self._native[n] = last_layer_step(
                     self._stage_fn, n, self._rls.n - 1, self.dt, self.settings, self._buffer,
-                    self._counts, self._rls, self._kf_ang)
+                    self._counts, self._rls, self._kf_ang, entry)
                 if nat is not None and self._record_native is None:
                     self._record_native = nat.record
             if nat is not None and nat.intact():

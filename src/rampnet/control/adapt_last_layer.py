@@ -129,6 +129,23 @@ int rampnet_ll_update(void **p, int have)
     return code;
 }
 
+/* window, the features and the numeric part at its start from the model's compiled entry
+   (p[32] its function, p[33] its argument, p[34] its x (13), p[35] its u (4), p[36] the
+   value (13) and p[37] the features (H) it writes), and update: one call */
+typedef void (*rn_ll_entry_fn)(void *, int);
+int rampnet_ll_step_entry(void **p, double t)
+{
+    int have = rampnet_adapt_window(p, t);
+    if (have) {
+        memcpy(p[34], p[18], 13 * sizeof(double));
+        memcpy(p[35], p[19], 4 * sizeof(double));
+        ((rn_ll_entry_fn)p[32])(p[33], 1);
+        memcpy(p[31], p[36], 13 * sizeof(double));
+        memcpy(p[25], p[37], (int)((const double *)p[20])[7] * sizeof(double));
+    }
+    return rampnet_ll_update(p, have);
+}
+
 int rampnet_ll_work(long long *out)
 {
     long long a, r, i, w;
@@ -160,7 +177,7 @@ class LastLayerStep:
     filter ``kf`` (x, P: in place). Build it with :func:`last_layer_step`."""
 
     def __init__(self, lib: ctypes.CDLL, n: int, H: int, dt: float, settings, ring: Ring,
-                 counts: np.ndarray, rls, kf, has_stage: bool) -> None:
+                 counts: np.ndarray, rls, kf, has_stage: bool, entry=None) -> None:
         s = settings
         self.lib, self.n, self.H = lib, n, H
         self.ring, self.rls, self.kf = ring, rls, kf
@@ -188,12 +205,21 @@ class LastLayerStep:
                  20: self.lp, 21: rls.P, 22: rls.Theta, 23: kf.x, 24: kf.P, 25: self.h_point,
                  26: self.h_stages, 27: self.work, 28: self.w, 29: self.iw, 30: self.pred,
                  31: self.c}
+        #: the BLAS limit around the model's compiled entry (None: no entry)
+        self._entry_limit = None
+        addresses = {}
+        if entry is not None:  # (fn, arg, x (1, 13), u (1, 4), c (1, 13), h (1, H), limit)
+            fn, arg, ex, eu, ec, eh, self._entry_limit = entry
+            if eh is None or eh.shape != (1, H):
+                raise RuntimeError("the model's entry gives no features of width H")
+            addresses = {32: fn, 33: arg}
+            slots.update({34: ex, 35: eu, 36: ec, 37: eh})
         for a in slots.values():
             if not a.flags.c_contiguous:
                 raise RuntimeError("an array of the step is not C-contiguous")
+        addresses.update({i: a.ctypes.data for i, a in slots.items()})
         self._keep = tuple(slots.values())
-        self.table = (ctypes.c_void_p * 32)(*(slots[i].ctypes.data if i in slots else None
-                                              for i in range(32)))
+        self.table = (ctypes.c_void_p * 38)(*(addresses.get(i) for i in range(38)))
         self._address = ctypes.addressof(self.table)
         for name, second in (("window", ctypes.c_double), ("record", ctypes.c_double)):
             fn = getattr(lib, f"rampnet_adapt_{name}")
@@ -202,6 +228,9 @@ class LastLayerStep:
         fn = lib.rampnet_ll_update
         fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
         self._update = fn
+        fn = lib.rampnet_ll_step_entry
+        fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_double], ctypes.c_int
+        self._step_entry = fn
 
     def intact(self) -> bool:
         """Whether the RLS and the filter still hold the arrays this step was bound to."""
@@ -213,16 +242,21 @@ class LastLayerStep:
         """The update from the window ending at (t, x) and the offsets at the stages'
         features ``h_stages`` (n, H): D (n, 13), a view valid until the next call.
         ``point(xo, ub)`` ((1, 13), (1, 4)) -> (c (1, 13) or None, h (1, H)): the numeric
-        part of the prediction and the features at the window's start."""
+        part of the prediction and the features at the window's start (built with the
+        model's compiled entry: these come from it inside one C call instead)."""
         self.x[:] = x
         self.h_stages[:] = h_stages
-        have = self._window(self._address, t)
-        if have:
-            c, h = point(self.xo[None], self.ub[None])
-            self.h_point[:] = h[0]
-            if c is not None:
-                self.c[:] = c[0]
-        code = self._update(self._address, have)
+        if self._entry_limit is not None:
+            with self._entry_limit():
+                code = self._step_entry(self._address, t)
+        else:
+            have = self._window(self._address, t)
+            if have:
+                c, h = point(self.xo[None], self.ub[None])
+                self.h_point[:] = h[0]
+                if c is not None:
+                    self.c[:] = c[0]
+            code = self._update(self._address, have)
         if code < 0:
             raise RuntimeError("the compiled last-layer step failed")
         return self.D
@@ -240,10 +274,12 @@ def _renamed(fn: ca.Function, name: str) -> ca.Function:
 
 
 def last_layer_step(stage: ca.Function | None, n: int, H: int, dt: float, settings,
-                    ring: Ring, counts: np.ndarray, rls, kf) -> LastLayerStep | None:
+                    ring: Ring, counts: np.ndarray, rls, kf, entry=None
+                    ) -> LastLayerStep | None:
     """The C step over n stages with the symbolic part ``stage`` (x[13], u[4]) -> x+[13]
     of the prediction (None: it is the numeric part alone), or None (no compiler, a failed
-    build: logged once; the Python path runs)."""
+    build: logged once; the Python path runs). ``entry``: the model's compiled correction
+    and features (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`), or None."""
     if _failed:
         return None
     try:
@@ -257,7 +293,7 @@ def last_layer_step(stage: ca.Function | None, n: int, H: int, dt: float, settin
         lib_path = compiled_library(source, "rampnet-last-layer",
                                     default_cache_root() / "native", ("-O3",))
         return LastLayerStep(ctypes.CDLL(str(lib_path)), n, H, dt, settings, ring, counts,
-                             rls, kf, stage is not None)
+                             rls, kf, stage is not None, entry)
     except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
         _failed.append(f"{type(exc).__name__}: {exc}")
         log.info("compiled last-layer step unavailable (%s); the Python path runs",

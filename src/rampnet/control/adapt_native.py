@@ -253,8 +253,8 @@ class NativeStep:
         addresses = [a.ctypes.data for a in arrays] + [None] * 5
         #: the BLAS limit around a model's compiled entry (None: no entry)
         self._entry_limit = None
-        if entry is not None:  # (fn, arg, x (1, 13), u (1, 4), c (1, 13), BLAS limit)
-            fn, arg, ex, eu, ec, self._entry_limit = entry
+        if entry is not None:  # (fn, arg, x (1, 13), u (1, 4), c (1, 13), h, BLAS limit)
+            fn, arg, ex, eu, ec, _, self._entry_limit = entry
             addresses[20:] = [fn, arg, ex.ctypes.data, eu.ctypes.data, ec.ctypes.data]
             arrays = (*arrays, ex, eu, ec)
         self._keep = arrays

@@ -167,9 +167,10 @@ class DynamicsModel(ABC):
         return None
 
     def correction_entry(self):
-        """The learned correction's value at one state (see :meth:`correction_value`) as a C
-        entry for a caller's own C step, or None (this default: the model has none).
-        See :meth:`rampnet.models.pinn.PinnModel.correction_entry`."""
+        """The learned correction's value (and the last features) at one state (see
+        :meth:`correction_value`, :meth:`last_features`) as a C entry for a caller's own C
+        step, or None (this default: the model has none). See
+        :meth:`rampnet.models.pinn.PinnModel.correction_entry`."""
         return None
 
     def correction_and_features(self, x: np.ndarray, u: np.ndarray

@@ -263,9 +263,9 @@ class PinnModel(DynamicsModel):
 
     def correction_entry(self):
         """:meth:`correction_value` at one state as a C entry (the compiled pass's forward
-        part): (fn address, argument address, x (1, 13), u (1, 4), c (1, 13), the BLAS
-        limit to hold around the call), ``fn(arg, 1)`` computing c from x and u; None on the
-        NumPy pass."""
+        part): (fn address, argument address, x (1, 13), u (1, 4), c (1, 13), h (1, H) the
+        last features it leaves, the BLAS limit to hold around the call), ``fn(arg, 1)``
+        computing c and h from x and u; None on the NumPy pass."""
         if self._pass is None:
             return None
         return (*self._pass.forward_entry(1), self._blas_limit)

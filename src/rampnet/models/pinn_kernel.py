@@ -329,14 +329,19 @@ class NetworkPass:
         self._forward(b.address, b.m)
         return b.F.copy()
 
-    def forward_entry(self, m: int) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray]:
+    def forward_entry(self, m: int) -> tuple:
         """The forward part over m rows as a C entry for a caller's own C code: (the
         function's address, its argument's address, then the x (m, 13) and u (m, 4) it
-        reads and the N (m, 13) it writes); ``fn(arg, m)`` is :meth:`forward` without the
+        reads, the N (m, 13) it writes, and for m = 1 the last hidden layer's activations
+        (1, H_L) it leaves, else None); ``fn(arg, m)`` is :meth:`forward` without the
         copies. The buffers live as long as this pass."""
         b = self._buffers(m)
         fn = ctypes.cast(self._forward, ctypes.c_void_p).value
-        return fn, b.address, b.x, b.u, b.F
+        h = None
+        if m == 1:  # one row: the activations are contiguous (see last_activations)
+            start = m * (self.nz + 1) + sum(m * (w + 1) for w in self._widths[:-1])
+            h = b.work[start:start + self._widths[-1]].reshape(1, -1)
+        return fn, b.address, b.x, b.u, b.F, h
 
     def last_activations(self, m: int) -> np.ndarray:
         """The last hidden layer's activations (m, H_L) of the latest call over m stages
