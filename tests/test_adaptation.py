@@ -637,13 +637,23 @@ def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
     monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
     settings = AdaptSettings(method=method, max_acceleration=0.5)   # clipping happens too
     model = NominalModel(AF, 0.05) if kind == "nominal" else _small_pinn()
+    c = _compiled_against_python(settings, model, kind == "pinn", "native_step", monkeypatch)
+    assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
+    assert c["updates"] > 100
+
+
+def _compiled_against_python(settings, model, entry: bool, builder: str, monkeypatch):
+    """Drive an adapter on its C step, then one whose C step ``builder`` (a name in
+    rampnet.control.adapt) cannot be built: offsets and estimates equal to 1e-12, the same
+    counts (returned). ``entry``: the C step calls the model's compiled forward pass."""
+    import rampnet.control.adapt as adapt_mod
+
     native = Adapter(settings, model)
     a = _drive(native, np.random.default_rng(8))
     assert native._native and all(v is not None for v in native._native.values())
     # on the PINN one C call, with the network's compiled forward pass inside it
-    assert all((v._entry_limit is not None) == (kind == "pinn")
-               for v in native._native.values())
-    monkeypatch.setattr(adapt_mod, "native_step", lambda *args: None)
+    assert all((v._entry_limit is not None) == entry for v in native._native.values())
+    monkeypatch.setattr(adapt_mod, builder, lambda *args: None)
     python = Adapter(settings, model)
     b = _drive(python, np.random.default_rng(8))
     assert python._native == {6: None}
@@ -651,9 +661,7 @@ def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
         np.testing.assert_allclose(Da, Db, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(ea, eb, rtol=1e-12, atol=1e-15)
     assert native.counts == python.counts
-    c = native.counts
-    assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
-    assert c["updates"] > 100
+    return native.counts
 
 
 class _NumericOnly(KnodeModel):
@@ -690,21 +698,8 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, monkeypatch):
         return orig(self, t, x, X, U, h_stages)
 
     monkeypatch.setattr(Adapter, "observe_correction", diverging)
-    native = Adapter(settings, model)
-    a = _drive(native, np.random.default_rng(8))
-    assert native._native and all(v is not None for v in native._native.values())
-    # on the PINN one C call, with the network's compiled forward pass inside it
-    assert all((v._entry_limit is not None) == (kind == "pinn")
-               for v in native._native.values())
-    monkeypatch.setattr(adapt_mod, "last_layer_step", lambda *args: None)
-    python = Adapter(settings, model)
-    b = _drive(python, np.random.default_rng(8))
-    assert python._native == {6: None}
-    for (Da, ea), (Db, eb) in zip(a, b):
-        np.testing.assert_allclose(Da, Db, rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(ea, eb, rtol=1e-12, atol=1e-15)
-    assert native.counts == python.counts
-    c = native.counts
+    c = _compiled_against_python(settings, model, kind == "pinn", "last_layer_step",
+                                 monkeypatch)
     assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
     assert c["resets"] >= 1 and c["updates"] > 100
 
