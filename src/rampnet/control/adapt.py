@@ -33,8 +33,12 @@ The angular residual ``a_ang`` (with ``angular``) is, for every method, a consta
 random-walk Kalman filter of its own measurement noise (the rotor-thrust noise makes one
 0.05 s measurement of the body angular acceleration ~10 x noisier than the linear one).
 
-``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`), on a model
-with a symbolic step as one C call per control step (:mod:`rampnet.control.adapt_native`).
+``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`), as one C
+call per control step (:mod:`rampnet.control.adapt_native`); ``last-layer`` too
+(:mod:`rampnet.control.adapt_last_layer`, its RLS :mod:`rampnet.control.rls_native`). On a
+hybrid model (RAMP-Net) the network's compiled forward pass at the window's start runs
+inside that call (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`). Where no C
+compiler works, the Python path runs (the same results to 1e-12).
 
 Safety: a measurement that is non-finite or beyond ``gate`` is rejected; an estimate that
 becomes non-finite resets the estimator; the correction is clipped to ``max_acceleration`` /
@@ -173,11 +177,9 @@ class Adapter:
     applied. :attr:`history` holds one row of :meth:`estimate` per :meth:`record` (one per
     control step).
 
-    ``observer`` and ``params`` run compiled (:mod:`rampnet.control.adapt_compiled`: one
-    CasADi call for the measurement update, one for the offsets); ``last-layer`` in NumPy
-    around a compiled RLS (:mod:`rampnet.control.rls_native`), its features at the stages
-    from the MPC's linearisation where it has them, at the measurement point from one
-    forward pass with the correction's value (:meth:`DynamicsModel.correction_and_features`).
+    Each method's control step is one C call where it builds (see the module docstring);
+    last-layer takes the features at the stages from the MPC's linearisation where it has
+    them. The Python path (NumPy, CasADi calls) is the fallback and the reference.
     """
 
     def __init__(self, settings: AdaptSettings, model: DynamicsModel) -> None:
@@ -324,35 +326,32 @@ class Adapter:
         :meth:`update_correction`). A compiled method of a model with a symbolic step runs
         both as one C call (:mod:`rampnet.control.adapt_native`; the offsets then a view,
         valid until the adapter's next call)."""
-        if self._core is not None:
-            n = X.shape[0]
-            nat = self._native.get(n, False)
-            if nat is False:
-                entry = self.model.correction_entry() if self._hybrid else None
-                nat = self._native[n] = native_step(self._core, n, self._buffer, self._counts,
-                                                    entry)
-                if nat is not None and self._record_native is None:
-                    self._record_native = nat.record
-            if nat is not None:
-                D = nat.step(t, x, X, U, self._numeric)
-                self._a0 = nat.a0
-                return D
-        else:
-            n = X.shape[0]
-            nat = self._native.get(n, False)
-            if nat is False:
-                entry = self.model.correction_entry() if self._hybrid else None
-                nat = self._native[n] = last_layer_step(
-                    self._stage_fn, n, self._rls.n - 1, self.dt, self.settings, self._buffer,
-                    self._counts, self._rls, self._kf_ang, entry)
-                if nat is not None and self._record_native is None:
-                    self._record_native = nat.record
-            if nat is not None and nat.intact():
-                h = self.model.last_features(X, U) if h_stages is None else h_stages
-                D = nat.step(t, x, h, self._point)
-                self._a0 = nat.a0
-                return D
+        n = X.shape[0]
+        nat = self._native.get(n, False)
+        if nat is False:
+            nat = self._native[n] = self._compiled_step(n)
+            if nat is not None and self._record_native is None:
+                self._record_native = nat.record
+        if nat is not None and self._core is not None:
+            D = nat.step(t, x, X, U, self._numeric)
+            self._a0 = nat.a0
+            return D
+        if nat is not None and nat.intact():
+            h = self.model.last_features(X, U) if h_stages is None else h_stages
+            D = nat.step(t, x, h, self._point)
+            self._a0 = nat.a0
+            return D
         return self.update_correction(self.measurement(t, x), x, X, U, h_stages=h_stages)
+
+    def _compiled_step(self, n: int):
+        """The C step over n stages (:mod:`~rampnet.control.adapt_native` for observer and
+        params, :mod:`~rampnet.control.adapt_last_layer` for last-layer; on a hybrid model
+        with the network's compiled forward pass inside it), or None (the Python path)."""
+        entry = self.model.correction_entry() if self._hybrid else None
+        if self._core is not None:
+            return native_step(self._core, n, self._buffer, self._counts, entry)
+        return last_layer_step(self._stage_fn, n, self._rls.n - 1, self.dt, self.settings,
+                               self._buffer, self._counts, self._rls, self._kf_ang, entry)
 
     def _point(self, x_old: np.ndarray, u_bar: np.ndarray):
         """(the prediction's numeric part (1, 13) or None, the features (1, H)) at the
