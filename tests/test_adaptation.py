@@ -674,19 +674,21 @@ class _NumericOnly(KnodeModel):
         return None
 
 
-@pytest.mark.parametrize("kind", ["pinn", "knode", "numeric"])
-def test_the_compiled_last_layer_step_is_the_python_path(kind, monkeypatch):
+@pytest.mark.parametrize("kind,angular", [("pinn", True), ("knode", True), ("numeric", True),
+                                          ("pinn", False)])
+def test_the_compiled_last_layer_step_is_the_python_path(kind, angular, monkeypatch):
     """Last-layer's C step (window, prediction, checks, angular filter, RLS, offsets,
-    record; the features and the numeric part at the window's start between its two calls)
-    against its Python path on the same calls: offsets and estimates to 1e-12, the same
-    counts, on the hybrid PINN, on a model with a symbolic step (KNODE) and on one with
+    record; on the PINN its forward pass inside the call, else the features and the numeric
+    part at the window's start between two calls) against its Python path on the same
+    calls: offsets and estimates to 1e-12, the same counts, on the hybrid PINN (also
+    without the angular estimate), on a model with a symbolic step (KNODE) and on one with
     none; with a window of 8 rows (rows moved), a NaN state, a gated one, an infinite
     command, time going back, clipping and a diverged covariance (reset)."""
     import rampnet.control.adapt as adapt_mod
     from rampnet.control import adapt_native
 
     monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
-    settings = AdaptSettings(method="last-layer", max_acceleration=0.5)
+    settings = AdaptSettings(method="last-layer", max_acceleration=0.5, angular=angular)
     model = (_small_pinn() if kind == "pinn" else
              (KnodeModel if kind == "knode" else _NumericOnly)(AF, 0.05, zero_weights(16)))
     orig, calls = Adapter.observe_correction, Counter()
