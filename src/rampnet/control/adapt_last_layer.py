@@ -21,7 +21,7 @@ import logging
 import casadi as ca
 import numpy as np
 
-from rampnet.control.adapt_native import RING_SOURCE, T_TOL, Ring
+from rampnet.control.adapt_native import RING_SOURCE, T_TOL, Ring, renamed
 from rampnet.control.rls_native import SOURCE as RLS_SOURCE
 from rampnet.native import compiled_library, default_cache_root
 from rampnet.quadrotor.dynamics import NU, NX
@@ -132,17 +132,11 @@ int rampnet_ll_update(void **p, int have)
 /* window, the features and the numeric part at its start from the model's compiled entry
    (p[32] its function, p[33] its argument, p[34] its x (13), p[35] its u (4), p[36] the
    value (13) and p[37] the features (H) it writes), and update: one call */
-typedef void (*rn_ll_entry_fn)(void *, int);
 int rampnet_ll_step_entry(void **p, double t)
 {
-    int have = rampnet_adapt_window(p, t);
-    if (have) {
-        memcpy(p[34], p[18], 13 * sizeof(double));
-        memcpy(p[35], p[19], 4 * sizeof(double));
-        ((rn_ll_entry_fn)p[32])(p[33], 1);
-        memcpy(p[31], p[36], 13 * sizeof(double));
+    int have = rn_window_entry(p, t, 32, (double *)p[31]);
+    if (have)
         memcpy(p[25], p[37], (int)((const double *)p[20])[7] * sizeof(double));
-    }
     return rampnet_ll_update(p, have);
 }
 
@@ -267,12 +261,6 @@ class LastLayerStep:
         self._record(self._address, t)
 
 
-def _renamed(fn: ca.Function, name: str) -> ca.Function:
-    sym = ca.SX.sym if fn.is_a("SXFunction") else ca.MX.sym
-    ins = [sym(f"i{k}", fn.sparsity_in(k)) for k in range(fn.n_in())]
-    return ca.Function(name, ins, fn.call(ins))
-
-
 def last_layer_step(stage: ca.Function | None, n: int, H: int, dt: float, settings,
                     ring: Ring, counts: np.ndarray, rls, kf, entry=None
                     ) -> LastLayerStep | None:
@@ -285,7 +273,7 @@ def last_layer_step(stage: ca.Function | None, n: int, H: int, dt: float, settin
     try:
         if stage is not None:
             cg = ca.CodeGenerator("rampnet_ll.c", {"with_header": False})
-            cg.add(_renamed(stage, "rn_stage"))
+            cg.add(renamed(stage, "rn_stage"))
             code = cg.dump()
         else:
             code = "#include <string.h>\n" + _STUB_STAGE

@@ -32,7 +32,8 @@ COUNTS = ("updates", "resets", "rejected_gate", "rejected_nonfinite", "clipped")
 #: the window's time tolerance (s): a recorded time within it of t - dt starts the window
 T_TOL = 1e-6
 
-#: the window's C functions (record, window) on the pointer table ``p``: [0] t (cap),
+#: the window's C functions (record, window, the window with a model's compiled entry) on
+#: the pointer table ``p``: [0] t (cap),
 #: [1] x (cap x 13), [2] u (cap x 4), [3] long long [start, end, cap], [9] counts (5),
 #: [10] x_in (13), [11] u_in (4), [12] par [dt, tol, ...], [18] xo (13), [19] ub (4): the
 #: window's start (shared with :mod:`rampnet.control.adapt_last_layer`)
@@ -97,6 +98,22 @@ int rampnet_adapt_window(void **p, double t)
     memcpy(xo, rx + 13 * i, 13 * sizeof(double));
     return 1;
 }
+
+/* the window, then (where it has one) a model's compiled entry at its start: p[e] its
+   function, p[e + 1] its argument, p[e + 2] its x (13), p[e + 3] its u (4), p[e + 4] the
+   value (13) it writes, copied to c */
+typedef void (*rn_entry_fn)(void *, int);
+static int rn_window_entry(void **p, double t, int e, double *c)
+{
+    int have = rampnet_adapt_window(p, t);
+    if (have) {
+        memcpy(p[e + 2], p[18], 13 * sizeof(double));
+        memcpy(p[e + 3], p[19], 4 * sizeof(double));
+        ((rn_entry_fn)p[e])(p[e + 1], 1);
+        memcpy(c, p[e + 4], 13 * sizeof(double));
+    }
+    return have;
+}
 """
 
 _WRAPPER = RING_SOURCE + r"""
@@ -144,20 +161,11 @@ int rampnet_adapt_step(void **p, double t)
     return rampnet_adapt_update(p, rampnet_adapt_window(p, t));
 }
 
-/* window, the numeric part at its start from the model's compiled entry (p[20] its
-   function, p[21] its argument, p[22] its x (13), p[23] its u (4), p[24] the value (13)
-   it writes) into p[17], and update: one call */
-typedef void (*rn_entry_fn)(void *, int);
+/* window, the numeric part at its start from the model's compiled entry (p[20..24], see
+   rn_window_entry) into p[17], and update: one call */
 int rampnet_adapt_step_entry(void **p, double t)
 {
-    int have = rampnet_adapt_window(p, t);
-    if (have) {
-        memcpy(p[22], p[18], 13 * sizeof(double));
-        memcpy(p[23], p[19], 4 * sizeof(double));
-        ((rn_entry_fn)p[20])(p[21], 1);
-        memcpy(p[17], p[24], 13 * sizeof(double));
-    }
-    return rampnet_adapt_update(p, have);
+    return rampnet_adapt_update(p, rn_window_entry(p, t, 20, (double *)p[17]));
 }
 
 int rampnet_adapt_work(long long *out)
@@ -218,7 +226,8 @@ class Ring:
         return self.x[i], self.u[i:end].sum(axis=0) / (end - i)
 
 
-def _renamed(fn: ca.Function, name: str) -> ca.Function:
+def renamed(fn: ca.Function, name: str) -> ca.Function:
+    """``fn`` under another name (the C symbol of its generated code)."""
     sym = ca.SX.sym if fn.is_a("SXFunction") else ca.MX.sym
     ins = [sym(f"i{k}", fn.sparsity_in(k)) for k in range(fn.n_in())]
     return ca.Function(name, ins, fn.call(ins))
@@ -308,8 +317,8 @@ def native_step(core, n: int, ring: Ring, counts: np.ndarray, entry=None
         return None
     try:
         cg = ca.CodeGenerator("rampnet_adapt.c", {"with_header": False})
-        cg.add(_renamed(core._fused_casadi(n), "rn_fused"))
-        cg.add(_renamed(core._offsets_casadi(n), "rn_offsets"))
+        cg.add(renamed(core._fused_casadi(n), "rn_fused"))
+        cg.add(renamed(core._offsets_casadi(n), "rn_offsets"))
         lib_path = compiled_library(cg.dump() + _WRAPPER, "rampnet-adapt",
                                     default_cache_root() / "native")
         return NativeStep(ctypes.CDLL(str(lib_path)), core, n, ring, counts, entry)
