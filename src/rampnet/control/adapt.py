@@ -293,11 +293,8 @@ class Adapter:
         if self._core is not None:
             self._count(self._core.update(x_old, u_bar, x, self._numeric_at(point)))
             return
-        if self._hybrid:  # the correction's value and the features from one network pass
-            c, h = self.model.correction_and_features(x_old[None], u_bar[None])
-            c, h = c[0], h[0]
-        else:
-            c, h = self._numeric_at(point), None
+        c, h = self._point(x_old[None], u_bar[None])
+        c, h = (None if c is None else c[0]), h[0]
         # S (0 where the model has no symbolic step: the prediction is then c alone)
         pred = (0.0 if self._stage is None
                 else self._stage(x_old[None], u_bar[None], copy=False)[0][0])
@@ -311,8 +308,6 @@ class Adapter:
         else:
             if self.settings.angular:
                 self._kf_ang.update(y[3:])
-            if h is None:
-                h = self.model.last_features(x_old[None], u_bar[None])[0]
             finite = self._rls.update(np.append(h, 1.0), y[:3])
             finite = finite and bool(np.isfinite(self._kf_ang.x).all()
                                      and np.isfinite(self._kf_ang.P).all())
@@ -323,9 +318,9 @@ class Adapter:
     def observe_correction(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray,
                            h_stages: np.ndarray | None = None) -> np.ndarray:
         """:meth:`observe` (t, x), then :meth:`correction` (X, U) (``h_stages``: see
-        :meth:`update_correction`). A compiled method of a model with a symbolic step runs
-        both as one C call (:mod:`rampnet.control.adapt_native`; the offsets then a view,
-        valid until the adapter's next call)."""
+        :meth:`update_correction`). Where the method's C step builds, both run in it
+        (:meth:`_compiled_step`; the offsets then a view, valid until the adapter's next
+        call), else on the Python path."""
         n = X.shape[0]
         nat = self._native.get(n, False)
         if nat is False:
@@ -355,8 +350,9 @@ class Adapter:
 
     def _point(self, x_old: np.ndarray, u_bar: np.ndarray):
         """(the prediction's numeric part (1, 13) or None, the features (1, H)) at the
-        window's start (1, 13), (1, 4): last-layer's C step asks for them between its two
-        calls."""
+        window's start (1, 13), (1, 4), for last-layer: on a hybrid model from one network
+        pass. Its Python update, and its C step without a compiled entry between two calls,
+        ask for them."""
         if self._hybrid:
             return self.model.correction_and_features(x_old, u_bar)
         c = None if self._numeric is None else self._numeric(x_old, u_bar)

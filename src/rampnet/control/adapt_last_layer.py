@@ -3,12 +3,14 @@ model's symbolic part of the prediction, the residual, its checks, the angular K
 filter, the shared RLS) and the offsets over the horizon, with the record of the command.
 
 The same step in Python (:class:`rampnet.control.adapt.Adapter`) is ~40 NumPy calls with the
-caches cold after the solver (~0.3 ms a control step on the 2-core box). Here it is two C
-calls around the network's forward pass at the window's start (the features there, and the
-learned correction's value on a hybrid model), which stays the model's own
-(:meth:`~rampnet.models.base.DynamicsModel.correction_and_features`). The C is the window
+caches cold after the solver (~0.3 ms a control step on the 2-core box). Here it is one C
+call: on a hybrid model (RAMP-Net) with the network's compiled forward pass at the window's
+start inside it (the model's
+:meth:`~rampnet.models.base.DynamicsModel.correction_entry`: the learned correction's value
+and the features there); on any other model two calls with the features (and the
+prediction's numeric part) computed between them. The C is the window
 of :mod:`rampnet.control.adapt_native`, the RLS of :mod:`rampnet.control.rls_native`,
-CasADi's generated code of the model's symbolic step, and the ~80-line wrapper below,
+CasADi's generated code of the model's symbolic step, and the wrapper below,
 written against the Python path (equal to 1e-12, ``tests/test_adaptation.py``), which
 stays the fallback where no compiler works. Both paths work on the same arrays (the
 window, the RLS's P and Theta, the filter's x and P), so either can take the next step.
@@ -38,13 +40,6 @@ _WRAPPER = r"""
    p[28] the stage function's w, p[29] its iw, p[30] pred (13), p[31] c (13: the
    prediction's numeric part, else 0), p[7] D (13 n), p[8] a0 (6); par = p[12] [dt, tol] */
 
-static int rn_ll_finite(const double *v, int n)
-{
-    for (int i = 0; i < n; i++)
-        if (!(fabs(v[i]) <= DBL_MAX)) return 0;
-    return 1;
-}
-
 /* with a window (have): the update; then the offsets. Returns the update code (0: no
    update; 1 updated, 2 rejected non-finite, 3 rejected at the gate, 4 reset), -1 on a
    failure of the stage function */
@@ -72,7 +67,7 @@ int rampnet_ll_update(void **p, int have)
         int ny = angular ? 6 : 3;
         double big = 0.0;
         for (int i = 0; i < ny; i++) big = fabs(y[i]) > big ? fabs(y[i]) : big;
-        if (!rn_ll_finite(y, ny)) {
+        if (!rn_all_finite(y, ny)) {
             code = 2; counts[3] += 1.0;
         } else if (big > gate) {
             code = 3; counts[2] += 1.0;
@@ -89,7 +84,7 @@ int rampnet_ll_update(void **p, int have)
             phi[H] = 1.0;
             int ok = rampnet_shared_rls(nphi, 3, P, Th, phi, y, lp[9], lp[10], lp[11], lp[12],
                                         work + nphi);
-            ok = ok && rn_ll_finite(kx, 3) && rn_ll_finite(kP, 3);
+            ok = ok && rn_all_finite(kx, 3) && rn_all_finite(kP, 3);
             if (!ok) {  /* reset to the prior */
                 for (long i = 0; i < (long)nphi * nphi; i++) P[i] = 0.0;
                 for (int i = 0; i < nphi; i++) P[(long)i * nphi + i] = lp[11];

@@ -255,7 +255,7 @@ class PinnModel(DynamicsModel):
     def correction_value(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The network's part of the step (n, 13) at (n, 13), (n, 4): F minus
         :meth:`casadi_base_step` (float64)."""
-        if self._pass is not None and x.shape[0] <= 64:  # one compiled call, no Jacobian
+        if self._forward_compiled(x.shape[0]):  # one compiled call, no Jacobian
             with self._blas_limit():
                 return self._pass.forward(np.ascontiguousarray(x, dtype=np.float64),
                                           np.ascontiguousarray(u, dtype=np.float64))
@@ -274,10 +274,14 @@ class PinnModel(DynamicsModel):
                                 ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`correction_value` and :meth:`last_features` at (n, 13), (n, 4) from one
         compiled forward pass (small n), else the NumPy ones."""
-        if self._pass is not None and x.shape[0] <= 64:
-            c = self.correction_value(x, u)
+        c = self.correction_value(x, u)
+        if self._forward_compiled(x.shape[0]):  # the pass's buffers hold the features
             return c, self._pass.last_activations(x.shape[0])
-        return self.correction_value(x, u), self.last_features(x, u)
+        return c, self.last_features(x, u)
+
+    def _forward_compiled(self, n: int) -> bool:
+        """Whether :meth:`correction_value` over n rows runs the compiled forward pass."""
+        return self._pass is not None and n <= 64
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x, u = check_state_input(x, u)

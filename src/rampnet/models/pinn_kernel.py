@@ -337,19 +337,21 @@ class NetworkPass:
         copies. The buffers live as long as this pass."""
         b = self._buffers(m)
         fn = ctypes.cast(self._forward, ctypes.c_void_p).value
-        h = None
-        if m == 1:  # one row: the activations are contiguous (see last_activations)
-            start = m * (self.nz + 1) + sum(m * (w + 1) for w in self._widths[:-1])
-            h = b.work[start:start + self._widths[-1]].reshape(1, -1)
+        # one row: the activations are contiguous (their ones column last)
+        h = self._last_activations(m)[:, :-1] if m == 1 else None
         return fn, b.address, b.x, b.u, b.F, h
+
+    def _last_activations(self, m: int) -> np.ndarray:
+        """The view (m, H_L + 1) of the work buffer over m stages that holds the last hidden
+        layer's activations (its last column ones)."""
+        start = m * (self.nz + 1) + sum(m * (h + 1) for h in self._widths[:-1])
+        h = self._widths[-1]
+        return self._buffers(m).work[start:start + m * (h + 1)].reshape(m, h + 1)
 
     def last_activations(self, m: int) -> np.ndarray:
         """The last hidden layer's activations (m, H_L) of the latest call over m stages
         (a copy)."""
-        b = self._buffers(m)
-        start = m * (self.nz + 1) + sum(m * (h + 1) for h in self._widths[:-1])
-        h = self._widths[-1]
-        return b.work[start:start + m * (h + 1)].reshape(m, h + 1)[:, :h].copy()
+        return self._last_activations(m)[:, :-1].copy()
 
 
 class _Buffers:
