@@ -419,7 +419,7 @@ def test_fused_loss_and_gradient_match_plain_autograd(ansatz, dtype):
 
     ds = synthetic_dataset(400, T, AF, seed=3)
     cfg = TrainConfig.preset("quick", n_points=300, hidden=(24, 24, 24), ansatz=ansatz,
-                             dtype=dtype)
+                             dtype=dtype, noise="epoch")  # a draw of f_hat in the residual
     prob = build_problem(cfg, AF, ds)
     with torch.no_grad():  # off the initial weights: non-zero biases everywhere
         for lin in prob.net.linears:
@@ -436,6 +436,42 @@ def test_fused_loss_and_gradient_match_plain_autograd(ansatz, dtype):
     assert abs(float(total.detach()) - float(ref.detach())) <= tol * abs(float(ref.detach()))
     for g, gr in zip(grads, grads_ref):
         assert float((g - gr).norm()) <= tol * 10 * float(gr.norm()) + 1e-30
+
+
+@pytest.mark.parametrize("ansatz", ["nominal", "increment"])
+def test_expected_noise_is_the_mean_of_the_redrawn_noise(ansatz):
+    """``noise = "expected"``: its loss (the optimised noise-free part plus the reported
+    constant) and its gradient are the means over f_hat draws of the ``"epoch"`` loss and
+    gradient (Monte Carlo over 400 draws, within 4.5 of its own standard errors; the
+    gradient's squared error within 25x its expectation sum(var) / K, where one fixed draw
+    instead of the expectation would give ~K x)."""
+    from rampnet.learning.pinn_train import build_problem
+
+    ds = synthetic_dataset(300, T, AF, seed=5)
+    kw = dict(n_points=240, hidden=(16, 16), ansatz=ansatz, dtype="float64", sigma=1.0)
+    exp = build_problem(TrainConfig.preset("quick", noise="expected", **kw), AF, ds)
+    mc = build_problem(TrainConfig.preset("quick", noise="epoch", **kw), AF, ds)
+    mc.net.load_state_dict(exp.net.state_dict())
+    assert exp.f_hat is None and exp.loss_floor > 0 and mc.loss_floor == 0.0
+    total, lp, _ = exp.loss()
+    w = exp.cfg.w_physics
+    params = list(exp.net.parameters())
+    g_exp = torch.cat([g.reshape(-1) for g in torch.autograd.grad(total, params)])
+    losses, grads, phys = [], [], []
+    for _ in range(400):
+        mc.resample_noise()
+        t, p, _ = mc.loss()
+        losses.append(float(t.detach()))
+        phys.append(p)
+        grads.append(torch.cat([g.reshape(-1) for g in
+                                torch.autograd.grad(t, list(mc.net.parameters()))]))
+    losses, phys, G = np.array(losses), np.array(phys), torch.stack(grads).numpy()
+    K = len(losses)
+    assert abs(losses.mean() - (float(total.detach()) + w * exp.loss_floor)) \
+        <= 4.5 * losses.std() / np.sqrt(K)
+    assert abs(phys.mean() - lp) <= 4.5 * phys.std() / np.sqrt(K)
+    err2 = float(((G.mean(axis=0) - g_exp.numpy()) ** 2).sum())
+    assert err2 <= 25 * G.var(axis=0).sum() / K
 
 
 def test_taylor_ansatz_first_order_term_is_exact():

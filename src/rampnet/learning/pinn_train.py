@@ -17,12 +17,20 @@ everything; the scaled residuals put all 13 components and both terms on one foo
 component j over D and P (the typical model-mismatch derivative, so sigma = 1 is "an
 uncertainty as large as the mismatch the network learns"); ``"raw"`` takes c_j = 1 (the ODE's
 own units, the paper's literal sigma = 1: 1 m/s on dp/dt against a remainder of ~0.01 m/s,
-which swamps the position physics). ``noise = "epoch"`` (default): redrawn (seeded) at the
-start of every epoch; one L-BFGS iteration (direction + line search) sees one fixed draw, so
-each line search is on a deterministic function; ``"fixed"``: one draw for the whole run.
-Measured effect on accuracy and time in ``docs/pinn.md``: zero-mean noise leaves the expected
-loss's minimiser unchanged and only adds gradient noise; sigma = 0 was the most accurate and,
-with no redraws, costs one loss evaluation per epoch instead of two.
+which swamps the position physics).
+
+f_hat enters the physics residual additively, so the physics loss's expectation over it is
+exact in closed form: E mean_P sum_j (w_j (r_j - f_hat_j))^2 = mean_P sum_j (w_j r_j)^2 +
+sum_j (w_j std_j)^2, with r the residual without f_hat. ``noise = "expected"`` (default)
+minimises that expectation: the noise-free loss (what the optimiser sees, its gradient the
+expected gradient) plus the constant, which is added to the reported physics and total loss
+(``_Problem.loss_floor``) but not to the optimised value (a constant changes no step, and in
+float32 it would swamp the line search's small differences). ``"epoch"`` is the Monte-Carlo
+estimate of the same expectation, one draw (seeded) redrawn at the start of every epoch (one
+L-BFGS iteration sees one draw, so each line search is on a deterministic function): an
+unbiased estimate with gradient noise, and a second loss evaluation per epoch (the new draw
+at the current point before the line search). ``"fixed"``: one draw for the whole run, a
+different objective, which the network memorises. Measured in ``docs/pinn.md``.
 
 An *epoch* is one L-BFGS iteration (one search direction and its line search; the paper's
 TensorFlow L-BFGS counts the same way) or one Adam step. A closure cache avoids re-evaluating
@@ -61,7 +69,7 @@ log = logging.getLogger(__name__)
 _CHOICES = {
     "mode": ("both", "physics", "data"),
     "optimizer": ("lbfgs", "adam"),
-    "noise": ("fixed", "epoch"),
+    "noise": ("expected", "epoch", "fixed"),
     "residual_scaling": ("normalised", "none"),
     "dtype": ("float64", "float32"),
     "collocation_method": ("lhs", "sobol"),
@@ -95,7 +103,9 @@ class TrainConfig:
         adam_epochs, adam_lr: optional full-batch Adam warm-up before the main optimiser.
         sigma: std of the additive uncertainty f_hat (paper 1; 0 = ablation), in units of
             ``noise_scale``.
-        noise: "fixed" (one draw per collocation point) or "epoch" (redrawn every epoch).
+        noise: "expected" (the physics loss's exact expectation over f_hat, see the module
+            doc), "epoch" (its Monte-Carlo estimate: one draw, redrawn every epoch) or
+            "fixed" (one draw per collocation point for the whole run).
         noise_scale: "relative" (sigma x the std of each component's one-step remainder,
             default) or "raw" (sigma in the ODE's own units). See the module doc.
         ansatz: "nominal" (RK4_t(x0, u) + t^2/T N, default: N = 0 is the nominal model),
@@ -139,7 +149,7 @@ class TrainConfig:
     adam_epochs: int = 0
     adam_lr: float = 1e-3
     sigma: float = 1.0
-    noise: str = "epoch"
+    noise: str = "expected"
     noise_scale: str = "relative"
     ansatz: str = "nominal"
     max_eval: int = MAX_EVAL
@@ -373,10 +383,17 @@ class _Problem:
                 net.features(self.P[0], self.P[1], self.P[2]),
                 net.features(torch.full((nD,), T, dtype=dtype), self.D[0], self.D[1])])
         self.f_hat = None
+        #: the physics loss's part that no weights change: E sum_j (w_j f_hat_j)^2 under
+        #: ``noise = "expected"`` (added to the reported losses, not optimised), else 0
+        self.loss_floor = 0.0
+        if self.P is not None and cfg.noise == "expected":
+            self.loss_floor = float(((self.phys_w.double() * self.noise_std.double()) ** 2).sum())
         self.resample_noise()
 
     def resample_noise(self) -> None:
-        if self.P is None or self.cfg.sigma == 0:
+        """A new draw of f_hat (``noise`` "epoch" or "fixed"); none without noise or under
+        "expected" (its expectation is exact)."""
+        if self.P is None or self.cfg.sigma == 0 or self.cfg.noise == "expected":
             self.f_hat = None
             return
         n = self.P[0].shape[0]
@@ -419,7 +436,7 @@ class _Problem:
             d = self.data(D) if D is not None else None
         if p is not None:
             total = total + self.cfg.w_physics * p
-            lp = float(p.detach())
+            lp = float(p.detach()) + self.loss_floor
         if d is not None:
             total = total + self.cfg.w_data * d
             ld = float(d.detach())
@@ -594,7 +611,8 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         lp, ld = closure.aux
         v = prob.val()
         el = time.perf_counter() - t_start
-        for k, val in zip(history, (epoch, opt_name, float(loss), lp, ld, v, el)):
+        loss = float(loss) + cfg.w_physics * prob.loss_floor  # the expectation's constant
+        for k, val in zip(history, (epoch, opt_name, loss, lp, ld, v, el)):
             history[k].append(val)
         best.update(v, epoch)
         if bar is not None:
