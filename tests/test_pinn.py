@@ -474,6 +474,20 @@ def test_expected_noise_is_the_mean_of_the_redrawn_noise(ansatz):
     assert err2 <= 25 * G.var(axis=0).sum() / K
 
 
+def test_expected_noise_trains_the_weights_of_sigma_zero():
+    """Under ``noise = "expected"`` the optimised loss is the noise-free one (the nominal
+    ansatz's weights do not depend on sigma): sigma = 1 trains exactly sigma = 0's weights,
+    and only its reported physics loss carries the constant."""
+    ds = synthetic_dataset(200, T, AF, seed=2)
+    kw = dict(n_points=160, hidden=(12, 12), max_epochs=15, dtype="float64")
+    one = train_pinn(TrainConfig.preset("quick", sigma=1.0, **kw), AF, ds)
+    zero = train_pinn(TrainConfig.preset("quick", sigma=0.0, **kw), AF, ds)
+    for a, b in zip(one.net.parameters(), zero.net.parameters()):
+        assert torch.equal(a, b)
+    assert one.history["val"] == zero.history["val"]
+    assert all(p1 > p0 for p1, p0 in zip(one.history["physics"], zero.history["physics"]))
+
+
 def test_taylor_ansatz_first_order_term_is_exact():
     """phi(0) = x0 and dphi/dt(0) = f(x0, u) for any weights: the residual vanishes at t = 0."""
     net = _random_net(seed=7, ansatz="taylor")

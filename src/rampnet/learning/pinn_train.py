@@ -278,13 +278,14 @@ class TrainConfig:
 PRESETS: dict[str, dict] = {
     # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
     # epochs, patience 500 (here 200 and progress >= 0.1 %, P12, P13), sigma = 1 (here: x the
-    # remainder scale, redrawn every epoch; ~2 loss evaluations per epoch); loss weights
-    # 0.01 / 1 (paper 1 / 1)
+    # remainder scale, its expectation exact: noise = "expected", P4); loss weights 0.01 / 1
+    # (paper 1 / 1)
     "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
                   lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=1.0,
                   w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
-    # the paper's settings without f_hat (sigma = 0): one loss evaluation per epoch; measured
-    # the most accurate and ~5x faster (docs/pinn.md)
+    # the paper's settings without f_hat (sigma = 0): since noise = "expected" the same
+    # weights as "paper" with the nominal ansatz (only the reported physics loss differs);
+    # against noise = "epoch" the most accurate and ~5x faster (docs/pinn.md)
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
                  lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=0.0,
                  w_physics=0.01, w_data=1.0, dtype="float32", threads=1),

@@ -1,7 +1,7 @@
-"""Ablations (the paper reports none): variants of the RAMP-Net training (sigma = 0, physics
-loss only, data loss only, the position input, collocation in D's box only, the paper's loss
-weights, the ``taylor`` ansatz) against the full RAMP-Net, circle r = 3 m at 1 m/s: DTW % of
-nominal.
+"""Ablations (the paper reports none): variants of the RAMP-Net training (f_hat sampled
+every epoch instead of its exact expectation, physics loss only, data loss only, the position
+input, collocation in D's box only, the paper's loss weights, the ``taylor`` ansatz) against
+the full RAMP-Net, circle r = 3 m at 1 m/s: DTW % of nominal.
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ ALIASES: tuple[str, ...] = ()
 PER_REGIME = True
 
 #: variant -> options of the PINN's training (on top of the preset)
-FULL = {"variants": {"ramp-net": {}, "sigma=0": {"sigma": 0.0},
+FULL = {"variants": {"ramp-net": {}, "f_hat sampled": {"noise": "epoch"},
                      "physics only": {"mode": "physics"},
                      "data only": {"mode": "data"},
                      "position input": {"position_input": True},
@@ -64,7 +64,9 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         [num(ctx.row(t), "rmse") for t in ctx.flights(NAME, "baseline")], 4), "-"])
     text = ["## Ablations",
             f"{c['trajectory']} r = {c['radius']:g} m at {c['speed']:g} m/s. Variants of the "
-            "RAMP-Net training: sigma = 0 (no parametric uncertainty f_hat), physics loss only "
+            "RAMP-Net training: f_hat sampled (the parametric uncertainty redrawn every "
+            "epoch, a Monte-Carlo estimate of the physics loss's expectation, which RAMP-Net "
+            "minimises exactly; sigma = 0 trains RAMP-Net's own weights), physics loss only "
             "(no data), data loss only (no collocation points), the paper's literal network "
             "input with the position, collocation points in D's box only (no flight envelope), "
             "the paper's loss weights 1 / 1, and the `taylor` ansatz x0 + t f + t^2/T N instead "
