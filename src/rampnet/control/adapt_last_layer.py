@@ -23,7 +23,7 @@ import logging
 import casadi as ca
 import numpy as np
 
-from rampnet.control.adapt_native import RING_SOURCE, T_TOL, Ring, renamed
+from rampnet.control.adapt_native import RING_SOURCE, T_TOL, Ring, RingStep, c_call, renamed
 from rampnet.control.rls_native import SOURCE as RLS_SOURCE
 from rampnet.native import compiled_library, default_cache_root
 from rampnet.quadrotor.dynamics import NU, NX
@@ -160,7 +160,7 @@ static int rn_stage_work(long long *a, long long *r, long long *i, long long *w)
 _failed: list[str] = []
 
 
-class LastLayerStep:
+class LastLayerStep(RingStep):
     """The C step of one last-layer adapter over n stages, on its window ``ring``, counters
     ``counts`` (5), RLS ``rls`` (P, Theta: C-contiguous, updated in place) and angular
     filter ``kf`` (x, P: in place). Build it with :func:`last_layer_step`."""
@@ -210,16 +210,9 @@ class LastLayerStep:
         self._keep = tuple(slots.values())
         self.table = (ctypes.c_void_p * 38)(*(addresses.get(i) for i in range(38)))
         self._address = ctypes.addressof(self.table)
-        for name, second in (("window", ctypes.c_double), ("record", ctypes.c_double)):
-            fn = getattr(lib, f"rampnet_adapt_{name}")
-            fn.argtypes, fn.restype = [ctypes.c_void_p, second], ctypes.c_int
-            setattr(self, f"_{name}", fn)
-        fn = lib.rampnet_ll_update
-        fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_int], ctypes.c_int
-        self._update = fn
-        fn = lib.rampnet_ll_step_entry
-        fn.argtypes, fn.restype = [ctypes.c_void_p, ctypes.c_double], ctypes.c_int
-        self._step_entry = fn
+        self._bind_ring(lib)
+        self._update = c_call(lib, "rampnet_ll_update", ctypes.c_int)
+        self._step_entry = c_call(lib, "rampnet_ll_step_entry", ctypes.c_double)
 
     def intact(self) -> bool:
         """Whether the RLS and the filter still hold the arrays this step was bound to."""
@@ -249,11 +242,6 @@ class LastLayerStep:
         if code < 0:
             raise RuntimeError("the compiled last-layer step failed")
         return self.D
-
-    def record(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
-        self.x[:] = x
-        self.u[:] = u
-        self._record(self._address, t)
 
 
 def last_layer_step(stage: ca.Function | None, n: int, H: int, dt: float, settings,

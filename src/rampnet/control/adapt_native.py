@@ -233,7 +233,30 @@ def renamed(fn: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, ins, fn.call(ins))
 
 
-class NativeStep:
+def c_call(lib: ctypes.CDLL, symbol: str, second):
+    """``symbol`` of ``lib`` typed as ``int symbol(void **table, second)``."""
+    fn = getattr(lib, symbol)
+    fn.argtypes, fn.restype = [ctypes.c_void_p, second], ctypes.c_int
+    return fn
+
+
+class RingStep:
+    """A C step on a pointer table ``_address`` whose window slots are
+    :data:`RING_SOURCE`'s (x_in and u_in in the arrays ``x``, ``u``): its window and record
+    calls, and :meth:`record`."""
+
+    def _bind_ring(self, lib: ctypes.CDLL) -> None:
+        self._window = c_call(lib, "rampnet_adapt_window", ctypes.c_double)
+        self._record = c_call(lib, "rampnet_adapt_record", ctypes.c_double)
+
+    def record(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
+        """The command u applied at the measured (t, x): one row of the window."""
+        self.x[:] = x
+        self.u[:] = u
+        self._record(self._address, t)
+
+
+class NativeStep(RingStep):
     """The C step of one :class:`~rampnet.control.adapt_compiled.AdapterCore` over n stages,
     on the state ``core.s``, the counters ``counts`` (5, float64, :data:`COUNTS`) and the
     window ``ring``. Build it with :func:`native_step` (None where it cannot be built)."""
@@ -268,12 +291,10 @@ class NativeStep:
             arrays = (*arrays, ex, eu, ec)
         self._keep = arrays
         self.table = (ctypes.c_void_p * len(addresses))(*addresses)
-        for name, second in (("step", ctypes.c_double), ("window", ctypes.c_double),
-                             ("update", ctypes.c_int), ("record", ctypes.c_double),
-                             ("step_entry", ctypes.c_double)):
-            fn = getattr(lib, f"rampnet_adapt_{name}")
-            fn.argtypes, fn.restype = [ctypes.c_void_p, second], ctypes.c_int
-            setattr(self, f"_{name}", fn)
+        self._bind_ring(lib)
+        self._step = c_call(lib, "rampnet_adapt_step", ctypes.c_double)
+        self._update = c_call(lib, "rampnet_adapt_update", ctypes.c_int)
+        self._step_entry = c_call(lib, "rampnet_adapt_step_entry", ctypes.c_double)
         self._address = ctypes.addressof(self.table)
 
     def step(self, t: float, x: np.ndarray, X: np.ndarray, U: np.ndarray, numeric=None
@@ -300,11 +321,6 @@ class NativeStep:
         if code < 0:
             raise RuntimeError("the compiled adapter step failed")
         return self.D
-
-    def record(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
-        self.x[:] = x
-        self.u[:] = u
-        self._record(self._address, t)
 
 
 def native_step(core, n: int, ring: Ring, counts: np.ndarray, entry=None
