@@ -60,7 +60,7 @@ from rampnet.control.adapt_native import COUNTS, Ring, native_step
 from rampnet.control.rls_native import address, rls_step
 from rampnet.control.settings import AdaptSettings
 from rampnet.errors import ConfigError
-from rampnet.models.base import DynamicsModel
+from rampnet.models.base import DynamicsModel, ModelForm
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NX
 
@@ -182,8 +182,12 @@ class Adapter:
     them. The Python path (NumPy, CasADi calls) is the fallback and the reference.
     """
 
-    def __init__(self, settings: AdaptSettings, model: DynamicsModel) -> None:
+    def __init__(self, settings: AdaptSettings, model: DynamicsModel,
+                 form: ModelForm | None = None) -> None:
+        """``form``: the model's :class:`~rampnet.models.base.ModelForm` (the controller's;
+        ``model.form()`` when not given)."""
         self.settings, self.model = settings, model
+        form = model.form() if form is None else form
         self.dt = model.dt
         self.mass = model.airframe.mass
         s = settings
@@ -191,11 +195,11 @@ class Adapter:
             raise ConfigError("adapt.method", s.method, "observer, params or last-layer")
         # the model's one-step prediction S(x, u) + c(x, u): S its symbolic step (or base
         # step, c then the value of its learned correction), else S = 0 and c its NumPy step
-        step = model.casadi_step()
+        step = form.symbolic
         self._numeric, self._hybrid = None, False
         if step is None:
-            step = model.casadi_base_step()
-            self._hybrid = step is not None
+            step = form.base
+            self._hybrid = form.hybrid
             self._numeric = model.correction_value if self._hybrid else model.step
         self._core = self._rls = self._kf_ang = self._stage = self._stage_fn = None
         if s.method == "last-layer":
@@ -448,6 +452,8 @@ class Adapter:
                 "counts": dict(self.counts)}
 
 
-def make_adapter(settings: AdaptSettings, model: DynamicsModel) -> Adapter | None:
-    """The adapter ``settings`` names for ``model``, None when adaptation is off."""
-    return Adapter(settings, model) if settings.on else None
+def make_adapter(settings: AdaptSettings, model: DynamicsModel,
+                 form: ModelForm | None = None) -> Adapter | None:
+    """The adapter ``settings`` names for ``model`` (entering as ``form``), None when
+    adaptation is off."""
+    return Adapter(settings, model, form) if settings.on else None

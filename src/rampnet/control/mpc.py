@@ -24,7 +24,7 @@ from rampnet.control.reference import ReferenceTable
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.control.settings import MpcSettings
 from rampnet.errors import ConfigError, ShapeError
-from rampnet.models.base import DynamicsModel, Linearization
+from rampnet.models.base import DynamicsModel, Linearization, ModelForm
 from rampnet.quadrotor.dynamics import NX, hover_input
 
 log = logging.getLogger(__name__)
@@ -44,8 +44,11 @@ class _Plan:
     U: np.ndarray  # (N, 4) on [t0 + k dt, t0 + (k+1) dt)
 
 
-def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsModel):
-    """The RTI backend named by ``settings.backend`` ("auto": acados if it loads, else casadi)."""
+def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsModel,
+                 form: ModelForm | None = None):
+    """The RTI backend named by ``settings.backend`` ("auto": acados if it loads, else casadi),
+    for ``model`` entering as ``form`` (``model.form()`` when not given)."""
+    form = model.form() if form is None else form
     backend = settings.backend
     if backend in ("auto", "acados"):
         from rampnet.control.acados import acados_available
@@ -55,9 +58,8 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
             from rampnet.control.acados.backend import AcadosRtiBackend
 
             try:
-                if settings.adapt.on:  # a compiled step takes the correction as parameters
-                    return AcadosRtiBackend(problem, model, offset=True)
-                return AcadosRtiBackend(problem, model)
+                # with adaptation on, a compiled step takes the correction as parameters
+                return AcadosRtiBackend(problem, model, offset=settings.adapt.on, form=form)
             except ConfigError:  # a bad setting is the caller's, not the machine's
                 raise
             except Exception as exc:  # noqa: BLE001 - "auto": any build/load failure falls back
@@ -97,8 +99,10 @@ class MpcController:
         self.airframe = model.airframe
         self.trajectory = trajectory
         self.problem = RtiProblem.from_settings(self.settings, self.airframe)
-        self.adapter = make_adapter(self.settings.adapt, model)
-        self.backend = make_backend(self.settings, self.problem, model)
+        #: how the model enters the solver and the adapter, computed once
+        self.form = model.form()
+        self.adapter = make_adapter(self.settings.adapt, model, self.form)
+        self.backend = make_backend(self.settings, self.problem, model, self.form)
         self.fault_injector = fault_injector
         self.name = f"{model.name}-mpc"
         self._hover = hover_input(self.airframe)

@@ -1,6 +1,7 @@
 """The protocol every dynamics model follows: a discrete step x+ = F(x, u) over dt.
 
-Two ways to reach the MPC:
+How a model reaches a solver and an adapter is one value, :meth:`DynamicsModel.form`
+(a :class:`ModelForm`), computed once per controller from the hooks below:
   * ``casadi_step()`` returns a CasADi ``Function`` F(x, u) -> x+ when the model is cheap as a
     symbolic expression (nominal RK4, GP mean, small KNODE): the solver compiles it.
   * ``linearize(xs, us)`` returns batched values and Jacobians at N stage points; the MPC passes
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -86,6 +88,48 @@ class ReducedLinearization:
     def max_abs_jacobian(self) -> float:
         """The largest |entry| of dF/dx and dF/du."""
         return float(np.abs(self.J).max())
+
+
+@dataclass(frozen=True)
+class ModelForm:
+    """How one model enters the MPC's solver and its adapter: one value, computed once per
+    controller (:meth:`DynamicsModel.form`) and handed to both, instead of each probing the
+    model's optional hooks in its own way.
+
+    Attributes:
+        solver: "compiled" (``solver_step`` becomes generated solver code), "hybrid" (``base``
+            compiled, the learned correction c = F - B as per-stage affine parameters from
+            ``linearize_correction``) or "affine" (the whole step as per-stage affine models
+            from ``linearize``).
+        solver_step: the CasADi step F(x, u) (or F(x, u, theta)) the solver compiles, or None.
+        theta: the constants of a parametric ``solver_step`` (runtime parameters), or None.
+        symbolic: the model's symbolic step F(x[nx], u[nu]) -> x+ whatever the solver form
+            (what an adapter predicts with), or None.
+        base: the symbolic base B of a step split as F = B + c, where the model has no
+            ``symbolic`` step, or None.
+        x_cols: the states the correction depends on (hybrid form), or None.
+        nx, nu: the state and input sizes the solver works in (13 and 4 without an
+            actuator state).
+    """
+
+    solver: str
+    solver_step: Any = None
+    theta: np.ndarray | None = None
+    symbolic: Any = None
+    base: Any = None
+    x_cols: tuple[int, ...] | None = None
+    nx: int = NX
+    nu: int = NU
+
+    @property
+    def hybrid(self) -> bool:
+        """A compiled base step plus a learned correction linearised outside the solver."""
+        return self.solver == "hybrid"
+
+    @property
+    def needs_linearization(self) -> bool:
+        """The controller linearises the model (or its correction) at every step."""
+        return self.solver != "compiled"
 
 
 def check_state_input(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -183,6 +227,26 @@ class DynamicsModel(ABC):
         """Told the flight time t (s) before each control step (a model that follows a known
         schedule, e.g. the oracle of a changing plant, uses it; others ignore it)."""
         return None
+
+    def form(self) -> ModelForm:
+        """How this model enters a solver and an adapter (see :class:`ModelForm`), built from
+        the hooks :meth:`casadi_step`, :meth:`casadi_step_parametric`,
+        :meth:`casadi_base_step`, :attr:`solver_form` and :attr:`correction_x_cols`."""
+        if self.solver_form not in ("compiled", "affine"):
+            raise ConfigError(f"{type(self).__name__}.solver_form", self.solver_form,
+                              '"compiled" or "affine"')
+        symbolic = self.casadi_step()
+        solver_step = theta = None
+        if self.solver_form == "compiled":
+            parametric = self.casadi_step_parametric()
+            solver_step, theta = parametric if parametric is not None else (symbolic, None)
+        base = self.casadi_base_step() if solver_step is None else None
+        if solver_step is not None:
+            return ModelForm("compiled", solver_step=solver_step, theta=theta, symbolic=symbolic)
+        if base is not None:
+            return ModelForm("hybrid", symbolic=symbolic, base=base,
+                             x_cols=tuple(int(i) for i in self.correction_x_cols))
+        return ModelForm("affine", symbolic=symbolic)
 
     def describe(self) -> dict:
         """Metadata stored with flight logs."""

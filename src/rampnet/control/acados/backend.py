@@ -31,8 +31,7 @@ from rampnet.control.acados import (
     set_tracking_data,
 )
 from rampnet.control.rti import RtiProblem, RtiSolution
-from rampnet.errors import ConfigError
-from rampnet.models.base import DynamicsModel, Linearization, ReducedLinearization
+from rampnet.models.base import DynamicsModel, Linearization, ModelForm, ReducedLinearization
 from rampnet.quadrotor.dynamics import NU, NX
 
 
@@ -42,21 +41,19 @@ class AcadosRtiBackend:
 
     name = "acados"
 
-    def __init__(self, problem: RtiProblem, model: DynamicsModel, offset: bool = False) -> None:
+    def __init__(self, problem: RtiProblem, model: DynamicsModel, offset: bool = False,
+                 form: ModelForm | None = None) -> None:
+        """``form``: the model's :class:`~rampnet.models.base.ModelForm` (the controller's,
+        computed once; ``model.form()`` when not given)."""
         self.problem = problem
-        form = getattr(model, "solver_form", "compiled")
-        if form not in ("compiled", "affine"):
-            raise ConfigError(f"{type(model).__name__}.solver_form", form, '"compiled" or "affine"')
-        parametric = model.casadi_step_parametric() if form == "compiled" else None
-        step, theta = parametric if parametric is not None else (
-            model.casadi_step() if form == "compiled" else None, None)
-        self.needs_linearization = step is None
-        base = model.casadi_base_step() if step is None else None
+        form = model.form() if form is None else form
+        step, theta, base = form.solver_step, form.theta, form.base
+        self.needs_linearization = form.needs_linearization
         #: which of the model's linearisations the solver takes: "full" (F, A, B of the whole
         #: step, affine model) or "correction" (of F minus the compiled base step, hybrid model)
-        self.linearization = "correction" if base is not None else "full"
-        self.x_cols = np.asarray(model.correction_x_cols) if base is not None else None
-        kind = ("hyb" if base is not None else "aff") if step is None else (
+        self.linearization = "correction" if form.hybrid else "full"
+        self.x_cols = np.asarray(form.x_cols) if form.hybrid else None
+        kind = {"hybrid": "hyb", "affine": "aff"}.get(form.solver) or (
             "par" if theta is not None else "sym")
         #: a compiled step with an offset parameter (adaptation)
         self.offset = bool(offset) and step is not None
