@@ -72,8 +72,13 @@ def _epochs_line(kind: str, result, final: str) -> str:
 
 
 def _record_data_use(model, cfg, data) -> None:
-    """The model file's training record says how much of the dataset was fitted."""
+    """The model file's training record says how much of the dataset was fitted, and the
+    rotor lag its inputs were taken through (``header["actuator"]``, see
+    :func:`rampnet.learning.actuator_data.lagged_transitions`; absent: none)."""
     model.header.setdefault("training", {})["data_use"] = _data_use(cfg, data)
+    actuator = (data.meta or {}).get("actuator")
+    if actuator is not None:
+        model.header["actuator"] = actuator
 
 
 def _epochs_summary(result) -> dict:
@@ -492,12 +497,30 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
         # the paper's "oracle of the uncertainties": the plant's mean drag, wind, efficiencies
         return PidController(airframe, trajectory, gains, oracle=oracle)
     settings = settings or MpcSettings()
+    if METHODS[name].oracle and oracle is not None:
+        # the oracle knows the plant's rotor lag too: its model carries the thrusts as states
+        tau = oracle.motor_time_constant or airframe.motor_time_constant
+        if tau != settings.motor_time_constant:
+            from dataclasses import replace
+
+            settings = replace(settings, motor_time_constant=tau)
     # Ideal MPC's oracle also shapes its reference (docs/deviations.md, "What the oracle
     # knows"); oracle_feedforward=False keeps the nominal flatness reference
     if kwargs.pop("oracle_feedforward", True) and name == "ideal-mpc" and oracle is not None:
         from rampnet.control.oracle import OracleReference
 
         trajectory = OracleReference(trajectory, oracle)
+    trained_tau = motor_time_constant_of(model_file)
+    if model_file is not None and trained_tau != settings.motor_time_constant:
+        if trained_tau > 0 and settings.motor_time_constant == 0:
+            from dataclasses import replace
+
+            # a model learned behind a lag flies with the same lag as its actuator state
+            settings = replace(settings, motor_time_constant=trained_tau)
+        else:
+            raise ConfigError("motor_time_constant", settings.motor_time_constant,
+                              f"{trained_tau:g} s, the rotor lag model {model_file} was "
+                              "trained behind (a model of the commands flies without one)")
     model = make_model(name, airframe, settings.dt, model_file,
                        NO_ORACLE if METHODS[name].oracle and oracle is None else oracle)
     controller = MpcController(model, trajectory, settings, **kwargs)
@@ -509,7 +532,8 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
 def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str = "paper",
           seed: int | None = None, n_points: int | None = None, data_ratio: float | None = None,
           threads: int | None = None, progress: bool = False, config: dict | None = None,
-          budget: str = "auto", announce=None, **opts) -> Trained:
+          budget: str = "auto", announce=None, motor_time_constant: float | str = 0.0,
+          **opts) -> Trained:
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
 
     Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
@@ -530,6 +554,12 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
             paper's budget of a collected one. A size given explicitly wins.
         announce: ``line -> None``, told how much of the data the training uses before it
             starts (the CLI prints it; the summary's ``data_use`` records it as well).
+        motor_time_constant: the rotor lag (s) the model learns behind: its inputs are the
+            steps' mean thrusts through the lag and the MPC that flies it carries the rotor
+            thrusts as states (:mod:`rampnet.models.actuator`); ``"airframe"``: the dataset's
+            airframe's; ``"identified"``: identified from the dataset
+            (:func:`rampnet.learning.actuator_data.identify_motor_time_constant`); 0 (default):
+            none, today's flow map of the commands. Recorded in the model file.
         config: fields of the kind's config dataclass (:func:`train_config`), applied after
             everything else (``rampnet train KIND --set FIELD=VALUE``); e.g. the GP's own
             ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not. The sweeps
@@ -545,6 +575,13 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     data = TransitionDataset.load(data_path)
     airframe = data.airframe
     validate_dataset(data, airframe, source=f"dataset {data_path}")
+    tau, identified = resolve_motor_time_constant(motor_time_constant, data)
+    if tau > 0.0:
+        from rampnet.learning.actuator_data import lagged_transitions
+
+        data = lagged_transitions(data, tau)
+        if identified is not None:
+            data.meta["actuator"]["identified"] = identified
     fields = {**opts, "progress": progress}
     if seed is not None:
         fields["seed"] = seed
@@ -559,6 +596,35 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
     if announce is not None:
         announce(_data_use_line(kind, use, budget_name))
     return method.train(cfg, data, airframe, Path(out_path))
+
+
+def resolve_motor_time_constant(value: float | str, data) -> tuple[float, dict | None]:
+    """(tau in s, the identification's record or None) of a training's
+    ``motor_time_constant``: a number, ``"airframe"`` or ``"identified"``."""
+    if value == "airframe":
+        return float(data.airframe.motor_time_constant), None
+    if value == "identified":
+        from rampnet.learning.actuator_data import identify_motor_time_constant
+
+        found = identify_motor_time_constant(data)
+        return found["motor_time_constant"], found
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+        raise ConfigError("motor_time_constant", value,
+                          "a time in [0, 1] s, 'airframe' or 'identified'")
+    return float(value), None
+
+
+def motor_time_constant_of(model_file: str | Path | None) -> float:
+    """The rotor lag (s) a model file was trained behind (0: none, or no file)."""
+    if model_file is None:
+        return 0.0
+    from rampnet.safefile import header_of
+
+    try:
+        actuator = header_of(model_file).get("actuator") or {}
+    except Exception:  # noqa: BLE001 - not a model file (e.g. PID gains): loading says why
+        return 0.0
+    return float(actuator.get("motor_time_constant", 0.0))
 
 
 def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) -> dict:

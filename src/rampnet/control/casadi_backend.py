@@ -12,7 +12,7 @@ import numpy as np
 
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.models.base import Linearization
-from rampnet.quadrotor.dynamics import NU, NX
+from rampnet.quadrotor.dynamics import NU
 
 
 class CasadiRtiBackend:
@@ -24,6 +24,7 @@ class CasadiRtiBackend:
     def __init__(self, problem: RtiProblem, qp_solver: str = "qrqp") -> None:
         self.problem = problem
         n = problem.N
+        NX = self._nx = problem.nx  # noqa: N806 - the state size: 13, or 17 with rotor thrusts
         X = ca.SX.sym("X", NX, n + 1)
         U = ca.SX.sym("U", NU, n)
         x0 = ca.SX.sym("x0", NX)
@@ -68,7 +69,7 @@ class CasadiRtiBackend:
 
     def solve(self, x0: np.ndarray, X_guess: np.ndarray, U_guess: np.ndarray,
               Yx: np.ndarray, Yu: np.ndarray, lin: Linearization | None) -> RtiSolution:
-        n = self.problem.N
+        n, NX = self.problem.N, self._nx  # noqa: N806
         assert lin is not None, "the casadi backend needs stage linearisations"
         # column-major vec of each A_k, stacked as columns: (169, N) flattened column-major
         A = lin.A.transpose(0, 2, 1).reshape(n, NX * NX)

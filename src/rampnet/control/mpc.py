@@ -24,6 +24,7 @@ from rampnet.control.reference import ReferenceTable
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.control.settings import MpcSettings
 from rampnet.errors import ConfigError, ShapeError
+from rampnet.models.actuator import ActuatedModel
 from rampnet.models.base import DynamicsModel, Linearization, ModelForm
 from rampnet.quadrotor.dynamics import NX, hover_input
 
@@ -87,6 +88,12 @@ class MpcController:
 
     With ``settings.adapt`` on, an :class:`~rampnet.control.adapt.Adapter` corrects the
     model's prediction from the flight's own transitions (:attr:`adapter`).
+
+    A model with the rotor thrusts as states (:class:`~rampnet.models.actuator.ActuatedModel`,
+    ``form.motor_time_constant`` > 0) predicts from ``[x, a]``: the controller estimates the
+    thrusts ``a`` by running the same lag over the commands it sent (:attr:`actuator_state`;
+    the first call, with nothing sent yet, takes the reference's feed-forward thrust), and the
+    solver's decision variable is the command.
     """
 
     def __init__(self, model: DynamicsModel, trajectory, settings: MpcSettings | None = None,
@@ -95,12 +102,20 @@ class MpcController:
         if abs(model.dt - self.settings.dt) > 1e-12:
             raise ConfigError("model.dt", model.dt,
                               f"the MPC step horizon/N = {self.settings.dt:g} s")
+        if self.settings.motor_time_constant > 0.0 and not isinstance(model, ActuatedModel):
+            model = ActuatedModel(model, self.settings.motor_time_constant)
         self.model = model
         self.airframe = model.airframe
         self.trajectory = trajectory
-        self.problem = RtiProblem.from_settings(self.settings, self.airframe)
         #: how the model enters the solver and the adapter, computed once
         self.form = model.form()
+        if self.form.nx != NX and self.settings.adapt.on:
+            raise ConfigError("adapt", self.settings.adapt.method,
+                              "off with an actuator state (motor_time_constant > 0): online "
+                              "adaptation of a model with the rotor thrusts as states is not "
+                              "implemented")
+        self.problem = RtiProblem.from_settings(self.settings, self.airframe, self.form.nx)
+        self._tau = float(self.form.motor_time_constant)
         self.adapter = make_adapter(self.settings.adapt, model, self.form)
         self.backend = make_backend(self.settings, self.problem, model, self.form)
         self.fault_injector = fault_injector
@@ -116,6 +131,10 @@ class MpcController:
         self.fallback_reasons: Counter[str] = Counter()
         self.last_solution: RtiSolution | None = None
         self._table: ReferenceTable | None = None
+        #: the rotor thrusts (4, N) the controller estimates from its own commands (models
+        #: with an actuator state), and the last command sent with its time
+        self.actuator_state: np.ndarray | None = None
+        self._sent: tuple[float, np.ndarray] | None = None
         if self.adapter is not None:
             self.adapter.reset()
 
@@ -155,7 +174,24 @@ class MpcController:
         u = self._control(t, x)
         if self.adapter is not None:
             self.adapter.record(t, x, u)
+        if self._tau > 0.0:
+            self._sent = (float(t), u.copy())
         return u
+
+    def _with_actuator(self, t: float, x: np.ndarray, Yx: np.ndarray, Yu: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The model's state [x, a] and the reference over it: the thrusts a from the lag
+        run over the last command since it was sent (exact for a held command), the
+        reference's thrusts the feed-forward (weight 0 in the cost)."""
+        a = self.actuator_state
+        if self._sent is None or a is None:
+            a = Yu[0].copy()  # nothing sent yet: the motors hold the feed-forward
+        else:
+            t0, c = self._sent
+            a = c + np.exp(-max(t - t0, 0.0) / self._tau) * (a - c)
+        self.actuator_state = a
+        Ya = np.vstack([Yu, Yu[-1:]])
+        return np.concatenate([x, a]), np.hstack([Yx, Ya])
 
     def _control(self, t: float, x: np.ndarray) -> np.ndarray:
         self.model.set_time(t)
@@ -163,9 +199,12 @@ class MpcController:
         injected = self.fault_injector(step) if self.fault_injector else None
         start = time.perf_counter()
         Yx, Yu = self._reference(t, x)
+        z = x
+        if self._tau > 0.0:
+            z, Yx = self._with_actuator(t, x, Yx, Yu)
         shifted = self._shifted(t)
         X_guess, U_guess = shifted if shifted is not None else (Yx.copy(), Yu.copy())
-        X_guess[0] = x
+        X_guess[0] = z
         fault = None
         if not np.isfinite(x).all():
             fault = "nonfinite_state"
@@ -190,8 +229,8 @@ class MpcController:
                 offset = None
         sol = None
         if fault is None:
-            sol = (self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin) if offset is None else
-                   self.backend.solve(x, X_guess, U_guess, Yx, Yu, lin, offset=offset))
+            sol = (self.backend.solve(z, X_guess, U_guess, Yx, Yu, lin) if offset is None else
+                   self.backend.solve(z, X_guess, U_guess, Yx, Yu, lin, offset=offset))
             self.last_solution = sol
             elapsed_ms = 1e3 * (time.perf_counter() - start)
             budget = self.settings.time_budget_ms

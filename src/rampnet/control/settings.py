@@ -120,6 +120,9 @@ class MpcSettings:
         time_budget_ms: a solve slower than this counts as a fault (fallback); None: no budget.
         adapt: online adaptation (:class:`AdaptSettings`, or its method name / dict);
             default off: the frozen model.
+        motor_time_constant: s, the first-order rotor lag the prediction model carries
+            (the rotor thrusts as four more states, the command as the decision variable:
+            :class:`rampnet.models.actuator.ActuatedModel`); 0 (default): none, today's MPC.
     """
 
     horizon: float = 1.0
@@ -131,6 +134,7 @@ class MpcSettings:
     qp_solver: str = "qrqp"
     time_budget_ms: float | None = None
     adapt: AdaptSettings = field(default_factory=AdaptSettings)
+    motor_time_constant: float = 0.0
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -158,6 +162,11 @@ class MpcSettings:
                 math.isfinite(self.time_budget_ms) and self.time_budget_ms > 0):
             raise ConfigError("time_budget_ms", self.time_budget_ms, "None or a time > 0 ms")
         object.__setattr__(self, "adapt", AdaptSettings.coerce(self.adapt))
+        tau = self.motor_time_constant
+        if not (isinstance(tau, (int, float)) and not isinstance(tau, bool)
+                and math.isfinite(tau) and 0 <= tau <= 1):
+            raise ConfigError("motor_time_constant", tau, "a time in [0, 1] s (0: no lag)")
+        object.__setattr__(self, "motor_time_constant", float(tau))
 
     @property
     def dt(self) -> float:
@@ -171,4 +180,6 @@ class MpcSettings:
             d["adapt"] = self.adapt.to_dict()
         else:  # the frozen MPC's dict (and every sweep key) as before adaptation existed
             d.pop("adapt")
+        if not self.motor_time_constant:  # likewise as before the actuator state existed
+            d.pop("motor_time_constant")
         return d

@@ -74,7 +74,7 @@ class ReducedLinearization:
 
     @property
     def A(self) -> np.ndarray:
-        A = np.zeros(self.F.shape + (NX,))
+        A = np.zeros(self.F.shape + (self.F.shape[1],))
         A[:, :, self.x_cols] = self.J[:, :, :len(self.x_cols)]
         return A
 
@@ -110,6 +110,8 @@ class ModelForm:
         x_cols: the states the correction depends on (hybrid form), or None.
         nx, nu: the state and input sizes the solver works in (13 and 4 without an
             actuator state).
+        motor_time_constant: s, the first-order rotor lag of a model with the rotor thrusts
+            as states 13..16 (:class:`rampnet.models.actuator.ActuatedModel`); 0 = none.
     """
 
     solver: str
@@ -120,6 +122,7 @@ class ModelForm:
     x_cols: tuple[int, ...] | None = None
     nx: int = NX
     nu: int = NU
+    motor_time_constant: float = 0.0
 
     @property
     def hybrid(self) -> bool:

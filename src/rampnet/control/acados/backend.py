@@ -32,7 +32,7 @@ from rampnet.control.acados import (
 )
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.models.base import DynamicsModel, Linearization, ModelForm, ReducedLinearization
-from rampnet.quadrotor.dynamics import NU, NX
+from rampnet.quadrotor.dynamics import NX
 
 
 class AcadosRtiBackend:
@@ -58,16 +58,17 @@ class AcadosRtiBackend:
         #: a compiled step with an offset parameter (adaptation)
         self.offset = bool(offset) and step is not None
         kind += "_off" if self.offset else ""
+        kind += "_act" if form.nx > NX else ""  # the rotor thrusts as states
         name = re.sub(r"\W", "_", f"rampnet_{model.name}_{kind}")
         Q, R = np.diag(problem.Q), np.diag(problem.R)
-        ocp = make_tracking_ocp(name, NX, NU, problem.N, problem.N * problem.dt, Q, R,
+        ocp = make_tracking_ocp(name, form.nx, form.nu, problem.N, problem.N * problem.dt, Q, R,
                                 problem.dt * np.diag(problem.Q_terminal), problem.u_min,
                                 problem.u_max, disc_dyn=step, base_dyn=base, x_cols=self.x_cols,
                                 offset=self.offset)
         self.solver = build_solver(ocp)
         self._theta = np.zeros(0) if theta is None else np.asarray(theta, dtype=float)
         if theta is not None or self.offset:  # the same theta on every stage, offsets 0
-            row = np.concatenate([self._theta, np.zeros(NX if self.offset else 0)])
+            row = np.concatenate([self._theta, np.zeros(form.nx if self.offset else 0)])
             set_stage_params(self.solver, np.tile(row, (problem.N + 1, 1)))
         #: the stage parameter rows, reused every solve
         self._params = np.empty((problem.N, int(self.solver.acados_ocp.dims.np)))
