@@ -14,6 +14,7 @@ import copy
 import json
 from dataclasses import replace
 import logging
+import math
 import os
 import sys
 import time
@@ -277,6 +278,22 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
                    help="fly a reference that needs more thrust than the rotors give")
 
 
+def _lag_seconds(text: str) -> float:
+    """A rotor lag in s, [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (0.0 <= value <= 1.0):
+        raise argparse.ArgumentTypeError(f"a time in [0, 1] s, got {text!r}")
+    return value
+
+
+def _lag_or_source(text: str) -> float | str:
+    """A rotor lag in s, or where it comes from: 'airframe' or 'identified'."""
+    return text if text in ("airframe", "identified") else _lag_seconds(text)
+
+
 def _cmd_fly(args: argparse.Namespace) -> int:
     from rampnet.flightspec import FlightSpec, run_flight, summary_table
 
@@ -297,7 +314,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         model_file=str(args.model) if args.model else None,
         allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
         airframe=None if airframe is None else airframe.to_dict(),
-        mpc={"adapt": args.adapt} if getattr(args, "adapt", "off") != "off" else None,
+        mpc={**({"adapt": args.adapt} if getattr(args, "adapt", "off") != "off" else {}),
+             **({"motor_time_constant": args.motor_time_constant}
+                if args.motor_time_constant else {})} or None,
     )
     from rampnet.experiments.store import SweepLock
 
@@ -397,6 +416,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                        f"dataset {args.data}")
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
                     config=sets, budget=args.budget,
+                    motor_time_constant=args.motor_time_constant,
                     announce=lambda line: sys.stdout.write(line + "\n"))
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
     if trained.curves is not None:
@@ -679,6 +699,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="online adaptation of the MPC's model (docs/adaptation.md): a "
                           "disturbance observer, RLS of physical parameters, or RLS of the "
                           "network's last layer (ramp-net, knode-mpc); default off")
+    fly.add_argument("--motor-time-constant", type=_lag_seconds, default=0.0, metavar="S",
+                     help="the rotor lag (s) the MPC's model carries, the rotor thrusts as "
+                          "states (docs/actuator.md); default 0: none, or a learned model's "
+                          "own (rampnet train --motor-time-constant)")
     fly.set_defaults(func=_cmd_fly)
 
     from rampnet.sim import PRESETS
@@ -740,6 +764,12 @@ def build_parser() -> argparse.ArgumentParser:
                             "all of an imported dataset, the paper's budget of a collected one")
         _add_airframe_argument(k, "a check: the vehicle the dataset must have been recorded "
                                   "with (the model is always for the dataset's airframe)")
+        k.add_argument("--motor-time-constant", type=_lag_or_source, default=0.0,
+                       metavar="S|airframe|identified",
+                       help="learn behind a rotor lag (s): the steps' mean thrusts as inputs, "
+                            "flown with the rotor thrusts as MPC states (docs/actuator.md); "
+                            "'airframe': the dataset's airframe's; 'identified': from the "
+                            "data; default 0: a flow map of the commands")
         k.add_argument("--set", action="append", metavar="FIELD=VALUE",
                        help="set one field of the training config (repeatable; see below): "
                             "numbers, true/false, none, comma-separated tuples")

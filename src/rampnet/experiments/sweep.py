@@ -111,25 +111,42 @@ def collect_task(seed: int = 0, **config) -> Task:
     return Task("collect", {"config": cfg.to_dict()})
 
 
-def train_task(model: str, data: Task, preset: str, **opts) -> Task:
+def train_task(model: str, data: Task, preset: str, motor_time_constant: float | str = 0.0,
+               **opts) -> Task:
     """Training ``model`` on ``data``'s dataset with the config that ``preset`` and ``opts``
     name, resolved now (:func:`rampnet.registry.resolve_train_config`): the task stores and
     is keyed by that value, so editing a preset re-runs exactly the trainings it changes;
     ``preset`` and ``opts`` stay as labels. Keyed by what it reads: a training that reads
     nothing of the dataset but its step (``reads_data``, e.g. a physics-only PINN) has no
     dataset in its key, so the datasets of several plant regimes share it; it still runs
-    after (and takes dt from) ``data``."""
+    after (and takes dt from) ``data``. ``motor_time_constant``: the rotor lag the model learns
+    behind (s, ``"airframe"`` or ``"identified"``: :func:`rampnet.registry.train`); in the
+    params (and key) only when not 0."""
     from rampnet.registry import resolve_train_config
 
     cfg = resolve_train_config(model, preset, progress=False, **opts)
     key = data.key if getattr(cfg, "reads_data", True) else None
-    return Task("train", {"model": model, "data": key, "config": cfg.to_dict()},
-                deps=(data.key,), labels={"preset": preset, "opts": dict(sorted(opts.items()))})
+    params = {"model": model, "data": key, "config": cfg.to_dict()}
+    labels = {"preset": preset, "opts": dict(sorted(opts.items()))}
+    if motor_time_constant != 0.0:
+        params["motor_time_constant"] = motor_time_constant
+        labels["opts"]["motor_time_constant"] = motor_time_constant
+    return Task("train", params, deps=(data.key,), labels=labels)
 
 
-def fly_task(model: Task | None = None, labels: dict | None = None, **spec) -> Task:
+def fly_task(model: Task | None = None, labels: dict | None = None,
+             lag_from: Task | None = None, **spec) -> Task:
+    """A flight of ``spec`` (FlightSpec fields), with the model ``model`` trains. ``lag_from``:
+    a collect task whose dataset the MPC's rotor lag is identified from when the flight runs
+    (:func:`rampnet.learning.actuator_data.identify_motor_time_constant`; for a controller
+    without a model file, e.g. the nominal MPC beside models trained behind an identified
+    lag)."""
     params = {"spec": flight_params(**spec), "model": None if model is None else model.key}
-    return Task("fly", params, deps=() if model is None else (model.key,), labels=labels or {})
+    deps = () if model is None else (model.key,)
+    if lag_from is not None:
+        params["lag_from"] = lag_from.key
+        deps = deps + (lag_from.key,)
+    return Task("fly", params, deps=deps, labels=labels or {})
 
 
 def latency_task(**params) -> Task:
@@ -289,7 +306,8 @@ def _run_train(task: Task, out_dir: Path) -> dict:
     data = data_path(out_dir, task.deps[0])  # the dataset it runs after (its key may omit it)
     inputs = file_digests(out_dir, [data])
     t0 = time.perf_counter()
-    info = fn(p["model"], str(data), str(out), config=p["config"])
+    extra = {"motor_time_constant": p["motor_time_constant"]} if "motor_time_constant" in p else {}
+    info = fn(p["model"], str(data), str(out), config=p["config"], **extra)
     train_s = time.perf_counter() - t0
     row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir)),
            "inputs": inputs, "files": file_digests(out_dir, [out])}
@@ -341,6 +359,16 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
         kind = MODEL_OF_CONTROLLER.get(spec["controller"], "model")
         spec["model_file"] = str(model_path(out_dir, model, kind))
         inputs = file_digests(out_dir, [spec["model_file"]])
+    identified = None
+    if task.params.get("lag_from") is not None:
+        from rampnet.learning.actuator_data import identify_motor_time_constant
+        from rampnet.learning.dataset import TransitionDataset
+
+        path = data_path(out_dir, task.params["lag_from"])
+        inputs.update(file_digests(out_dir, [path]))
+        identified = identify_motor_time_constant(TransitionDataset.load(path))
+        spec["mpc"] = {**(spec.get("mpc") or {}),
+                       "motor_time_constant": identified["motor_time_constant"]}
     try:
         flight = FlightSpec(**spec)
     except ConfigError as exc:
@@ -362,6 +390,8 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
     row = {k: s.get(k) for k in keep}
     row.update({k: s[k] for k in extra if k in s})
     row["flight_wall_s"] = s.get("wall_s")
+    if identified is not None:
+        row["motor_time_constant"] = identified["motor_time_constant"]
     row["path"] = os.path.relpath(out, out_dir)
     row["inputs"] = inputs
     row["files"] = file_digests(out_dir, [result.log_path, out / "summary.json"])

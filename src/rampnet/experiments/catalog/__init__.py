@@ -35,13 +35,14 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from rampnet.experiments.catalog import (ablations, adaptation, fig4, fig5, fig6, generalization,
-                                         robustness, table3)
+from rampnet.experiments.catalog import (ablations, actuator, adaptation, fig4, fig5, fig6,
+                                         generalization, robustness, table3)
 
 #: every experiment, name -> module, in the paper's order (the order of the report), then the
 #: experiments beyond the paper: parametric robustness (issue 20), plants that change in flight
-#: (issue 21)
+#: (issue 21), motors that lag (issue 30)
 MODULES: dict[str, ModuleType] = {m.NAME: m for m in (fig4, fig5, fig6, table3, ablations,
-                                                      generalization, robustness, adaptation)}
+                                                      generalization, robustness, adaptation,
+                                                      actuator)}
 
 __all__ = ["MODULES"]
