@@ -15,8 +15,10 @@ import numpy as np
 from rampnet.experiments.report_kit import Ctx, fmt, new_figure, num, save, spec_of, table
 from rampnet.registry import LABEL
 
-#: experiments whose flights are compared against the nominal prior (issue 9's "never worse")
-COMPARED = ("fig5", "fig6", "generalization")
+#: experiments whose flights are compared against the nominal prior (issue 9's "never worse");
+#: the actuator experiment's lagged vehicles too, each MPC variant against the nominal MPC
+#: with its own knowledge of the lag (issue 30)
+COMPARED = ("fig5", "fig6", "generalization", "actuator")
 
 
 def _cells(ctx: Ctx) -> list[dict]:
@@ -27,10 +29,14 @@ def _cells(ctx: Ctx) -> list[dict]:
         for t in ctx.flights(exp):
             s = dict(spec_of(t))
             controller, seed = s.pop("controller"), s.pop("seed")
+            variant = t.labels.get("variant")
+            if variant is not None:  # the MPC's lag is the variant's (and the model's)
+                s.pop("mpc", None)
             key = (exp, t.labels.get("regime", s.get("disturbances")),
-                   t.labels.get("dataset", "D"), json.dumps(s, sort_keys=True))
+                   t.labels.get("dataset", "D"), json.dumps(s, sort_keys=True), variant)
             c = cells.setdefault(key, {"experiment": exp, "regime": key[1], "dataset": key[2],
                                        "spec": s, "case": t.labels.get("case"),
+                                       "variant": variant, "tau": t.labels.get("tau"),
                                        "values": defaultdict(dict)})
             row = ctx.row(t)
             c["values"][controller][seed] = (num(row, "dtw"), num(row, "rmse"))
@@ -57,6 +63,8 @@ def _cell_name(ctx: Ctx, c: dict) -> str:
         name = ctx.cfg["generalization"]["cases"][c["case"]]["name"]
     if c["experiment"] == "fig6":
         name += f" (trained on {c['dataset']})"
+    if c.get("variant") is not None:
+        name += f", rotor lag {1e3 * c['tau']:g} ms, MPC tau {c['variant']}"
     return name
 
 
@@ -90,14 +98,17 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
     text = ["## RAMP-Net against its nominal prior",
             "The paper's claim is robustness: RAMP-Net should never track worse than the "
             "nominal MPC whose model it corrects. Every reference of Fig. 5, Fig. 6 (both "
-            "datasets) and the generalization suite that both flew, per plant regime; means "
-            "over the seeds both finished.", "",
+            "datasets), the generalization suite and the lagged vehicles of the actuator "
+            "experiment (each MPC variant against the nominal MPC with the same knowledge of "
+            "the lag) that both flew, per plant regime; means over the seeds both finished.",
+            "",
             table(["experiment", "regime", "references", "DTW above nominal",
                    "RMSE above nominal", "worst DTW %", "median DTW %"], rows), "",
             f"In all: RAMP-Net's DTW is above nominal's on **{n_dtw} of {n}** references, its "
             f"RMSE on **{n_rmse} of {n}**."]
     ctx.headline += [f"RAMP-Net above nominal MPC: DTW on {n_dtw} of {n} references, RMSE on "
-                     f"{n_rmse} of {n} (Fig. 5, Fig. 6, generalization, every regime)", ""]
+                     f"{n_rmse} of {n} (Fig. 5, Fig. 6, generalization, lagged motors, every "
+                     "regime)", ""]
     if losses:
         text += ["", "Where it is above (DTW and RMSE as % of nominal's; the other learned "
                  "models' DTW on the same reference: where they are above nominal too, the "
@@ -108,7 +119,7 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
     # figure: every reference, DTW % against RMSE % of nominal
     fig = new_figure(6.2, 4.6)
     ax = fig.add_subplot(1, 1, 1)
-    markers = {"fig5": "o", "fig6": "s", "generalization": "^"}
+    markers = {"fig5": "o", "fig6": "s", "generalization": "^", "actuator": "D"}
     regimes = sorted({c["regime"] for c in cells})
     colors = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"]
     for c in cells:
