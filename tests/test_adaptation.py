@@ -217,14 +217,14 @@ def test_the_shared_rls_is_the_textbook_update(path):
     projection), 1e-12 relative over 200 updates, with the bound and the projection both
     taken; also on a P that is not C-contiguous (NumPy's in-place path cannot be taken
     there). A non-finite measurement reports a non-finite step."""
-    from rampnet.control import rls_native
-    from rampnet.control.adapt import SharedRls
+    from rampnet.control.adapt import last_layer
+    from rampnet.control.adapt.last_layer import SharedRls
 
     rng = np.random.default_rng(7)
     n, lam, r2, prior2, bound = 33, 0.98, 0.25, 4.0, 3.0
     rls = SharedRls(n, 3, 2.0, 0.5, lam, bound, compiled=path == "compiled")
     if path == "compiled":
-        assert rls_native.rls_step() is not None, rls_native._failed
+        assert last_layer.rls_step() is not None, last_layer._rls_failed
     if path == "numpy-fortran":
         rls.P = np.asfortranarray(rls.P)
     Theta, P = np.zeros((n, 3)), np.eye(n) * prior2
@@ -312,11 +312,11 @@ def test_a_diverged_estimator_is_reset_and_counted():
     with np.errstate(all="ignore"):
         ad.observe(0.05, x1)
     assert ad.counts["resets"] == 1 and np.all(ad.estimate() == 0.0)
-    ad._rls.P[:] = np.nan                        # a diverged covariance
+    ad.method.P[:] = np.nan                      # a diverged covariance
     ad.record(0.05, x, hover_input(AF))
     ad.observe(0.10, x1)
     assert ad.counts["resets"] == 2
-    assert np.all(ad.estimate() == 0.0) and np.isfinite(ad._rls.P).all()
+    assert np.all(ad.estimate() == 0.0) and np.isfinite(ad.method.P).all()
 
 
 class _NumpyRls:
@@ -353,10 +353,12 @@ class _NumpyRls:
 
 
 def _params_core(prior, r, lam, lo, hi):
-    from rampnet.control.adapt_compiled import AdapterCore
+    """The params method with no model step (the prediction comes whole as c)."""
+    from rampnet.control.adapt.base import Prediction
+    from rampnet.control.adapt.params import Params
 
     settings = AdaptSettings(method="params", measurement_std=r, forgetting=lam, angular=False)
-    return AdapterCore(settings, None, 0.05, AF.mass, prior, lo, hi)
+    return Params(settings, NominalModel(AF, 0.05), Prediction(), box=(prior, lo, hi))
 
 
 def test_the_compiled_params_update_is_the_numpy_rls():
@@ -371,9 +373,9 @@ def test_the_compiled_params_update_is_the_numpy_rls():
     U = hover_input(AF) + rng.normal(0, 0.5, (7, 4))
     for x, u in zip(X, U):
         y = rng.normal(0, 1.0, 3)
-        c = np.zeros(13)
-        c[7:10] = -0.05 * y        # measured 0, predicted c: y = (0 - c) / dt
-        assert core.update(x, u, np.zeros(13), c) == 1
+        measured = np.zeros(13)
+        measured[7:10] = 0.05 * y  # predicted 0 (no model step): y = measured / dt
+        assert core.update((x, u), measured) == 1
         ref.update(x, u, y, AF.mass)
         np.testing.assert_allclose(s[:6], ref.theta, atol=1e-12)
         np.testing.assert_allclose(s[6:42].reshape(6, 6, order="F"), ref.P, atol=1e-12)
@@ -385,19 +387,20 @@ def test_the_compiled_params_update_is_the_numpy_rls():
 def test_the_compiled_observer_is_the_numpy_kalman_filter():
     """The compiled observer (its update from a model step, its offsets) against the NumPy
     random-walk KF on the residuals of the same model step."""
-    from rampnet.control.adapt import RandomWalkKf
-    from rampnet.control.adapt_compiled import AdapterCore
+    from rampnet.control.adapt.base import Prediction
+    from rampnet.control.adapt.kalman import RandomWalkKf
+    from rampnet.control.adapt.observer import Observer
 
     model = NominalModel(AF, 0.05)
     st = AdaptSettings(method="observer")
-    core = AdapterCore(st, model.casadi_step(), 0.05, AF.mass)
+    core = Observer(st, model, Prediction(model.casadi_step()))
     lin = RandomWalkKf(3, st.process_std, st.measurement_std, st.max_acceleration)
     ang = RandomWalkKf(3, st.angular_process_std, st.angular_measurement_std, st.max_angular)
     s, rng = core.s, np.random.default_rng(5)
     for _ in range(6):
         xo, u = _state(rng), hover_input(AF) + rng.normal(0, 0.3, 4)
         x = model.step(xo, u) + np.concatenate([np.zeros(7), rng.normal(0, 0.05, 6)])
-        assert core.update(xo, u, x) == 1
+        assert core.update((xo, u), x) == 1
         y = (x - model.step(xo, u))[7:13] / 0.05
         lin.update(y[:3])
         ang.update(y[3:])
@@ -415,24 +418,25 @@ def test_the_compiled_observer_is_the_numpy_kalman_filter():
 def test_the_compiled_update_rejects_resets_and_clips_by_code():
     """Codes of the compiled update: a non-finite or gated residual keeps the state, a
     non-finite update resets it to the prior; a correction past its bound is clipped."""
-    from rampnet.control.adapt_compiled import (REJECTED_GATE, REJECTED_NONFINITE, RESET,
-                                                AdapterCore)
+    from rampnet.control.adapt.base import Prediction
+    from rampnet.control.adapt.observer import Observer
+    from rampnet.control.adapt.window import REJECTED_GATE, REJECTED_NONFINITE, RESET
 
     st = AdaptSettings(method="observer", angular=False)
-    core = AdapterCore(st, None, 0.05, AF.mass)
+    core = Observer(st, NominalModel(AF, 0.05), Prediction())
     s = core.s
     x = hover_state()
     s[0:3] = [1.0, 2.0, 3.0]
     kept = s.copy()
     bad = x.copy()
     bad[7] = np.nan
-    assert core.update(x, hover_input(AF), bad, x) == REJECTED_NONFINITE
+    assert core.update((x, hover_input(AF)), bad) == REJECTED_NONFINITE
     far = x.copy()
     far[8] = 1e3                                 # 2e4 m/s^2 past the 50 gate
-    assert core.update(x, hover_input(AF), far, x) == REJECTED_GATE
+    assert core.update((x, hover_input(AF)), far) == REJECTED_GATE
     np.testing.assert_array_equal(s, kept)
     s[3] = np.inf                                # a diverged covariance
-    assert core.update(x, hover_input(AF), x, x) == RESET
+    assert core.update((x, hover_input(AF)), x) == RESET
     np.testing.assert_array_equal(s, core.s0)
     s[0] = 2.0 * st.max_acceleration
     D, clipped, a0 = core.offsets(np.zeros((3, 13)), np.zeros((3, 4)))
@@ -631,29 +635,28 @@ def test_the_compiled_step_is_the_python_path(method, kind, monkeypatch):
     path on the same calls: offsets and estimates to 1e-12, the same counts; with a window
     of 8 rows, so that the rows are moved to the front (both paths share that code's
     arrays)."""
-    import rampnet.control.adapt as adapt_mod
-    from rampnet.control import adapt_native
+    from rampnet.control.adapt import base, window
 
-    monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
+    monkeypatch.setattr(base, "Ring", lambda: window.Ring(8))
     settings = AdaptSettings(method=method, max_acceleration=0.5)   # clipping happens too
     model = NominalModel(AF, 0.05) if kind == "nominal" else _small_pinn()
-    c = _compiled_against_python(settings, model, kind == "pinn", "native_step", monkeypatch)
+    c = _compiled_against_python(settings, model, kind == "pinn", monkeypatch)
     assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
     assert c["updates"] > 100
 
 
-def _compiled_against_python(settings, model, entry: bool, builder: str, monkeypatch):
-    """Drive an adapter on its C step, then one whose C step ``builder`` (a name in
-    rampnet.control.adapt) cannot be built: offsets and estimates equal to 1e-12, the same
-    counts (returned). ``entry``: the C step calls the model's compiled forward pass."""
-    import rampnet.control.adapt as adapt_mod
+def _compiled_against_python(settings, model, entry: bool, monkeypatch):
+    """Drive an adapter on its C step, then one whose method has no C step (its Python
+    path): offsets and estimates equal to 1e-12, the same counts (returned). ``entry``: the
+    C step calls the model's compiled forward pass."""
+    from rampnet.control.adapt import ADAPTERS
 
     native = Adapter(settings, model)
     a = _drive(native, np.random.default_rng(8))
     assert native._native and all(v is not None for v in native._native.values())
     # on the PINN one C call, with the network's compiled forward pass inside it
     assert all((v._entry_limit is not None) == entry for v in native._native.values())
-    monkeypatch.setattr(adapt_mod, builder, lambda *args: None)
+    monkeypatch.setattr(ADAPTERS[settings.method], "native_step", lambda *args: None)
     python = Adapter(settings, model)
     b = _drive(python, np.random.default_rng(8))
     assert python._native == {6: None}
@@ -684,10 +687,9 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, angular, monkeypa
     without the angular estimate), on a model with a symbolic step (KNODE) and on one with
     none; with a window of 8 rows (rows moved), a NaN state, a gated one, an infinite
     command, time going back, clipping and a diverged covariance (reset)."""
-    import rampnet.control.adapt as adapt_mod
-    from rampnet.control import adapt_native
+    from rampnet.control.adapt import base, window
 
-    monkeypatch.setattr(adapt_mod, "Ring", lambda: adapt_native.Ring(8))
+    monkeypatch.setattr(base, "Ring", lambda: window.Ring(8))
     settings = AdaptSettings(method="last-layer", max_acceleration=0.5, angular=angular)
     model = (_small_pinn() if kind == "pinn" else
              (KnodeModel if kind == "knode" else _NumericOnly)(AF, 0.05, zero_weights(16)))
@@ -696,12 +698,11 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, angular, monkeypa
     def diverging(self, t, x, X, U, h_stages=None):
         calls[id(self)] += 1
         if calls[id(self)] == 120:
-            self._rls.P[:] = np.nan                # in place: the C step's arrays
+            self.method.rls.P[:] = np.nan          # in place: the C step's arrays
         return orig(self, t, x, X, U, h_stages)
 
     monkeypatch.setattr(Adapter, "observe_correction", diverging)
-    c = _compiled_against_python(settings, model, kind == "pinn", "last_layer_step",
-                                 monkeypatch)
+    c = _compiled_against_python(settings, model, kind == "pinn", monkeypatch)
     assert c["rejected_nonfinite"] >= 1 and c["rejected_gate"] >= 1 and c["clipped"] > 0
     assert c["resets"] >= 1 and c["updates"] > 100
 
@@ -709,13 +710,13 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, angular, monkeypa
 def test_without_a_compiler_the_adapter_runs_its_python_path(monkeypatch, tmp_path, caplog):
     import logging
 
-    from rampnet.control import adapt_native
+    from rampnet.control.adapt import symbolic
 
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(adapt_native, "_failed", [])
+    monkeypatch.setattr(symbolic, "_failed", [])
     ad = Adapter(AdaptSettings(method="observer"), NominalModel(AF, 0.05))
-    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt_native"):
+    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.symbolic"):
         out = _drive(ad, np.random.default_rng(9), steps=30)
     assert ad._native == {6: None} and "Python path" in caplog.text
     assert ad.counts["updates"] > 20 and np.isfinite(out[-1][1]).all()
@@ -726,15 +727,15 @@ def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path,
     equal the compiled one's (1e-12) where it builds."""
     import logging
 
-    from rampnet.control import rls_native
-    from rampnet.control.adapt import SharedRls
+    from rampnet.control.adapt import last_layer
+    from rampnet.control.adapt.last_layer import SharedRls
 
     compiled = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(rls_native, "_fn", None)
-    monkeypatch.setattr(rls_native, "_failed", None)
-    with caplog.at_level(logging.INFO, logger="rampnet.control.rls_native"):
+    monkeypatch.setattr(last_layer, "_rls_fn", None)
+    monkeypatch.setattr(last_layer, "_rls_failed", None)
+    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.last_layer"):
         fallback = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
     assert fallback._c is None and "NumPy update runs" in caplog.text
     rng = np.random.default_rng(4)
@@ -749,13 +750,13 @@ def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path,
 def test_without_a_compiler_last_layer_runs_its_python_step(monkeypatch, tmp_path, caplog):
     import logging
 
-    from rampnet.control import adapt_last_layer
+    from rampnet.control.adapt import last_layer
 
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(adapt_last_layer, "_failed", [])
+    monkeypatch.setattr(last_layer, "_failed", [])
     ad = Adapter(AdaptSettings(method="last-layer"), KnodeModel(AF, 0.05, zero_weights(16)))
-    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt_last_layer"):
+    with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.last_layer"):
         out = _drive(ad, np.random.default_rng(9), steps=30)
     assert ad._native == {6: None} and "Python path" in caplog.text
     assert ad.counts["updates"] > 20 and np.isfinite(out[-1][1]).all()

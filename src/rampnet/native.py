@@ -5,7 +5,9 @@ The helpers of the closed loop that are a few C loops (the acados per-stage loop
 system C compiler (``$CC``, default ``cc``) into ``cache_root``: the shared library is named
 by the digest of its source and flags, written atomically under a lock (parallel workers
 build it once) and verified against its checksum on every load. A caller that gets an
-error keeps its Python path; building never runs at import.
+error keeps its Python path; building never runs at import. Sources kept as ``.c`` files of a
+package (package data, compiled with warnings on in the tests) are read by
+:func:`package_sources`.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 from rampnet.fileio import atomic_write, atomic_write_text, file_lock, file_sha256
@@ -57,4 +60,11 @@ def compiled_library(source: str, stem: str, root: Path,
     return lib
 
 
-__all__ = ["compiled_library", "default_cache_root", "source_digest"]
+def package_sources(package: str, *names: str) -> str:
+    """The text of the package data files ``names`` (paths relative to ``package``, e.g.
+    ``"c/window.c"``), joined in order into one C source."""
+    root = resources.files(package)
+    return "\n".join(root.joinpath(name).read_text(encoding="utf-8") for name in names)
+
+
+__all__ = ["compiled_library", "default_cache_root", "package_sources", "source_digest"]

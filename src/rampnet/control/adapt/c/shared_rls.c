@@ -1,34 +1,12 @@
-"""Last-layer adaptation's shared-covariance RLS step as one C call.
+/* Last-layer adaptation's shared-covariance RLS step (rampnet/control/adapt/last_layer.py,
+   SharedRls: its NumPy update is the reference and the fallback, equal to 1e-12).
 
-:meth:`rampnet.control.adapt.SharedRls.update` in NumPy is ten calls over the 129 x 129
-covariance: a GEMV, a BLAS rank-1 update, the diagonal's bound and the forgetting as two
-more full passes, each with its dispatch and temporaries (~0.1 ms per control step on this
-machine). Here the same update is one function: the GEMV, then the rank-1 update, the
-forgetting and the bound fused into one pass over P (the bound's row and column scalings
-follow from the new diagonal, which the pass needs first: it is computed from the GEMV).
-Written by hand because no library offers this fused step, and small enough to read
-against the NumPy update, which stays as the reference and the fallback (equal to 1e-12,
-``tests/test_adaptation.py``).
-
-Built once per source version into the rampnet build cache (:mod:`rampnet.native`); where
-that fails, :func:`rls_step` is None, the reason is logged once, and the NumPy update runs.
-"""
-from __future__ import annotations
-
-import ctypes
-import logging
-
-import numpy as np
-
-from rampnet.native import compiled_library, default_cache_root
-
-log = logging.getLogger(__name__)
-
-__all__ = ["rls_step"]
-
-SOURCE = r"""
+   The NumPy update is ten calls over the 129 x 129 covariance (a GEMV, a BLAS rank-1
+   update, the diagonal's bound and the forgetting as two more passes). Here it is one
+   function: the GEMV, then the rank-1 update, the forgetting and the bound fused into one
+   pass over P (the bound's row and column scalings follow from the new diagonal, which the
+   pass needs first: it is computed from the GEMV). No library offers this fused step. */
 #include <math.h>
-
 /* the loops vectorise best with AVX-512 or AVX2: one clone per instruction set, picked at
    load time (GCC on x86-64 ELF), as in the PINN pass */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__ELF__)
@@ -102,36 +80,3 @@ int rampnet_shared_rls(int n, int m, double *P, double *Theta, const double *phi
     }
     return finite;
 }
-"""
-
-FLAGS = ("-O3", "-fno-math-errno")
-
-_fn = None
-_failed: str | None = None
-
-
-def rls_step():
-    """The compiled step ``f(n, m, P, Theta, phi, y, lam, r2, prior2, bound, work) -> ok``
-    (arrays as ctypes addresses of C-contiguous float64), or None where it cannot be built
-    here (the reason logged once)."""
-    global _fn, _failed
-    if _fn is None and _failed is None:
-        try:
-            lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-shared-rls",
-                                                   default_cache_root() / "native", FLAGS)))
-            fn = lib.rampnet_shared_rls
-            fn.argtypes = [ctypes.c_int, ctypes.c_int, *[ctypes.c_void_p] * 4,
-                           *[ctypes.c_double] * 4, ctypes.c_void_p]
-            fn.restype = ctypes.c_int
-            _fn = fn
-        except Exception as exc:  # noqa: BLE001 - any failure: keep the NumPy update
-            _failed = f"{type(exc).__name__}: {exc}"
-            log.info("last-layer RLS in C unavailable (%s): the NumPy update runs", _failed)
-    return _fn
-
-
-def address(a: np.ndarray) -> int:
-    """The data address of a C-contiguous float64 array (ValueError otherwise)."""
-    if a.dtype != np.float64 or not a.flags.c_contiguous:
-        raise ValueError("a C-contiguous float64 array is required")
-    return a.ctypes.data
