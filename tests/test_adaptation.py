@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from rampnet.control.adapt import Adapter
+from rampnet.control.adapt.base import Method
+from rampnet.control.adapt.window import UPDATED
 from rampnet.control.settings import AdaptSettings, MpcSettings
 from rampnet.errors import ConfigError
 from rampnet.models.ideal import IdealModel
@@ -128,6 +130,85 @@ def test_adaptation_settings_validate_and_refuse_what_does_not_apply():
         Adapter(AdaptSettings(method="last-layer"), NominalModel(AF, 0.05))
     assert "adapt" not in MpcSettings().to_dict()
     assert MpcSettings(adapt="observer").to_dict()["adapt"]["method"] == "observer"
+
+
+def test_the_methods_table_is_what_settings_and_the_cli_accept():
+    """ADAPTERS (one row per method) is what AdaptSettings validates against and what
+    ``rampnet fly --adapt`` offers, with "off"."""
+    from rampnet.cli import build_parser
+    from rampnet.control.adapt import ADAPTERS
+    from rampnet.control.settings import ADAPT_METHODS
+
+    assert ADAPT_METHODS == ("off", *ADAPTERS) and len(ADAPTERS) == 3
+    assert all(issubclass(m, Method) for m in ADAPTERS.values())
+    for name in ADAPT_METHODS:
+        assert AdaptSettings(method=name).on == (name != "off")
+    fly = build_parser()._subparsers._group_actions[0].choices["fly"]
+    adapt = next(a for a in fly._actions if a.dest == "adapt")
+    assert tuple(adapt.choices) == ADAPT_METHODS
+
+
+class _RidgeMean(Method):
+    """A fourth adaptation method, written here as a new one would be (one class, one row of
+    ADAPTERS): a constant residual, the mean of the accepted measurements shrunk to 0 by a
+    N(0, p0^2) prior, ``sum(y) / (n + r^2 / p0^2)`` (r = measurement_std, p0 =
+    max_acceleration): the posterior mean that the observer's Kalman filter with no process
+    noise computes recursively. Linear only (``angular=False``)."""
+
+    names = ("a_x", "a_y", "a_z")
+
+    def reset(self):
+        self.sum, self.n = np.zeros(3), 0
+
+    def update(self, point, x):
+        y = self.residual(x, self.model.step(*point))
+        code = self.rejected(y)
+        if code is not None:
+            return code
+        self.sum += y
+        self.n += 1
+        return UPDATED
+
+    def _mean(self):
+        s = self.settings
+        return self.sum / (self.n + (s.measurement_std / s.max_acceleration) ** 2)
+
+    def acceleration(self, X, U, h=None):
+        a = np.zeros((X.shape[0], 6))
+        a[:, :3] = self._mean()
+        return a
+
+    def estimate(self, a0):
+        return self._mean()
+
+
+def test_a_new_method_is_one_class_and_one_row_of_the_table(monkeypatch):
+    """The fourth method above (a subclass of Method, Python only) flies in an MPC from one
+    row of ADAPTERS, named in the settings like the others; its flight equals the
+    observer's with no process noise (its second implementation: a Kalman filter, compiled)
+    to 1e-9, with the same counts, and differs from the frozen one."""
+    from rampnet.control import MpcController
+    from rampnet.control.adapt import ADAPTERS
+    from rampnet.flight import fly
+    from rampnet.trajectories import circle
+
+    monkeypatch.setitem(ADAPTERS, "ridge-mean", _RidgeMean)
+    traj = circle(radius=3.0, speed=2.5)
+    runs = {}
+    for name, adapt in (("new", {"method": "ridge-mean", "angular": False}),
+                        ("observer", {"method": "observer", "angular": False,
+                                      "process_std": 0.0}),
+                        ("off", "off")):
+        ctrl = MpcController(NominalModel(AF, 0.05), traj, MpcSettings(adapt=adapt))
+        log = fly(ctrl, Plant(AF, Disturbances.preset("clean-wind-step")), traj, duration=2.0)
+        runs[name] = (log, ctrl.describe().get("adaptation"))
+    (new, d_new), (obs, d_obs), (off, _) = runs["new"], runs["observer"], runs["off"]
+    assert d_new["method"] == "ridge-mean" and d_new["names"] == ["a_x", "a_y", "a_z"]
+    assert d_new["counts"] == d_obs["counts"] and d_new["counts"]["updates"] > 150
+    np.testing.assert_allclose(new.series["adapt"], obs.series["adapt"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(new.x, obs.x, atol=1e-9)
+    assert np.abs(new.series["adapt"][-1]).max() > 0.05       # it estimated something
+    assert np.abs(new.x - off.x).max() > 1e-4                 # and the flight felt it
 
 
 # ------------------------------------------------------------------ estimators, open loop

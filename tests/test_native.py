@@ -40,3 +40,57 @@ def test_compiler_errors_and_a_missing_compiler_raise(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     with pytest.raises(RuntimeError, match="not found"):
         compiled_library(SOURCE + "\n", "t", tmp_path)
+
+
+def _adaptation_units():
+    """The C sources of the adaptation's steps as their builders join them (the prelude and
+    the package's files, less the generated code, which they declare)."""
+    from rampnet.control.adapt import last_layer, symbolic
+    from rampnet.control.adapt.window import c_prelude, c_source
+    from rampnet.native import package_sources
+
+    return {"symbolic step": c_source(*symbolic.C_FILES),
+            "last-layer step": c_source(last_layer.NO_STAGE, *last_layer.C_FILES),
+            "shared RLS": package_sources("rampnet.control.adapt",
+                                          *(f"c/{n}" for n in last_layer.RLS_FILES)),
+            "prelude": c_prelude()}
+
+
+@needs_cc
+@pytest.mark.parametrize("unit", ["symbolic step", "last-layer step", "shared RLS"])
+def test_the_adaptation_c_compiles_without_warnings(unit, tmp_path):
+    """Each C source of the adaptation's steps, as built, with -Wall -Wextra as errors."""
+    import subprocess
+
+    src = tmp_path / "unit.c"
+    src.write_text(_adaptation_units()[unit])
+    res = subprocess.run(["cc", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", str(src)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def test_every_adaptation_c_file_is_built_and_packaged():
+    """Each file in control/adapt/c/ is part of a step's source, and the wheel carries them
+    (pyproject's package data); the C names the counters and codes of window.py, not
+    numbers."""
+    import sys
+    from pathlib import Path
+
+    import rampnet.control.adapt as pkg
+    from rampnet.control.adapt.window import COUNTS
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
+    files = sorted(p.name for p in (Path(pkg.__file__).parent / "c").glob("*.c"))
+    units = _adaptation_units()
+    for name in files:
+        text = (Path(pkg.__file__).parent / "c" / name).read_text()
+        assert any(text in u for u in units.values()), name
+        assert "counts[" not in text.replace("counts[RN_COUNT_", ""), name
+    root = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((root / "pyproject.toml").read_text())
+    assert "c/*.c" in data["tool"]["setuptools"]["package-data"]["rampnet.control.adapt"]
+    assert all(f"#define RN_COUNT_{c.upper()} {i}" in units["prelude"]
+               for i, c in enumerate(COUNTS))

@@ -45,8 +45,6 @@ summary.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from rampnet.control.adapt import base
 from rampnet.control.adapt.base import Method
 from rampnet.control.adapt.kalman import RandomWalkKf
@@ -56,8 +54,6 @@ from rampnet.control.adapt.params import Params
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel, ModelForm
 
-if TYPE_CHECKING:
-    from rampnet.control.settings import AdaptSettings
 
 __all__ = ["ADAPTERS", "Adapter", "Method", "RandomWalkKf", "SharedRls", "make_adapter"]
 
@@ -71,7 +67,7 @@ class Adapter(base.Adapter):
     """The :class:`~rampnet.control.adapt.base.Adapter` of the method
     ``settings.method`` names in :data:`ADAPTERS`."""
 
-    def __init__(self, settings: AdaptSettings, model: DynamicsModel,
+    def __init__(self, settings, model: DynamicsModel,
                  form: ModelForm | None = None) -> None:
         method = ADAPTERS.get(settings.method)
         if method is None:
@@ -79,7 +75,7 @@ class Adapter(base.Adapter):
         super().__init__(settings, model, method, form)
 
 
-def make_adapter(settings: AdaptSettings, model: DynamicsModel,
+def make_adapter(settings, model: DynamicsModel,
                  form: ModelForm | None = None) -> Adapter | None:
     """The adapter ``settings`` names for ``model`` (entering as ``form``), None when
     adaptation is off."""

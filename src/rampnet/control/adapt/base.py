@@ -5,12 +5,16 @@ control step either as its method's one C call (:meth:`Method.native_step`) or o
 method's Python path, its reference. A method supplies its estimator: ``names``,
 ``reset``, ``update(point, x) -> code``, ``acceleration(X, U, h)`` and ``estimate(a0)``;
 where it has a faster form, ``offsets``, ``update_offsets`` and ``native_step`` too.
+
+``settings`` is an :class:`~rampnet.control.settings.AdaptSettings` throughout, not imported
+here: that module validates a method's name against this package's table, and an import
+back (even for a type) would close a circle.
 """
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
 
@@ -19,8 +23,6 @@ from rampnet.control.adapt.window import (COUNTED, COUNTS, REJECTED_GATE, REJECT
 from rampnet.models.base import DynamicsModel, ModelForm
 from rampnet.quadrotor.dynamics import NX
 
-if TYPE_CHECKING:
-    from rampnet.control.settings import AdaptSettings
 
 __all__ = ["Adapter", "Method", "Prediction", "state_offsets"]
 
@@ -91,7 +93,7 @@ class Method:
 
     names: tuple[str, ...] = ()
 
-    def __init__(self, settings: AdaptSettings, model: DynamicsModel,
+    def __init__(self, settings, model: DynamicsModel,
                  prediction: Prediction) -> None:
         self.settings, self.model, self.prediction = settings, model, prediction
         self.dt = float(model.dt)
@@ -165,14 +167,14 @@ class Adapter:
     :meth:`record` (one per control step).
 
     Args:
-        settings: the adaptation.
+        settings: the adaptation (:class:`~rampnet.control.settings.AdaptSettings`).
         model: the MPC's model.
         method: the method's class (``Method`` subclass).
         form: the model's :class:`~rampnet.models.base.ModelForm` (the controller's;
             ``model.form()`` when not given).
     """
 
-    def __init__(self, settings: AdaptSettings, model: DynamicsModel, method: type[Method],
+    def __init__(self, settings, model: DynamicsModel, method: type[Method],
                  form: ModelForm | None = None) -> None:
         self.settings, self.model = settings, model
         form = model.form() if form is None else form

@@ -40,8 +40,11 @@ log = logging.getLogger(__name__)
 
 __all__ = ["LastLayer", "LastLayerStep", "SharedRls", "last_layer_step", "rls_step"]
 
-#: the flags of the RLS step built alone (SharedRls's C update)
-RLS_FLAGS = ("-O3", "-fno-math-errno")
+#: the C files (``c/``) of the RLS step built alone (SharedRls's C update), and its flags
+RLS_FILES, RLS_FLAGS = ("shared_rls.c",), ("-O3", "-fno-math-errno")
+#: the C files of the whole step, compiled after the generated functions (and, for a model
+#: with no symbolic step, :data:`NO_STAGE` first)
+C_FILES, NO_STAGE = ("window.c", "shared_rls.c", "last_layer_step.c"), "no_stage.c"
 
 _rls_fn = None
 _rls_failed: str | None = None
@@ -54,7 +57,7 @@ def rls_step():
     global _rls_fn, _rls_failed
     if _rls_fn is None and _rls_failed is None:
         try:
-            source = package_sources(__package__, "c/shared_rls.c")
+            source = package_sources(__package__, *(f"c/{n}" for n in RLS_FILES))
             lib = ctypes.CDLL(str(compiled_library(source, "rampnet-shared-rls",
                                                    default_cache_root() / "native", RLS_FLAGS)))
             fn = lib.rampnet_shared_rls
@@ -320,8 +323,7 @@ def last_layer_step(method: LastLayer, n: int, ring: Ring, counts: np.ndarray, e
             cg.add(renamed(stage, "rn_stage"))
         cg.add(kf_function("rn_kf", 3, s.angular_process_std ** 2,
                            s.angular_measurement_std ** 2))
-        files = (("no_stage.c",) if stage is None else ()) + (
-            "window.c", "shared_rls.c", "last_layer_step.c")
+        files = ((NO_STAGE,) if stage is None else ()) + C_FILES
         lib_path = compiled_library(cg.dump() + c_source(*files), "rampnet-last-layer",
                                     default_cache_root() / "native", ("-O3",))
         return LastLayerStep(ctypes.CDLL(str(lib_path)), method, n, ring, counts, entry)

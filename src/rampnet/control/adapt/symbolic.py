@@ -40,6 +40,9 @@ from rampnet.quadrotor.dynamics import NU, NX
 
 log = logging.getLogger(__name__)
 
+#: the C files of the step (``c/``), compiled after the generated functions
+C_FILES = ("window.c", "symbolic_step.c")
+
 __all__ = ["Buffered", "SymbolicMethod", "NativeStep", "native_step"]
 
 
@@ -327,7 +330,7 @@ def native_step(method: SymbolicMethod, n: int, ring: Ring, counts: np.ndarray, 
         cg = ca.CodeGenerator("rampnet_adapt.c", {"with_header": False})
         cg.add(renamed(method.fused_function(n), "rn_fused"))
         cg.add(renamed(method.offsets_function(n), "rn_offsets"))
-        source = cg.dump() + c_source("window.c", "symbolic_step.c")
+        source = cg.dump() + c_source(*C_FILES)
         lib_path = compiled_library(source, "rampnet-adapt", default_cache_root() / "native")
         return NativeStep(ctypes.CDLL(str(lib_path)), method, n, ring, counts, entry)
     except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
