@@ -434,7 +434,7 @@ class _NumpyRls:
 
 
 def _params_core(prior, r, lam, lo, hi):
-    """The params method with no model step (the prediction comes whole as c)."""
+    """The params method with no model step (the prediction is 0: the measured v is y dt)."""
     from rampnet.control.adapt.base import Prediction
     from rampnet.control.adapt.params import Params
 
@@ -443,8 +443,8 @@ def _params_core(prior, r, lam, lo, hi):
 
 
 def test_the_compiled_params_update_is_the_numpy_rls():
-    """The compiled adapter's RLS update and regressor (with no model step: the prediction
-    comes whole as c) against the NumPy RLS, 1e-12."""
+    """The compiled params update and regressor (with no model step: the prediction is 0)
+    against the NumPy RLS, 1e-12."""
     rng = np.random.default_rng(4)
     prior, lo, hi = np.array([0.3, 0.5, 0.5, 0.2, 3.0, 3.0]), -np.ones(6), 2 * np.ones(6)
     core, ref = _params_core(prior, 0.5, 0.98, lo, hi), _NumpyRls(prior, 0.5, 0.98, lo, hi)
