@@ -40,7 +40,7 @@ class AdaptSettings:
             thrust noise per rotor at 500 Hz: ~7 rad/s^2 over 0.05 s on the Hummingbird).
         angular_process_std: random-walk std of the angular residual per update, rad/s^2.
         forgetting: RLS forgetting factor in (0.9, 1] (params, last-layer).
-        prior_std: RLS: prior std of each parameter (scaled per parameter, see adapt.py).
+        prior_std: RLS: prior std of each parameter (scaled per parameter, see adapt/params.py).
         angular: also estimate the body angular acceleration residual.
         max_acceleration: bound on each linear correction component, m/s^2 (clipped, counted).
         max_angular: bound on each angular correction component, rad/s^2.

@@ -54,11 +54,10 @@ from rampnet.control.adapt.params import Params
 from rampnet.errors import ConfigError
 from rampnet.models.base import DynamicsModel, ModelForm
 
-
 __all__ = ["ADAPTERS", "Adapter", "Method", "RandomWalkKf", "SharedRls", "make_adapter"]
 
-#: the adaptation methods by name (``AdaptSettings.method``, with "off":
-#: :func:`rampnet.control.settings.adapt_methods`): a :class:`~.base.Method` each
+#: the adaptation methods by name (``AdaptSettings.method``; with "off",
+#: :data:`rampnet.control.settings.ADAPT_METHODS`): a :class:`~.base.Method` each
 ADAPTERS: dict[str, type[Method]] = {"observer": Observer, "params": Params,
                                      "last-layer": LastLayer}
 

@@ -23,7 +23,6 @@ from rampnet.control.adapt.window import (COUNTED, COUNTS, REJECTED_GATE, REJECT
 from rampnet.models.base import DynamicsModel, ModelForm
 from rampnet.quadrotor.dynamics import NX
 
-
 __all__ = ["Adapter", "Method", "Prediction", "state_offsets"]
 
 _COUNT_INDEX = {name: i for i, name in enumerate(COUNTS)}
