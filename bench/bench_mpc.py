@@ -139,9 +139,10 @@ def round_robin_step_times(models: dict, calls: int = 600, N: int = 20, adapt: s
 
     af = hummingbird()
     traj = circle(radius=3.0, speed=1.0)
-    pairs = {name: m if isinstance(m, tuple) else (m, adapt) for name, m in models.items()}
-    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=a))
-             for name, (m, a) in pairs.items()}
+    pairs = {name: (m + ({},))[:3] if isinstance(m, tuple) else (m, adapt, {})
+             for name, m in models.items()}
+    ctrls = {name: MpcController(m, traj, MpcSettings(horizon=N * m.dt, N=N, adapt=a, **more))
+             for name, (m, a, more) in pairs.items()}
     if states is None:
         rng = np.random.default_rng(0)
         times = np.arange(calls) * 0.01 + 2.0
@@ -371,6 +372,40 @@ def adaptation_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
     return lines
 
 
+#: the rotor lag of the actuator-state table (s)
+ACTUATOR_TAU = 0.03
+
+
+def actuator_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
+    """Markdown lines: the median controller call (N = 20) of each model without and with the
+    rotor thrusts as states (tau = :data:`ACTUATOR_TAU`), the two taking turns of
+    :data:`ADAPT_BLOCK` consecutive states of a flight, median of ``repeats`` rounds; the
+    ratio is of the medians (target, issue 30: <= 1.3x per model)."""
+    names = [m for m in zoo if m != "ideal-mpc"]
+    states = flight_states(calls)
+    wall = {(m, v): [] for m in names for v in ("off", "lag")}
+    for r in range(repeats + 1):  # round 0: warm-up (build or load each cached solver)
+        for m in names:
+            group = {"off": (zoo[m], "off"),
+                     "lag": (zoo[m], "off", {"motor_time_constant": ACTUATOR_TAU})}
+            res = round_robin_step_times(group, 20 if r == 0 else calls, block=ADAPT_BLOCK,
+                                         states=states)
+            if r:
+                for v, (w, _) in res.items():
+                    wall[m, v].append(float(np.median(w)))
+    lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at a flight's states, "
+             f"median of {repeats} rounds, one core; without and with the rotor thrusts as "
+             f"states (tau = {1e3 * ACTUATOR_TAU:g} ms: 17 states, the lag's timing term "
+             "compiled into the model), taking turns of "
+             f"{ADAPT_BLOCK} states:", "", "| model | 13 states | 17 states | ratio |",
+             "|---|---|---|---|"]
+    for m in names:
+        off, lag = (statistics.median(wall[m, v]) for v in ("off", "lag"))
+        lines.append(f"| {m} | {off:.3f} | {lag:.3f} | {lag / off:.2f} |")
+    lines += ["", "Target (issue 30): at most 1.3x per model at N = 20."]
+    return lines
+
+
 def flight_wall_time() -> float:
     """Wall time (s) of `run_flight` for the default 20 s flight (100 Hz control, 500 Hz plant)."""
     from rampnet.flightspec import FlightSpec, run_flight
@@ -394,12 +429,22 @@ def main() -> None:
                         help="only the table against N (no flights, no old paths)")
     parser.add_argument("--only-adaptation", action="store_true",
                         help="only the table of online adaptation's extra cost")
+    parser.add_argument("--only-actuator", action="store_true",
+                        help="only the table of the rotor thrusts as states (issue 30)")
     args = parser.parse_args()
     _pin_one_core()
     from rampnet.benchreport import machine_line, update_section
     from rampnet.quadrotor import hummingbird
 
     horizons = [int(n) for n in args.horizons.split(",")]
+    if args.only_actuator:
+        text = "\n".join([f"One core; {machine_line()}.", ""]
+                         + actuator_table(model_zoo(hummingbird()), args.repeats))
+        sys.stdout.write(text + "\n")
+        if args.write:
+            update_section(args.write, "bench_actuator",
+                           "## The rotor thrusts as MPC states: step cost\n\n" + text)
+        return
     if args.only_adaptation:
         lines = [f"One core; {machine_line()}.", ""]
         lines += adaptation_table(model_zoo(hummingbird()), args.repeats)
