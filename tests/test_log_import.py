@@ -227,7 +227,10 @@ def test_logger_layouts_xyzw_columns_and_world_rates_read_right(clean_log, tmp_p
 @pytest.mark.parametrize("case, match", [
     ("xyzw_under_wxyz", r"rule 'attitude_kinematics'.*likely quaternion order \[x, y, z, w\]"),
     ("degrees", r"rule 'attitude_kinematics'.*likely rates in deg/s"),
-    ("world_rates_as_body", r"rule 'attitude_kinematics'.*worst row"),
+    # issue 31: judged on the grid, the rate frame is named too (was: "worst row" only),
+    # and the worst row by its file line and time
+    ("world_rates_as_body", r"rule 'attitude_kinematics'.*at line \d+ \(t = [\d.]+ s\)"
+                            r".*likely world-frame rates"),
 ])
 def test_layout_mistakes_are_refused_by_name(case, match, tmp_path, capsys):
     t, x, u = _log_rows(duration=6.0)

@@ -414,8 +414,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         _same_airframe(given, TransitionDataset.load(args.data).airframe,
                        f"dataset {args.data}")
+    checks, _ = _check_settings(args)
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
-                    config=sets, budget=args.budget,
+                    config=sets, budget=args.budget, checks=checks,
                     motor_time_constant=args.motor_time_constant,
                     announce=lambda line: sys.stdout.write(line + "\n"))
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
@@ -431,10 +432,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _check_settings(args: argparse.Namespace):
+    """(rules, stored settings) of --checks / --check, or (None, None) where neither is given
+    (a trainer then re-runs the checks the dataset was imported with)."""
+    from rampnet.learning.check_profiles import parse_checks, rules_for, settings_of
+
+    if args.checks is None and not args.check:
+        return None, None
+    profile, overrides = args.checks or "default", parse_checks(args.check)
+    return rules_for(profile, overrides), settings_of(profile, overrides)
+
+
 def _cmd_import(args: argparse.Namespace) -> int:
-    from rampnet.learning.dataset import TransitionDataset
-    from rampnet.learning.log_import import import_log
-    from rampnet.learning.validate import DataRules, validate_dataset
+    from rampnet.learning.check_profiles import rules_for, settings_of
+    from rampnet.learning.log_import import import_logs
     from rampnet.quadrotor import hummingbird
 
     for csv in args.csv:
@@ -460,15 +471,16 @@ def _cmd_import(args: argparse.Namespace) -> int:
         if not sep or not key:
             raise ConfigError("--holdout", args.holdout, "KEY=VALUE (a flight metadata field)")
         holdout = (key.strip(), value.strip())
-    parts = [import_log(csv, args.dt, airframe, quat_order=args.quat_order,
-                        rate_frame=args.rate_frame, command_range=rng,
-                        thrust_curve=args.thrust_curve, step_tol=args.step_tol,
-                        max_gap=args.max_gap) for csv in args.csv]
-    data = TransitionDataset.concatenate(parts) if len(parts) > 1 else parts[0]
-    # the physical checks every trainer runs, now (a short log may still be concatenated
-    # later, so no minimum count here)
-    seen = validate_dataset(data, airframe, DataRules(min_transitions=1),
-                            source=f"import of {', '.join(map(str, args.csv))}")
+    rules, settings = _check_settings(args)
+    if rules is None:
+        rules, settings = rules_for("default"), settings_of("default", {})
+    # read, cleaned, resampled, and the physical checks every trainer runs, in one pass
+    # over every file (a short log may still be concatenated later: no minimum count here)
+    data, seen = import_logs(args.csv, args.dt, airframe, quat_order=args.quat_order,
+                             rate_frame=args.rate_frame, command_range=rng,
+                             thrust_curve=args.thrust_curve, step_tol=args.step_tol,
+                             max_gap=args.max_gap, rules=rules, velocity=args.velocity,
+                             settings=settings)
     outputs = [(data, args.out)]
     if holdout:
         rest, held = data.split_by(*holdout)
@@ -476,12 +488,15 @@ def _cmd_import(args: argparse.Namespace) -> int:
         check_output(hold_out, "--holdout-out", folder=False)
         check_distinct({f"--csv {c}": c for c in args.csv}, {"--holdout-out": hold_out})
         outputs = [(rest, args.out), (held, hold_out)]
-    for part, flight in zip(parts, args.csv):
-        fit = part.flights[0].get("thrust_map")
+    for flight in data.flights:
+        fit = flight.get("thrust_map")
         if fit:
-            sys.stdout.write(f"{flight}: thrust map scale {fit['scale']:.4g} (full command "
-                             f"{max(fit['full_command_N']):.4g} N), vertical residual "
+            sys.stdout.write(f"{flight.get('csv')}: thrust map scale {fit['scale']:.4g} (full "
+                             f"command {max(fit['full_command_N']):.4g} N), vertical residual "
                              f"{fit['residual_mps2']:.3g} m/s^2 RMS\n")
+        line = _counts_line(flight.get("check_counts") or {})
+        if line:
+            sys.stdout.write(f"{flight.get('csv')}: {line}\n")
     for part, path in outputs:
         path = part.save(path)
         sys.stdout.write(f"{len(part)} transitions over T = {args.dt:g} s from "
@@ -490,6 +505,26 @@ def _cmd_import(args: argparse.Namespace) -> int:
                      f"scale {seen['thrust_scale']:.3g}, residual accel p99 "
                      f"{seen['residual_accel_p99']:.3g} m/s^2\n")
     return EXIT_OK
+
+
+def _counts_line(counts: dict) -> str:
+    """What the import's checks did to one flight, in words ("" when nothing)."""
+    said = []
+    for key, words in (("held_rows_bridged", "held samples bridged"),
+                       ("held_rows_cropped", "held rows cropped at the end"),
+                       ("held_gap_steps_dropped", "steps over longer holes dropped"),
+                       ("idle_rows", "idle commands clipped to zero thrust"),
+                       ("dropped_static_rows", "static rows dropped"),
+                       ("dropped_time_consistency", "rows past the residual limits dropped"),
+                       ("dropped_attitude_kinematics", "attitude jumps dropped")):
+        if counts.get(key):
+            said.append(f"{counts[key]} {words}")
+    scale = counts.get("velocity_scale")
+    if scale is not None and abs(scale - 1.0) > 0.01:
+        said.append(f"velocities {scale:.4g} x the positions' derivative")
+    if counts.get("velocity") == "positions":
+        said.append("velocities from the positions")
+    return ", ".join(said)
 
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
@@ -684,6 +719,20 @@ class _FieldsHelpParser(_Parser):
         return super().format_help()
 
 
+def _add_check_arguments(p: argparse.ArgumentParser, trainer: bool = False) -> None:
+    """--checks PROFILE and --check RULE=VALUE (docs/data-checks.md), alike in import and
+    every trainer."""
+    from rampnet.learning.check_profiles import PROFILES
+
+    p.add_argument("--checks", choices=tuple(PROFILES),
+                   help="the data checks' profile (docs/data-checks.md): strict, default or "
+                        "lenient" + ("; default: the settings the dataset was imported with, "
+                                     "else default" if trainer else "; default: default"))
+    p.add_argument("--check", action="append", metavar="RULE=VALUE",
+                   help="one limit of the data checks after the profile (repeatable), e.g. "
+                        "max_bad_fraction=0.2, max_held_gap=0.2, thrust_scale_range=0.4,2.5")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rampnet", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="count", default=0,
@@ -773,6 +822,7 @@ def build_parser() -> argparse.ArgumentParser:
         k.add_argument("--set", action="append", metavar="FIELD=VALUE",
                        help="set one field of the training config (repeatable; see below): "
                             "numbers, true/false, none, comma-separated tuples")
+        _add_check_arguments(k, trainer=True)
         k.set_defaults(func=_cmd_train)
 
     im = sub.add_parser("import", help="turn a CSV flight log into a dataset D over step T",
@@ -797,6 +847,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "log's median step, in steps (default 0.02)")
     im.add_argument("--max-gap", type=_positive_float("--max-gap"),
                     help="longest allowed interval between rows, s (default 2.5 log steps)")
+    im.add_argument("--velocity", choices=("logged", "positions"), default="logged",
+                    help="the velocity columns as logged, or derived from the positions "
+                         "(central differences: for an estimator whose velocity is off by a "
+                         "scale)")
+    _add_check_arguments(im)
     im.add_argument("--holdout", metavar="KEY=VALUE",
                     help="write the flights whose metadata KEY is VALUE to --holdout-out")
     im.add_argument("--holdout-out", type=Path,

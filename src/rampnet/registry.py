@@ -533,7 +533,7 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
           seed: int | None = None, n_points: int | None = None, data_ratio: float | None = None,
           threads: int | None = None, progress: bool = False, config: dict | None = None,
           budget: str = "auto", announce=None, motor_time_constant: float | str = 0.0,
-          **opts) -> Trained:
+          checks=None, **opts) -> Trained:
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
 
     Used by ``rampnet train`` and by the experiment sweeps, so that a model trained from the
@@ -564,17 +564,34 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
             everything else (``rampnet train KIND --set FIELD=VALUE``); e.g. the GP's own
             ``n_points``, which the ``n_points`` argument above (|P| + |D|) is not. The sweeps
             pass the whole resolved config here (:func:`resolve_train_config`).
+        checks: the data checks' limits (a :class:`rampnet.learning.validate.DataRules`,
+            e.g. :func:`rampnet.learning.check_profiles.rules_for`); default the settings the
+            dataset was imported with (its ``meta["checks"]``), else the default profile.
+            Rows past a row limit are dropped (counted, warned) before training.
 
     The model is trained for the airframe the dataset was recorded with (its file says which;
     the model file records it, and flying the model checks it against the vehicle's).
     """
     from rampnet.learning.dataset import TransitionDataset
+    import logging
+
+    import numpy as np
+
+    from rampnet.learning.check_profiles import rules_of_dataset
     from rampnet.learning.validate import validate_dataset
 
     method = method_of_kind(kind)
     data = TransitionDataset.load(data_path)
     airframe = data.airframe
-    validate_dataset(data, airframe, source=f"dataset {data_path}")
+    if checks is None:
+        checks, words = rules_of_dataset(data)
+        if words != "default":
+            logging.getLogger(__name__).info("dataset %s: data checks %s (as imported)",
+                                             data_path, words)
+    seen = validate_dataset(data, airframe, checks, source=f"dataset {data_path}")
+    if not seen["keep"].all():
+        data = data.take(np.flatnonzero(seen["keep"]), "rows past the data checks' limits "
+                                                       "dropped before training")
     tau, identified = resolve_motor_time_constant(motor_time_constant, data)
     if tau > 0.0:
         from rampnet.learning.actuator_data import lagged_transitions

@@ -103,6 +103,11 @@ class TransitionDataset:
                                  self.airframe, {**self.meta, "derived": note},
                                  self.flight[idx], list(self.flights))
 
+    def take(self, idx, note: str) -> "TransitionDataset":
+        """The rows ``idx`` (indices, in order) with every flight's metadata; ``note`` says
+        why (``meta["derived"]``)."""
+        return self._take(np.asarray(idx, dtype=np.int64), note)
+
     def split_by(self, key: str | None = None, value=None, *, flights=None
                  ) -> tuple["TransitionDataset", "TransitionDataset"]:
         """(rest, held): whole flights held out, those whose metadata ``key`` equals

@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset, check_columns, csv_rows
-from rampnet.learning.validate import DataRules, attitude_kinematics, kinematic_hint
+from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
+                                       kinematic_hint, validate_dataset)
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,8 @@ class LogTable:
     inputs: np.ndarray
     input_kind: str  # "thrust" (N) or "command" (normalised to [0, 1])
     meta: dict
+    #: (K,) the file's line number of each row (messages name it), None where not a text file
+    line: np.ndarray | None = None
 
 
 def _quat_from_world_rates(q: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -65,12 +68,17 @@ def _quat_from_world_rates(q: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
                     rate_frame: str = "body",
-                    command_range: tuple[float, float] = (0.0, 1.0)) -> LogTable:
+                    command_range: tuple[float, float] = (0.0, 1.0), *,
+                    min_command: float = -1.0) -> LogTable:
     """Read one CSV flight log (columns: module docstring) into the project's conventions.
 
+    Commands below ``command_range``'s low end down to ``min_command`` (normalised: 0 = LO,
+    1 = HI; e.g. -1: PWM 0 with 1000,2000) are idle: clipped to 0 (zero thrust) and counted
+    (``meta["idle_rows"]``).
+
     ConfigError names a missing, unknown or repeated column, an option that does not fit
-    the header, the first line that is not numbers and the first command outside
-    ``command_range`` (row and value).
+    the header, the first line that is not numbers and the first command above
+    ``command_range`` or below ``min_command`` (row, line and value).
     """
     if quat_order not in (None, "wxyz", "xyzw"):
         raise ConfigError("--quat-order", quat_order, "wxyz or xyzw")
@@ -105,6 +113,7 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
     check_columns(header, wanted, "t,px,py,pz,vx,vy,vz,wx,wy,wz, the quaternion as "
                   "qw,qx,qy,qz or q0..q3, and T0..T3 (N) or m0..m3 (commands), each once")
     rows = csv_rows(body, header, wanted)
+    lines_of = np.array([n for n, _ in body[1:]], dtype=np.int64)
     col = {c: rows[:, i] for i, c in enumerate(wanted)}
     q = np.stack([col[c] for c in quat], axis=1)
     if quat == POSITIONAL_QUAT and quat_order == "xyzw":
@@ -119,15 +128,20 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
     if inputs == COMMAND_COLUMNS:
         kind = "command"
         u = (u - lo) / (hi - lo)
-        bad = ~((u >= -1e-9) & (u <= 1 + 1e-9)).all(axis=1) & np.isfinite(u).all(axis=1)
+        floor = min(float(min_command), 0.0) - 1e-9
+        bad = ~((u >= floor) & (u <= 1 + 1e-9)).all(axis=1) & np.isfinite(u).all(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise ConfigError("log m0..m3", f"{(u[i] * (hi - lo) + lo).tolist()} at row {i}",
-                              f"motor commands in --command-range [{lo:g}, {hi:g}]")
+            raise ConfigError("log m0..m3", f"{(u[i] * (hi - lo) + lo).tolist()} at row {i} "
+                              f"(line {lines_of[i]})",
+                              f"motor commands in --command-range [{lo:g}, {hi:g}] (idle "
+                              f"commands down to {lo + min(min_command, 0.0) * (hi - lo):g}: "
+                              "--check min_command=C, normalised)")
+        meta["idle_rows"] = int((u < -1e-9).any(axis=1).sum())
         u = np.clip(u, 0.0, 1.0)
     meta.update({"quat_columns": ",".join(quat), "quat_order": quat_order or "wxyz",
                  "rate_frame": rate_frame, "inputs": kind})
-    return LogTable(col["t"], x, u, kind, meta)
+    return LogTable(col["t"], x, u, kind, meta, lines_of)
 
 
 def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
@@ -177,7 +191,9 @@ def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airfra
 def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dict:
     """Attitude steps between consecutive log rows against the logged body rates
     (:func:`rampnet.learning.validate.attitude_kinematics`); ConfigError naming the likely
-    layout mistake (quaternion order, rate frame, deg/s) and the worst row."""
+    layout mistake (quaternion order, rate frame, deg/s) and the worst row. A diagnostic of
+    the raw rows: the import judges the same on the grid (:func:`import_tables`), where a
+    quantised quaternion's noise does not dominate."""
     rules = rules or DataRules()
     t, x = table.t, table.x
     q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
@@ -204,38 +220,178 @@ def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dic
 def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = None, *,
                quat_order: str | None = None, rate_frame: str = "body",
                command_range: tuple[float, float] = (0.0, 1.0), thrust_curve: float = 1.0,
-               step_tol: float | None = None, max_gap: float | None = None
-               ) -> TransitionDataset:
-    """One CSV flight log -> a dataset of one flight over step ``T`` (s): read
-    (:func:`read_flight_csv`), checked for kinematic consistency, commands mapped to thrust
-    (:func:`fit_thrust_map`, its scale and residual in the flight's metadata under
-    ``thrust_map``), resampled onto the grid (:meth:`TransitionDataset.from_log`)."""
+               step_tol: float | None = None, max_gap: float | None = None,
+               rules: DataRules | None = None, velocity: str = "logged",
+               check: bool = True) -> TransitionDataset:
+    """One CSV flight log -> a dataset of one flight over step ``T`` (s):
+    :func:`import_logs` of that one file (``check=False``: read, cleaned and resampled, the
+    physical checks left to the caller)."""
+    if not check:
+        rules = rules or DataRules()
+        table = read_flight_csv(path, quat_order, rate_frame, command_range,
+                                min_command=rules.min_command)
+        return table_dataset(table, T, airframe, thrust_curve=thrust_curve,
+                             step_tol=step_tol, max_gap=max_gap, rules=rules,
+                             velocity=velocity)[0]
+    return import_logs([path], T, airframe, quat_order=quat_order, rate_frame=rate_frame,
+                       command_range=command_range, thrust_curve=thrust_curve,
+                       step_tol=step_tol, max_gap=max_gap, rules=rules, velocity=velocity)[0]
+
+
+def import_logs(paths, T: float, airframe: Airframe | None = None, *,
+                quat_order: str | None = None, rate_frame: str = "body",
+                command_range: tuple[float, float] = (0.0, 1.0), **options
+                ) -> tuple[TransitionDataset, dict]:
+    """CSV flight logs -> one dataset (a flight per file) and the checks' measures:
+    every file read (:func:`read_flight_csv`), then :func:`import_tables`; a file that cannot
+    be read is reported with every other failure at once."""
+    rules = options.get("rules") or DataRules()
+    tables, failed = [], []
+    for path in paths:
+        try:
+            tables.append(read_flight_csv(path, quat_order, rate_frame, command_range,
+                                          min_command=rules.min_command))
+        except ConfigError as exc:
+            failed.append(Failure(Path(path).name, "", None, "", message=str(exc)))
+    return import_tables(tables, T, airframe, failed=failed, **options)
+
+
+def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = None, *,
+                  thrust_curve: float = 1.0, step_tol: float | None = None,
+                  max_gap: float | None = None, rules: DataRules | None = None,
+                  velocity: str = "logged", settings: dict | None = None,
+                  source: str = "import", failed: list | None = None
+                  ) -> tuple[TransitionDataset, dict]:
+    """Logs as read -> one dataset of their flights, checked in one pass.
+
+    Each table is cleaned and resampled (:func:`table_dataset`); the flights together go
+    through :func:`rampnet.learning.validate.validate_dataset` (its messages name each
+    flight's file, line and time); rows past a row limit are dropped, counted in the
+    flight's metadata (``check_counts``). ``settings`` (profile and overrides,
+    :func:`rampnet.learning.check_profiles.settings_of`) are stored in the dataset's
+    metadata (``checks``) for the trainers to re-run the same checks. DataCheckError lists
+    every file that cannot be read or resampled and every rule every flight breaks.
+
+    Returns (dataset, measures of validate_dataset).
+    """
     from rampnet.quadrotor.params import hummingbird
 
     airframe = airframe or hummingbird()
-    table = read_flight_csv(path, quat_order, rate_frame, command_range)
+    rules = rules or DataRules()
+    fails = list(failed or [])
+    parts, located = [], []
+    for table in tables:
+        name = Path(str(table.meta.get("csv") or table.meta.get("ulog") or "log")).name
+        try:
+            part, where = table_dataset(table, T, airframe, thrust_curve=thrust_curve,
+                                        step_tol=step_tol, max_gap=max_gap, rules=rules,
+                                        velocity=velocity, name=name)
+        except DataCheckError as exc:
+            fails.extend(exc.failures)
+            continue
+        except ConfigError as exc:
+            fails.append(Failure(name, "", None, "", message=str(exc)))
+            continue
+        parts.append(part)
+        located.append(where)
+    if not parts:
+        raise DataCheckError(source, fails)
+    data = TransitionDataset.concatenate(parts) if len(parts) > 1 else parts[0]
+    try:
+        seen = validate_dataset(data, airframe, replace(rules, min_transitions=1), source,
+                                locate=lambda f, k: located[f](k))
+    except DataCheckError as exc:
+        raise DataCheckError(source, fails + exc.failures) from None
+    if fails:
+        raise DataCheckError(source, fails)
+    keep = seen["keep"]
+    for f, report in zip(data.flights, seen["flights"]):
+        f.setdefault("check_counts", {}).update({f"dropped_{k}": v
+                                                 for k, v in report["dropped"].items()})
+        for key in ("velocity_scale", "thrust_scale", "kinematic_rel"):
+            if report.get(key) is not None:
+                f["check_counts"][key] = float(report[key])
+    if not keep.all():
+        data = data.take(np.flatnonzero(keep), f"rows past the data checks' limits dropped "
+                                               f"({int((~keep).sum())})")
+    if settings is not None:
+        data.meta["checks"] = settings
+    return data, seen
+
+
+def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *,
+                  thrust_curve: float = 1.0, step_tol: float | None = None,
+                  max_gap: float | None = None, rules: DataRules | None = None,
+                  velocity: str = "logged", name: str = "log"):
+    """One log as read -> (its dataset of one flight over step ``T``, ``where(k) -> str``
+    naming transition k's file line and time): held samples bridged and velocities derived
+    (:mod:`rampnet.learning.log_clean`), the clock checked, commands mapped to thrust
+    (:func:`fit_thrust_map`, its scale and residual in the flight's metadata under
+    ``thrust_map``), resampled onto the grid (:meth:`TransitionDataset.from_log`), the grid
+    steps over a hole longer than ``rules.max_held_gap`` dropped. The counts are in the
+    flight's metadata (``check_counts``). Not the physical checks (:func:`import_tables`)."""
+    from rampnet.learning.log_clean import bridge_held, steps_over, velocity_from_positions
+    from rampnet.quadrotor.params import hummingbird
+
+    if velocity not in ("logged", "positions"):
+        raise ConfigError("--velocity", velocity, "logged or positions")
+    airframe = airframe or hummingbird()
+    rules = rules or DataRules()
     bad = ~np.isfinite(table.inputs).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise ConfigError("log u", f"NaN/inf at row {i} (t = {table.t[i]!r})",
                           "finite values in every row")
+    t = np.asarray(table.t, dtype=np.float64)
+    if len(t) >= 2 and not (np.diff(t) > 0).all():
+        i = int(np.flatnonzero(np.diff(t) <= 0)[0])  # before the held rows are looked at
+        raise ConfigError("log t", f"t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r}",
+                          "strictly increasing times")
+    x, n_rows, held = bridge_held(t, table.x, rules.max_held_gap, rules.max_held_fraction,
+                                  skip=("velocity",) if velocity == "positions" else (),
+                                  name=name)
+    t, u = t[:n_rows], table.inputs[:n_rows]
+    if velocity == "positions":
+        x = velocity_from_positions(t, x)
     meta = dict(table.meta)
-    u = table.inputs
     # the clock, gaps, NaN and quaternion norms first (with thrusts that pass), so a log whose
-    # time is wrong is refused for its time, then the attitude kinematics on the log's rows
-    TransitionDataset.from_log(table.t, table.x, np.broadcast_to(airframe.hover_thrusts,
-                                                                 u.shape),
+    # time is wrong is refused for its time
+    TransitionDataset.from_log(t, x, np.broadcast_to(airframe.hover_thrusts, u.shape),
                                T, airframe, step_tol=step_tol, max_gap=max_gap)
-    check_log_kinematics(table)
     if table.input_kind == "command":
-        fit = fit_thrust_map(table.t, table.x, u, airframe, thrust_curve)
+        fit = fit_thrust_map(t, x, u, airframe, thrust_curve)
         meta["thrust_map"] = fit
         u = fit["scale"] * airframe.max_thrusts * (thrust_curve * u**2
                                                    + (1.0 - thrust_curve) * u)
     meta["airframe_name"] = airframe.name
-    return TransitionDataset.from_log(table.t, table.x, u, T, airframe, step_tol=step_tol,
+    meta["t0_s"] = float(t[0])
+    meta["check_counts"] = {"held_rows_bridged": held["held_rows"],
+                            "held_by_group": held["held_by_group"],
+                            "held_rows_cropped": held["cropped_rows"],
+                            "idle_rows": int(meta.get("idle_rows", 0)),
+                            "velocity": velocity}
+    data = TransitionDataset.from_log(t, x, u, T, airframe, step_tol=step_tol,
                                       max_gap=max_gap, meta=meta)
+    grid_k = np.arange(len(data))
+    over = steps_over(float(t[0]), T, len(data), held["unbridged"])
+    if over.any():
+        if over.all():
+            raise ConfigError(f"{name}: rule 'held_samples'", f"{len(held['unbridged'])} "
+                              f"holes over {rules.max_held_gap:g} s",
+                              "some fresh samples (the log repeats one sample throughout)")
+        grid_k = grid_k[~over]
+        data = data.take(grid_k, "grid steps over unbridged held samples dropped")
+        data.flights[0]["check_counts"]["held_gap_steps_dropped"] = int(over.sum())
+    lines = table.line
+
+    def where(k: int) -> str:
+        tk = float(t[0]) + T * int(grid_k[k])
+        i = max(int(np.searchsorted(t, tk + 1e-9 * T, side="right")) - 1, 0)
+        return (f"line {int(lines[i])} (t = {tk:.6g} s)" if lines is not None
+                else f"t = {tk:.6g} s")
+
+    return data, where
 
 
 __all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "check_log_kinematics",
-           "import_log", "MAX_MAP_SCALE"]
+           "import_log", "import_logs", "import_tables", "table_dataset", "MAX_MAP_SCALE"]

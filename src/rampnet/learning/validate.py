@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import MESSAGE_MAX, ConfigError, RampnetError, shorten
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -41,12 +41,19 @@ DEG = 180.0 / np.pi
 
 @dataclass(frozen=True)
 class DataRules:
-    """Bounds of :func:`validate_dataset` (units: m, m/s, rad/s, m/s^2, rad/s^2, s).
+    """Limits of :func:`validate_dataset` and of the import's log cleaning (units: m, m/s,
+    rad/s, rad, m/s^2, rad/s^2, s; fractions of a flight's rows). Each limit, what it catches
+    and what it was calibrated on is in docs/data-checks.md; profiles and per-rule overrides:
+    :mod:`rampnet.learning.check_profiles` (``--checks``, ``--check RULE=VALUE``).
 
     The physical bounds were measured on this project's disturbed data (``rampnet collect``
     with the ``paper`` and ``calibrated`` presets, D-wide up to 7.5 m/s, ``synthetic_dataset``
     and the stored fixture; figures in docs/reliability.md) and sit several times beyond the
     worst value seen there, so they refuse only what no drag, wind, noise or mismatch explains.
+    Row rules (residuals, attitude jumps, static rows) drop the rows past their limit and
+    refuse a flight only when more than a share of its rows is past it: sensor glitches and
+    estimator resets are a few rows, layout mistakes (a wrong clock, dt, frame or unit) are
+    most of them.
     """
 
     min_transitions: int = 100
@@ -56,7 +63,8 @@ class DataRules:
     max_rate: float = 50.0
     max_duplicate_fraction: float = 0.05
     #: 3 g: D-wide at 7.5 m/s needs at most 6.1 m/s^2 (drag + wind + thrust noise), paper D
-    #: 2.4; beyond 3 g nothing in the plant explains it (a wrong dt, misaligned x_next)
+    #: 2.4; beyond 3 g nothing in the plant explains it (a wrong dt, misaligned x_next, a
+    #: motion-capture glitch, an estimator reset)
     max_residual_accel: float = 30.0
     #: rad/s^2: paper D's thrust noise gives up to 40 (p99 29); 25x that is not a disturbance
     max_residual_alpha: float = 1000.0
@@ -64,17 +72,26 @@ class DataRules:
     warn_residual_accel_p99: float = 10.0
     #: rows with x_next == x (to 1e-12 relative): a flying quadrotor always moves over a step
     #: (gravity alone changes v by 0.49 m/s in 0.05 s unless thrust holds it, and then noise
-    #: does); none in any dataset of this project. Refused beyond 1 %, warned from one row.
-    max_static_fraction: float = 0.01
-    #: the step the positions imply (p_next - p = dt (v + v_next) / 2) against the label:
-    #: within 0.1 % on every dataset here (0.05001-0.05004 at 0.05 s); refused beyond 5 %,
-    #: warned beyond 1 %
-    max_step_error: float = 0.05
+    #: does); none in any dataset of this project. Dropped and warned; a flight with more
+    #: than this share is refused (a frozen logger, not held samples)
+    max_static_fraction: float = 0.1
+    #: the velocities against the positions' derivative (p_next - p = dt (v + v_next) / 2):
+    #: within 0.1 % on every dataset here (0.05001-0.05004 s at 0.05 s); a real estimator's
+    #: velocities are 2-9 % off (measured on motion-capture flights): warned beyond 1 %,
+    #: refused beyond 20 % (feet, km/h, a factor-2 clock or x_next a step ahead are >= 2x)
+    max_step_error: float = 0.2
     warn_step_error: float = 0.01
-    #: attitude steps against the logged rates, relative RMS disagreement: <= 0.17 here
-    #: (paper D, whose thrust noise kicks the rates inside a step), >= 0.9 for a swapped
-    #: quaternion order or rates in deg/s
+    #: attitude steps against the logged rates, relative RMS disagreement over the rows
+    #: kept: <= 0.17 here (paper D, whose thrust noise kicks the rates inside a step),
+    #: 0.13-0.26 on real 100 Hz motion capture with quantised quaternions at 0.02 s, >= 0.9
+    #: for a swapped quaternion order or rates in deg/s
     max_kinematic_rel: float = 0.5
+    #: rad, one step's attitude change the rates do not explain (an estimator's attitude
+    #: reset, a motion-capture flip): 0.1 rad = 5.7 deg; noise here <= 0.01 rad at 0.05 s
+    max_attitude_jump: float = 0.1
+    #: the share of a flight's rows past a row limit (residual acceleration, attitude jump)
+    #: that refuses the flight; below it those rows are dropped and counted
+    max_bad_fraction: float = 0.1
     #: the factor on the thrusts that the vertical motion needs (1 = thrusts in N on this
     #: airframe): 0.98-1.00 here, ~0.89 with the paper-mismatch preset's 10 % heavier frame;
     #: commands in [0, 1] read as N give ~6 on the Hummingbird
@@ -83,10 +100,83 @@ class DataRules:
     #: warn when a log's thrusts changed inside a step by more than this share of T_max (the
     #: dataset holds u constant over the step; 0 for a controller running at 1/T)
     warn_u_spread_fraction: float = 0.02
+    #: import only, s: held (repeated) log samples are bridged by interpolation over at most
+    #: this span from the last fresh sample to the next (the grid interpolates over one log
+    #: step anyway; over 0.1 s the linear velocity's error is h^2/8 |jerk| <= 0.03 m/s at
+    #: 20 m/s^3); the grid steps of a longer hole are dropped (the flight split there)
+    max_held_gap: float = 0.1
+    #: import only: a log with more than this share of held rows is refused (a frozen logger)
+    max_held_fraction: float = 0.5
+    #: import only, normalised command (0 = --command-range LO, 1 = HI): commands between this
+    #: and 0 are idle (clipped to zero thrust, counted); below it the range is wrong
+    min_command: float = -1.0
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One rule one flight breaks: ``flight`` its name ("" for the whole dataset)."""
+
+    flight: str
+    rule: str
+    value: object
+    allowed: str
+    #: the whole message where it is not a rule's (a file that could not be read)
+    message: str = ""
+
+    def text(self, source: str) -> str:
+        where = f"{source}: {self.flight}" if self.flight else source
+        if self.message:
+            return f"{where}: {self.message}"
+        return str(ConfigError(f"{where}: rule '{self.rule}'", self.value, self.allowed))
+
+
+#: most characters of one failure's line in a :class:`DataCheckError`
+FAILURE_LINE_MAX = 600
+
+
+class DataCheckError(ConfigError):
+    """Every rule every flight breaks, found in one pass: one failure reads as the
+    ConfigError of its rule (one line); several as a header and one line each (as many as
+    fit in :data:`rampnet.errors.MESSAGE_MAX`, then how many more)."""
+
+    def __init__(self, source: str, failures: list[Failure]) -> None:
+        self.failures = list(failures)
+        self.field, self.value, self.allowed = source, len(failures), "no failing rule"
+        lines = [shorten(f.text(source), FAILURE_LINE_MAX) for f in self.failures]
+        if len(lines) == 1:
+            text = lines[0]
+        else:
+            flights = len({f.flight for f in self.failures})
+            text = (f"{source}: {len(lines)} checks failed in {flights} "
+                    f"{'flight' if flights == 1 else 'flights'} (all listed, one a line):")
+            for i, line in enumerate(lines):
+                more = f"\n  ... and {len(lines) - i} more (rampnet -v import lists them)"
+                if len(text) + len(line) + 5 + len(more) > MESSAGE_MAX:
+                    text += more
+                    break
+                text += "\n  - " + line
+        RampnetError.__init__(self, text)
 
 
 def _fail(source: str, rule: str, value, allowed: str) -> ConfigError:
     return ConfigError(f"{source}: rule '{rule}'", value, allowed)
+
+
+def flight_names(data) -> list[str]:
+    """A short name per flight of ``data``: its log file's name (``csv``, ``ulog`` or
+    ``file`` in the flight's metadata; the whole path where two names clash), else
+    ``flight i`` ("" for a dataset of one unnamed flight)."""
+    flights = getattr(data, "flights", None) or [getattr(data, "meta", {})]
+    paths = [next((str(f[k]) for k in ("csv", "ulog", "file") if isinstance(f, dict)
+                   and f.get(k)), None) for f in flights]
+    base = [None if p is None else p.replace("\\", "/").rsplit("/", 1)[-1] for p in paths]
+    names = []
+    for i, (p, b) in enumerate(zip(paths, base)):
+        if b is None:
+            names.append("" if len(flights) == 1 else f"flight {i}")
+        else:
+            names.append(b if base.count(b) == 1 else p)
+    return names
 
 
 def _worst(values: np.ndarray) -> tuple[float, int]:
@@ -94,131 +184,368 @@ def _worst(values: np.ndarray) -> tuple[float, int]:
     return float(values[i]), i
 
 
+class _Warnings:
+    """Warnings gathered over the flights and said once per dataset, with counts."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.items: dict[str, list[tuple[str, object]]] = {}
+
+    def add(self, kind: str, flight: str, value) -> None:
+        self.items.setdefault(kind, []).append((flight, value))
+
+    @staticmethod
+    def _flights(entries, fmt) -> str:
+        named = [(f, v) for f, v in entries if f]
+        if not named:
+            return ""
+        shown = ", ".join(f"{f} {fmt(v)}" for f, v in named[:6])
+        word = "flight" if len(named) == 1 else "flights"
+        return f" ({len(named)} {word}: {shown}{', ...' if len(named) > 6 else ''})"
+
+    def say(self, rules: DataRules, n_rows: int) -> None:
+        s = self.source
+        for kind, entries in self.items.items():
+            if kind == "static":
+                total = sum(v for _, v in entries)
+                log.warning("%s: %d of %d rows have x_next == x (dropped%s): repeated log "
+                            "samples?", s, total, n_rows,
+                            self._flights(entries, lambda v: f"{v} rows"))
+            elif kind == "dropped":
+                total = sum(v for _, v in entries)
+                log.warning("%s: %d of %d rows dropped by the row limits (a glitch or an "
+                            "estimator reset past them%s); counts per rule in the flights' "
+                            "metadata (checks)", s, total, n_rows,
+                            self._flights(entries, lambda v: f"{v} rows"))
+            elif kind == "velocity_scale":
+                worst = max(entries, key=lambda e: abs(e[1] - 1.0))[1]
+                log.warning("%s: the velocities are %.4g x the positions' derivative%s (a "
+                            "steady scale: the estimator's, the attitude steps agree with "
+                            "dt; rampnet import --velocity positions derives the velocities "
+                            "from the positions)", s, worst,
+                            self._flights(entries, lambda v: f"{v:.4g}"))
+            elif kind == "step":
+                worst = max(entries, key=lambda e: abs(e[1] - 1.0))[1]
+                log.warning("%s: the positions imply a step %.1f %% off dt%s", s,
+                            100 * abs(worst - 1.0), self._flights(
+                                entries, lambda v: f"{100 * (v - 1):+.1f} %"))
+            elif kind == "thrust_scale":
+                worst = max(entries, key=lambda e: abs(np.log(e[1])))[1]
+                wlo, whi = rules.warn_thrust_scale_range
+                log.warning("%s: the vertical motion needs %.3g x the recorded thrusts "
+                            "(expected %g-%g%s): airframe mass or thrust map?", s, worst,
+                            wlo, whi, self._flights(entries, lambda v: f"{v:.3g} x"))
+            elif kind == "residual_p99":
+                worst = max(v for _, v in entries)
+                log.warning("%s: 1 %% of the rows need an unmodelled acceleration beyond "
+                            "%.3g m/s^2 (more than any drag or wind of this project's "
+                            "plants%s)", s, worst,
+                            self._flights(entries, lambda v: f"{v:.3g}"))
+            elif kind == "u_spread":
+                worst = max(v for _, v in entries)
+                log.warning("%s: the thrusts change inside a step by up to %.3g N%s: the "
+                            "dataset holds u constant over dt, so its transitions carry that "
+                            "error (log at a multiple of the controller's rate, with dt = the "
+                            "controller's step)", s, worst,
+                            self._flights(entries, lambda v: f"{v:.3g} N"))
+
+
 def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = DataRules(),
-                     source: str = "dataset") -> dict:
-    """Check the content of ``data`` (a :class:`TransitionDataset`); raise ConfigError naming
-    the first rule it breaks. Returns the measured worst values per rule (for logs/tests)."""
+                     source: str = "dataset", *, locate=None) -> dict:
+    """Check the content of ``data`` (a :class:`TransitionDataset`) flight by flight in one
+    pass; raise :class:`DataCheckError` listing every rule every flight breaks (cheap range
+    rules first, then the duplicates, then the physics against the nominal model).
+
+    Rows past a row limit (``max_residual_*``, ``max_attitude_jump``, static rows) are not
+    refused while their share of the flight stays within ``max_bad_fraction`` (static:
+    ``max_static_fraction``): the returned ``keep`` marks the rows that pass, ``dropped`` the
+    count per rule. ``locate(flight_id, k) -> str`` names the k-th row of a flight in its log
+    (``rampnet import``: file line and time); by default its row in ``data``.
+
+    Returns the measured values (the worst per range rule, the residuals' worst and p99, the
+    implied step, the kinematic disagreement, the thrust scale over the kept rows) with
+    ``keep`` (M,) bool, ``dropped`` {rule: rows} and ``flights`` (one dict per flight).
+    """
     from rampnet.models.nominal import NominalModel
 
     airframe = airframe or data.airframe
     m = len(data)
-    if m < rules.min_transitions:
-        raise _fail(source, "min_transitions", m,
-                    f"at least {rules.min_transitions} transitions")
+    fails: list[Failure] = []
+    if m < rules.min_transitions or m < 2:
+        raise DataCheckError(source, [Failure("", "min_transitions", m,
+                                              f"at least {max(rules.min_transitions, 2)} "
+                                              "transitions")])
     x, u, xn, dt = data.x, data.u, data.x_next, data.dt
-    seen = {}
-    for name, arr in (("x", x), ("x_next", xn)):
+    names = flight_names(data)
+    fid = np.asarray(getattr(data, "flight", np.zeros(m, int)))
+    ids = [int(i) for i in np.unique(fid)]
+    rows_of = {i: np.flatnonzero(fid == i) for i in ids}
+    local = np.empty(m, dtype=np.int64)
+    for i in ids:
+        local[rows_of[i]] = np.arange(len(rows_of[i]))
+
+    def at(row: int) -> str:
+        row = int(row)
+        if locate is not None:
+            return locate(int(fid[row]), int(local[row]))
+        return f"row {row}"
+
+    def name(i: int) -> str:
+        return names[i] if i < len(names) else f"flight {i}"
+
+    def per_flight(rule: str, bad_row, value_of, allowed_of) -> None:
+        """A range rule: a failure per flight with a bad row (its worst row named)."""
+        for i in ids:
+            r = rows_of[i]
+            hit = r[bad_row[r]]
+            if len(hit):
+                fails.append(Failure(name(i), rule, value_of(hit), allowed_of(hit)))
+
+    seen: dict = {}
+    # ---- cheap: unit quaternions, ranges, thrusts (a value no vehicle reaches: any row)
+    for which, arr in (("x", x), ("x_next", xn)):
         err = np.abs(np.linalg.norm(arr[:, 3:7], axis=1) - 1.0)
-        worst, row = _worst(err)
-        seen[f"quat_{name}"] = worst
-        if worst > rules.quat_tol:
-            raise _fail(source, "unit_quaternions", worst,
-                        f"| |q| - 1 | <= {rules.quat_tol:g} in every row of {name} "
-                        f"(row {row} has |q| = {np.linalg.norm(arr[row, 3:7]):.6g})")
-    for name, arr in (("x", x), ("x_next", xn)):
+        seen[f"quat_{which}"] = float(err.max())
+        per_flight("unit_quaternions", err > rules.quat_tol,
+                   lambda h, e=err: float(e[h].max()),
+                   lambda h, e=err, a=arr, w=which: (
+                       f"| |q| - 1 | <= {rules.quat_tol:g} in every row of {w} ({len(h)} rows "
+                       f"past it; {at(h[np.argmax(e[h])])} has |q| = "
+                       f"{np.linalg.norm(a[h[np.argmax(e[h])], 3:7]):.6g})"))
+    for which, arr in (("x", x), ("x_next", xn)):
         for rule, sl, bound, unit, norm in (
                 ("position", slice(0, 3), rules.max_position, "m", False),
                 ("speed", slice(7, 10), rules.max_speed, "m/s", True),
                 ("body_rates", slice(10, 13), rules.max_rate, "rad/s", False)):
             mag = (np.linalg.norm(arr[:, sl], axis=1) if norm
                    else np.abs(arr[:, sl]).max(axis=1))
-            worst, row = _worst(mag)
-            seen[f"{rule}_{name}"] = worst
-            if worst > bound:
-                raise _fail(source, rule, worst, f"<= {bound:g} {unit} in every row of {name} "
-                                                 f"(row {row})")
+            seen[f"{rule}_{which}"] = float(mag.max())
+            per_flight(rule, ~(mag <= bound), lambda h, g=mag: float(g[h].max()),
+                       lambda h, g=mag, b=bound, un=unit, w=which: (
+                           f"<= {b:g} {un} in every row of {w} ({len(h)} rows past it, worst "
+                           f"{at(h[np.argmax(g[h])])})"))
     t_maxs = airframe.max_thrusts
     t_max = float(t_maxs.max())
     tol = 1e-9 * t_max
-    lo = float(u.min())
-    over = u - t_maxs
-    if lo < -tol or over.max() > tol:
-        bad = lo if lo < -tol else float(u.flat[np.argmax(over)])
-        row = int(np.argmin(u.min(axis=1)) if lo < -tol else np.argmax(over.max(axis=1)))
-        raise _fail(source, "thrusts", bad, f"every rotor thrust in [0, {t_max:.4g}] N "
-                                            f"(T_max of {airframe.name}; row {row})")
+    below = -u.min(axis=1)
+    above = (u - t_maxs).max(axis=1)
+    badness = np.maximum(below, above)
+    per_flight("thrusts", badness > tol,
+               lambda h: float(u[h[np.argmax(badness[h])]].min() if below[
+                   h[np.argmax(badness[h])]] > tol else u[h[np.argmax(badness[h])]].max()),
+               lambda h: (f"every rotor thrust in [0, {t_max:.4g}] N (T_max of "
+                          f"{airframe.name}; {len(h)} rows outside, worst "
+                          f"{at(h[np.argmax(badness[h])])})"))
+    # ---- duplicates (the whole dataset)
     xu = np.ascontiguousarray(np.concatenate([x, u], axis=1))
     n_unique = len(np.unique(xu.view(np.dtype((np.void, xu.dtype.itemsize * xu.shape[1])))))
     dup = (m - n_unique) / m
     seen["duplicate_fraction"] = dup
     if dup > rules.max_duplicate_fraction:
-        raise _fail(source, "duplicates", round(dup, 4),
-                    f"at most {rules.max_duplicate_fraction:g} of the rows repeating an "
-                    f"earlier (x, u) ({m - n_unique} of {m} do)")
+        fails.append(Failure("", "duplicates", round(dup, 4),
+                             f"at most {rules.max_duplicate_fraction:g} of the rows repeating "
+                             f"an earlier (x, u) ({m - n_unique} of {m} do)"))
     n_eff = effective_distinct(x, u)
     seen["effective_distinct"] = n_eff
-    near = (m - n_eff) / m
-    if near > rules.max_duplicate_fraction:
-        raise _fail(source, "near_duplicates", n_eff,
-                    f"at least {1 - rules.max_duplicate_fraction:g} of the {m} rows distinct "
-                    "beyond 1e-6 of each column's spread (only "
-                    f"{n_eff} distinct (x, u): copies with jitter?)")
+    if (m - n_eff) / m > rules.max_duplicate_fraction and dup <= rules.max_duplicate_fraction:
+        fails.append(Failure("", "near_duplicates", n_eff,
+                             f"at least {1 - rules.max_duplicate_fraction:g} of the {m} rows "
+                             f"distinct beyond 1e-6 of each column's spread (only {n_eff} "
+                             "distinct (x, u): copies with jitter?)"))
+    # ---- physics, per flight, against the nominal model's one step
+    warn = _Warnings(source)
     static = np.all(np.abs(xn - x) <= 1e-12 * (1.0 + np.abs(x)), axis=1)
     seen["static_fraction"] = float(static.mean())
-    if static.mean() > rules.max_static_fraction:
-        raise _fail(source, "static_rows", f"{int(static.sum())} of {m} rows",
-                    f"at most {rules.max_static_fraction:g} of the rows with x_next == x (row "
-                    f"{int(np.argmax(static))} does not move over dt = {dt:g} s; a flying "
-                    "quadrotor always moves: held or repeated log samples?)")
-    if static.any():
-        log.warning("%s: %d of %d rows have x_next == x (first: row %d): repeated log samples?",
-                    source, int(static.sum()), m, int(np.argmax(static)))
-    step = implied_step(x, xn)
-    seen["implied_step_s"] = step
-    if step is not None:
-        err = abs(step / dt - 1.0)
-        if not err <= rules.max_step_error:
-            raise _fail(source, "time_consistency", f"dt = {dt:g} s",
-                        f"the step the data imply (positions against velocities: "
-                        f"p_next - p = dt (v + v_next) / 2 gives {step:.4g} s) within "
-                        f"{rules.max_step_error:.0%} of dt; was the data recorded at "
-                        f"{step:.4g} s?")
-        if err > rules.warn_step_error:
-            log.warning("%s: the positions imply a step of %.4g s, %.1f %% off dt = %g s",
-                        source, step, 100 * err, dt)
-    kin = attitude_kinematics(x[:, 3:7], xn[:, 3:7], x[:, 10:13], xn[:, 10:13], dt)
-    seen["kinematic_rel"] = kin["rel"] if kin["measurable"] else None
-    if kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel:
-        raise _fail(source, "attitude_kinematics", round(kin["rel"], 3),
-                    f"attitude steps q -> q_next explained by the body rates over dt "
-                    f"(relative RMS disagreement <= {rules.max_kinematic_rel:g}): "
-                    f"{kinematic_hint(kin, rules.max_kinematic_rel)}")
     pred = NominalModel(airframe, dt).step(x, u)
-    scale, vres = vertical_thrust_scale(x, xn, pred, dt, airframe.gravity)
-    seen["thrust_scale"], seen["vertical_residual"] = scale, vres
-    lo, hi = rules.thrust_scale_range
-    if not lo <= scale <= hi:
-        units = (" (thrusts up to {:.3g} N look like commands in [0, 1], not N)".format(
-            float(u.max())) if float(u.max()) <= 1.0 + 1e-9 and t_max > 2.0 else "")
-        raise _fail(source, "thrust_units", round(scale, 3),
-                    f"thrusts in N that explain the vertical motion: the data need {scale:.3g}"
-                    f" x the recorded thrusts (allowed {lo:g}-{hi:g}; a wrong airframe mass or "
-                    f"a thrust map off by that factor){units}")
-    wlo, whi = rules.warn_thrust_scale_range
-    if not wlo <= scale <= whi:
-        log.warning("%s: the vertical motion needs %.3g x the recorded thrusts (expected "
-                    "%g-%g): airframe mass or thrust map?", source, scale, wlo, whi)
     a_p = 2.0 * np.linalg.norm(xn[:, 0:3] - pred[:, 0:3], axis=1) / dt**2
     a_v = np.linalg.norm(xn[:, 7:10] - pred[:, 7:10], axis=1) / dt
     alpha = np.linalg.norm(xn[:, 10:13] - pred[:, 10:13], axis=1) / dt
+    resid_bad = ~((a_p <= rules.max_residual_accel) & (a_v <= rules.max_residual_accel)
+                  & (alpha <= rules.max_residual_alpha))
+    q0, q1 = _unit(x[:, 3:7]), _unit(xn[:, 3:7])
+    wbar = 0.5 * (x[:, 10:13] + xn[:, 10:13])
+    jump = np.linalg.norm(implied_body_rates(q0, q1, dt) - wbar, axis=1) * dt
+    jump_bad = ~(jump <= rules.max_attitude_jump)
+    keep = ~(static | resid_bad | jump_bad)
+    flights = []
+    for i in ids:
+        r = rows_of[i]
+        report = _check_flight(i, name(i), r, x, u, xn, pred, dt, airframe, rules, static,
+                               resid_bad, jump_bad, (a_p, a_v, alpha), jump, at, fails, warn)
+        flights.append(report)
+    seen["keep"] = keep
+    seen["dropped"] = {rule: int(sum(f["dropped"].get(rule, 0) for f in flights))
+                       for rule in ("static_rows", "time_consistency", "attitude_kinematics")}
+    seen["flights"] = flights
+    k = keep if keep.sum() >= 2 else np.ones(m, bool)
+    seen["implied_step_s"] = implied_step(x[k], xn[k])
+    kin = attitude_kinematics(q0[k], q1[k], x[k, 10:13], xn[k, 10:13], dt)
+    seen["kinematic_rel"] = kin["rel"] if kin["measurable"] else None
+    seen["thrust_scale"], seen["vertical_residual"] = vertical_thrust_scale(
+        x[k], xn[k], pred[k], dt, airframe.gravity)
     seen["residual_accel_p50"], seen["residual_accel_p99"] = (
-        float(v) for v in np.percentile(a_v, [50, 99]))
-    for what, vals, bound, unit in (("position", a_p, rules.max_residual_accel, "m/s^2"),
-                                    ("velocity", a_v, rules.max_residual_accel, "m/s^2"),
-                                    ("body rates", alpha, rules.max_residual_alpha, "rad/s^2")):
-        worst, row = _worst(vals)
-        seen[f"residual_{what.replace(' ', '_')}"] = worst
-        if not worst <= bound:
-            raise _fail(source, "time_consistency", worst,
-                        f"x_next to follow from x over dt = {dt:g} s: the {what} step needs an "
-                        f"unmodelled acceleration <= {bound:g} {unit} (row {row}); is dt the "
-                        "step the data was recorded at, and x_next aligned with x?")
-    if seen["residual_accel_p99"] > rules.warn_residual_accel_p99:
-        log.warning("%s: 1 %% of the rows need an unmodelled acceleration beyond %.3g m/s^2 "
-                    "(more than any drag or wind of this project's plants)", source,
-                    seen["residual_accel_p99"])
-    _warn_u_spread(data, source, rules, t_max)
+        float(v) for v in np.percentile(a_v[k], [50, 99]))
+    for what, vals in (("position", a_p), ("velocity", a_v), ("body_rates", alpha)):
+        seen[f"residual_{what}"] = float(vals.max())
+    if 0 < keep.sum() < rules.min_transitions:
+        fails.append(Failure("", "min_transitions", int(keep.sum()),
+                             f"at least {rules.min_transitions} transitions after dropping "
+                             f"the {m - int(keep.sum())} rows past a row limit"))
+    _warn_u_spread(data, names, rules, t_max, warn)
+    if fails:
+        raise DataCheckError(source, fails)
+    warn.say(rules, m)
     return seen
+
+
+def _check_flight(i, fname, r, x, u, xn, pred, dt, airframe, rules, static, resid_bad,
+                  jump_bad, residuals, jump, at, fails, warn) -> dict:
+    """The physical rules on the rows ``r`` of flight ``i`` (see :func:`validate_dataset`);
+    appends its failures and warnings; returns its measures."""
+    n = len(r)
+    a_p, a_v, alpha = (v[r] for v in residuals)
+    st, rb, jb = static[r], resid_bad[r] & ~static[r], jump_bad[r] & ~static[r]
+    report = {"flight": fname, "rows": n, "dropped": {}}
+    if st.any():
+        report["dropped"]["static_rows"] = int(st.sum())
+        if st.mean() > rules.max_static_fraction:
+            fails.append(Failure(fname, "static_rows", f"{int(st.sum())} of {n} rows",
+                                 f"at most {rules.max_static_fraction:g} of the rows with "
+                                 f"x_next == x (the first at {at(r[np.argmax(st)])} does not "
+                                 f"move over dt = {dt:g} s; a flying quadrotor always moves: "
+                                 "held or repeated log samples?)"))
+        else:
+            warn.add("static", fname, int(st.sum()))
+    lim, lim_w = rules.max_residual_accel, rules.max_residual_alpha
+    if rb.any():
+        report["dropped"]["time_consistency"] = int(rb.sum())
+        if rb.mean() > rules.max_bad_fraction:
+            worst = np.maximum.reduce([a_p / lim, a_v / lim, alpha / lim_w])
+            j = int(np.argmax(np.where(rb, worst, -np.inf)))
+            what = max((("position", a_p[j] / lim, a_p[j], "m/s^2"),
+                        ("velocity", a_v[j] / lim, a_v[j], "m/s^2"),
+                        ("body rates", alpha[j] / lim_w, alpha[j], "rad/s^2")),
+                       key=lambda e: e[1])
+            fails.append(Failure(
+                fname, "time_consistency", f"{int(rb.sum())} of {n} rows ({rb.mean():.1%})",
+                f"x_next to follow from x over dt = {dt:g} s in all but "
+                f"{rules.max_bad_fraction:.0%} of the rows: an unmodelled acceleration <= "
+                f"{lim:g} m/s^2 on the position and velocity steps, <= {lim_w:g} rad/s^2 on "
+                f"the rates (the worst at {at(r[j])}: the {what[0]} step needs {what[2]:.4g} "
+                f"{what[3]}); is dt the step the data was recorded at, and x_next aligned "
+                "with x?"))
+    kept = ~(st | rb | jb)
+    # measured on the rows kept; where a rule refuses the flight for its share of bad rows,
+    # on the rows its own limit would drop too (a few rows that happen to pass a wrong dt
+    # are no sample of it)
+    base = r if rb.mean() > rules.max_bad_fraction or (~(st | rb)).sum() < 2 \
+        else r[~(st | rb)]
+    sel = base if jb.mean() > rules.max_bad_fraction or kept.sum() < 2 else r[kept]
+    q = lambda rows, a: _unit(a[rows, 3:7])  # noqa: E731
+    kin = attitude_kinematics(q(sel, x), q(sel, xn), x[sel, 10:13], xn[sel, 10:13], dt)
+    report["kinematic_rel"] = kin["rel"] if kin["measurable"] else None
+    if jb.any():
+        report["dropped"]["attitude_kinematics"] = int(jb.sum())
+    kin_fails = ((kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel)
+                 or jb.mean() > rules.max_bad_fraction)
+    if kin_fails:
+        every = attitude_kinematics(q(base, x), q(base, xn), x[base, 10:13], xn[base, 10:13],
+                                    dt)
+        j = int(np.argmax(np.where(~st, jump[r], -np.inf)))
+        fails.append(Failure(
+            fname, "attitude_kinematics", round(kin["rel"], 3),
+            f"attitude steps q -> q_next explained by the body rates over dt (relative RMS "
+            f"disagreement <= {rules.max_kinematic_rel:g} over the rows kept; at most "
+            f"{rules.max_bad_fraction:.0%} of the rows turning more than "
+            f"{rules.max_attitude_jump:g} rad beyond the rates: {int(jb.sum())} of {n} do, "
+            f"the worst at {at(r[j])} by {jump[r][j]:.3g} rad): "
+            f"{kinematic_hint(every, rules.max_kinematic_rel)}"))
+    # the velocities against the positions, the rates against the attitude: which is off
+    step = implied_step(x[sel], xn[sel])
+    report["implied_step_s"] = step
+    if step is not None:
+        ratio = step / dt
+        rate_ratio = _rate_ratio(q(sel, x), q(sel, xn), x[sel, 10:13], xn[sel, 10:13], dt)
+        report["velocity_scale"] = 1.0 / ratio
+        report["rate_scale"] = rate_ratio
+        # the clock (or x_next) is to blame only when the attitude steps say the same step
+        clock = (rate_ratio is not None and rate_ratio > 0 and ratio > 0
+                 and abs(np.log(rate_ratio / ratio)) < 0.5 * abs(np.log(ratio)))
+        err = abs(ratio - 1.0)
+        # the attitude agrees with dt: the rates' factor within half the step's limit of 1
+        rates_agree = rate_ratio is not None and abs(rate_ratio - 1.0) <= max(
+            0.5 * rules.max_step_error, 0.5 * err)
+        if not err <= rules.max_step_error:
+            fails.append(Failure(fname, "time_consistency", f"dt = {dt:g} s",
+                                 _step_message(step, dt, rate_ratio, clock, rates_agree,
+                                               rules)))
+        elif err > rules.warn_step_error:
+            if rates_agree and not clock:
+                warn.add("velocity_scale", fname, 1.0 / ratio)
+            else:
+                warn.add("step", fname, ratio)
+    scale, _ = vertical_thrust_scale(x[sel], xn[sel], pred[sel], dt, airframe.gravity)
+    report["thrust_scale"] = scale
+    lo, hi = rules.thrust_scale_range
+    t_max = float(airframe.max_thrusts.max())
+    if not lo <= scale <= hi:
+        units = (" (thrusts up to {:.3g} N look like commands in [0, 1], not N)".format(
+            float(u[r].max())) if float(u[r].max()) <= 1.0 + 1e-9 and t_max > 2.0 else "")
+        fails.append(Failure(fname, "thrust_units", round(scale, 3),
+                             f"thrusts in N that explain the vertical motion: the data need "
+                             f"{scale:.3g} x the recorded thrusts (allowed {lo:g}-{hi:g}; a "
+                             f"wrong airframe mass or a thrust map off by that factor){units}"
+                             + ("; measured with the attitude as read, which fails "
+                                "attitude_kinematics" if kin_fails else "")))
+    else:
+        wlo, whi = rules.warn_thrust_scale_range
+        if not wlo <= scale <= whi:
+            warn.add("thrust_scale", fname, scale)
+    p99 = float(np.percentile(a_v[kept], 99)) if kept.any() else float("nan")
+    report["residual_accel_p99"] = p99
+    if p99 > rules.warn_residual_accel_p99:
+        warn.add("residual_p99", fname, p99)
+    dropped = int((~kept).sum() - st.sum())
+    if dropped:
+        warn.add("dropped", fname, dropped)
+    return report
+
+
+def _unit(q: np.ndarray) -> np.ndarray:
+    """Quaternions (K, 4) normalised; a zero one (refused by its own rule) as identity."""
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(norm > 1e-6, q / np.where(norm > 1e-6, norm, 1.0), [1.0, 0.0, 0.0, 0.0])
+
+
+def _rate_ratio(q0, q1, w0, w1, dt) -> float | None:
+    """Least-squares factor of the rates the attitude steps imply over the logged ones (1 on
+    a right clock; the clock's error factor when dt is wrong); None when the attitude barely
+    turns (RMS rate < :data:`KINEMATIC_MIN_RATE`)."""
+    wbar = 0.5 * (w0 + w1)
+    den = float(np.sum(wbar * wbar))
+    if den <= KINEMATIC_MIN_RATE ** 2 * len(wbar):
+        return None
+    return float(np.sum(implied_body_rates(q0, q1, dt) * wbar) / den)
+
+
+def _step_message(step: float, dt: float, rate_ratio, clock: bool, rates_agree: bool,
+                  rules: DataRules) -> str:
+    """What a failed step rule says: the clock only when the attitude agrees with it."""
+    head = (f"the step the data imply (positions against velocities: p_next - p = dt (v + "
+            f"v_next) / 2 gives {step:.4g} s) within {rules.max_step_error:.0%} of dt")
+    if clock:
+        return (f"{head}; the attitude steps against the rates imply {rate_ratio * dt:.4g} s "
+                f"too: dt is not the step the data was recorded at (was it recorded at "
+                f"{step:.4g} s?) or x_next is not the next state ({step / dt:.3g} steps "
+                "ahead of x)")
+    if rates_agree:
+        return (f"{head}; the attitude steps agree with dt (rates x{rate_ratio:.3g}), so the "
+                f"clock is right and the velocities are {dt / step:.4g} x the positions' "
+                "derivative: a velocity unit or scale error (rampnet import --velocity "
+                "positions derives them from the positions)")
+    return (f"{head}: the velocities are {dt / step:.4g} x the positions' derivative, or the "
+            f"data was recorded at {step:.4g} s (the rates cannot tell which: the attitude "
+            "barely turns, or fails attitude_kinematics)")
 
 
 def kinematic_hint(kin: dict, tol: float) -> str:
@@ -230,15 +557,15 @@ def kinematic_hint(kin: dict, tol: float) -> str:
             f"best {name} at {rel:.3g}); is x_next aligned with x?")
 
 
-def _warn_u_spread(data, source: str, rules: DataRules, t_max: float) -> None:
+def _warn_u_spread(data, names: list[str], rules: DataRules, t_max: float,
+                   warn: "_Warnings") -> None:
+    """Flights whose thrusts changed inside a step by more than ``warn_u_spread_fraction``
+    of T_max (their metadata's ``u_spread_within_step_N``, from the log import)."""
     flights = getattr(data, "flights", None) or [data.meta]
     for i, meta in enumerate(flights):
         spread = meta.get("u_spread_within_step_N") if isinstance(meta, dict) else None
         if isinstance(spread, (int, float)) and spread > rules.warn_u_spread_fraction * t_max:
-            log.warning("%s: flight %d's thrusts change inside a step by up to %.3g N (%.0f %% "
-                        "of T_max): the dataset holds u constant over dt, so its transitions "
-                        "carry that error (log at a multiple of the controller's rate, with "
-                        "dt = the controller's step)", source, i, spread, 100 * spread / t_max)
+            warn.add("u_spread", names[i] if i < len(names) else f"flight {i}", float(spread))
 
 
 #: a trained model is "worse than nominal" when its one-step velocity error (the group every
@@ -271,7 +598,7 @@ def versus_nominal(model, data, val_fraction: float, seed: int) -> dict:
             "worse_than_nominal": bool(worse)}
 
 
-__all__ = ["DataRules", "validate_dataset", "versus_nominal", "GROSS_RATIO", "WORSE_TOL",
+__all__ = ["DataRules", "DataCheckError", "Failure", "flight_names", "validate_dataset", "versus_nominal", "GROSS_RATIO", "WORSE_TOL",
            "attitude_kinematics", "implied_body_rates", "implied_step",
            "vertical_thrust_scale", "effective_distinct", "kinematic_hint"]
 
