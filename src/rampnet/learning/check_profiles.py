@@ -57,12 +57,15 @@ def _value(rule: str, text):
             raise ConfigError(f"--check {rule}", text, "an integer >= 1")
         return int(value)
     if rule == "min_command":
-        if not value <= 0:
-            raise ConfigError(f"--check {rule}", text, "a normalised command <= 0")
-    elif "fraction" in rule and not 0 <= value <= 1:
-        raise ConfigError(f"--check {rule}", text, "a fraction in [0, 1]")
-    elif not value > 0:
-        raise ConfigError(f"--check {rule}", text, "a number > 0")
+        ok, allowed = value <= 0, "a normalised command <= 0"
+    elif "fraction" in rule:
+        ok, allowed = 0 <= value <= 1, "a fraction in [0, 1]"
+    elif rule == "max_held_gap":
+        ok, allowed = value >= 0, "a time >= 0 s (0: no held sample bridged)"
+    else:
+        ok, allowed = value > 0, "a number > 0"
+    if not ok:
+        raise ConfigError(f"--check {rule}", text, allowed)
     return value
 
 

@@ -354,12 +354,28 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
     if velocity == "positions":
         x = velocity_from_positions(t, x)
     meta = dict(table.meta)
+    lines = table.line
+    grid_k = None
+
+    def where(k: int) -> str:
+        tk = float(t[0]) + T * int(k if grid_k is None else grid_k[k])
+        i = max(int(np.searchsorted(t, tk + 1e-9 * T, side="right")) - 1, 0)
+        return (f"line {int(lines[i])} (t = {tk:.6g} s)" if lines is not None
+                else f"t = {tk:.6g} s")
+
     # the clock, gaps, NaN and quaternion norms first (with thrusts that pass), so a log whose
     # time is wrong is refused for its time
-    TransitionDataset.from_log(t, x, np.broadcast_to(airframe.hover_thrusts, u.shape),
-                               T, airframe, step_tol=step_tol, max_gap=max_gap)
+    probe = TransitionDataset.from_log(t, x, np.broadcast_to(airframe.hover_thrusts, u.shape),
+                                       T, airframe, step_tol=step_tol, max_gap=max_gap,
+                                       meta={"csv": name})
     if table.input_kind == "command":
-        fit = fit_thrust_map(t, x, u, airframe, thrust_curve)
+        try:
+            fit = fit_thrust_map(t, x, u, airframe, thrust_curve)
+        except ConfigError as exc:
+            # the map is fitted with the attitude as read: a layout mistake there is the
+            # cause to name first (the rules that do not need the thrusts, on the grid)
+            raise DataCheckError(name, _thrust_free_failures(probe, airframe, rules, where)
+                                 + [Failure(name, "", None, "", message=str(exc))]) from None
         meta["thrust_map"] = fit
         u = fit["scale"] * airframe.max_thrusts * (thrust_curve * u**2
                                                    + (1.0 - thrust_curve) * u)
@@ -382,15 +398,20 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
         grid_k = grid_k[~over]
         data = data.take(grid_k, "grid steps over unbridged held samples dropped")
         data.flights[0]["check_counts"]["held_gap_steps_dropped"] = int(over.sum())
-    lines = table.line
-
-    def where(k: int) -> str:
-        tk = float(t[0]) + T * int(grid_k[k])
-        i = max(int(np.searchsorted(t, tk + 1e-9 * T, side="right")) - 1, 0)
-        return (f"line {int(lines[i])} (t = {tk:.6g} s)" if lines is not None
-                else f"t = {tk:.6g} s")
-
     return data, where
+
+
+def _thrust_free_failures(probe: TransitionDataset, airframe: Airframe, rules: DataRules,
+                          where) -> list:
+    """The failures of the rules that do not use the thrusts (attitude kinematics, the
+    velocities against the positions) on ``probe`` (a log resampled with hover thrusts)."""
+    try:
+        validate_dataset(probe, airframe, replace(rules, min_transitions=1),
+                         locate=lambda f, k: where(k))
+    except DataCheckError as exc:
+        return [f for f in exc.failures if f.rule == "attitude_kinematics"
+                or (f.rule == "time_consistency" and str(f.value).startswith("dt ="))]
+    return []
 
 
 __all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "check_log_kinematics",

@@ -213,9 +213,9 @@ class _Warnings:
                             self._flights(entries, lambda v: f"{v} rows"))
             elif kind == "dropped":
                 total = sum(v for _, v in entries)
-                log.warning("%s: %d of %d rows dropped by the row limits (a glitch or an "
-                            "estimator reset past them%s); counts per rule in the flights' "
-                            "metadata (checks)", s, total, n_rows,
+                log.warning("%s: %d of %d rows dropped by the row limits%s: glitches or "
+                            "estimator resets (counts per rule in each flight's metadata, "
+                            "check_counts)", s, total, n_rows,
                             self._flights(entries, lambda v: f"{v} rows"))
             elif kind == "velocity_scale":
                 worst = max(entries, key=lambda e: abs(e[1] - 1.0))[1]
@@ -223,7 +223,7 @@ class _Warnings:
                             "steady scale: the estimator's, the attitude steps agree with "
                             "dt; rampnet import --velocity positions derives the velocities "
                             "from the positions)", s, worst,
-                            self._flights(entries, lambda v: f"{v:.4g}"))
+                            self._flights(entries, lambda v: f"{v:.3g}"))
             elif kind == "step":
                 worst = max(entries, key=lambda e: abs(e[1] - 1.0))[1]
                 log.warning("%s: the positions imply a step %.1f %% off dt%s", s,
