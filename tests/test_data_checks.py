@@ -340,3 +340,21 @@ def test_every_limit_is_documented_with_its_default_and_profiles():
         for cell, name in ((strict, "strict"), (lenient, "lenient")):
             want = PROFILES[name].get(f.name)
             assert cell == ("-" if want is None else shown(want)), (f.name, name, cell)
+
+
+def test_one_failure_reads_as_its_rule_and_many_are_listed_within_the_message_limit():
+    from rampnet.errors import MESSAGE_MAX
+    from rampnet.learning.validate import Failure
+
+    one = Failure("a.csv", "speed", 31.0, "<= 30 m/s")
+    assert str(DataCheckError("import", [one])) == str(
+        ConfigError("import: a.csv: rule 'speed'", 31.0, "<= 30 m/s"))
+    many = [Failure(f"f{i:02d}.csv", "speed", 31.0, "<= 30 m/s " + "x" * 100)
+            for i in range(40)]
+    text = str(DataCheckError("import", many))
+    lines = text.splitlines()
+    assert lines[0] == "import: 40 checks failed in 40 flights (all listed, one a line):"
+    assert len(text) <= MESSAGE_MAX and re.search(r"\.\.\. and (\d+) more", lines[-1])
+    shown = int(re.search(r"and (\d+) more", lines[-1]).group(1))
+    assert len(lines) - 2 + shown == 40  # every failure shown or counted, none cut
+    assert all(ln.startswith("  - import: f") and ln.endswith("x") for ln in lines[1:-1])
