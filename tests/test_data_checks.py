@@ -185,7 +185,7 @@ def test_one_pass_names_every_failing_file_and_rule(flight, tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
-    assert re.search(r"checks failed in 3 flights", lines[0]), err
+    assert re.search(r"checks failed in 3 flights:$", lines[0]), err
     named = {name: [ln for ln in lines[1:] if f"import: {name}:" in ln]
              for name in ("quat.csv", "deg.csv", "broken.csv", "good.csv")}
     assert any("likely quaternion order" in ln for ln in named["quat.csv"])
@@ -218,7 +218,8 @@ def test_held_samples_are_bridged_and_a_long_hole_splits_the_flight(flight):
     frozen[1::5] = frozen[0::5][:len(frozen[1::5])]
     frozen[2::5] = frozen[1::5][:len(frozen[2::5])]
     frozen[3::5] = frozen[2::5][:len(frozen[3::5])]
-    with pytest.raises(ConfigError, match=r"rule 'held_samples' = '720 of 1201 rows \(60\.0%\)'.*max_held_fraction"):
+    with pytest.raises(ConfigError, match=r"rule 'held_samples' = '720 of 1201 rows "
+                                          r"\(60\.0%\)'.*max_held_fraction"):
         bridge_held(t, frozen, 0.1, 0.5)
 
 
@@ -349,12 +350,13 @@ def test_one_failure_reads_as_its_rule_and_many_are_listed_within_the_message_li
     one = Failure("a.csv", "speed", 31.0, "<= 30 m/s")
     assert str(DataCheckError("import", [one])) == str(
         ConfigError("import: a.csv: rule 'speed'", 31.0, "<= 30 m/s"))
-    many = [Failure(f"f{i:02d}.csv", "speed", 31.0, "<= 30 m/s " + "x" * 100)
+    many = [Failure(f"f{i:02d}.csv", "speed", 31.0, "<= 30 m/s " + "x" * 300)
             for i in range(40)]
     text = str(DataCheckError("import", many))
     lines = text.splitlines()
-    assert lines[0] == "import: 40 checks failed in 40 flights (all listed, one a line):"
+    assert lines[0] == "import: 40 checks failed in 40 flights:"
     assert len(text) <= MESSAGE_MAX and re.search(r"\.\.\. and (\d+) more", lines[-1])
     shown = int(re.search(r"and (\d+) more", lines[-1]).group(1))
     assert len(lines) - 2 + shown == 40  # every failure shown or counted, none cut
-    assert all(ln.startswith("  - import: f") and ln.endswith("x") for ln in lines[1:-1])
+    assert all(ln.startswith("  - import: f") and "rule 'speed' = 31.0" in ln
+               for ln in lines[1:-1])

@@ -659,9 +659,13 @@ metadata (e.g. '# condition = 100wind', for --holdout):
                     the scale s fitted so the log's vertical motion is the nominal ODE's
 States are interpolated at the grid times t0 + k T; u_k is the thrust held over most of
 step k. The airframe is --airframe FILE (default the Hummingbird, paper Table I).
-The dataset then passes the physical checks every trainer runs (rampnet.learning.validate):
-a quaternion order, rate frame or rate unit the attitude steps contradict, thrusts that are
-not N, a step the positions contradict are refused (exit 2) naming the rule and the row."""
+The dataset then passes the physical checks every trainer runs (rampnet.learning.validate),
+per flight on the grid: a quaternion order, rate frame or rate unit the attitude steps
+contradict, thrusts that are not N, velocities or a step the positions contradict are refused
+(exit 2), every failing file and rule at once, with the file's line and time. Real-sensor
+faults pass, counted: held samples are bridged (up to max_held_gap), rows past a row limit
+dropped (up to max_bad_fraction of a flight), idle commands below --command-range clipped to
+zero thrust. --checks and --check set every limit (docs/data-checks.md)."""
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):

@@ -2,26 +2,36 @@
 
 A dataset file can be intact (its checksum matches) and still be garbage: two rows, one row
 copied a thousand times, quaternions that are not unit, speeds of 1e6 m/s, thrusts of -10 N,
-or ``x_next`` that does not follow from ``x`` over ``dt``. :func:`validate_dataset` refuses
-each of these with a :class:`~rampnet.errors.ConfigError` that names the rule, the worst
-value and the row. Every trainer goes through it (:func:`rampnet.registry.train`).
+or ``x_next`` that does not follow from ``x`` over ``dt``. :func:`validate_dataset` judges
+each flight of the dataset in one pass and raises a :class:`DataCheckError` (a ConfigError)
+listing every rule every flight breaks, naming the value and the row (the file's line and
+time at import). Every trainer goes through it (:func:`rampnet.registry.train`), and so does
+``rampnet import``. The checks catch layout mistakes; sensor glitches, resets and small scale
+errors pass, counted (docs/data-checks.md: every limit, what it catches, its calibration).
 
-Rules (:class:`DataRules`, all bounds configurable):
+Rules (:class:`DataRules`, all bounds configurable; profiles in
+:mod:`rampnet.learning.check_profiles`):
 
 * ``min_transitions`` -- at least this many rows (default 100: a 20 % validation split then
   holds 20).
-* ``unit_quaternions`` -- ``| |q| - 1 | <= quat_tol`` in ``x`` and ``x_next`` (q at 3:7).
-* ``speed`` -- ``|v| <= max_speed`` m/s (world frame, 7:10); ``position`` -- ``|p|_inf <=
-  max_position`` m; ``body_rates`` -- ``|w|_inf <= max_rate`` rad/s (10:13).
-* ``thrusts`` -- every ``u`` in ``[0, T_max]`` N of the airframe (a relative tolerance 1e-9).
-* ``duplicates`` -- at most ``max_duplicate_fraction`` of the rows repeat an earlier
-  ``(x, u)`` exactly.
-* ``time_consistency`` -- ``x_next`` follows from ``x`` over ``dt``: the one-step error of the
-  nominal model (RK4 over ``dt``), expressed as the unmodelled acceleration it needs,
-  ``2 |p_next - p_nom| / dt^2`` and ``|v_next - v_nom| / dt`` at most ``max_residual_accel``
-  m/s^2, and ``|w_next - w_nom| / dt`` at most ``max_residual_alpha`` rad/s^2. A dataset
-  whose ``dt`` is not the step it was recorded at, or whose ``x_next`` is shuffled against
-  ``x``, fails this by orders of magnitude.
+* range rules, refused on any row: ``unit_quaternions`` -- ``| |q| - 1 | <= quat_tol`` in
+  ``x`` and ``x_next`` (q at 3:7); ``speed`` -- ``|v| <= max_speed`` m/s (world frame, 7:10);
+  ``position`` -- ``|p|_inf <= max_position`` m; ``body_rates`` -- ``|w|_inf <= max_rate``
+  rad/s (10:13); ``thrusts`` -- every ``u`` in ``[0, T_max]`` N (relative tolerance 1e-9).
+* ``duplicates`` / ``near_duplicates`` -- at most ``max_duplicate_fraction`` of the rows
+  repeat an earlier ``(x, u)`` exactly / after rounding.
+* row rules, the rows past the limit dropped up to a share of the flight
+  (``max_bad_fraction``; ``max_static_fraction`` for ``static_rows``): ``time_consistency``
+  -- the one-step error of the nominal model (RK4 over ``dt``) as the unmodelled
+  acceleration it needs, ``2 |p_next - p_nom| / dt^2`` and ``|v_next - v_nom| / dt`` at most
+  ``max_residual_accel`` m/s^2, ``|w_next - w_nom| / dt`` at most ``max_residual_alpha``
+  rad/s^2; ``attitude_kinematics`` -- an attitude step the rates do not explain by more than
+  ``max_attitude_jump`` rad; ``static_rows`` -- ``x_next == x``.
+* flight rules over the rows kept: ``attitude_kinematics`` (relative RMS of the attitude
+  steps against the rates, ``max_kinematic_rel``, naming the mistake that explains it),
+  ``time_consistency`` (the step the positions imply against ``dt``, ``max_step_error``:
+  a velocity scale where the attitude agrees with ``dt``, the clock or ``x_next`` where it
+  does not), ``thrust_units`` (the vertical motion's thrust scale).
 """
 from __future__ import annotations
 
@@ -142,15 +152,21 @@ class DataCheckError(ConfigError):
     def __init__(self, source: str, failures: list[Failure]) -> None:
         self.failures = list(failures)
         self.field, self.value, self.allowed = source, len(failures), "no failing rule"
-        lines = [shorten(f.text(source), FAILURE_LINE_MAX) for f in self.failures]
-        if len(lines) == 1:
-            text = lines[0]
+        full = [f.text(source) for f in self.failures]
+        if len(full) == 1:
+            text = full[0]
         else:
             flights = len({f.flight for f in self.failures})
-            text = (f"{source}: {len(lines)} checks failed in {flights} "
-                    f"{'flight' if flights == 1 else 'flights'} (all listed, one a line):")
+            text = (f"{source}: {len(full)} checks failed in {flights} "
+                    f"{'flight' if flights == 1 else 'flights'}:")
+            # each line shortened to share the message's room (>= 160 characters: the
+            # flight, the rule and its value), every one in full on the info log (-v)
+            room = max(160, min(FAILURE_LINE_MAX, (MESSAGE_MAX - len(text) - 80) // len(full)))
+            lines = [shorten(line, room) for line in full]
+            for line in full:
+                log.info("%s", line)
             for i, line in enumerate(lines):
-                more = f"\n  ... and {len(lines) - i} more (rampnet -v import lists them)"
+                more = f"\n  ... and {len(lines) - i} more (rampnet -v lists every one)"
                 if len(text) + len(line) + 5 + len(more) > MESSAGE_MAX:
                     text += more
                     break
@@ -598,7 +614,8 @@ def versus_nominal(model, data, val_fraction: float, seed: int) -> dict:
             "worse_than_nominal": bool(worse)}
 
 
-__all__ = ["DataRules", "DataCheckError", "Failure", "flight_names", "validate_dataset", "versus_nominal", "GROSS_RATIO", "WORSE_TOL",
+__all__ = ["DataRules", "DataCheckError", "Failure", "flight_names", "validate_dataset",
+           "versus_nominal", "GROSS_RATIO", "WORSE_TOL",
            "attitude_kinematics", "implied_body_rates", "implied_step",
            "vertical_thrust_scale", "effective_distinct", "kinematic_hint"]
 
