@@ -72,7 +72,7 @@ def bridge_held(t: np.ndarray, x: np.ndarray, max_gap: float, max_fraction: floa
     share = float(any_held.mean())
     if share > max_fraction:
         first = int(np.argmax(any_held))
-        raise ConfigError(f"{name}: rule 'held_samples'",
+        raise ConfigError(f"{name}: rule 'held_samples'" if name else "rule 'held_samples'",
                           f"{int(any_held.sum())} of {k} rows ({share:.1%})",
                           f"at most {max_fraction:g} of the rows repeating the previous "
                           f"sample (the first at t = {t[first]:.6g} s; a frozen logger or "

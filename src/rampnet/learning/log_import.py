@@ -349,7 +349,7 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
                           "strictly increasing times")
     x, n_rows, held = bridge_held(t, table.x, rules.max_held_gap, rules.max_held_fraction,
                                   skip=("velocity",) if velocity == "positions" else (),
-                                  name=name)
+                                  name="")  # the caller names the file
     t, u = t[:n_rows], table.inputs[:n_rows]
     if velocity == "positions":
         x = velocity_from_positions(t, x)
@@ -392,7 +392,7 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
     over = steps_over(float(t[0]), T, len(data), held["unbridged"])
     if over.any():
         if over.all():
-            raise ConfigError(f"{name}: rule 'held_samples'", f"{len(held['unbridged'])} "
+            raise ConfigError("rule 'held_samples'", f"{len(held['unbridged'])} "
                               f"holes over {rules.max_held_gap:g} s",
                               "some fresh samples (the log repeats one sample throughout)")
         grid_k = grid_k[~over]
