@@ -360,3 +360,30 @@ def test_one_failure_reads_as_its_rule_and_many_are_listed_within_the_message_li
     assert len(lines) - 2 + shown == 40  # every failure shown or counted, none cut
     assert all(ln.startswith("  - import: f") and "rule 'speed' = 31.0" in ln
                for ln in lines[1:-1])
+
+
+def test_simulated_data_is_judged_as_before_nothing_dropped(caplog):
+    """The default profile on this project's simulated data: every row kept, no warning (the
+    stored fixture and the synthetic plant; the disturbed collect is in test_log_import.py)."""
+    from pathlib import Path
+
+    fixture = TransitionDataset.load(Path(__file__).parent / "fixtures" / "dataset.npz")
+    for data in (fixture, synthetic_dataset(2000, T, AF, seed=1)):
+        with caplog.at_level(logging.WARNING, logger="rampnet.learning.validate"):
+            seen = validate_dataset(data)
+        assert seen["keep"].all() and not any(seen["dropped"].values())
+        assert not caplog.records, caplog.text
+        # the old worst-row rules (strict) pass too: nothing is past a row limit
+        validate_dataset(data, rules=rules_for("strict"))
+
+
+def test_the_degraded_flight_imports_with_velocities_from_the_positions(flight, tmp_path):
+    t, x, u = flight
+    xd, pwm, _ = _degrade(t, x, u)
+    out = tmp_path / "D.npz"
+    assert _import(_write(tmp_path, "deg.csv", t, xd, pwm), out, "--velocity", "positions") == 0
+    counts = TransitionDataset.load(out).flights[0]["check_counts"]
+    # the 8 % scale is gone; each reset now also spikes the derived velocity (0.3 m over
+    # 20 ms): the steps around it are dropped, still a few rows
+    assert counts["velocity_scale"] == pytest.approx(1.0, abs=0.01)
+    assert len(RESETS) <= counts["dropped_time_consistency"] <= 3 * len(RESETS)
