@@ -363,17 +363,16 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
         return (f"line {int(lines[i])} (t = {tk:.6g} s)" if lines is not None
                 else f"t = {tk:.6g} s")
 
-    # the clock, gaps, NaN and quaternion norms first (with thrusts that pass), so a log whose
-    # time is wrong is refused for its time
-    probe = TransitionDataset.from_log(t, x, np.broadcast_to(airframe.hover_thrusts, u.shape),
-                                       T, airframe, step_tol=step_tol, max_gap=max_gap,
-                                       meta={"csv": name})
     if table.input_kind == "command":
         try:
             fit = fit_thrust_map(t, x, u, airframe, thrust_curve)
         except ConfigError as exc:
-            # the map is fitted with the attitude as read: a layout mistake there is the
-            # cause to name first (the rules that do not need the thrusts, on the grid)
+            # a map fitted on a wrong clock or attitude fails for their sake: the clock, gaps
+            # and quaternion norms first (raised by from_log, with thrusts that pass), then
+            # the rules that do not need the thrusts, on the grid, beside the map's failure
+            probe = TransitionDataset.from_log(
+                t, x, np.broadcast_to(airframe.hover_thrusts, u.shape), T, airframe,
+                step_tol=step_tol, max_gap=max_gap, meta={"csv": name})
             raise DataCheckError(name, _thrust_free_failures(probe, airframe, rules, where)
                                  + [Failure(name, "", None, "", message=str(exc))]) from None
         meta["thrust_map"] = fit
