@@ -24,7 +24,7 @@ import numpy as np
 
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, save, spec_of, table
 from rampnet.experiments.sweep import collect_task, fly_task
-from rampnet.registry import LABEL, MODEL_OF_CONTROLLER
+from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
 
 NAME = "actuator"
 ALIASES: tuple[str, ...] = ()
@@ -186,11 +186,12 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                                           else v, m, "rmse"), []))[0] for t in c["taus"]]
                 if any(math.isfinite(y) for y in ys):
                     ax.plot([1e3 * t for t in c["taus"]], ys, styles.get(v, "-"), marker="o",
-                            label=f"{LABEL[m]} ({v})", ms=3)
-        ax.axhline(100.0, color="k", lw=0.8)
+                            color=COLOR[m], label=f"{LABEL[m]} ({v})", ms=3)
+        ax.axhline(100.0, color="k", lw=0.8)  # the variant's nominal
+        ax.axhline(10.0, color="0.5", lw=0.6, ls="-.")  # Ideal's target (issue 30)
         ax.set_yscale("log")
         ax.set_xlabel("rotor lag tau (ms)")
-        ax.set_ylabel("RMSE % of the variant's nominal")
+        ax.set_ylabel("RMSE % of the variant's nominal (line styles: variants)")
         ax.set_title(f"{regime}", fontsize=9)
         ax.legend(fontsize=6, ncol=2)
     path = save(fig, ctx.out / "actuator.png")

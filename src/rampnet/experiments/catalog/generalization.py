@@ -1,5 +1,5 @@
 """Generalization (not in the paper): references absent from D (other shapes, centres,
-heights, speeds, random references with seeds never used for D), every controller, in each
+heights, speeds, random references with seeds never used for D, a plant whose rotors lag), every controller, in each
 plant regime of ``generalization.regimes`` (D collected and the models trained in that
 regime): DTW and RMSE % of nominal per case.
 
@@ -41,6 +41,9 @@ CASES = [
      "height": 1.0, "trajectory_seed": 1001},
     {"name": "random #1002 at 3 m/s, 2 m height", "trajectory": "random", "radius": 4.0,
      "speed": 3.0, "height": 2.0, "trajectory_seed": 1002},
+    # a plant whose rotors lag (30 ms, absent from D; issue 30): the regime's plant with it
+    {"name": "circle 1.5 m/s, rotors lag 30 ms", "trajectory": "circle", "radius": 3.0,
+     "speed": 1.5, "height": 1.0, "motor_time_constant": 0.03},
 ]
 
 FULL = {"regimes": ["paper", "paper-deterministic", "calibrated"],
@@ -72,6 +75,14 @@ def plan(cfg: dict, seed: int, tools) -> None:
         d, models = regime_tasks(cfg, seed, tools, regime, c["methods"])
         for i, case in enumerate(c["cases"]):
             geo = {k: v for k, v in case.items() if k != "name"}
+            lag = geo.pop("motor_time_constant", 0.0)
+            if lag:  # the regime's plant, its rotors lagging
+                from dataclasses import replace
+
+                from rampnet.sim import Disturbances
+
+                geo["plant"] = replace(Disturbances.preset(regime),
+                                       motor_time_constant=float(lag)).to_dict()
             others = [m for m in c["methods"] if m != "nominal-mpc"]
             for method in ["nominal-mpc", *others]:
                 tools.add(tools.fly(method, d, seed, models.get(method),
