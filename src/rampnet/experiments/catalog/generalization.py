@@ -1,5 +1,6 @@
 """Generalization (not in the paper): references absent from D (other shapes, centres,
-heights, speeds, random references with seeds never used for D, a plant whose rotors lag), every controller, in each
+heights, speeds, random references with seeds never used for D, a plant whose rotors lag),
+every controller, in each
 plant regime of ``generalization.regimes`` (D collected and the models trained in that
 regime): DTW and RMSE % of nominal per case.
 
