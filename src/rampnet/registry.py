@@ -593,6 +593,14 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
         data = data.take(np.flatnonzero(seen["keep"]), "rows past the data checks' limits "
                                                        "dropped before training")
     tau, identified = resolve_motor_time_constant(motor_time_constant, data)
+    if tau == 0.0 and airframe.motor_time_constant > 0:
+        import logging
+
+        logging.getLogger(__name__).warning(
+            "dataset %s: its airframe's rotors lag %g ms, and this model learns the commands "
+            "without it (on a 30 ms lag such maps tracked 2-3x worse than nominal MPC, behind "
+            "the lag 5-8x better: docs/actuator.md); --motor-time-constant airframe learns "
+            "behind it", data_path, 1e3 * airframe.motor_time_constant)
     if tau > 0.0:
         from rampnet.learning.actuator_data import lagged_transitions
 
