@@ -146,8 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     models = {}
     for kind, controller in (("pinn", "ramp-net"), ("knode", "knode-mpc"), ("gp", "gp-mpc")):
         model = out / f"{kind}.safetensors"
+        # behind the airframe's rotor lag, if it has one (docs/actuator.md; none: a no-op)
         code = rampnet(["train", kind, "--data", str(data_path), "--out", str(model),
-                        "--preset", args.preset])
+                        "--preset", args.preset, "--motor-time-constant", "airframe"])
         if code != 0:
             raise SystemExit(f"rampnet train {kind} failed (exit {code})")
         models[controller] = model
@@ -157,11 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     for trajectory, radius, speed in refs:
         for controller in ("nominal-mpc", "ideal-mpc", "pid", "ramp-net", "knode-mpc",
                            "gp-mpc"):
+            # the nominal MPC with the learned models' knowledge of the lag (the airframe's)
+            lag = airframe.motor_time_constant if controller == "nominal-mpc" else 0.0
             spec = FlightSpec(controller=controller, trajectory=trajectory, radius=radius,
                               speed=speed, duration=20.0, seed=7,
                               model_file=str(models[controller]) if controller in models else None,
                               airframe=airframe.to_dict(), disturbances=PLANT_LABEL,
-                              plant=flown.to_dict())
+                              plant=flown.to_dict(),
+                              mpc={"motor_time_constant": lag} if lag else None)
             res = run_flight(spec, out / "flights" / f"{trajectory}-{controller}", plot=False)
             s = res.summary
             results.append({"trajectory": trajectory, "controller": controller,
