@@ -1,4 +1,6 @@
-"""At most n BLAS threads inside a block, cheaply enough to wrap every control step.
+"""Thread limits: :class:`limit_threads` for a whole run (a training, a sweep task: torch's
+and every BLAS/OpenMP pool's threads), :class:`BlasLimit` for at most n BLAS threads inside a
+block, cheaply enough to wrap every control step.
 
 The matrix products of one control step are small (a 260 x 128 GEMM of the PINN pass, a
 129 x 129 GEMV of last-layer adaptation). OpenBLAS splits them over its threads, and on a
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 from functools import cache
 
-__all__ = ["BlasLimit", "rescan"]
+__all__ = ["BlasLimit", "limit_threads", "rescan"]
 
 
 @cache
@@ -59,3 +61,44 @@ class BlasLimit:
     def __exit__(self, *exc) -> None:
         for lib, k in self.saved:
             lib.set_num_threads(k)
+
+
+class limit_threads:
+    """Cap torch's and the BLAS/OpenMP pools' threads at ``threads`` until :meth:`restore` (or
+    the ``with`` block's end); ``threads=None`` changes nothing. The one limiter of a whole run:
+    every trainer (``threads`` of its config), each sweep task and worker, the latency table.
+
+    More threads than free cores make the small products of a training epoch or a model step
+    much slower (the caller spins until its helpers are scheduled): ``rampnet train pinn
+    --preset quick`` with torch's two threads took 68.9 s where one thread took 2.4 s on a
+    loaded 2-core box (docs/pinn.md, Training)."""
+
+    def __init__(self, threads: int | None) -> None:
+        self._torch = self._old = self._pools = None
+        if threads is None:
+            return
+        import numpy  # noqa: F401 - load the BLAS before limiting it
+        import torch
+
+        self._torch, self._old = torch, torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            from threadpoolctl import threadpool_limits
+
+            self._pools = threadpool_limits(limits=threads)
+        except ImportError:  # pragma: no cover - scikit-learn depends on it
+            self._pools = None
+
+    def restore(self) -> None:
+        if self._torch is not None:
+            self._torch.set_num_threads(self._old)
+        if self._pools is not None:
+            self._pools.restore_original_limits()
+        self._torch = self._pools = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.restore()
+        return False

@@ -65,10 +65,31 @@ class Trained:
     curves: dict[str, list[float]] | None = field(default=None)
 
 
+def _percent(mine: float, nominal: float) -> str:
+    """``mine`` as a share of ``nominal`` ("38 %"; "n/a" where nominal is 0 or not finite)."""
+    import math
+
+    if not (math.isfinite(nominal) and nominal > 0 and math.isfinite(mine)):
+        return "n/a"
+    return f"{100 * mine / nominal:.3g} %"
+
+
+def _val_phrase(result) -> str:
+    """``best val V at epoch B (nominal N, P % of nominal; UNIT)``: the validation loss, the
+    nominal model's on the same validation samples, and what both measure."""
+    text = f"best val {result.best_val:.3e} at epoch {result.best_epoch}"
+    nominal = getattr(result, "val_nominal", None)
+    unit = getattr(result, "val_unit", "")
+    if nominal is None:
+        return text + (f" ({unit})" if unit else "")
+    return (text + f" (nominal {nominal:.3e}, {_percent(result.best_val, nominal)} of nominal"
+            + (f"; {unit})" if unit else ")"))
+
+
 def _epochs_line(kind: str, result, final: str) -> str:
     return (f"{kind}: trained in {result.wall_s:.1f} s, {result.epochs_run} epochs "
-            f"({result.stopped_reason}); {final}; best val {result.best_val:.3e} at epoch "
-            f"{result.best_epoch}")
+            f"({result.stopped_reason}) on {result.n_data} transitions; {final}; "
+            + _val_phrase(result))
 
 
 def _record_data_use(model, cfg, data) -> None:
@@ -84,7 +105,8 @@ def _record_data_use(model, cfg, data) -> None:
 def _epochs_summary(result) -> dict:
     return {"wall_s": result.wall_s, "epochs_run": result.epochs_run,
             "stopped_reason": result.stopped_reason, "best_val": result.best_val,
-            "best_epoch": result.best_epoch}
+            "best_epoch": result.best_epoch, "val_nominal": result.val_nominal,
+            "val_unit": result.val_unit, "n_data": result.n_data, "n_val": result.n_val}
 
 
 def _record_convergence(model, result) -> str | None:
@@ -107,6 +129,24 @@ def _said_unconverged(trained: Trained, note: str | None) -> Trained:
         trained.summary["convergence"] = note
         logging.getLogger(__name__).warning("the %s training %s", trained.kind, note)
         trained.line = f"WARNING: not converged (still improving at max_epochs); {trained.line}"
+    return trained
+
+
+def _said_overfit(trained: Trained, result) -> Trained:
+    """``trained`` with the overfitting hint (:func:`rampnet.learning.loop.overfit_note`) in
+    its summary (``overfit_rise``: the last epoch's validation loss over the best, minus 1),
+    its line and the log (a warning) when the validation loss rose > 40 % after its best."""
+    from rampnet.learning.loop import overfit_note, overfit_rise
+
+    rise = overfit_rise(result)
+    trained.summary["overfit_rise"] = rise
+    note = overfit_note(result)
+    if note is not None:
+        import logging
+
+        logging.getLogger(__name__).warning("the %s training: %s", trained.kind, note)
+        trained.line = (f"WARNING: overfitting (validation loss {100 * rise:.0f} % above its "
+                        f"best at the end); {trained.line}")
     return trained
 
 
@@ -149,10 +189,10 @@ def _trained_pinn(kind, cfg, data, result, model, out, line_extra: str = "") -> 
     curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
     final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
              f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
-    return _judged(_said_unconverged(Trained(kind, Path(path), _epochs_summary(result),
-                                             _epochs_line(kind, result, final) + line_extra,
-                                             curves), note),
-                   model, data, cfg.val_fraction, cfg.seed)
+    trained = Trained(kind, Path(path), _epochs_summary(result),
+                      _epochs_line(kind, result, final) + line_extra, curves)
+    return _judged(_said_overfit(_said_unconverged(trained, note), result), model, data,
+                   cfg.val_fraction, cfg.seed)
 
 
 def _train_pinn(cfg, data, airframe, out) -> Trained:
@@ -172,10 +212,18 @@ def _train_pinn_id(cfg, data, airframe, out) -> Trained:
 
     result = train_pinn_id(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = IdPinnModel.from_training(result, airframe)
+    ident = result.identification
+    base = ""
+    if "val_error" in ident:  # the identified base alone against nominal, on validation
+        base = (f"; its base alone: one-step val error {ident['val_error']:.3e} (nominal "
+                f"{ident['val_error_nominal']:.3e}, "
+                f"{_percent(ident['val_error'], ident['val_error_nominal'])} of nominal; "
+                "mean over the validation transitions of sum_j (e_j / s_j)^2, s_j the std of "
+                "the nominal model's one-step error over the fitted transitions)")
     trained = _trained_pinn("pinn-id", cfg, data, result, model, out,
                             f"; identified physics: {result.physics.table()}"
-                            + (" (fallback to nominal)" if result.identification.get("fallback")
-                               else ""))
+                            + (" (fallback to nominal)" if ident.get("fallback") else "")
+                            + base)
     trained.summary["physics"] = result.physics.to_dict()
     trained.summary["identification"] = result.identification
     # flat numbers too: a sweep's results row keeps the scalars of a summary
@@ -195,13 +243,14 @@ def _train_knode(cfg, data, airframe, out) -> Trained:
     h = result.history
     curves = {"total": h["loss"], "val": h["val"]}
     final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
-    return _judged(_said_unconverged(Trained("knode", Path(path), _epochs_summary(result),
-                                             _epochs_line("knode", result, final), curves),
-                                     note), result.model, data, cfg.val_fraction, cfg.seed)
+    trained = Trained("knode", Path(path), _epochs_summary(result),
+                      _epochs_line("knode", result, final), curves)
+    return _judged(_said_overfit(_said_unconverged(trained, note), result), result.model,
+                   data, cfg.val_fraction, cfg.seed)
 
 
 def _fit_gp(cfg, data, airframe, out) -> Trained:
-    from rampnet.learning.gp_fit import fit_gp
+    from rampnet.learning.gp_fit import VAL_UNIT, fit_gp
 
     result = fit_gp(cfg, data)
     _record_data_use(result.model, cfg, data)
@@ -212,12 +261,16 @@ def _fit_gp(cfg, data, airframe, out) -> Trained:
 
     n_support = "/".join(str(len(g.support)) for g in result.model.gps)
     warned = result.model.header["training"].get("warnings", {})
-    line = (f"gp: fitted in {result.wall_s:.1f} s ({n_support} support points); val "
-            f"residual RMSE x/y/z {fmt(result.val_rmse)} m/s^2 (nominal "
-            f"{fmt(result.nominal_val_rmse)})"
+    share = "/".join(_percent(a, b) for a, b in zip(result.val_rmse, result.nominal_val_rmse))
+    line = (f"gp: fitted in {result.wall_s:.1f} s on {result.n_data} transitions "
+            f"({n_support} support points); val residual RMSE x/y/z {fmt(result.val_rmse)} "
+            f"m/s^2 (nominal {fmt(result.nominal_val_rmse)}, {share} of nominal; "
+            f"{VAL_UNIT.format(n=result.n_val)})"
             + "".join(f"; {n} scikit-learn {name}s (a hyperparameter at a bound)"
                       for name, n in warned.items()))
-    summary = {"wall_s": result.wall_s, "val_rmse": list(map(float, result.val_rmse)),
+    summary = {"wall_s": result.wall_s, "n_data": result.n_data, "n_val": result.n_val,
+               "val_unit": VAL_UNIT.format(n=result.n_val),
+               "val_rmse": list(map(float, result.val_rmse)),
                "nominal_val_rmse": list(map(float, result.nominal_val_rmse)),
                "stopped_reason": "converged", "warnings": warned}
     return _judged(Trained("gp", Path(path), summary, line), result.model, data,
@@ -236,12 +289,23 @@ def _is_imported(data) -> bool:
         bool(flights) and all((f or {}).get("source") == "log" for f in flights))
 
 
+def _held_out(cfg, data) -> int:
+    """The validation rows the trainers hold out of ``data`` under ``cfg`` (its
+    ``val_fraction`` and ``seed``): the size of the very split they draw
+    (:meth:`~rampnet.learning.dataset.TransitionDataset.split`, whole blocks, so not always
+    ``round(val_fraction * rows)``)."""
+    fraction = float(getattr(cfg, "val_fraction", 0.0))
+    if fraction <= 0:
+        return 0
+    return len(data.split(fraction, getattr(cfg, "seed", 0))[1])
+
+
 def _data_use(cfg, data) -> dict:
     """How many of ``data``'s transitions a training with ``cfg`` fits: the rows, the held-out
     validation share, the cap (``n_data``: a PINN's |D| = n_points r / (1 + r), KNODE's own;
     the GP bins every training row and keeps its support points)."""
     rows = len(data)
-    val = int(round(getattr(cfg, "val_fraction", 0.0) * rows))
+    val = _held_out(cfg, data)
     cap = getattr(cfg, "n_data", None)  # 0 for a physics-only PINN (TrainConfig.n_data)
     used = rows - val if cap is None else min(int(cap), rows - val)
     return {"rows": rows, "validation": val, "used": used,
@@ -257,19 +321,25 @@ def _data_use_line(kind: str, use: dict, budget: str) -> str:
     return line + ")"
 
 
-def _budget_fields(kind: str, budget: str, data, n_points, data_ratio, fields: dict) -> dict:
-    """Field values that make a training use every transition (``budget`` "all", or "auto" on
-    an imported dataset), unless its size was given explicitly."""
+def _budget_fields(kind: str, budget: str, data, n_points, data_ratio, fields: dict,
+                   train_rows: int | None = None) -> dict:
+    """Field values that make a training use every training transition (``budget`` "all", or
+    "auto" on an imported dataset), unless its size was given explicitly: |D| = the
+    ``train_rows`` left beside the validation split (default: every row)."""
     if budget not in BUDGETS:
         raise ConfigError("budget", budget, " or ".join(map(repr, BUDGETS)))
     if budget == "paper" or (budget == "auto" and not _is_imported(data)):
         return {}
     if n_points is not None or "n_points" in fields or "n_data" in fields:
         return {}
-    rows = len(data)
+    rows = len(data) if train_rows is None else int(train_rows)
     if kind in ("pinn", "pinn-id"):
         r = fields.get("data_ratio", 1.0 if data_ratio is None else data_ratio)
-        return {"n_points": max(2, int(-(-rows * (1.0 + r) // r)))}  # |D| >= every row
+        n = max(2, int(-(-rows * (1.0 + r) // r)))
+        # the fewest |P| + |D| whose |D| = round(n r / (1 + r)) still holds every row
+        while n > 2 and int(round((n - 1) * r / (1.0 + r))) >= rows:
+            n -= 1
+        return {"n_points": n}
     if kind == "knode":
         return {"n_data": max(1, rows)}
     return {}
@@ -612,7 +682,11 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
         fields["seed"] = seed
     if threads is not None:
         fields["threads"] = threads
-    sized = _budget_fields(kind, budget, data, n_points, data_ratio, {**fields, **(config or {})})
+    given = {**fields, **(config or {})}
+    plain = resolve_train_config(kind, preset, n_points=n_points, data_ratio=data_ratio,
+                                 config=config, **fields)
+    sized = _budget_fields(kind, budget, data, n_points, data_ratio, given,
+                           len(data) - _held_out(plain, data))
     budget_name = "all" if sized else "paper" if budget == "auto" else budget
     n_points = sized.pop("n_points", n_points)
     cfg = resolve_train_config(kind, preset, n_points=n_points, data_ratio=data_ratio,

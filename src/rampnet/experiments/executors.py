@@ -99,7 +99,7 @@ def _worker_init(threads: int, main_pid: int | None = None) -> None:
         watch_parent(main_pid)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
-    from rampnet.experiments.sweep import limit_threads
+    from rampnet.blas import limit_threads
 
     global _LIMITER
     _LIMITER = limit_threads(threads)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from rampnet.benchreport import time_call
+from rampnet.blas import limit_threads
 
 
 def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 128), N: int = 20,
@@ -35,9 +36,7 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     from rampnet.quadrotor.dynamics import nominal_ode
     from rampnet.quadrotor.params import hummingbird
 
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with limit_threads(1):  # the paper's one-thread timings
         af = hummingbird()
         ds = synthetic_dataset(max(N, 200), T, af, seed=seed)
         x, u = ds.x[0].copy(), ds.u[0].copy()
@@ -59,6 +58,4 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
                           max(20, repeats // 10)),
             f"ramp-net linearize N={N}": time_call(lambda: model.linearize(xs, us), repeats),
         }
-    finally:
-        torch.set_num_threads(old)
     return rows

@@ -30,6 +30,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rampnet.blas import limit_threads
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
 from rampnet.experiments.store import FLIGHTS_DIR, file_digests
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
@@ -203,37 +204,6 @@ def _base_row(task: Task) -> dict:
     return row
 
 
-class limit_threads:
-    """Cap torch's and the BLAS/OpenMP pools' threads until :meth:`restore` (or the ``with``
-    block's end). The small matrix products of a model step get much slower with more threads
-    than free cores (docs/performance.md, Notes)."""
-
-    def __init__(self, threads: int) -> None:
-        import numpy  # noqa: F401 - load the BLAS before limiting it
-        import torch
-
-        self._torch, self._old = torch, torch.get_num_threads()
-        torch.set_num_threads(threads)
-        try:
-            from threadpoolctl import threadpool_limits
-
-            self._pools = threadpool_limits(limits=threads)
-        except ImportError:  # pragma: no cover - scikit-learn depends on it
-            self._pools = None
-
-    def restore(self) -> None:
-        self._torch.set_num_threads(self._old)
-        if self._pools is not None:
-            self._pools.restore_original_limits()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.restore()
-        return False
-
-
 def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | None = None
              ) -> dict:
     """Run ``task`` with its outputs under ``out_dir``; return its result row."""
@@ -241,7 +211,7 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
     dep_rows = dep_rows or {}
     row = _base_row(task)
     started = time.perf_counter()
-    limiter = limit_threads(threads) if threads is not None else None
+    limiter = limit_threads(threads)  # None: torch's and the pools' own
     warned = contextlib.ExitStack()
     seen = warned.enter_context(counted_warnings())  # counted in the row, said once
     try:
@@ -269,8 +239,7 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         row["stop_reason"] = getattr(exc, "reason", None) or "error"
     finally:
         warned.close()
-        if limiter is not None:
-            limiter.restore()
+        limiter.restore()
     if seen.total:
         row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + seen.counts.get(k, 0)
                            for k in {**row.get("warnings", {}), **seen.counts}}

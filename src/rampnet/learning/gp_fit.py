@@ -127,6 +127,12 @@ class GpFitResult:
                 "length": [g.length for g in self.model.gps]}
 
 
+#: what the GP's validation numbers measure (the nominal model predicts a residual of 0)
+VAL_UNIT = ("RMSE over {n} validation transitions of the body-frame acceleration residual "
+            "(measured minus nominal) per axis, in m/s^2; nominal: the nominal model, whose "
+            "residual is 0")
+
+
 def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     """Fit the three GPs to ``dataset`` (train split); returns the model and fit metrics."""
     start = time.perf_counter()
@@ -166,5 +172,5 @@ def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     return res
 
 
-__all__ = ["GpConfig", "PRESETS", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
+__all__ = ["GpConfig", "PRESETS", "VAL_UNIT", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
            "body_residuals"]

@@ -24,16 +24,23 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from rampnet.blas import limit_threads
 from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, ConfigError,
                             check_seed, check_threads)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer, optimizer_step,
-    progress_bar, stop_reason)
+    MAX_EVAL, BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
+    run_epochs)
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
+
+
+#: what the validation loss (and the training loss) measures
+VAL_UNIT = ("mean over {n} validation transitions of sum_j (e_j / s_j)^2: e_j the one-step error "
+            "of state component j, s_j the std of its increment x_{{k+1}} - x_k over the "
+            "training transitions (floored at 1e-6)")
 
 
 @dataclass(frozen=True)
@@ -104,8 +111,10 @@ class KnodeTrainConfig:
 
 
 PRESETS = {
+    # "quick": one torch thread, as the PINN's presets (more threads than free cores stall an
+    # epoch); "paper" leaves torch's setting (every sweep task runs with one thread anyway)
     "paper": dict(max_epochs=2000, patience=200, min_delta=1e-3),
-    "quick": dict(max_epochs=200, patience=100, min_delta=1e-3, progress=False),
+    "quick": dict(max_epochs=200, patience=100, min_delta=1e-3, threads=1, progress=False),
 }
 
 
@@ -163,11 +172,10 @@ class KnodeTrainResult(TrainingRun):
 
     model: KnodeModel
     config: KnodeTrainConfig
-    n_val: int
     data_sha256: str
 
     def summary(self) -> dict:
-        return {**super().summary(), "n_val": self.n_val,
+        return {**super().summary(),
                 "final_loss": self.history["loss"][-1] if self.history["loss"] else math.nan}
 
 
@@ -179,13 +187,8 @@ def train_knode(config: KnodeTrainConfig, dataset: TransitionDataset,
     if dataset.airframe != airframe:
         raise ConfigError("dataset.airframe", dataset.airframe.name,
                           f"the training airframe {airframe.name!r} with equal parameters")
-    old_threads = torch.get_num_threads()
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
-    try:
+    with limit_threads(cfg.threads):
         return _train(cfg, dataset, airframe)
-    finally:
-        torch.set_num_threads(old_threads)
 
 
 def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe):
@@ -226,52 +229,28 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
     closure = CachedClosure(params, lambda: (loss_of(D), None))
 
     def val():
-        if len(val_ds) == 0:
-            return float("nan")
         with torch.no_grad():
             return float(loss_of(Dv))
 
     opt = make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size, cfg.max_eval)
-    history = {"epoch": [], "loss": [], "val": [], "time_s": []}
     best = BestWeights(net, cfg.min_delta)
-    bar = progress_bar(cfg.progress, cfg.max_epochs, "KNODE")
-    stopped = "max_epochs"
-    epoch = 0
-    with StopFlag() as flag:
-        try:
-            for epoch in range(cfg.max_epochs):
-                loss, converged = optimizer_step(cfg.optimizer, opt, closure)
-                v = val()
-                for k, value in zip(history, (epoch, float(loss), v,
-                                              time.perf_counter() - t_start)):
-                    history[k].append(value)
-                # without a validation split the training loss picks the best weights
-                best.update(v if len(val_ds) else float(loss), epoch)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix_str(f"L={float(loss):.3e} val={v:.3e} "
-                                        f"best={best.val:.3e}@{best.epoch}", refresh=False)
-                reason = stop_reason(float(loss), 0.0, epoch - best.progress_epoch, cfg.patience,
-                                     time.perf_counter() - t_start, cfg.time_budget_s,
-                                     converged, flag.reason)
-                if reason is None:
-                    continue
-                stopped = reason
-                break
-        except KeyboardInterrupt:
-            stopped = "interrupted"
-            flag.signum = flag.signum or 2  # SIGINT
-        finally:
-            if bar is not None:
-                bar.close()
+    end = run_epochs([Stage(cfg.optimizer, cfg.max_epochs, opt)], closure, val=val, best=best,
+                     patience=cfg.patience, budget_s=cfg.time_budget_s, t_start=t_start,
+                     bar=progress_bar(cfg.progress, cfg.max_epochs, "KNODE"))
+    history, stopped = end.history, end.stopped
     epochs_run = len(history["epoch"])
     best.restore()
+    from rampnet.models.nominal import NominalModel
+
+    e = (NominalModel(airframe, T).step(val_ds.x, val_ds.u) - val_ds.x_next) * (1.0 / s)
+    val_nominal = float((e * e).sum(axis=1).mean())  # the loss at g = 0, in float64
     wall = time.perf_counter() - t_start
     result = KnodeTrainResult(
         model=None, config=cfg, history=history, best_epoch=best.epoch,
         best_val=best.val, stopped_reason=stopped, epochs_run=epochs_run, wall_s=wall,
         n_data=len(train_ds), n_val=len(val_ds), data_sha256=dataset.sha256,
-        loss_evals=closure.evals, extra={"signal": flag.signum})
+        val_nominal=val_nominal, val_unit=VAL_UNIT.format(n=len(val_ds)),
+        loss_evals=closure.evals, extra={"signal": end.signum})
     header = {"training": {"config": cfg.to_dict(), **result.summary()},
               "data_sha256": dataset.sha256}
     result.model = KnodeModel(airframe, T, net.weights(), header=header)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -30,7 +31,11 @@ MAX_EVAL = 25
 class TrainingRun:
     """How one training went, the part every trainer's result shares: the settings, the
     per-epoch ``history``, the best validation epoch (its weights are the result's), why it
-    stopped, and its size and cost (``wall_s`` seconds, ``loss_evals`` loss evaluations)."""
+    stopped, and its size and cost (``wall_s`` seconds, ``loss_evals`` loss evaluations).
+
+    ``best_val`` is in the unit ``val_unit`` says; ``val_nominal`` is the nominal model's
+    value of the same validation loss on the same ``n_val`` validation samples (None where it
+    does not apply, e.g. a physics-only PINN validated on collocation points)."""
 
     config: object
     history: dict
@@ -40,14 +45,19 @@ class TrainingRun:
     epochs_run: int
     wall_s: float
     n_data: int
+    n_val: int = 0
+    val_nominal: float | None = None
+    val_unit: str = ""
     loss_evals: int = 0
     extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         """The numbers a results row keeps."""
         return {"best_epoch": self.best_epoch, "best_val": self.best_val,
+                "val_nominal": self.val_nominal, "val_unit": self.val_unit,
                 "stopped_reason": self.stopped_reason, "epochs_run": self.epochs_run,
-                "wall_s": self.wall_s, "n_data": self.n_data, "loss_evals": self.loss_evals}
+                "wall_s": self.wall_s, "n_data": self.n_data, "n_val": self.n_val,
+                "loss_evals": self.loss_evals}
 
 
 def flat_params(params: list[torch.Tensor]) -> torch.Tensor:
@@ -196,6 +206,95 @@ class StopFlag:
         return False
 
 
+@dataclass(frozen=True)
+class Stage:
+    """One optimiser's share of a training: up to ``epochs`` epochs of ``optimizer`` (a torch
+    optimiser over the closure's parameters), named ``name`` ("lbfgs" or "adam": how
+    :func:`optimizer_step` steps it)."""
+
+    name: str
+    epochs: int
+    optimizer: torch.optim.Optimizer
+
+
+@dataclass
+class LoopEnd:
+    """How :func:`run_epochs` ended: ``stopped`` (a :func:`stop_reason`, ``"max_epochs"``
+    or ``"interrupted"``), ``epochs`` run, the stopping ``signum`` (None without one) and the
+    per-epoch ``history`` (lists, one entry per epoch: ``epoch``, ``optimizer``, the trainer's
+    loss terms, ``val``, ``time_s`` since ``t_start``)."""
+
+    stopped: str
+    epochs: int
+    signum: int | None
+    history: dict
+
+
+def run_epochs(stages: list[Stage], closure: CachedClosure, *, val: Callable[[], float],
+               best: BestWeights, patience: int, budget_s: float | None, t_start: float,
+               terms: tuple[tuple[str, str], ...] = (("loss", "L"),),
+               report: Callable[[float], tuple] | None = None,
+               before_epoch: Callable[[int], None] | None = None,
+               callback: Callable[[int, dict], None] | None = None,
+               bar=None) -> LoopEnd:
+    """The epoch loop of every trainer (PINN, identified PINN, KNODE): the stages one after
+    another, each epoch one :func:`optimizer_step`, then the validation loss ``val()``, the
+    history, :meth:`BestWeights.update` and the one stop rule :func:`stop_reason`, judged on
+    the training loss and the validation loss alike (a non-finite one of either ends the run
+    as ``"non_finite"``). SIGINT/SIGTERM stop after the current epoch (:class:`StopFlag`).
+
+    Args:
+        terms: ``(history key, progress label)`` of the loss terms ``report(loss)`` returns
+            (default: the optimised loss itself as ``"loss"``).
+        report: ``loss -> tuple of floats`` in ``terms``' order, read after each epoch
+            (e.g. the loss with a constant added and its physics and data parts).
+        before_epoch: ``epoch -> None``, called before each epoch's step.
+        callback: ``(epoch, record) -> None`` after each epoch (that epoch's history row).
+        bar: a :func:`progress_bar` (None: silent); closed at the end.
+    """
+    keys = ["epoch", "optimizer", *(k for k, _ in terms), "val", "time_s"]
+    history: dict = {k: [] for k in keys}
+    report = report or (lambda loss: (loss,))
+    stopped, epoch = "max_epochs", 0
+    with StopFlag() as flag:
+        try:
+            for stage in stages:
+                for _ in range(stage.epochs):
+                    if before_epoch is not None:
+                        before_epoch(epoch)
+                    loss, converged = optimizer_step(stage.name, stage.optimizer, closure)
+                    values = report(float(loss))
+                    v = float(val())
+                    row = (epoch, stage.name, *values, v, time.perf_counter() - t_start)
+                    for k, value in zip(keys, row):
+                        history[k].append(value)
+                    best.update(v, epoch)
+                    if bar is not None:
+                        bar.update(1)
+                        shown = " ".join(f"{label}={x:.3e}" for (_, label), x in
+                                         zip(terms, values))
+                        bar.set_postfix_str(f"{stage.name} {shown} val={v:.3e} "
+                                            f"best={best.val:.3e}@{best.epoch}", refresh=False)
+                    if callback is not None:
+                        callback(epoch, {k: history[k][-1] for k in keys})
+                    reason = stop_reason(float(loss), v, epoch - best.progress_epoch, patience,
+                                         time.perf_counter() - t_start, budget_s, converged,
+                                         flag.reason)
+                    epoch += 1
+                    if reason is not None:
+                        stopped = reason
+                        break
+                if stopped != "max_epochs":
+                    break
+        except KeyboardInterrupt:
+            stopped = "interrupted"
+            flag.signum = flag.signum or int(signal.SIGINT)
+        finally:
+            if bar is not None:
+                bar.close()
+    return LoopEnd(stopped, epoch, flag.signum, history)
+
+
 def stop_reason(loss: float, val: float, epochs_since_best: int, patience: int,
                 elapsed_s: float, budget_s: float | None, converged: bool,
                 signal_reason: str | None = None) -> str | None:
@@ -232,6 +331,37 @@ def still_improving(result) -> str | None:
             "would likely give a better model")
 
 
+#: a validation loss this share above its best at the end of training is said as overfitting
+OVERFIT_RISE = 0.4
+
+
+def overfit_rise(result) -> float | None:
+    """How far the validation loss of the last epoch lies above the best one, as a share of
+    the best (``result``: ``history["val"]``, ``best_epoch``, ``best_val``); None without an
+    epoch after a finite, positive best."""
+    best, b = float(result.best_val), int(result.best_epoch)
+    val = list((getattr(result, "history", None) or {}).get("val") or [])
+    after = [v for v in val[b + 1:] if math.isfinite(v)] if b >= 0 else []
+    if not after or not (math.isfinite(best) and best > 0):
+        return None
+    return (after[-1] - best) / best
+
+
+def overfit_note(result) -> str | None:
+    """A warning's text when the validation loss ended more than :data:`OVERFIT_RISE` above
+    its best (:func:`overfit_rise`): the training loss kept falling while the validation
+    loss rose, a sign of overfitting (the best epoch's weights are kept either way)."""
+    rise = overfit_rise(result)
+    if rise is None or rise <= OVERFIT_RISE:
+        return None
+    n = len(result.history["val"])
+    return (f"the validation loss rose {100 * rise:.0f} % after its best epoch "
+            f"{result.best_epoch} (to {result.history['val'][-1]:.3e} at epoch {n - 1}, from "
+            f"{result.best_val:.3e}): the model overfits its training transitions; the best "
+            "epoch's weights are kept, and more data, fewer epochs (--set patience=N) or a "
+            "smaller network (--set hidden=...) would likely generalise better")
+
+
 def partial_path(out) -> Path:
     """Where the best weights of an incomplete training go: ``NAME.partial.SUFFIX``."""
     out = Path(out)
@@ -262,5 +392,6 @@ def check_complete(kind: str, result, save: Callable[[], Path]) -> None:
 
 __all__ = ["MAX_EVAL", "TrainingRun", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
            "make_optimizer", "optimizer_step", "progress_bar", "stop_reason", "partial_path",
-           "STILL_IMPROVING_TAIL", "still_improving",
+           "STILL_IMPROVING_TAIL", "still_improving", "OVERFIT_RISE", "overfit_rise",
+           "overfit_note", "Stage", "LoopEnd", "run_epochs",
            "check_complete"]

@@ -44,21 +44,21 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
 import time
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import torch
 
+from rampnet.blas import limit_threads
 from rampnet.errors import (EPOCHS_MAX, POINTS_MAX, ConfigError, check_hidden, check_seed,
                             check_threads)
 from rampnet.learning.collocation import (
     Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, StopFlag, TrainingRun, make_optimizer,
-    optimizer_step, progress_bar, stop_reason)
+    MAX_EVAL, BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
+    run_epochs)
 from rampnet.models.pinn_net import (
     PinnNet, base_ode, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.presets import from_preset
@@ -289,9 +289,11 @@ PRESETS: dict[str, dict] = {
     "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
                  lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=0.0,
                  w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
+    # one thread, as "paper" and every sweep task: torch's default (all cores) made an epoch
+    # ~28x slower on a loaded 2-core box, slower than a paper epoch (docs/pinn.md, Training)
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
                   lr=1.0, max_epochs=200, patience=100, min_delta=1e-3, sigma=1.0,
-                  w_physics=0.01, w_data=1.0, progress=False),
+                  w_physics=0.01, w_data=1.0, threads=1, progress=False),
 }
 
 
@@ -374,6 +376,7 @@ class _Problem:
                 target = d.x_next - d.x
             return tens(d.x), tens(d.u), tens(target)
 
+        self.data_val = data_val
         self.P, self.Pval = pts(colloc), pts(colloc_val)
         self.D, self.Dval = dat(data), dat(data_val)
         # the network inputs of the fused pass (P then D) do not depend on the weights
@@ -443,6 +446,38 @@ class _Problem:
             ld = float(d.detach())
         return total, lp, ld
 
+    def val_of_prediction(self, x_next: np.ndarray) -> float:
+        """The data validation loss of a prediction ``x_next`` (n_val, 13) of the validation
+        transitions' next states, in float64 and in :meth:`val`'s units: mean over the rows of
+        ``sum_j ((x_next - x_{k+1})_j c_j)^2`` with ``c_j`` the data weight over T ("nominal",
+        "taylor": the residual is a remainder, the one-step error / T) or the data weight
+        ("increment"). E.g. the nominal model's ``step`` gives the nominal model's value."""
+        d = self.data_val
+        c = self.data_w.double().numpy() / (self.net.T if self.remainder else 1.0)
+        e = (np.asarray(x_next, dtype=np.float64) - d.x_next) * c
+        return float((e * e).sum(axis=1).mean())
+
+    def val_unit(self) -> str:
+        """What :meth:`val` measures, in words (the closing line and the summary say it)."""
+        if self.Dval is None or not len(self.Dval[0]):
+            n = 0 if self.Pval is None else len(self.Pval[0])
+            return (f"mean over {n} held-out collocation points of the summed squared physics "
+                    "residual, each component over its weight (no data to validate on)")
+        n = len(self.Dval[0])
+        if self.cfg.residual_scaling == "none":
+            return (f"mean over {n} validation transitions of the summed squared one-step error "
+                    "of the 13 state components in their own units (m, -, m/s, rad/s)")
+        base = "the nominal model's" if self.net.ode is None else "the base model's (the " \
+            "identified physics')"
+        scale = {"nominal": f"the std of {base} one-step error over the training "
+                            "transitions",
+                 "taylor": "the std of the one-step remainder x_{k+1} - x_k - T f over the "
+                           "training transitions",
+                 "increment": "the std of the nominal increment T f over D and P"}[self.ansatz]
+        return (f"mean over {n} validation transitions of sum_j (e_j / s_j)^2: e_j the one-step "
+                f"error of state component j, s_j {scale} (floored); 13 would be an error as "
+                "large as that spread on every component")
+
     def val(self) -> float:
         if self.Dval is not None and len(self.Dval[0]):
             with torch.no_grad():
@@ -495,14 +530,9 @@ def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDatas
         raise ConfigError("dataset.airframe", dataset.airframe.name,
                           f"the training airframe {airframe.name!r} with equal parameters")
     dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
-    old_threads = torch.get_num_threads()
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
-    try:
+    with limit_threads(cfg.threads):
         return _train(cfg, airframe, dataset, float(T), ranges, val_dataset, init_net, dtype,
                       callback, ode)
-    finally:
-        torch.set_num_threads(old_threads)
 
 
 def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode=None):
@@ -600,77 +630,47 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
     closure = CachedClosure(params, evaluate)  # aux: the (physics, data) loss terms
     closure.aux = (float("nan"), float("nan"))
 
-    history = {k: [] for k in ("epoch", "optimizer", "loss", "physics", "data", "val",
-                               "time_s")}
     best = BestWeights(net, cfg.min_delta)
-    total_epochs = cfg.adam_epochs + cfg.max_epochs
-    stopped = "max_epochs"
+    stages = []
+    if cfg.adam_epochs:
+        stages.append(Stage("adam", cfg.adam_epochs, torch.optim.Adam(params, lr=cfg.adam_lr)))
+    if cfg.max_epochs:
+        stages.append(Stage(cfg.optimizer, cfg.max_epochs,
+                            make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size,
+                                           cfg.max_eval)))
 
-    bar = progress_bar(cfg.progress, total_epochs, "PINN")
+    def before_epoch(epoch):
+        if cfg.noise == "epoch" and epoch > 0 and prob.f_hat is not None:
+            prob.resample_noise()
+            closure.clear()
 
-    def record(epoch, opt_name, loss):
-        lp, ld = closure.aux
-        v = prob.val()
-        el = time.perf_counter() - t_start
-        loss = float(loss) + cfg.w_physics * prob.loss_floor  # the expectation's constant
-        for k, val in zip(history, (epoch, opt_name, loss, lp, ld, v, el)):
-            history[k].append(val)
-        best.update(v, epoch)
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(f"{opt_name} L={float(loss):.3e} Lp={lp:.3e} Ld={ld:.3e} "
-                                f"val={v:.3e} best={best.val:.3e}@{best.epoch}",
-                                refresh=False)
-        if callback is not None:
-            callback(epoch, {k: history[k][-1] for k in history})
-        return v
+    def report(loss):
+        # the expectation's constant added to the optimised loss; the terms of the last point
+        return (loss + cfg.w_physics * prob.loss_floor, *closure.aux)
 
-    epoch = 0
-    with StopFlag() as flag:
-        try:
-            optimizers = []
-            if cfg.adam_epochs:
-                optimizers.append(("adam", cfg.adam_epochs,
-                                   torch.optim.Adam(params, lr=cfg.adam_lr)))
-            if cfg.max_epochs:
-                opt = make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size,
-                                     cfg.max_eval)
-                optimizers.append((cfg.optimizer, cfg.max_epochs, opt))
-            for opt_name, n_ep, opt in optimizers:
-                for _ in range(n_ep):
-                    if cfg.noise == "epoch" and epoch > 0 and prob.f_hat is not None:
-                        prob.resample_noise()
-                        closure.clear()
-                    loss, converged = optimizer_step(opt_name, opt, closure)
-                    v = record(epoch, opt_name, loss)
-                    epoch += 1
-                    reason = stop_reason(float(loss), v, epoch - 1 - best.progress_epoch,
-                                         cfg.patience,
-                                         time.perf_counter() - t_start, cfg.time_budget_s,
-                                         converged, flag.reason)
-                    if reason is None:
-                        continue
-                    stopped = reason
-                    break
-                if stopped != "max_epochs":
-                    break
-        except KeyboardInterrupt:
-            stopped = "interrupted"
-            flag.signum = flag.signum or int(signal.SIGINT)
-        finally:
-            if bar is not None:
-                bar.close()
+    end = run_epochs(stages, closure, val=prob.val, best=best, patience=cfg.patience,
+                     budget_s=cfg.time_budget_s, t_start=t_start,
+                     terms=(("loss", "L"), ("physics", "Lp"), ("data", "Ld")), report=report,
+                     before_epoch=before_epoch, callback=callback,
+                     bar=progress_bar(cfg.progress, cfg.adam_epochs + cfg.max_epochs, "PINN"))
+    history, stopped, epoch = end.history, end.stopped, end.epochs
     best.restore()
     net = net.to(torch.float64)
+    val_nominal = None
+    if data_val is not None:
+        from rampnet.models.nominal import NominalModel
+
+        val_nominal = prob.val_of_prediction(NominalModel(airframe, T).step(data_val.x,
+                                                                            data_val.u))
+    n_val = (len(data_val) if data_val is not None else
+             (len(colloc_val) if colloc_val is not None else 0))
     return TrainResult(
         net=net, config=cfg, history=history, best_epoch=best.epoch, best_val=best.val,
         stopped_reason=stopped, epochs_run=epoch, wall_s=time.perf_counter() - t_start,
         n_data=0 if data is None else len(data), n_colloc=0 if colloc is None else len(colloc),
         data_sha256=None if dataset is None else dataset.sha256, ranges=ranges,
-        loss_evals=closure.evals,
-        extra={"val_n": (len(data_val) if data_val is not None else
-                         (len(colloc_val) if colloc_val is not None else 0)),
-               "signal": flag.signum})
+        loss_evals=closure.evals, n_val=n_val, val_nominal=val_nominal,
+        val_unit=prob.val_unit(), extra={"val_n": n_val, "signal": end.signum})
 
 
 def quick_config(**overrides) -> TrainConfig:

@@ -43,6 +43,9 @@ from rampnet.quadrotor.quaternion import quat_rotate_inverse
 THETA_NAMES = ("thrust_scale", "eff0", "eff1", "eff2", "eff3", "k1x", "k1y", "k1z",
                "k2x", "k2y", "k2z", "wind_x", "wind_y", "wind_z", "inertia_scale")
 NTHETA = len(THETA_NAMES)
+#: the unit of each entry of theta (module doc; "-": a ratio)
+THETA_UNITS = ("-", "-", "-", "-", "-", "N/(m/s)", "N/(m/s)", "N/(m/s)", "N/(m/s)^2",
+               "N/(m/s)^2", "N/(m/s)^2", "m/s", "m/s", "m/s", "-")
 #: theta of the airframe itself (nominal_ode)
 NOMINAL_THETA = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1.0])
 #: (m/s)^2 under the square root of the smooth |vb| = sqrt(vb^2 + eps) of the quadratic drag
@@ -208,9 +211,13 @@ class PhysicsParams:
         return cls(**d)
 
     def table(self) -> str:
-        """One line per entry: ``name = value`` (the CLI's print after training)."""
-        return ", ".join(f"{n}={v:.4g}" for n, v in zip(THETA_NAMES, self.vector()))
+        """Every entry as ``name=value unit (nominal value)``, comma-separated (the CLI's
+        print after training), e.g. ``thrust_scale=0.9731 (nominal 1), ..., k1x=0.0412
+        N/(m/s) (nominal 0)``; ratios ("-") carry no unit."""
+        return ", ".join(
+            f"{n}={v:.4g}{'' if unit == '-' else ' ' + unit} (nominal {nom:g})"
+            for n, v, unit, nom in zip(THETA_NAMES, self.vector(), THETA_UNITS, NOMINAL_THETA))
 
 
-__all__ = ["THETA_NAMES", "NTHETA", "NOMINAL_THETA", "BOUNDS", "ABS_EPS", "theta_bounds",
+__all__ = ["THETA_NAMES", "THETA_UNITS", "NTHETA", "NOMINAL_THETA", "BOUNDS", "ABS_EPS", "theta_bounds",
            "family_ode", "PhysicsParams"]
