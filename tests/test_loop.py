@@ -1,6 +1,7 @@
 """The shared optimiser loop (rampnet.learning.loop) against plain torch optimisers."""
 from __future__ import annotations
 
+import math
 import signal
 
 import numpy as np
@@ -129,3 +130,74 @@ def test_shorter_patience_is_the_longer_run_cut_short(patience, min_delta):
         best, run, "early_stopping")
     assert short.best_val == best_val
     assert short.history["val"] == val[:run]
+
+
+# ------------------------------------------------------------------ one loop, one stop rule
+def _least_squares_loop(vals, patience=100, epochs=10):
+    """:func:`run_epochs` on a tiny least-squares problem whose validation loss is read from
+    ``vals`` (one per epoch); returns (LoopEnd, BestWeights)."""
+    import time
+
+    from rampnet.learning.loop import Stage, run_epochs
+
+    A, b, w = _problem()
+    closure = CachedClosure([w], lambda: (((A @ w - b) ** 2).sum(), None))
+    best = BestWeights(torch.nn.Module())
+    it = iter(vals)
+    end = run_epochs([Stage("lbfgs", epochs, make_optimizer("lbfgs", [w], 1.0))], closure,
+                     val=lambda: next(it), best=best, patience=patience, budget_s=None,
+                     t_start=time.perf_counter())
+    return end, best
+
+
+def test_a_non_finite_validation_loss_stops_the_loop_as_non_finite():
+    """The one stop rule judges the validation loss as well as the training loss: a NaN or
+    infinite validation loss ends the run as ``non_finite`` at that epoch, never as early
+    stopping later (KNODE's loop used to pass 0.0 in its place)."""
+    for bad in (float("nan"), float("inf")):
+        end, best = _least_squares_loop([3.0, 2.0, bad, 1.0, 0.5], patience=2)
+        assert (end.stopped, end.epochs) == ("non_finite", 3)
+        assert end.history["val"][:2] == [3.0, 2.0] and best.epoch == 1
+    end, _ = _least_squares_loop([3.0, 2.0, 2.5, 2.6, 2.7], patience=2)
+    assert (end.stopped, end.epochs) == ("early_stopping", 4)  # finite: the patience rule
+
+
+def _nan_on_validation(monkeypatch, kind):
+    """Make each trainer's validation loss NaN (its training loss stays finite)."""
+    if kind == "knode":
+        import rampnet.learning.knode_train as kt
+
+        step = kt.hybrid_step
+
+        def hybrid(net, af, x, u, dt, substeps=1):
+            out = step(net, af, x, u, dt, substeps)
+            return out if torch.is_grad_enabled() else out * float("nan")  # val: no grad
+
+        monkeypatch.setattr(kt, "hybrid_step", hybrid)
+    else:
+        from rampnet.learning.pinn_train import _Problem
+
+        monkeypatch.setattr(_Problem, "val", lambda self: float("nan"))
+
+
+@pytest.mark.parametrize("kind", ["pinn", "pinn-id", "knode"])
+def test_every_trainer_ends_a_nan_validation_as_non_finite(kind, monkeypatch):
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
+    from rampnet.learning.pinn_id_train import IdTrainConfig, train_pinn_id
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+    from rampnet.quadrotor import hummingbird
+
+    af = hummingbird()
+    ds = synthetic_dataset(200, 0.05, af, seed=2)
+    _nan_on_validation(monkeypatch, kind)
+    small = dict(max_epochs=20, patience=2)
+    if kind == "knode":
+        r = train_knode(KnodeTrainConfig.preset("quick", hidden=4, **small), ds)
+    elif kind == "pinn":
+        r = train_pinn(TrainConfig.preset("quick", n_points=100, hidden=(8,), **small), af, ds)
+    else:
+        r = train_pinn_id(IdTrainConfig.preset("quick", n_points=100, hidden=(8,),
+                                               id_max_evals=2, **small), af, ds)
+    assert (r.stopped_reason, r.epochs_run, r.best_epoch) == ("non_finite", 1, -1)
+    assert math.isfinite(r.history["loss"][0]) and math.isnan(r.history["val"][0])
