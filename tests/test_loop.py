@@ -201,3 +201,26 @@ def test_every_trainer_ends_a_nan_validation_as_non_finite(kind, monkeypatch):
                                                id_max_evals=2, **small), af, ds)
     assert (r.stopped_reason, r.epochs_run, r.best_epoch) == ("non_finite", 1, -1)
     assert math.isfinite(r.history["loss"][0]) and math.isnan(r.history["val"][0])
+
+
+def test_a_trainers_threads_limit_torch_and_the_blas_pools_and_are_put_back():
+    """``threads`` of a training config is one limiter (rampnet.blas.limit_threads): inside
+    the loop torch and every BLAS/OpenMP pool have that many threads; afterwards their own."""
+    from threadpoolctl import threadpool_info
+
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.learning.pinn_train import TrainConfig, train_pinn
+    from rampnet.quadrotor import hummingbird
+
+    af = hummingbird()
+    before = (torch.get_num_threads(), [p["num_threads"] for p in threadpool_info()])
+    seen = []
+
+    def look(epoch, record):
+        seen.append((torch.get_num_threads(), {p["num_threads"] for p in threadpool_info()}))
+
+    cfg = TrainConfig.preset("quick", n_points=60, hidden=(4,), max_epochs=2)
+    assert cfg.threads == 1  # the quick preset: one thread, as paper and every sweep task
+    train_pinn(cfg, af, synthetic_dataset(60, 0.05, af, seed=1), callback=look)
+    assert seen == [(1, {1})] * 2
+    assert (torch.get_num_threads(), [p["num_threads"] for p in threadpool_info()]) == before

@@ -176,3 +176,20 @@ def test_pinn_id_prints_its_physics_with_units_and_nominal_values():
                         else f"{value} {unit} (nominal {nom:g})")
     assert "k1x=0.09091 N/(m/s) (nominal 0)" in p.table()
     assert "wind_x=1 m/s (nominal 0)" in p.table()
+
+
+def test_a_notebook_gets_tqdm_auto(monkeypatch):
+    """In a Jupyter kernel the epochs go to tqdm.auto's bar (not lines on stderr)."""
+    from tqdm.auto import tqdm as auto_tqdm
+
+    from rampnet import progress
+
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    bar = progress.progress(True, 10, "PINN", "epoch")
+    try:
+        assert isinstance(bar, auto_tqdm)
+    finally:
+        bar.close()
+    assert progress.progress(False, 10, "PINN", "epoch") is None
+    monkeypatch.setattr(progress, "in_notebook", lambda: False)
+    assert isinstance(progress.progress(True, 10, "PINN", "epoch"), progress.LineProgress)

@@ -80,14 +80,16 @@ class limit_threads:
         import numpy  # noqa: F401 - load the BLAS before limiting it
         import torch
 
+        # the pools first: torch's set_num_threads also sets the OpenMP pool, whose own
+        # value must be the one saved (and put back after torch's, in reverse order)
         self._torch, self._old = torch, torch.get_num_threads()
-        torch.set_num_threads(threads)
         try:
             from threadpoolctl import threadpool_limits
 
             self._pools = threadpool_limits(limits=threads)
         except ImportError:  # pragma: no cover - scikit-learn depends on it
             self._pools = None
+        torch.set_num_threads(threads)
 
     def restore(self) -> None:
         if self._torch is not None:

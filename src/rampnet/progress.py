@@ -84,12 +84,29 @@ class LineProgress:
                 self._emit()
 
 
+def in_notebook() -> bool:
+    """Whether this runs in a Jupyter kernel (IPython with a kernel attached)."""
+    ipython = sys.modules.get("IPython")
+    if ipython is None:
+        return False
+    try:
+        shell = ipython.get_ipython()
+    except Exception:  # noqa: BLE001 - an odd IPython is not a notebook
+        return False
+    return shell is not None and getattr(shell, "kernel", None) is not None
+
+
 def progress(enabled: bool, total: int | None, desc: str, unit: str, *, leave: bool = True,
              stream=None):
-    """A progress reporter on stderr (None when ``enabled`` is False): a tqdm bar when stderr
-    is a terminal, else a :class:`LineProgress`."""
+    """A progress reporter on stderr (None when ``enabled`` is False): ``tqdm.auto``'s bar in
+    a Jupyter kernel (a widget where ipywidgets is installed), a tqdm bar when stderr is a
+    terminal, else a :class:`LineProgress`."""
     if not enabled:
         return None
+    if stream is None and in_notebook():
+        from tqdm.auto import tqdm as auto_tqdm
+
+        return auto_tqdm(total=total, desc=desc, unit=unit, leave=leave)
     out = sys.stderr if stream is None else stream
     if getattr(out, "isatty", lambda: False)():
         from tqdm import tqdm
@@ -117,4 +134,4 @@ def track(iterable, enabled: bool, desc: str, unit: str, total: int | None = Non
         bar.close()
 
 
-__all__ = ["LINE_PERIOD_S", "LINE_STEP", "LineProgress", "progress", "track"]
+__all__ = ["LINE_PERIOD_S", "LINE_STEP", "LineProgress", "in_notebook", "progress", "track"]

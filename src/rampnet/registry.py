@@ -601,7 +601,7 @@ def make_controller(name: str, airframe: Airframe, trajectory, settings=None,
 # ------------------------------------------------------------------ training
 def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str = "paper",
           seed: int | None = None, n_points: int | None = None, data_ratio: float | None = None,
-          threads: int | None = None, progress: bool = False, config: dict | None = None,
+          threads: int | None = None, progress: bool = True, config: dict | None = None,
           budget: str = "auto", announce=None, motor_time_constant: float | str = 0.0,
           checks=None, **opts) -> Trained:
     """Train model ``kind`` ("pinn", "knode", "gp") on dataset file ``data_path``.
@@ -615,6 +615,8 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
 
     Args:
         preset: training preset of that kind ("paper", "quick").
+        progress: report the epochs on stderr (a notebook gets tqdm.auto's bar; default True,
+            so a training from Python is not silent for minutes); ``config`` may still set it.
         n_points, data_ratio: |P| + |D| and |D|/|P| (paper Fig. 4); KNODE gets the same |D|,
             GP ignores them (it selects ~20 support points per axis).
         opts: further settings of the kind's config (e.g. ``sigma``, ``mode`` for ablations).
@@ -641,6 +643,14 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
 
     The model is trained for the airframe the dataset was recorded with (its file says which;
     the model file records it, and flying the model checks it against the vehicle's).
+
+    Returns:
+        :class:`Trained`: ``path`` (the model file), ``line`` (the closing line: time, epochs,
+        stop reason, sample count, the validation loss beside the nominal model's on the same
+        validation transitions and its unit, warnings), ``summary`` (the same as numbers:
+        ``best_val``, ``val_nominal``, ``val_unit``, ``n_data``, ``n_val``,
+        ``overfit_rise``, ``worse_than_nominal``, ...) and ``curves`` (per-epoch losses for
+        the loss plot; None for the GP).
     """
     from rampnet.learning.dataset import TransitionDataset
     import logging
