@@ -193,3 +193,23 @@ def test_a_notebook_gets_tqdm_auto(monkeypatch):
     assert progress.progress(False, 10, "PINN", "epoch") is None
     monkeypatch.setattr(progress, "in_notebook", lambda: False)
     assert isinstance(progress.progress(True, 10, "PINN", "epoch"), progress.LineProgress)
+
+
+def test_the_gp_line_gives_the_nominal_residual_rmse(imported, tmp_path):
+    """The GP's nominal numbers: the RMSE of the nominal model's body-frame acceleration
+    residual on the validation split, computed here with scipy's rotations."""
+    from scipy.spatial.transform import Rotation
+
+    data, path = imported
+    trained = _train("gp", path, tmp_path, [])
+    _, val = data.split(0.2, 0)
+    a_world = (val.x_next[:, 7:10] - _nominal_next(val.x, val.u)[:, 7:10]) / T
+    rot = Rotation.from_quat(val.x[:, [4, 5, 6, 3]])  # (w, x, y, z) -> scipy's (x, y, z, w)
+    a_body = rot.inv().apply(a_world)
+    nominal = np.sqrt((a_body ** 2).mean(axis=0))
+    # scipy normalises the quaternions, the GP's rotation takes them as stored (|q| = 1 to
+    # ~1e-6 after an RK4 step): equal to that
+    np.testing.assert_allclose(trained.summary["nominal_val_rmse"], nominal, rtol=1e-5)
+    shown = re.search(r"\(nominal ([0-9./]+),", trained.line).group(1).split("/")
+    np.testing.assert_allclose([float(v) for v in shown], nominal, atol=6e-4)
+    assert f"RMSE over {len(val)} validation transitions" in trained.line
