@@ -1,13 +1,16 @@
-"""The optimiser loop shared by the PINN and KNODE trainers (paper Fig. 4 compares their times).
+"""The one epoch loop of the PINN, identified-PINN and KNODE trainers (paper Fig. 4 compares
+their times): :func:`run_epochs`.
 
 An *epoch* is one L-BFGS iteration (one search direction and its strong-Wolfe line search, at
 most ``MAX_EVAL`` loss evaluations) or one Adam step. :class:`CachedClosure` avoids
 re-evaluating the loss at a point already evaluated by the line search (torch's L-BFGS
 re-evaluates the accepted point at the start of each ``step``). :class:`BestWeights` keeps the
-best validation epoch's weights, :func:`stop_reason` decides when to stop and
+best validation epoch's weights, :func:`stop_reason` (the one stop rule: a non-finite training
+or validation loss ends as ``non_finite``) decides when to stop and
 :class:`StopFlag` turns SIGINT/SIGTERM into a stop after the current epoch, and
 :func:`check_complete` refuses a result that did not end by its stop rule (an interrupted
-training is never saved under the asked name nor reported as done).
+training is never saved under the asked name nor reported as done). :func:`still_improving`
+and :func:`overfit_note` read a finished run's history for the closing line's warnings.
 """
 from __future__ import annotations
 

@@ -127,9 +127,10 @@ class TrainConfig:
         dtype: arithmetic of training; the trained model is float64 either way. The paper
             preset trains in float32 (measured 2.5-4x faster per epoch than float64 and no
             less accurate, docs/pinn.md); the class default stays float64 (small runs).
-        threads: torch threads during training (None: leave torch's setting). One thread
-            per training: a second thread stalls waiting for a core on a busy machine (measured
-            in docs/pinn.md, Training time); the paper preset sets 1.
+        threads: torch and BLAS threads during training (:class:`rampnet.blas.limit_threads`;
+            None: leave them). One thread per training: a second thread stalls waiting for a
+            core on a busy machine (measured in docs/pinn.md, Training time); every preset
+            sets 1.
         time_budget_s: stop after this wall time (best weights kept); None = no limit.
         seed: seeds the split, the collocation design, f_hat and the initial weights.
         progress: show a tqdm bar with each loss term.
