@@ -754,8 +754,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "network's last layer (ramp-net, knode-mpc); default off")
     fly.add_argument("--motor-time-constant", type=_lag_seconds, default=0.0, metavar="S",
                      help="the rotor lag (s) the MPC's model carries, the rotor thrusts as "
-                          "states (docs/actuator.md); default 0: none, or a learned model's "
-                          "own (rampnet train --motor-time-constant)")
+                          "states (docs/actuator.md); default 0: none, or the lag a learned "
+                          "model was trained behind")
     fly.set_defaults(func=_cmd_fly)
 
     from rampnet.sim import PRESETS
