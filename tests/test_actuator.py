@@ -219,3 +219,32 @@ def test_the_lag_is_identified_on_a_noise_free_lagged_plant(tau):
     assert found["rate_rmse"] < found["rate_rmse_no_lag"]
     none = identify_motor_time_constant(_dataset(*_plant_flight(0.0, n=200, seed=3)))
     assert none["motor_time_constant"] < 0.002
+
+
+def test_a_model_trained_behind_a_lag_records_it_and_flies_with_it(tmp_path):
+    """train(motor_time_constant=...) writes the lag into the model file; the MPC that flies
+    the model takes it (17 states), an MPC told another lag is refused, and a model of the
+    commands flies today's MPC."""
+    from rampnet.registry import make_controller, motor_time_constant_of, train
+    from rampnet.trajectories import circle
+
+    from rampnet.collect import CollectConfig, collect
+
+    lagging = {**AF.to_dict(), "motor_time_constant": TAU}
+    data = collect(CollectConfig(radii=(2.0,), speeds=(1.0,), disturbances="paper-deterministic",
+                                 airframe=lagging)).save(tmp_path / "D.npz")
+    lagged = train("gp", data, tmp_path / "gp-lag.safetensors", preset="quick",
+                   motor_time_constant="airframe", progress=False)
+    plain = train("gp", data, tmp_path / "gp.safetensors", preset="quick", progress=False)
+    assert motor_time_constant_of(lagged.path) == TAU
+    assert motor_time_constant_of(plain.path) == 0.0
+    traj = circle(radius=2.0, speed=1.0)
+    af = type(AF).from_dict(lagging)
+    ctrl = make_controller("gp-mpc", af, traj, model_file=lagged.path)
+    assert (ctrl.form.nx, ctrl.form.motor_time_constant) == (17, TAU)
+    assert make_controller("gp-mpc", af, traj, model_file=plain.path).form.nx == 13
+    from rampnet.control.settings import MpcSettings
+
+    with pytest.raises(ConfigError, match="motor_time_constant"):
+        make_controller("gp-mpc", af, traj, MpcSettings(motor_time_constant=0.05),
+                        model_file=lagged.path)

@@ -94,12 +94,13 @@ def _epochs_line(kind: str, result, final: str) -> str:
 
 def _record_data_use(model, cfg, data) -> None:
     """The model file's training record says how much of the dataset was fitted, and the
-    rotor lag its inputs were taken through (``header["actuator"]``, see
+    rotor lag its inputs were taken through (``header["training"]["actuator"]``, see
     :func:`rampnet.learning.actuator_data.lagged_transitions`; absent: none)."""
-    model.header.setdefault("training", {})["data_use"] = _data_use(cfg, data)
+    training = model.header.setdefault("training", {})
+    training["data_use"] = _data_use(cfg, data)
     actuator = (data.meta or {}).get("actuator")
     if actuator is not None:
-        model.header["actuator"] = actuator
+        training["actuator"] = actuator
 
 
 def _epochs_summary(result) -> dict:
@@ -730,7 +731,7 @@ def motor_time_constant_of(model_file: str | Path | None) -> float:
     from rampnet.safefile import header_of
 
     try:
-        actuator = header_of(model_file).get("actuator") or {}
+        actuator = (header_of(model_file).get("training") or {}).get("actuator") or {}
     except Exception:  # noqa: BLE001 - not a model file (e.g. PID gains): loading says why
         return 0.0
     return float(actuator.get("motor_time_constant", 0.0))
