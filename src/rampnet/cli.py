@@ -443,28 +443,53 @@ def _check_settings(args: argparse.Namespace):
     return rules_for(profile, overrides), settings_of(profile, overrides)
 
 
+def _pair(text: str | None, flag: str) -> tuple[float, float] | None:
+    """``"LO,HI"`` -> (LO, HI) floats with HI > LO (None stays None)."""
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(flag, text, "LO,HI (two numbers)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
+        raise ConfigError(flag, text, "LO,HI with finite HI > LO")
+    return lo, hi
+
+
 def _cmd_import(args: argparse.Namespace) -> int:
     from rampnet.learning.check_profiles import rules_for, settings_of
-    from rampnet.learning.log_import import import_logs
+    from rampnet.learning.log_import import import_logs, import_tables
     from rampnet.quadrotor import hummingbird
 
-    for csv in args.csv:
+    csvs, ulogs = args.csv or [], args.ulog or []
+    if not csvs and not ulogs:
+        raise ConfigError("import", "no log", "--csv FILE or --ulog FILE (each repeatable)")
+    if csvs and ulogs:
+        raise ConfigError("--ulog", "with --csv", "logs of one kind per import (import them "
+                          "separately; datasets of one airframe concatenate in training)")
+    for csv in csvs:
         check_input(csv, "--csv")
+    for path in ulogs:
+        check_input(path, "--ulog")
     check_output(args.out, "--out", folder=False)
-    check_distinct({f"--csv {c}": c for c in args.csv}, {"--out": args.out})
+    inputs = {**{f"--csv {c}": c for c in csvs}, **{f"--ulog {u}": u for u in ulogs}}
+    check_distinct(inputs, {"--out": args.out})
+    window = _pair(args.window, "--window")
+    if csvs and window is not None:
+        raise ConfigError("--window", args.window, "an option of --ulog logs (cut a CSV "
+                          "before import)")
     airframe = _airframe_of(args)
+    if ulogs and airframe is None:
+        raise ConfigError("--airframe", None, "an airframe file with the vehicle's mass and "
+                          "inertia: a PX4 log has neither (its rotor geometry, spins and thrust "
+                          "coefficients come from the log's CA_ROTOR parameters where it has "
+                          "them; README: Your own vehicle)")
     if airframe is None:  # a log is read against a vehicle: say which one was assumed
         airframe = hummingbird()
         log.warning("no --airframe: the logs are read as the %s's (mass %.3g kg, max thrust "
                     "%.3g N per rotor); give your vehicle's file (README: Your own vehicle)",
                     airframe.name, airframe.mass, airframe.max_thrust)
-    rng = (0.0, 1.0)
-    if args.command_range:
-        try:
-            rng = tuple(float(v) for v in args.command_range.split(","))
-            assert len(rng) == 2
-        except (ValueError, AssertionError):
-            raise ConfigError("--command-range", args.command_range, "LO,HI") from None
+    rng = _pair(args.command_range, "--command-range")
     holdout = None
     if args.holdout:
         key, sep, value = args.holdout.partition("=")
@@ -474,29 +499,62 @@ def _cmd_import(args: argparse.Namespace) -> int:
     rules, settings = _check_settings(args)
     if rules is None:
         rules, settings = rules_for("default"), settings_of("default", {})
+    options = dict(thrust_curve=args.thrust_curve, rules=rules, velocity=args.velocity,
+                   settings=settings, holdout=holdout)
+    if ulogs:
+        from rampnet.learning.ulog_import import read_ulog
+        from rampnet.quadrotor.airframe_file import airframe_mapping
+
+        keys = set(airframe_mapping(args.airframe))
+        tables, frames = [], []
+        for path in ulogs:
+            read = read_ulog(path, args.dt, airframe, window=window, command_range=rng,
+                             max_gap=args.max_gap, airframe_keys=keys, velocity=args.velocity)
+            tables += read.tables
+            frames.append(read.airframe)
+        if any(f != frames[0] for f in frames[1:]):
+            raise ConfigError("--ulog", [str(u) for u in ulogs], "logs of one vehicle (their "
+                              "CA_ROTOR parameters differ: import them separately)")
+        airframe = frames[0]
+    if args.thrust_map is not None:
+        from rampnet.learning.thrust_map import load_thrust_map
+
+        check_input(args.thrust_map, "--thrust-map")
+        options["thrust_map"] = load_thrust_map(args.thrust_map, airframe)
     # read, cleaned, resampled, and the physical checks every trainer runs, in one pass
     # over every file (a short log may still be concatenated later: no minimum count here)
-    data, seen = import_logs(args.csv, args.dt, airframe, quat_order=args.quat_order,
-                             rate_frame=args.rate_frame, command_range=rng,
-                             thrust_curve=args.thrust_curve, step_tol=args.step_tol,
-                             max_gap=args.max_gap, rules=rules, velocity=args.velocity,
-                             settings=settings)
+    if ulogs:  # the flights are on the grid already: the clock rules have nothing to judge
+        data, seen = import_tables(tables, args.dt, airframe, source="import", **options)
+    else:
+        data, seen = import_logs(csvs, args.dt, airframe, quat_order=args.quat_order,
+                                 rate_frame=args.rate_frame, command_range=rng or (0.0, 1.0),
+                                 step_tol=args.step_tol, max_gap=args.max_gap, **options)
     outputs = [(data, args.out)]
     if holdout:
         rest, held = data.split_by(*holdout)
         hold_out = args.holdout_out or args.out.with_name(args.out.stem + ".holdout.npz")
         check_output(hold_out, "--holdout-out", folder=False)
-        check_distinct({f"--csv {c}": c for c in args.csv}, {"--holdout-out": hold_out})
+        check_distinct(inputs, {"--holdout-out": hold_out})
         outputs = [(rest, args.out), (held, hold_out)]
+    vehicle = data.meta.get("thrust_map")
+    if vehicle is not None:
+        origin = (f"from {vehicle['from']}" if "from" in vehicle else
+                  f"fitted on {len(vehicle['fitted_on'])} training flight(s)")
+        sys.stdout.write(f"thrust map scale {vehicle['scale']:.4g} (one per vehicle, {origin}; "
+                         f"full command {max(vehicle['full_command_N']):.4g} N)"
+                         + (f", vertical residual {vehicle['residual_mps2']:.3g} m/s^2 RMS"
+                            if "residual_mps2" in vehicle else "") + "\n")
     for flight in data.flights:
-        fit = flight.get("thrust_map")
-        if fit:
-            sys.stdout.write(f"{flight.get('csv')}: thrust map scale {fit['scale']:.4g} (full "
-                             f"command {max(fit['full_command_N']):.4g} N), vertical residual "
-                             f"{fit['residual_mps2']:.3g} m/s^2 RMS\n")
+        name = flight.get("csv") or flight.get("ulog")
+        said = []
+        if flight.get("thrust_scale_flight") is not None:
+            said.append(f"its own thrust map scale {flight['thrust_scale_flight']:.4g} "
+                        "(diagnostic)")
         line = _counts_line(flight.get("check_counts") or {})
         if line:
-            sys.stdout.write(f"{flight.get('csv')}: {line}\n")
+            said.append(line)
+        if said:
+            sys.stdout.write(f"{name}: {', '.join(said)}\n")
     for part, path in outputs:
         path = part.save(path)
         sys.stdout.write(f"{len(part)} transitions over T = {args.dt:g} s from "
@@ -665,7 +723,12 @@ contradict, thrusts that are not N, velocities or a step the positions contradic
 (exit 2), every failing file and rule at once, with the file's line and time. Real-sensor
 faults pass, counted: held samples are bridged (up to max_held_gap), rows past a row limit
 dropped (up to max_bad_fraction of a flight), idle commands below --command-range clipped to
-zero thrust. --checks and --check set every limit (docs/data-checks.md)."""
+zero thrust. --checks and --check set every limit (docs/data-checks.md).
+Motor commands get one thrust map per vehicle, fitted on the training flights (not the
+--holdout ones) and applied to all; --thrust-map FROM applies a stored one.
+PX4 logs: --ulog FILE.ulg --airframe FILE (mass, inertia; the rotors come from the log's
+CA_ROTOR parameters where it has them): each airborne part a flight, NED/FRD converted,
+topics resampled to the grid; docs/ulog.md."""
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -829,10 +892,16 @@ def build_parser() -> argparse.ArgumentParser:
         _add_check_arguments(k, trainer=True)
         k.set_defaults(func=_cmd_train)
 
-    im = sub.add_parser("import", help="turn a CSV flight log into a dataset D over step T",
+    im = sub.add_parser("import", help="turn flight logs (CSV, PX4 ULog) into a dataset D over "
+                                       "step T",
                         epilog=_IMPORT_EPILOG)
-    im.add_argument("--csv", type=Path, required=True, action="append",
+    im.add_argument("--csv", type=Path, action="append",
                     help="a flight log (layout below); repeat for several flights")
+    im.add_argument("--ulog", type=Path, action="append",
+                    help="a PX4 flight log (.ulg; each airborne part is a flight; needs "
+                         "--airframe for mass and inertia; docs/ulog.md); repeatable")
+    im.add_argument("--window", metavar="T0,T1",
+                    help="--ulog: use only this part of each log, s from the log's start")
     im.add_argument("--dt", type=_positive_float("--dt"), required=True,
                     help="the model step T, s (0.05 for the paper's MPC): a multiple of the "
                          "log's step")
@@ -844,7 +913,8 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--rate-frame", choices=("body", "world"), default="body",
                     help="frame of wx,wy,wz")
     im.add_argument("--command-range", metavar="LO,HI",
-                    help="range of m0..m3 commands (default 0,1)")
+                    help="range of m0..m3 commands (default 0,1); --ulog: the PWM of zero "
+                         "and full command of actuator_outputs (default the log's PWM_MIN/MAX)")
     im.add_argument("--thrust-curve", type=float, default=1.0,
                     help="a in T ~ a c^2 + (1 - a) c for m0..m3 (1: quadratic)")
     im.add_argument("--step-tol", type=float, help="how far T may be from a multiple of the "
@@ -860,6 +930,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write the flights whose metadata KEY is VALUE to --holdout-out")
     im.add_argument("--holdout-out", type=Path,
                     help="held-out dataset file (default OUT.holdout.npz)")
+    im.add_argument("--thrust-map", type=Path, metavar="FROM",
+                    help="apply this vehicle's thrust map unchanged (a dataset .npz of an "
+                         "earlier import, or a .json {scale, curve}) instead of fitting one: "
+                         "for held-out flights imported on their own")
     im.set_defaults(func=_cmd_import)
 
     tp = sub.add_parser("tune-pid", help="tune the PID gains on the training circles")

@@ -144,6 +144,19 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
     return LogTable(col["t"], x, u, kind, meta, lines_of)
 
 
+def thrust_impulse(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
+                   curve: float = 1.0) -> tuple[float, float, np.ndarray]:
+    """The two sides of :func:`fit_thrust_map`'s balance over one flight: ``need = m
+    (v_z,end - v_z,start + g duration)`` (N s), ``have = sum_i dt_i R33_i sum_r T_max,r
+    f(c_ir)`` (N s per unit scale), and the per-row lift (K,) (N per unit scale)."""
+    if not 0.0 <= curve <= 1.0:
+        raise ConfigError("--thrust-curve", curve, "a number in [0, 1] (1: T ~ c^2, 0: T ~ c)")
+    r33 = 1.0 - 2.0 * (x[:, 4] ** 2 + x[:, 5] ** 2)
+    lift = r33 * ((curve * c**2 + (1.0 - curve) * c) @ airframe.max_thrusts)
+    need = airframe.mass * (x[-1, 9] - x[0, 9] + airframe.gravity * (t[-1] - t[0]))
+    return float(need), float(np.sum(lift[:-1] * np.diff(t))), lift
+
+
 def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
                    curve: float = 1.0) -> dict:
     """Fit the scale of the thrust map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve)
@@ -160,14 +173,9 @@ def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airfra
     thrust (scale beyond :data:`MAX_MAP_SCALE`), naming the row that needs the most thrust,
     or when the commands never lift.
     """
-    if not 0.0 <= curve <= 1.0:
-        raise ConfigError("--thrust-curve", curve, "a number in [0, 1] (1: T ~ c^2, 0: T ~ c)")
     tmax = airframe.max_thrusts
     dt = np.diff(t)
-    r33 = 1.0 - 2.0 * (x[:, 4] ** 2 + x[:, 5] ** 2)
-    lift = r33 * ((curve * c**2 + (1.0 - curve) * c) @ tmax)  # N per unit scale, per row
-    need = airframe.mass * (x[-1, 9] - x[0, 9] + airframe.gravity * (t[-1] - t[0]))
-    have = float(np.sum(lift[:-1] * dt))
+    need, have, lift = thrust_impulse(t, x, c, airframe, curve)
     if not have > 0:
         raise ConfigError("thrust map", "the commands never lift (sum of f(c) = 0)",
                           "motor commands that hold the flight up")
@@ -260,9 +268,15 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
                   thrust_curve: float = 1.0, step_tol: float | None = None,
                   max_gap: float | None = None, rules: DataRules | None = None,
                   velocity: str = "logged", settings: dict | None = None,
-                  source: str = "import", failed: list | None = None
+                  source: str = "import", failed: list | None = None,
+                  thrust_map: dict | None = None, holdout: tuple[str, str] | None = None
                   ) -> tuple[TransitionDataset, dict]:
     """Logs as read -> one dataset of their flights, checked in one pass.
+
+    Motor commands get one thrust map for the vehicle (:mod:`rampnet.learning.thrust_map`):
+    ``thrust_map`` (given: applied unchanged), else fitted on the flights with commands
+    that ``holdout`` ((key, value) of flight metadata) does not hold out, and stored in the
+    dataset's metadata (``thrust_map``); one flight alone fits its own (the same map).
 
     Each table is cleaned and resampled (:func:`table_dataset`); the flights together go
     through :func:`rampnet.learning.validate.validate_dataset` (its messages name each
@@ -278,14 +292,26 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
 
     airframe = airframe or hummingbird()
     rules = rules or DataRules()
+    from rampnet.learning.thrust_map import vehicle_map, warn_departures
+
     fails = list(failed or [])
+    names = [Path(str(t.meta.get("csv") or t.meta.get("ulog") or "log")).name
+             + (f" flight {t.meta['flight_in_log']}" if "flight_in_log" in t.meta else "")
+             for t in tables]
+    map_failure = None
+    try:
+        vehicle = vehicle_map(tables, names, airframe, rules, velocity, thrust_curve,
+                              thrust_map, holdout)
+    except ConfigError as exc:
+        # each flight then fits its own map, so a flight's layout mistake is named as such
+        # (the vehicle's map fails for its sake); the map's failure is said when none is
+        vehicle, map_failure = None, Failure("", "", None, "", message=str(exc))
     parts, located = [], []
-    for table in tables:
-        name = Path(str(table.meta.get("csv") or table.meta.get("ulog") or "log")).name
+    for table, name in zip(tables, names):
         try:
             part, where = table_dataset(table, T, airframe, thrust_curve=thrust_curve,
                                         step_tol=step_tol, max_gap=max_gap, rules=rules,
-                                        velocity=velocity, name=name)
+                                        velocity=velocity, name=name, thrust_map=vehicle)
         except DataCheckError as exc:
             fails.extend(exc.failures)
             continue
@@ -296,6 +322,8 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
         located.append(where)
     if not parts:
         raise DataCheckError(source, fails)
+    if map_failure is not None and not fails:
+        raise DataCheckError(source, [map_failure])
     data = TransitionDataset.concatenate(parts) if len(parts) > 1 else parts[0]
     try:
         seen = validate_dataset(data, airframe, replace(rules, min_transitions=1), source,
@@ -316,27 +344,23 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
                                                f"({int((~keep).sum())})")
     if settings is not None:
         data.meta["checks"] = settings
+    fits = [(n, f["thrust_map"]) for n, f in zip(names, data.flights) if f.get("thrust_map")]
+    if vehicle is None and len(fits) == 1:  # one flight with commands: its map is the vehicle's
+        vehicle = {**fits[0][1], "fitted_on": [fits[0][0]]}
+    if vehicle is not None:
+        data.meta["thrust_map"] = vehicle
+        warn_departures(vehicle, names, data.flights)
     return data, seen
 
 
-def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *,
-                  thrust_curve: float = 1.0, step_tol: float | None = None,
-                  max_gap: float | None = None, rules: DataRules | None = None,
-                  velocity: str = "logged", name: str = "log"):
-    """One log as read -> (its dataset of one flight over step ``T``, ``where(k) -> str``
-    naming transition k's file line and time): held samples bridged and velocities derived
-    (:mod:`rampnet.learning.log_clean`), the clock checked, commands mapped to thrust
-    (:func:`fit_thrust_map`, its scale and residual in the flight's metadata under
-    ``thrust_map``), resampled onto the grid (:meth:`TransitionDataset.from_log`), the grid
-    steps over a hole longer than ``rules.max_held_gap`` dropped. The counts are in the
-    flight's metadata (``check_counts``). Not the physical checks (:func:`import_tables`)."""
-    from rampnet.learning.log_clean import bridge_held, steps_over, velocity_from_positions
-    from rampnet.quadrotor.params import hummingbird
+def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
+    """A log's rows cleaned before resampling: (t, x, u, held) with held samples bridged and
+    velocities derived (:mod:`rampnet.learning.log_clean`; ``held`` its counts). ConfigError
+    for NaN inputs, times that do not increase, too many held rows."""
+    from rampnet.learning.log_clean import bridge_held, velocity_from_positions
 
     if velocity not in ("logged", "positions"):
         raise ConfigError("--velocity", velocity, "logged or positions")
-    airframe = airframe or hummingbird()
-    rules = rules or DataRules()
     bad = ~np.isfinite(table.inputs).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -353,6 +377,28 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
     t, u = t[:n_rows], table.inputs[:n_rows]
     if velocity == "positions":
         x = velocity_from_positions(t, x)
+    return t, x, u, held
+
+
+def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *,
+                  thrust_curve: float = 1.0, step_tol: float | None = None,
+                  max_gap: float | None = None, rules: DataRules | None = None,
+                  velocity: str = "logged", name: str = "log", thrust_map: dict | None = None):
+    """One log as read -> (its dataset of one flight over step ``T``, ``where(k) -> str``
+    naming transition k's file line and time): cleaned (:func:`clean_table`), the clock
+    checked, commands mapped to thrust (by ``thrust_map``, the vehicle's,
+    :mod:`rampnet.learning.thrust_map`, this flight's own scale kept as
+    ``thrust_scale_flight``; None: the map fitted on this flight, :func:`fit_thrust_map`;
+    the map in the flight's metadata under ``thrust_map``), resampled onto the grid
+    (:meth:`TransitionDataset.from_log`), the grid steps over a hole longer than
+    ``rules.max_held_gap`` dropped. The counts are in the flight's metadata
+    (``check_counts``). Not the physical checks (:func:`import_tables`)."""
+    from rampnet.learning.log_clean import steps_over
+    from rampnet.quadrotor.params import hummingbird
+
+    airframe = airframe or hummingbird()
+    rules = rules or DataRules()
+    t, x, u, held = clean_table(table, rules, velocity)
     meta = dict(table.meta)
     lines = table.line
     grid_k = None
@@ -363,7 +409,13 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
         return (f"line {int(lines[i])} (t = {tk:.6g} s)" if lines is not None
                 else f"t = {tk:.6g} s")
 
-    if table.input_kind == "command":
+    if table.input_kind == "command" and thrust_map is not None:
+        from rampnet.learning.thrust_map import apply_map, flight_scale
+
+        meta["thrust_map"] = thrust_map
+        meta["thrust_scale_flight"] = flight_scale(t, x, u, airframe, thrust_map["curve"])
+        u = apply_map(thrust_map, u, airframe)
+    elif table.input_kind == "command":
         try:
             fit = fit_thrust_map(t, x, u, airframe, thrust_curve)
         except ConfigError as exc:
@@ -413,5 +465,6 @@ def _thrust_free_failures(probe: TransitionDataset, airframe: Airframe, rules: D
     return []
 
 
-__all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "check_log_kinematics",
-           "import_log", "import_logs", "import_tables", "table_dataset", "MAX_MAP_SCALE"]
+__all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "thrust_impulse",
+           "check_log_kinematics", "import_log", "import_logs", "import_tables", "clean_table",
+           "table_dataset", "MAX_MAP_SCALE"]

@@ -97,6 +97,13 @@ def _split_inertia(matrix, source: str) -> dict:
 
 def load_airframe(path: str | os.PathLike) -> Airframe:
     """The airframe of a ``.toml`` or ``.json`` file (ConfigError naming the file and key)."""
+    return airframe_from_mapping(airframe_mapping(path), f"airframe file {Path(path)}")
+
+
+def airframe_mapping(path: str | os.PathLike) -> dict:
+    """The keys and values of a ``.toml`` or ``.json`` airframe file as written (not yet
+    checked; :func:`load_airframe` checks them): which keys a file gives, e.g. for
+    ``rampnet import --ulog`` to compare only those with the log's rotor parameters."""
     path = Path(path)
     source = f"airframe file {path}"
     if path.suffix.lower() not in (".toml", ".json"):
@@ -123,7 +130,9 @@ def load_airframe(path: str | os.PathLike) -> Airframe:
     except ValueError as exc:  # tomllib.TOMLDecodeError and JSONDecodeError are ValueErrors
         raise ConfigError("--airframe", str(path), f"valid {path.suffix[1:].upper()} ({exc})") \
             from None
-    return airframe_from_mapping(data, source)
+    if not isinstance(data, dict):
+        raise ConfigError(source, type(data).__name__, "a table of airframe keys")
+    return data
 
 
 def save_airframe(airframe: Airframe, path: str | os.PathLike) -> Path:

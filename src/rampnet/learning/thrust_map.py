@@ -1,0 +1,185 @@
+"""One thrust map per vehicle: fitted on the training flights, stored with the dataset, applied
+unchanged to held-out flights (``rampnet import --holdout`` / ``--thrust-map FROM``).
+
+A map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve) c_i)`` turns motor commands c in
+[0, 1] into rotor thrusts. Fitted on one flight (:func:`~rampnet.learning.log_import.
+fit_thrust_map`), the scale absorbs whatever that flight's vertical motion needs: on a
+held-out flight that is the leak of issue 31 (a held-out 12 m/s wind flight fitted 0.575
+against 0.66-0.70 on the training flights, hiding a 4.8 N vertical force a model was meant to
+predict). So the vehicle's map is fitted once, on the training flights together
+(:func:`fit_vehicle_map`: the vertical impulse balance of fit_thrust_map summed over them),
+and every flight, held out or not, gets it. Each flight's own scale is kept as a diagnostic
+(``thrust_scale_flight`` in its metadata), warned of where it departs from the map by more
+than :data:`MAP_DEPARTURE`.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from rampnet.errors import ConfigError
+from rampnet.learning.log_import import (MAX_MAP_SCALE, LogTable, clean_table, fit_thrust_map,
+                                         thrust_impulse)
+from rampnet.quadrotor.params import Airframe
+
+log = logging.getLogger(__name__)
+
+#: a flight's own scale departing from the vehicle's map by more than this share is warned
+#: of: the two simulated flights of tests/test_thrust_map.py (true scale 0.9) fit 0.8915 and,
+#: their 20 % payload taken out, 0.875 (0.7295 x 1.2): within 2 %, so 5 % is 2.5 x the fit's
+#: own spread; the payload itself moves the scale by 17 %
+MAP_DEPARTURE = 0.05
+LAW = "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"
+
+
+def apply_map(fit: dict, c: np.ndarray, airframe: Airframe) -> np.ndarray:
+    """Rotor thrusts (K, 4) N of commands ``c`` (K, 4) in [0, 1] by the map ``fit``."""
+    a = fit["curve"]
+    return fit["scale"] * airframe.max_thrusts * (a * c**2 + (1.0 - a) * c)
+
+
+def fit_vehicle_map(flights: list, airframe: Airframe, curve: float = 1.0) -> dict:
+    """The vehicle's map from ``flights`` ``[(name, t (K,), x (K, 13), c (K, 4)), ...]``
+    together: ``scale = sum_f need_f / sum_f have_f`` (:func:`~rampnet.learning.log_import.
+    thrust_impulse`; one flight: :func:`~rampnet.learning.log_import.fit_thrust_map` itself).
+    Returns ``{"scale", "curve", "residual_mps2", "full_command_N", "law", "fitted_on"}``
+    (residual: RMS over every row of the vertical acceleration the map leaves unexplained).
+    ConfigError when the commands never lift or the map needs more than
+    :data:`MAX_MAP_SCALE` T_max to hold the flights up."""
+    if len(flights) == 1:
+        name, t, x, c = flights[0]
+        return {**fit_thrust_map(t, x, c, airframe, curve), "law": LAW, "fitted_on": [name]}
+    need = have = 0.0
+    rows = []
+    for _, t, x, c in flights:
+        n_f, h_f, lift = thrust_impulse(t, x, c, airframe, curve)
+        need, have = need + n_f, have + h_f
+        rows.append((t, x, lift))
+    if not have > 0:
+        raise ConfigError("thrust map", "the commands never lift (sum of f(c) = 0)",
+                          "motor commands that hold the flights up")
+    scale = need / have
+    tmax = airframe.max_thrusts
+    if not (math.isfinite(scale) and 0 < scale <= MAX_MAP_SCALE):
+        raise ConfigError("thrust map", f"scale {scale:.4g} over {len(flights)} training "
+                          f"flights (full command = {scale * float(tmax.max()):.4g} N)",
+                          f"a map that holds the flights up within the rotors' max thrust "
+                          f"T_max = {float(tmax.max()):.4g} N (scale in (0, {MAX_MAP_SCALE:g}]):"
+                          " is --command-range or the airframe right?")
+    err = np.concatenate([np.diff(x[:, 9]) / np.diff(t)
+                          - (scale * lift[:-1] / airframe.mass - airframe.gravity)
+                          for t, x, lift in rows])
+    return {"scale": float(scale), "curve": float(curve),
+            "residual_mps2": float(np.sqrt(np.mean(err**2))),
+            "full_command_N": (scale * tmax).tolist(), "law": LAW,
+            "fitted_on": [f[0] for f in flights]}
+
+
+def flight_scale(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
+                 curve: float) -> float | None:
+    """The scale this flight alone would fit (need / have; a diagnostic, never refused);
+    None where its commands never lift."""
+    need, have, _ = thrust_impulse(t, x, c, airframe, curve)
+    return float(need / have) if have > 0 else None
+
+
+def vehicle_map(tables: list[LogTable], names: list[str], airframe: Airframe, rules,
+                velocity: str, curve: float, given: dict | None = None,
+                holdout: tuple[str, str] | None = None) -> dict | None:
+    """The map every flight with commands of an import gets: ``given``, else fitted on the
+    training flights (those ``holdout`` does not hold out) cleaned as the import cleans them
+    (:func:`~rampnet.learning.log_import.clean_table`). None where no flight has commands,
+    or where one flight without a holdout fits its own (the same map, with the import's
+    diagnostics of a failing fit)."""
+    commands = [i for i, t in enumerate(tables) if t.input_kind == "command"]
+    if given is not None:
+        if not commands:
+            log.warning("--thrust-map: the flights give thrusts in N (T0..T3, or PX4 "
+                        "CA_ROTOR thrust coefficients), not commands: the map is not used")
+        return dict(given)
+    if not commands or (holdout is None and len(commands) == 1):
+        return None
+    train = [i for i in commands
+             if holdout is None or str(tables[i].meta.get(holdout[0])) != str(holdout[1])]
+    if not train:
+        raise ConfigError("--holdout", f"{holdout[0]}={holdout[1]}", "training flights with "
+                          "motor commands to fit the vehicle's thrust map on (every flight "
+                          "with commands is held out; give --thrust-map FROM)")
+    flights = []
+    for i in train:
+        try:
+            t, x, u, _ = clean_table(tables[i], rules, velocity)
+        except ConfigError:
+            continue  # the import reports this flight's failure with every other one
+        flights.append((names[i], t, x, u))
+    if not flights:
+        return None
+    return fit_vehicle_map(flights, airframe, curve)
+
+
+def warn_departures(vehicle: dict, names: list[str], flights: list[dict]) -> None:
+    """One warning naming the flights whose own scale (``thrust_scale_flight``) departs from
+    the vehicle's map by more than :data:`MAP_DEPARTURE`."""
+    departing = [f"{n} ({f['thrust_scale_flight']:.4g})" for n, f in zip(names, flights)
+                 if f.get("thrust_scale_flight") is not None
+                 and abs(f["thrust_scale_flight"] / vehicle["scale"] - 1.0) > MAP_DEPARTURE]
+    if departing:
+        origin = vehicle.get("from") or f"fitted on {len(vehicle.get('fitted_on', []))} " \
+                                        "training flight(s)"
+        log.warning("thrust map: %d flight(s) alone would fit a scale more than %g %% from the "
+                    "vehicle's %.4g (%s): %s; the vehicle's map is applied to every flight "
+                    "(a payload, a battery, wind or a climb the flight's own vertical motion "
+                    "would hide)", len(departing), 100 * MAP_DEPARTURE, vehicle["scale"],
+                    origin, ", ".join(departing))
+
+
+def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
+    """The map stored in a dataset (``.npz`` of ``rampnet import``: its ``thrust_map``) or a
+    JSON file (``{"scale": s, "curve": a}``, optionally ``"full_command_N"``). ConfigError
+    when there is none, a value is out of range, or the map was fitted for rotors of another
+    T_max than ``airframe``'s (``full_command_N != scale * T_max``)."""
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        from rampnet.learning.dataset import TransitionDataset
+
+        fit = TransitionDataset.load(path).meta.get("thrust_map")
+        if not isinstance(fit, dict):
+            raise ConfigError("--thrust-map", str(path), "a dataset imported from motor "
+                              "commands (its metadata has no thrust_map)")
+    elif path.suffix.lower() == ".json":
+        try:
+            fit = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ConfigError("--thrust-map", str(path), f"a readable JSON file ({exc})") \
+                from None
+    else:
+        raise ConfigError("--thrust-map", str(path), "a dataset (.npz) of rampnet import or "
+                          "a .json map")
+    if not isinstance(fit, dict):
+        raise ConfigError("--thrust-map", str(path), 'a map {"scale": s, "curve": a}')
+    scale, curve = fit.get("scale"), fit.get("curve", 1.0)
+    for name, value, ok in (("scale", scale, lambda v: 0 < v <= MAX_MAP_SCALE),
+                            ("curve", curve, lambda v: 0 <= v <= 1)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value) or not ok(value):
+            raise ConfigError(f"--thrust-map {path}: {name}", value,
+                              f"(0, {MAX_MAP_SCALE:g}]" if name == "scale" else "[0, 1]")
+    full = fit.get("full_command_N")
+    want = float(scale) * airframe.max_thrusts
+    if full is not None and not np.allclose(np.asarray(full, dtype=np.float64), want,
+                                            rtol=1e-9):
+        raise ConfigError(f"--thrust-map {path}", f"full command {np.round(full, 4).tolist()} N",
+                          f"a map for rotors of this airframe's T_max "
+                          f"{np.round(airframe.max_thrusts, 4).tolist()} N (scale x T_max = "
+                          f"{np.round(want, 4).tolist()} N)")
+    return {"scale": float(scale), "curve": float(curve), "law": LAW,
+            "full_command_N": want.tolist(), "from": str(path),
+            **({"fitted_on": fit["fitted_on"]} if "fitted_on" in fit else {})}
+
+
+__all__ = ["apply_map", "fit_vehicle_map", "flight_scale", "vehicle_map", "warn_departures",
+           "load_thrust_map", "MAP_DEPARTURE", "LAW"]
