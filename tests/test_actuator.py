@@ -56,21 +56,24 @@ def test_the_actuated_nominal_model_predicts_the_lagged_plant():
     model on the plant without lag: RK4's own error is not what is left)."""
     xs, c = _plant_flight(TAU)
     a = lag_states(c, TAU, T)
-    model = ActuatedModel(NominalModel(AF, T), TAU)
+    model = ActuatedModel(NominalModel(AF, T), TAU, timing=True)
     z = np.hstack([xs[:-1], a])
     err = _rms(model.step(z, c)[:, :13] - xs[1:])
+    without = ActuatedModel(NominalModel(AF, T), TAU).step(z, c)[:, :13]
     commands = _rms(NominalModel(AF, T).step(xs[:-1], c) - xs[1:])
     mean_only = _rms(NominalModel(AF, T).step(xs[:-1], mean_thrusts(c, TAU, T)) - xs[1:])
     assert err < 0.1 * mean_only < 0.001 * commands
+    assert _rms(without - xs[1:]) == pytest.approx(mean_only, rel=1e-12)
     # the thrusts' own update is the lag's
     np.testing.assert_allclose(model.step(z, c)[:-1, 13:], a[1:], rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("timing", [False, True], ids=["mean", "timed"])
 @pytest.mark.parametrize("make", [lambda: NominalModel(AF, T),
                                   lambda: KnodeModel(AF, T, zero_weights(16, seed=1))],
                          ids=["nominal", "knode"])
-def test_the_actuated_jacobians_are_finite_differences(make):
-    model = ActuatedModel(make(), TAU)
+def test_the_actuated_jacobians_are_finite_differences(make, timing):
+    model = ActuatedModel(make(), TAU, timing=timing)
     rng = np.random.default_rng(2)
     z = np.hstack([hover_state() + np.r_[rng.normal(0, 0.1, 3), 0, 0, 0, 0,
                                          rng.normal(0, 0.3, 6)], hover_input(AF) + 0.2])
@@ -191,13 +194,15 @@ def test_lagged_transitions_are_what_the_actuated_model_learns():
 
     xs, c = _plant_flight(TAU, n=60)
     data = _dataset(xs, c)
-    lagged = lagged_transitions(data, TAU)
+    lagged = lagged_transitions(data, TAU, timing=True)
     nominal = NominalModel(AF, T)
     err = np.abs(nominal.step(lagged.x, lagged.u) - lagged.x_next).max()
-    assert err < 1e-3
+    assert err < 1e-4
     np.testing.assert_allclose(lagged.u, mean_thrusts(c, TAU, T), rtol=0, atol=1e-12)
     assert lagged.meta["actuator"] == {"model": "first-order lag", "motor_time_constant": TAU,
-                                       "chains": 1}
+                                       "timing": True, "chains": 1}
+    plain = lagged_transitions(data, TAU)
+    assert np.array_equal(plain.x_next, data.x_next) and np.array_equal(plain.u, lagged.u)
     two = TransitionDataset.concatenate([_dataset(xs[:31], c[:30]), _dataset(xs[30:], c[30:])])
     assert lagged_transitions(two, TAU).meta["actuator"]["chains"] == 2
     assert lagged_transitions(data, 0.0) is data

@@ -4,10 +4,10 @@ learn them; and the lag's time constant identified from such transitions.
 A dataset's ``u`` are the commands the vehicle was sent (collected or imported). With a
 first-order rotor lag ``tau`` (:mod:`rampnet.models.actuator`), the thrust during step k
 depends on earlier commands too; :func:`lagged_transitions` runs the lag over each flight's
-commands and gives the transitions ``(x_k, u_bar_k) -> x_{k+1} - D_k`` that a model of
-:class:`~rampnet.models.actuator.ActuatedModel` learns: ``u_bar`` the step's mean thrust,
-``D`` its timing within the step (the nominal physics). A flight's rows must follow each
-other (``x_next[k] == x[k + 1]``); where they do not, the lag restarts from the command
+commands and gives the transitions ``(x_k, u_bar_k) -> x_{k+1}`` that a model of
+:class:`~rampnet.models.actuator.ActuatedModel` learns, ``u_bar`` the step's mean thrust
+(``timing``: ``x_{k+1} - D_k``, D the lag's timing within the step). A flight's rows must
+follow each other (``x_next[k] == x[k + 1]``); where they do not, the lag restarts from the command
 (motors in steady state) and the break is counted.
 """
 from __future__ import annotations
@@ -49,10 +49,12 @@ def lag_states_of(data: TransitionDataset, tau: float) -> np.ndarray:
     return a
 
 
-def lagged_transitions(data: TransitionDataset, tau: float) -> TransitionDataset:
+def lagged_transitions(data: TransitionDataset, tau: float,
+                       timing: bool = False) -> TransitionDataset:
     """``data`` as a map of the mean thrust learns it under a rotor lag ``tau`` (s): u the
-    steps' mean thrusts, x_next less the lag's timing term; ``tau = 0``: ``data`` itself.
-    The metadata records the lag (``meta["actuator"]``)."""
+    steps' mean thrusts (``timing``: x_next less the lag's timing term, for a model flown
+    with it, :class:`~rampnet.models.actuator.ActuatedModel`); ``tau = 0``: ``data``
+    itself. The metadata records the lag (``meta["actuator"]``)."""
     tau = float(tau)
     if tau == 0.0:
         return data
@@ -61,10 +63,12 @@ def lagged_transitions(data: TransitionDataset, tau: float) -> TransitionDataset
     a = lag_states_of(data, tau)
     _, g = lag_factors(tau, data.dt)
     ubar = data.u + g * (a - data.u)
-    x_next = data.x_next - timing_term(data.x, a, data.u, data.airframe, data.dt, tau)
+    x_next = data.x_next
+    if timing:
+        x_next = x_next - timing_term(data.x, a, data.u, data.airframe, data.dt, tau)
     breaks = int(chains(data).sum())
     meta = {**data.meta, "actuator": {"model": "first-order lag", "motor_time_constant": tau,
-                                      "chains": breaks}}
+                                      "timing": bool(timing), "chains": breaks}}
     return replace(data, u=ubar, x_next=x_next, meta=meta)
 
 

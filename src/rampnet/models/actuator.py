@@ -10,26 +10,25 @@ step of length ``dt`` with the command ``c`` held, the lag is solved exactly:
     u_bar   = (1/dt) int_0^dt a(t) dt = c + g (a_k - c),   g = (tau / dt) (1 - e)
 
 :class:`ActuatedModel` carries ``a`` (the rotors' thrusts, N) as four extra states,
-``z = [x (13), a (4)]``, and takes the *command* as its input. Its state part is
+``z = [x (13), a (4)]``, and takes the *command* as its input. Its state part is the wrapped
+model's step at the step's mean thrust,
 
-    x_{k+1} = F(x_k, u_bar_k) + D(x_k, a_k, c_k)
+    x_{k+1} = F(x_k, u_bar_k)      [+ D(x_k, a_k, c_k) with ``timing=True``]
 
-``F`` the wrapped model's step at the step's mean thrust, ``D`` the thrust's *timing* within
-the step, by the nominal physics: ``D = R(x, a(t)) - R(x, u_bar)``, R the RK4 step of the
-nominal ODE with the lagged thrust ``a(t)`` at its stage times, and with ``u_bar`` held. For the
-nominal model ``F = R(x, u_bar)``, so its actuated step is the nominal ODE under the exact lag.
 Every model of the project (nominal, ideal, PINN, KNODE, GP) is such an ``F(x, u)`` map:
-trained on the mean thrusts (:func:`mean_thrusts`) with ``D`` taken off the targets
-(:func:`timing_term`), a learned map sees the actuator through its input, and model files,
-networks and the PINN's physics residual keep their shape (its ``u`` is then the mean thrust).
+trained on the mean thrusts (:func:`mean_thrusts`; ``rampnet.learning.actuator_data``), a
+learned map sees the actuator through its input, and model files, networks and the PINN's
+physics residual keep their shape (its ``u`` is then the step's mean thrust).
 
-Why both parts: the mean thrust gives the step's exact thrust impulse (the velocity and rate
-change wherever force and torque are linear in thrust at the step's attitude), but not when
-within the step it acts. On the Hummingbird at dt = 50 ms, tau = 30 ms, commands hover +
-N(0, 0.05 N) per rotor and step, the one-step RMSE over the 13 states against the plant is
-2.7e-2 for the map of the commands, 1.0e-4 for the mean thrust alone and 4.7e-6 with ``D``
-(tests/test_actuator.py). A map of
-(x, u_bar) cannot learn ``D``: it depends on a_k - c_k, not on their mean.
+The mean thrust gives the step's exact thrust impulse (the velocity and rate change wherever
+force and torque are linear in thrust at the step's attitude), not when within the step it
+acts. ``D = R(x, a(t)) - R(x, u_bar)`` adds that by the nominal physics (R the RK4 step of the
+nominal ODE with the lagged thrust a(t) at its stage times, and with u_bar held). On the
+Hummingbird at dt = 50 ms, tau = 30 ms, commands hover + N(0, 0.05 N) per rotor and step, the
+one-step RMSE over the 13 states against the plant is 2.7e-2 for the map of the commands,
+1.0e-4 for the mean thrust and 4.7e-6 with ``D`` (tests/test_actuator.py). ``D`` costs 16
+more ODE evaluations per stage and its Jacobian, several times a nominal step, for an error
+two orders below any learned model's; the MPC's models go without it (docs/actuator.md).
 
 A rate limit or a second-order rotor response are not this model: a rate limit makes
 ``u_bar`` a non-linear (piecewise) function of (a_k, c), a second-order response needs the
@@ -46,6 +45,7 @@ import numpy as np
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
 from rampnet.models.base import DynamicsModel, Linearization, ModelForm, ReducedLinearization
+from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -141,21 +141,25 @@ def mean_thrusts(commands: np.ndarray, tau: float, dt: float,
 
 
 class ActuatedModel(DynamicsModel):
-    """``z+ = [F(x, u_bar), c + e (a - c)]`` over ``z = [x (13), a (4)]`` and commands ``c``
-    (4, N): ``model`` (any (x, u) -> x+ map over the same dt) behind a first-order lag of
-    time constant ``tau`` (s) per rotor (see the module docstring).
+    """``z+ = [F(x, u_bar) (+ D), c + e (a - c)]`` over ``z = [x (13), a (4)]`` and commands
+    ``c`` (4, N): ``model`` (any (x, u) -> x+ map over the same dt) behind a first-order lag of
+    time constant ``tau`` (s) per rotor (see the module docstring); ``timing``: with the
+    timing term D.
 
     Shapes: ``step`` takes (..., 17) and (..., 4); ``linearize`` (N, 17) and (N, 4) and returns
     A (N, 17, 17), B (N, 17, 4). The model's form (:meth:`form`) is the wrapped model's with
     its steps composed with the lag, so a compiled, hybrid or affine model stays so.
     """
 
-    def __init__(self, model: DynamicsModel, tau: float) -> None:
+    def __init__(self, model: DynamicsModel, tau: float, timing: bool = False) -> None:
         super().__init__(model.airframe, model.dt)
         if isinstance(model, ActuatedModel):
             raise ConfigError("model", model.name, "a model without an actuator state")
         self.inner = model
         self.tau = float(tau)
+        #: add the lag's timing term D (module docstring): near-exact, but it multiplies the
+        #: cost of a step (docs/actuator.md), so the MPC's models go without it
+        self.timing = bool(timing)
         self.e, self.g = lag_factors(self.tau, self.dt)
         if self.tau <= 0.0:
             raise ConfigError("motor_time_constant", tau, "> 0 s (tau = 0 needs no actuator "
@@ -180,25 +184,28 @@ class ActuatedModel(DynamicsModel):
 
     def step(self, z: np.ndarray, c: np.ndarray) -> np.ndarray:
         x, a, c, ubar = self._split(z, c)
-        xn = self.inner.step(x, ubar) + _timing(x, a, c, self.airframe, self.dt, self.tau)
+        xn = self.inner.step(x, ubar)
+        if self.timing:
+            xn = xn + _timing(x, a, c, self.airframe, self.dt, self.tau)
         return np.concatenate([xn, c + self.e * (a - c)], axis=-1)
 
     @cached_property
-    def _timing_lin(self):
-        """CasADi (z, c) -> (D, dD/dz, dD/dc), mapped per stage count on use."""
+    def _timing_lin(self) -> StageMap:
+        """(D, dD/dz, dD/dc) at (n, 17) states and (n, 4) commands, batched."""
         import casadi as ca
 
         z, c = ca.SX.sym("z", NZ), ca.SX.sym("c", NU)
         d = _timing(z[:NX], z[NX:], c, self.airframe, self.dt, self.tau)
-        return ca.Function("timing_lin", [z, c], [d, ca.densify(ca.jacobian(d, z)),
-                                                  ca.densify(ca.jacobian(d, c))])
+        fn = ca.Function("timing_lin", [z, c], [d, ca.densify(ca.jacobian(d, z)),
+                                                ca.densify(ca.jacobian(d, c))])
+        return StageMap(fn, nx=NZ, nu=NU)
 
     def _add_timing(self, lin: Linearization, z: np.ndarray, c: np.ndarray) -> Linearization:
-        n = z.shape[0]
-        D, Dz, Dc = (np.asarray(v) for v in self._timing_lin.map(n)(z.T, c.T))
-        lin.F[:, :NX] += D.T
-        lin.A[:, :NX, :] += Dz.reshape(NX, n, NZ, order="F").transpose(1, 0, 2)
-        lin.B[:, :NX, :] += Dc.reshape(NX, n, NU, order="F").transpose(1, 0, 2)
+        D, Dz, Dc = self._timing_lin(np.ascontiguousarray(z), np.ascontiguousarray(c),
+                                     copy=False)
+        lin.F[:, :NX] += D
+        lin.A[:, :NX, :] += Dz
+        lin.B[:, :NX, :] += Dc
         return lin
 
     def _lift(self, F: np.ndarray, A: np.ndarray, B: np.ndarray) -> Linearization:
@@ -221,7 +228,7 @@ class ActuatedModel(DynamicsModel):
         lin = self.inner.linearize(x, ubar)
         out = self._lift(lin.F, lin.A, lin.B)
         out.F[:, NX:] = c + self.e * (a - c)
-        return self._add_timing(out, np.asarray(z, dtype=np.float64), c)
+        return self._add_timing(out, np.asarray(z, dtype=np.float64), c) if self.timing else out
 
     # -- symbolic forms -------------------------------------------------------------------
     def _compose(self, inner, parametric: bool = False):
@@ -238,7 +245,9 @@ class ActuatedModel(DynamicsModel):
             theta = sym("theta", inner.size1_in(2))
             args.append(theta)
             ins.append(theta)
-        xn = inner(*args) + _timing(x, a, c, self.airframe, self.dt, self.tau)
+        xn = inner(*args)
+        if self.timing:
+            xn = xn + _timing(x, a, c, self.airframe, self.dt, self.tau)
         out = ca.vertcat(xn, c + self.e * (a - c))
         names = ["x", "u", "theta"][:len(ins)]
         return ca.Function(f"{inner.name()}_lag", ins, [out], names, ["x_next"])

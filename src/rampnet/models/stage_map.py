@@ -62,16 +62,18 @@ def jit_compiled(fn):
 
 
 class StageMap:
-    """``fn(x, u) -> outs`` of a CasADi SX ``Function`` with inputs (13,), (4,) and dense outputs.
+    """``fn(x, u) -> outs`` of a CasADi SX ``Function`` with two column inputs (default sizes
+    (13,), (4,): a state and an input) and dense outputs.
 
-    Calling with (n, 13) states and (n, 4) inputs returns one array per output: (n, r) for an
+    Calling with (n, nx) states and (n, nu) inputs returns one array per output: (n, r) for an
     (r, 1) output, (n, r, c) for an (r, c) output. ``compile``: see the module docstring.
     """
 
-    def __init__(self, fn, compile: bool = False) -> None:
-        if fn.n_in() != 2 or fn.size_in(0) != (NX, 1) or fn.size_in(1) != (NU, 1):
-            raise ValueError(f"StageMap wants a function of x ({NX}, 1) and u ({NU}, 1), got "
+    def __init__(self, fn, compile: bool = False, nx: int = NX, nu: int = NU) -> None:
+        if fn.n_in() != 2 or fn.size_in(0) != (nx, 1) or fn.size_in(1) != (nu, 1):
+            raise ValueError(f"StageMap wants a function of x ({nx}, 1) and u ({nu}, 1), got "
                              f"{fn.size_in(0)} and {fn.size_in(1)}")
+        self.nx, self.nu = nx, nu
         for i in range(fn.n_out()):
             if not fn.sparsity_out(i).is_dense():
                 raise ValueError(f"StageMap: output {i} of {fn.name()} is sparse; densify it")
@@ -86,7 +88,7 @@ class StageMap:
             entry = {"fn": mapped}
             try:
                 buf, trig = mapped.buffer()
-                args = [np.zeros(n * NX), np.zeros(n * NU)]
+                args = [np.zeros(n * self.nx), np.zeros(n * self.nu)]
                 res = [np.zeros(n * r * c) for r, c in self.shapes]
                 for i, a in enumerate(args):
                     buf.set_arg(i, memoryview(a))
