@@ -85,7 +85,8 @@ def test_one_module_is_an_experiment_for_the_planner_and_the_report(tmp_path, mo
     text = report.write_report(tmp_path, rows=[]).read_text()
     for r in regimes:
         assert f"## Fake experiment — `{r}` plant\n2 tasks at [1.25] m/s" in text
-    assert "- Fake: a choice of the fake experiment." in text
+    # its choices are in the linked appendix
+    assert "- Fake: a choice of the fake experiment." in (tmp_path / "appendix.md").read_text()
     assert "## Table III" in text
 
 

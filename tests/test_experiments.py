@@ -294,7 +294,8 @@ def _fake_rows(cfg: dict, rng) -> list[dict]:
                 row["status"] = "infeasible"
             else:
                 scale = 1.0 if s["controller"] == "nominal-mpc" else 0.3 + 0.5 * rng.random()
-                row.update(rmse=0.1 * scale * s["speed"], dtw=2.0 * scale * s["speed"])
+                row.update(rmse=0.1 * scale * s["speed"], dtw=2.0 * scale * s["speed"],
+                           solve_ms_median=1.0 + scale, solve_ms_p99=3.0 + scale)
         elif t.kind == "train":
             row["train_s"] = 10 + 5 * rng.random()
         elif t.kind == "latency":
@@ -322,18 +323,26 @@ def test_report_has_every_section_and_figure(tmp_path):
         store.append(r)
     path = write_report(tmp_path)
     text = path.read_text()
+    heads = [line for line in text.splitlines() if line.startswith("## ")]
+    assert heads[0] == "## Verdict: did the paper reproduce?"  # the report opens with it
     for head in ("## Task status", "## Fig. 4", "## Fig. 5", "## Fig. 6 and Table II",
-                 "## Table III", "## Ablations", "## Choices of this reproduction",
-                 "## Deviations from the paper", "## Resolved configuration"):
+                 "## Table III", "## Ablations", "## Solve times per controller",
+                 "## Appendices"):
         assert head in text, head
-    for name in ("fig4_skewness.png", "fig5_heatmaps.png", "fig6_rmse.png"):
+    # the appendices are linked, not inlined
+    appendix = (tmp_path / "appendix.md").read_text()
+    for head in ("## Choices of this reproduction", "## Deviations from the paper"):
+        assert head in appendix and head not in text, head
+    assert "](appendix.md#choices-of-this-reproduction)" in text and "](config.json)" in text
+    assert "Eq. (8b)" in appendix and "Eq. (8b)" not in text  # docs/deviations.md content
+    for name in ("fig4_skewness.png", "fig5_heatmaps.png", "fig6_rmse.png", "paper_vs_ours.png",
+                 "solve_times.png"):
         assert (tmp_path / name).stat().st_size > 10_000
         assert f"]({name})" in text
     assert f"({PAPER_TABLE2['nominal-mpc']['circle']:.2f})" in text  # paper beside ours
     assert "4.14e-04" in text and "46.07" in text and "1687" in text
     assert "infeasible" in text and "±" in text  # infeasible marked, seeds aggregated
     assert "torch" in text and "casadi" in text and "cores" in text
-    assert "Eq. (8b)" in text  # docs/deviations.md content
 
 
 def test_report_runs_every_experiment_in_each_regime(tmp_path):

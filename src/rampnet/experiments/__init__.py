@@ -69,8 +69,10 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
             if report:  # what finished is stored: report it before giving up
                 write_report(out)
             raise
+        from rampnet.benchreport import machine_line
+
         cfg["sweep"] = {"line": result.line(), "executor": executor, "workers": workers,
-                        "wall_s": result.wall_s}
+                        "wall_s": result.wall_s, "machine": machine_line()}
         _write_json(out / "config.json", cfg)
         if report:
             report_path = write_report(out)

@@ -22,17 +22,20 @@ import math
 from collections import Counter
 from pathlib import Path
 
-from rampnet.experiments.catalog import MODULES, prior
+from rampnet.experiments.catalog import MODULES, prior, solvetimes, verdict
 from rampnet.experiments.paper import build_plan, plan_regimes
 from rampnet.experiments.report_kit import Ctx, drop_empty_sections, fmt, table
-from rampnet.errors import STILL_IMPROVING_TAIL
-from rampnet.experiments.store import audited_results
+from rampnet.errors import STILL_IMPROVING_TAIL, ConfigError
+from rampnet.experiments.store import RESULTS_CSV, RESULTS_JSONL, audited_results
 from rampnet.fileio import atomic_write_text
 from rampnet.registry import LABEL
 
 CONFIG_JSON = "config.json"
 REPORT_MD = "report.md"
 HEADLINE_MD = "headline.md"  # the key tables alone, for the terminal
+APPENDIX_MD = "appendix.md"  # the choices and deviations, linked from report.md
+#: the largest results.csv read back (the full grid's 6375 rows are ~5 MB)
+MAX_CSV_BYTES = 256 * 2**20
 
 
 #: choices this reproduction makes where the paper is silent or cannot be followed literally,
@@ -158,24 +161,77 @@ def _status_section(ctx: Ctx) -> str:
     return "\n".join(lines)
 
 
+def _csv_cell(name: str, text: str):
+    """One cell of ``results.csv`` back as the row's value (write_csv: nested values as JSON,
+    the rest as ``str``)."""
+    if name == "key" or not text:
+        return text
+    if text in ("True", "False"):
+        return text == "True"
+    if text[0] in "[{":
+        try:
+            return json.loads(text)
+        except ValueError:
+            return text
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def csv_rows(path: Path) -> list[dict]:
+    """The rows of a ``results.csv`` (:func:`rampnet.experiments.store.write_csv`), an empty
+    cell an absent value. Read only where a folder has no ``results.jsonl`` (a committed
+    results folder keeps the table, not the flights and models its rows' files were)."""
+    import csv
+    import stat
+
+    st = path.lstat()
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_CSV_BYTES:
+        raise ConfigError(str(path), f"{st.st_size} bytes" if stat.S_ISREG(st.st_mode) else
+                          "not a regular file", f"a regular results.csv of at most "
+                                                f"{MAX_CSV_BYTES} bytes")
+    with path.open(newline="", encoding="utf-8") as fh:
+        return [{k: _csv_cell(k, v) for k, v in r.items() if v != ""}
+                for r in csv.DictReader(fh) if r.get("key")]
+
+
+def _rows_of(out: Path) -> tuple[list[dict], str]:
+    """The rows of the sweep in ``out`` and where they came from (a line of the report)."""
+    if not (out / RESULTS_JSONL).exists() and (out / RESULTS_CSV).is_file():
+        rows = csv_rows(out / RESULTS_CSV)
+        return rows, (f"`{RESULTS_CSV}` ({len(rows)} rows; this folder has no "
+                      f"`{RESULTS_JSONL}`, so its rows are **not audited** against their "
+                      "flight and model files, which it does not hold)")
+    rows = audited_results(out)  # only rows their files back
+    return rows, f"`{RESULTS_JSONL}` ({len(rows)} rows), `{RESULTS_CSV}`"
+
+
 def write_report(out_dir, rows: list[dict] | None = None) -> Path:
-    """Write ``report.md`` (and the figures) for the sweep in ``out_dir``."""
+    """Write ``report.md``, ``appendix.md`` (and the figures) for the sweep in ``out_dir``:
+    its rows are ``rows`` if given, else the audited ``results.jsonl``, else (a folder of
+    committed results without one) ``results.csv``, said so in the report."""
     from rampnet.benchreport import machine_line
 
     out = Path(out_dir)
     cfg = json.loads((out / CONFIG_JSON).read_text())
     plan = build_plan(cfg)
-    rows = audited_results(out) if rows is None else rows  # only rows their files back
+    if rows is None:
+        rows, source = _rows_of(out)
+    else:
+        source = f"{len(rows)} rows given"
     ctx = Ctx(cfg, plan, {r["key"]: r for r in rows}, out)
-    parts = [f"# RAMP-Net reproduction report (`--{cfg['mode']}`)", "",
-             "Sanyal & Roy, *RAMP-Net*, ICRA 2023, Section V: every table and figure with our "
-             "numbers beside the published ones. Regenerate with `rampnet reproduce --report-only "
-             f"--out {out}`.", "",
-             f"- experiments: {', '.join(cfg['experiments'])}; seeds: {cfg['seeds']}",
-             f"- machine: {machine_line()}",
+    head = [f"# RAMP-Net reproduction report (`--{cfg['mode']}`)", "",
+            "Sanyal & Roy, *RAMP-Net*, ICRA 2023, Section V: every table and figure with our "
+            "numbers beside the published ones. Regenerate with `rampnet reproduce --report-only "
+            f"--out {out}`.", ""]
+    parts = [f"- experiments: {', '.join(cfg['experiments'])}; seeds: {cfg['seeds']}",
+             f"- sweep's machine: {(cfg.get('sweep') or {}).get('machine') or 'not recorded'}"
+             f"; this report written on: {machine_line()}",
              "- versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()),
-             f"- results: `{'results.jsonl'}` ({len(rows)} rows), `results.csv`, resolved "
-             f"config `{CONFIG_JSON}`", ""]
+             f"- results: {source}; resolved config `{CONFIG_JSON}`", ""]
     if cfg.get("sweep"):
         s = cfg["sweep"]
         parts += [f"- last sweep: {s.get('line', '')}", ""]
@@ -207,12 +263,27 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     if prior_text:
         parts += [prior_text, ""]
     parts += body
+    solve_text, _ = solvetimes.section(ctx)
+    if solve_text:
+        parts += [solve_text, ""]
+    verdict_text, _ = verdict.section(ctx)  # after every section: it judges their claims
+    parts = head + ([verdict_text, ""] if verdict_text else []) + parts
     notes = [n for m in MODULES.values() for n in m.NOTES] + COMMON_NOTES
-    parts += ["## Choices of this reproduction", ""] + [f"- {n}" for n in notes] + [""]
-    parts += ["## Deviations from the paper (docs/deviations.md)", "", _deviations_text(), ""]
-    parts += ["## Resolved configuration", "", "```json",
-              json.dumps({k: v for k, v in cfg.items() if k != "sweep"}, indent=1), "```", ""]
+    appendix = ["# Appendices of the RAMP-Net reproduction report", "",
+                f"Of [{REPORT_MD}]({REPORT_MD}).", "",
+                "## Choices of this reproduction", ""] + [f"- {n}" for n in notes] + [""]
+    appendix += ["## Deviations from the paper (docs/deviations.md)", "", _deviations_text(),
+                 ""]
+    parts += ["## Appendices", "",
+              f"- [Choices of this reproduction]({APPENDIX_MD}#choices-of-this-reproduction): "
+              f"{len(notes)} choices where the paper is silent or cannot be followed literally",
+              f"- [Deviations from the paper]({APPENDIX_MD}#deviations-from-the-paper-"
+              "docsdeviationsmd): what the paper says, what rampnet does, and why "
+              "(docs/deviations.md)",
+              f"- [Resolved configuration]({CONFIG_JSON}): `{CONFIG_JSON}`, every grid and "
+              "setting of this run", ""]
     path = out / REPORT_MD
-    for target, lines in ((path, parts), (out / HEADLINE_MD, ctx.headline)):
+    for target, lines in ((path, parts), (out / APPENDIX_MD, appendix),
+                          (out / HEADLINE_MD, ctx.headline)):
         atomic_write_text(target, drop_empty_sections("\n".join(lines)))
     return path

@@ -16,7 +16,7 @@ import numpy as np
 from rampnet.experiments.store import ended_normally
 from rampnet.fileio import atomic_write
 
-__all__ = ["Ctx", "drop_empty_sections", "fmt", "heading_level", "mean_std", "new_figure", "num",
+__all__ = ["Ctx", "advantage", "drop_empty_sections", "fmt", "heading_level", "mean_std", "new_figure", "num",
            "pm", "ratio_label", "save", "spec_of", "table"]
 
 
@@ -93,8 +93,16 @@ def pm(values, digits: int = 2, sci: bool = False) -> str:
     return f"{fmt(m, digits, sci)} ± {fmt(s, digits, sci)}"
 
 
-def table(header: list[str], rows: list[list[str]]) -> str:
-    """A markdown table (``|`` in a cell escaped)."""
+#: what a table without rows says instead (a section never shows an empty table)
+NO_ROWS = "none of its tasks has finished (see Task status)"
+
+
+def table(header: list[str], rows: list[list[str]], empty: str = NO_ROWS) -> str:
+    """A markdown table (``|`` in a cell escaped); without ``rows``, one line saying why
+    there is none (``empty``), never a header over nothing."""
+    if not rows:
+        return f"*No rows: {empty}.*"
+
     def esc(c) -> str:
         return str(c).replace("|", "\\|")
 
@@ -129,6 +137,14 @@ def save(fig, path: Path) -> Path:
     return path
 
 
+def advantage(ramp: float, other: float) -> float:
+    """RAMP-Net's advantage over another method in %, for a quantity where lower is better:
+    100 (1 - ramp / other); NaN where either is missing or ``other`` is not positive."""
+    if not (math.isfinite(ramp) and math.isfinite(other)) or other <= 0:
+        return float("nan")
+    return 100.0 * (1.0 - ramp / other)
+
+
 def spec_of(task) -> dict:
     """The ``FlightSpec`` fields of a fly task."""
     return task.params["spec"]
@@ -139,20 +155,43 @@ class Ctx:
     """What a section reads: the plan, the rows, and (``regime``) which plant regime's tasks.
 
     ``summary[(regime, quantity)][method]`` collects the key numbers of every section for the
-    side-by-side table at the top of the report.
+    side-by-side table at the top of the report; ``claims`` the paper's claims each section
+    measured (:meth:`claim`, judged by :mod:`~rampnet.experiments.catalog.verdict`);
+    ``pairs`` every number that has a published value beside it (:meth:`pair`, the "ours
+    against the paper's" figure).
     """
 
     def __init__(self, cfg: dict, plan: dict, rows: dict, out: Path, regime: str | None = None,
                  suffix: str = "", headline: list | None = None,
-                 summary: dict | None = None) -> None:
+                 summary: dict | None = None, claims: list | None = None,
+                 pairs: list | None = None) -> None:
         self.headline: list[str] = [] if headline is None else headline  # printed by the CLI
         self.summary: dict = {} if summary is None else summary
+        self.claims: list[dict] = [] if claims is None else claims
+        self.pairs: list[dict] = [] if pairs is None else pairs
         self.cfg, self.plan, self.rows, self.out = cfg, plan, rows, out
         self.regime, self.suffix = regime, suffix
 
     def for_regime(self, regime: str, suffix: str) -> "Ctx":
         return Ctx(self.cfg, self.plan, self.rows, self.out, regime, suffix, self.headline,
-                   self.summary)
+                   self.summary, self.claims, self.pairs)
+
+    def claim(self, experiment: str, claim: str, ours: float, paper: float,
+              against: str | None = None) -> None:
+        """Record one of the paper's claims as measured here: ``claim`` says who beats whom
+        on what; ``ours`` (mean over the seeds) and ``paper`` are RAMP-Net's advantage in %
+        (> 0: RAMP-Net is better, as the paper claims) over the controller ``against``
+        (None: not a controller, e.g. an integrator)."""
+        self.claims.append({"experiment": experiment, "claim": claim, "ours": float(ours),
+                            "paper": float(paper), "regime": self.regime,
+                            "against": against})
+
+    def pair(self, group: str, label: str, ours: float, paper: float) -> None:
+        """Record a number of ours that has a published value (``group``: the table or
+        figure, e.g. "Table II"; both in the same unit)."""
+        if math.isfinite(ours) and math.isfinite(paper):
+            self.pairs.append({"group": group, "label": label, "ours": float(ours),
+                               "paper": float(paper), "regime": self.regime})
 
     def figure(self, name: str) -> Path:
         """Path of figure ``name`` (e.g. "fig4_skewness.png") for this regime."""

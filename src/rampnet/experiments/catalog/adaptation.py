@@ -162,8 +162,9 @@ def _figure(ctx: Ctx, cells: dict, regime: str, changes: list, path: Path) -> Pa
             task = next((t for t in cell["tasks"] if all(spec_of(t)[k] == v
                                                          for k, v in first.items())), None)
             row = ctx.row(task) if task is not None else None
-            if not row or not row.get("path") or row.get("status") != "ok":
-                continue
+            if not row or not row.get("path") or row.get("status") != "ok" or \
+                    not (ctx.out / row["path"] / "flight.npz").is_file():
+                continue  # no log in this folder (committed results keep only the rows)
             log = FlightLog.load(ctx.out / row["path"] / "flight.npz")
             e = np.linalg.norm(log.x[:, :3] - log.x_ref[:, :3], axis=1)
             ax.plot(log.t, e, styles.get(a, "-"), lw=0.9, label=f"{LABEL[m]} {a}")
@@ -233,9 +234,17 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             bad = _verdicts(cells, regime, change, c["methods"])
             text += ["Adaptive variants not better after the change, or worse before it: "
                      + ("; ".join(bad) if bad else "none") + ".", ""]
-        path = _figure(ctx, cells, regime, c["changes"],
-                       ctx.out / f"adaptation{'' if i == 0 else '_' + regime}.png")
+        target = ctx.out / f"adaptation{'' if i == 0 else '_' + regime}.png"
+        path = _figure(ctx, cells, regime, c["changes"], target)
         if path is not None:
             figures.append(path)
             text += [f"![Adaptation, base plant {regime}]({path.name})", ""]
+        elif any(k[0] == regime for k in cells):
+            text += ["The time-series figure is drawn from the flight logs, which this "
+                     "folder does not hold" + (f"; `{target.name}` beside it is the one the "
+                                               "run drew" if target.is_file() else "") + ".",
+                     ""]
+            if target.is_file():
+                text += [f"![Adaptation, base plant {regime} (as the run drew it)]"
+                         f"({target.name})", ""]
     return "\n".join(text), figures

@@ -89,15 +89,20 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             kn, _, _ = mean_std(pct[("knode-mpc", float(r), 1.0)])
             ours = 100.0 * (1 - ramp / kn) if math.isfinite(ramp) and math.isfinite(kn) and kn \
                 else float("nan")
+            published = PAPER_FIG4["ramp_vs_knode_lower_error_pct"].get(float(r), float("nan"))
             cmp_rows.append([f"RAMP-Net lower DTW than KNODE, r = {r:g} m", fmt(ours, 1) + " %",
-                             f"~{PAPER_FIG4['ramp_vs_knode_lower_error_pct'].get(float(r), float('nan')):g}"
-                             " %"])
+                             f"~{published:g} %"])
+            if math.isfinite(published):
+                ctx.claim("Fig. 4", f"RAMP-Net lower DTW than KNODE-MPC, |D|/|P| = 1, "
+                          f"circle r = {r:g} m", ours, published, against="knode-mpc")
         tr, _, _ = mean_std(train_s[("ramp-net", 1.0)])
         tk, _, _ = mean_std(train_s[("knode-mpc", 1.0)])
         faster = 100.0 * (1 - tr / tk) if math.isfinite(tr) and math.isfinite(tk) and tk \
             else float("nan")
         cmp_rows.append(["RAMP-Net faster training than KNODE", fmt(faster, 1) + " %",
                          f"~{PAPER_FIG4['ramp_faster_training_pct']:g} %"])
+        ctx.claim("Fig. 4", "RAMP-Net trains faster than KNODE-MPC, |D|/|P| = 1", faster,
+                  PAPER_FIG4["ramp_faster_training_pct"], against="knode-mpc")
         all_t = [v for vals in train_s.values() for v in vals if math.isfinite(v)]
         lo, hi = PAPER_FIG4["training_time_range_s"]
         cmp_rows.append(["training times (all points)",

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.experiments.report_kit import (
-    Ctx, fmt, mean_std, new_figure, num, pm, save, spec_of, table)
+    Ctx, advantage, fmt, mean_std, new_figure, num, pm, save, spec_of, table)
+from rampnet.experiments.catalog.verdict import PID_FACTOR, pid_remark
 from rampnet.experiments.sweep import collect_task
 from rampnet.collect import DATASETS
 from rampnet.registry import COLOR, CONTROLLERS, LABEL, MODEL_OF_CONTROLLER
@@ -157,6 +158,17 @@ def _block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
                 avg.append(float(np.mean(vals)))
         t2[(m, "average")] = avg
         ctx.note(f"Table II average ({dataset})", m, mean_std(avg)[0])
+    ramp_avg = mean_std(t2.get(("ramp-net", "average"), []))[0]
+    for m in methods:  # the paper's claim: RAMP-Net's Table II average below every other's
+        if m in PAPER_TABLE2 and m != "ramp-net" and "ramp-net" in PAPER_TABLE2:
+            ctx.claim("Table II", f"RAMP-Net lower average RMSE increase than {LABEL[m]} "
+                      f"(models on {dataset})", advantage(ramp_avg, mean_std(t2[(m, "average")])[0]),
+                      advantage(PAPER_TABLE2["ramp-net"]["average"], PAPER_TABLE2[m]["average"]),
+                      against=m)
+        for tr in trajs + ["average"]:
+            if tr in PAPER_TABLE2.get(m, {}):
+                ctx.pair(f"Table II ({dataset}): RMSE increase from Ideal",
+                         f"{LABEL[m]} {tr}", mean_std(t2[(m, tr)])[0], PAPER_TABLE2[m][tr])
     below = []  # |x - ideal| hides the sign: say where a controller beat the oracle
     for m in methods:
         for traj in trajs:
@@ -183,6 +195,15 @@ def _block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
         rows = [[f"{v:g}"] + [cell(traj, m, v) for m in methods] for v in speeds]
         text += [f"RMSE (m), {traj}:", "", table(["speed m/s"] + [LABEL[m] for m in methods],
                                                  rows), ""]
+    if "pid" in methods and "nominal-mpc" in methods:
+        pairs = [(rmse[(tr, "nominal-mpc", v)].get(sd, float("nan")),
+                  rmse[(tr, "pid", v)].get(sd, float("nan")))
+                 for tr in trajs for v in speeds for sd in seeds]
+        pairs = [(a, b) for a, b in pairs if math.isfinite(a) and math.isfinite(b) and b > 0]
+        factor = float(np.mean([a for a, _ in pairs]) / np.mean([b for _, b in pairs])) \
+            if pairs else float("nan")
+        ctx.note(f"{PID_FACTOR} ({dataset})", "pid", factor)
+        text += [pid_remark([factor]), ""]
     text += ["Paper text (Fig. 6): errors within ~"
              + ", ".join(f"{v:g}x ({LABEL[m]})" for m, v in PAPER_FIG6_TEXT.items())
              + " of Ideal's.", ""]

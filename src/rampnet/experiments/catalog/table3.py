@@ -8,7 +8,7 @@ import math
 from collections import defaultdict
 from pathlib import Path
 
-from rampnet.experiments.report_kit import Ctx, fmt, mean_std, pm, table
+from rampnet.experiments.report_kit import Ctx, advantage, fmt, mean_std, pm, table
 from rampnet.experiments.sweep import latency_task
 
 NAME = "table3"
@@ -55,6 +55,17 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                      pm(per[n]["median"], 2, True) if n in per else "-",
                      fmt(med / rk4, 2) if math.isfinite(med) and math.isfinite(rk4) else "-",
                      fmt(published[0], 2, True), fmt(published[1], 2, True)])
+    ramp = mean_std(per["ramp-net"]["median"])[0] if "ramp-net" in per else float("nan")
+    for n in names:
+        if n in PAPER_TABLE3 and n != "ramp-net":
+            other = mean_std(per[n]["median"])[0] if n in per else float("nan")
+            ctx.claim("Table III", f"RAMP-Net's step faster than {n.upper()}'s (median)",
+                      advantage(ramp, other),
+                      advantage(PAPER_TABLE3["ramp-net"][1], PAPER_TABLE3[n][1]))
+        if n in PAPER_TABLE3 and n in per:
+            for i, what in enumerate(("mean", "median")):
+                ctx.pair("Table III: s per model step", f"{n} {what}",
+                         mean_std(per[n][what])[0], PAPER_TABLE3[n][i])
     text = ["## Table III — latency of one model step",
             f"T = {c['T']:g} s, PINN {' x '.join(map(str, c['hidden']))} tanh, one CPU thread, "
             f"{c['repeats']} repeats (RK45: a tenth). Seconds per step.", "",
