@@ -23,7 +23,7 @@ from pathlib import Path
 from rampnet.fileio import check_no_links
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
-from rampnet.registry import CONTROLLERS, KINDS
+from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks
 
 log = logging.getLogger("rampnet")
 
@@ -252,7 +252,7 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
                                    "function seed -> plant (rampnet.sim.PlantProtocol), "
                                    "flown instead of rampnet's with --disturbances")
 
-    p.add_argument("--controller", default="nominal-mpc", choices=CONTROLLERS)
+    p.add_argument("--controller", default="nominal-mpc", choices=CONTROLLERS, help=controller_help())
     p.add_argument("--model", type=Path, help="model file of a learned controller (ramp-net, "
                    "knode-mpc, gp-mpc: rampnet train ... --out FILE); for pid a gains JSON "
                    "(default: the committed pid_gains.json)")
@@ -341,6 +341,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     else:
         sys.stdout.write(summary_table([result.summary]) + "\n")
         sys.stdout.write(f"log:  {result.log_path}\nplot: {result.plot_path}\n")
+        sys.stdout.write("".join(f"note: {r}\n" for r in remarks([spec.controller])))
     return EXIT_CRASHED if result.summary["status"] in ("crashed", "aborted") else EXIT_OK
 
 
@@ -593,9 +594,7 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
     result = tune_pid(budget=args.budget, seed=args.seed, out=args.out,
                       progress=True,
                       airframe=None if airframe is None else airframe.to_dict())
-    sys.stdout.write(f"pid: {result.evaluations} evaluations in {result.wall_s:.1f} s; mean "
-                     f"training RMSE {result.initial_score:.4f} -> {result.score:.4f} m "
-                     f"-> {args.out}\n")
+    sys.stdout.write(result.line(args.out) + "\n")
     return EXIT_OK
 
 
@@ -936,7 +935,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "for held-out flights imported on their own")
     im.set_defaults(func=_cmd_import)
 
-    tp = sub.add_parser("tune-pid", help="tune the PID gains on the training circles")
+    tp = sub.add_parser("tune-pid", help="tune the PID gains, from the committed ones (prints both scores)")
     tp.add_argument("--out", type=Path, default=Path("pid_gains.json"),
                     help="gains JSON to write, in the working folder unless a path is given "
                          "(the package's own gains file is read-only; fly them with "

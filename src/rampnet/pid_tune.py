@@ -6,11 +6,14 @@ only (circles r = 3, 4 m at 0.5, 1.0, 1.5, 1.75 m/s on the ``paper`` plant, plan
 ``seed0 + i`` for the i-th flight), scored by the mean position RMSE over those flights (a crash
 scores ``CRASH_SCORE``): a seeded (1+1) evolution strategy in log-gain space (multiplicative
 Gaussian steps of std ``sigma`` per gain, accepted when the score improves; ``sigma`` grows
-x1.5 after a success and shrinks x0.8 after a failure, floored at 0.05), starting from the
-hand-set ``PidGains()`` defaults. ``rampnet tune-pid --budget N`` runs it (N flights sets,
-each ~2-3 s on one core) and writes ``./pid_gains.json`` (the CLI never writes inside the
-installed package; a developer updating the committed file copies it over); the committed
-file records the budget, the score and the time.
+x1.5 after a success and shrinks x0.8 after a failure, floored at 0.05). The committed file
+came from the hand-set ``PidGains()`` defaults (``start=PidGains()``); a search starts from
+the committed gains by default, so a small budget can only improve on them, and
+:meth:`TuneResult.line` says the committed gains' score beside the new one.
+``rampnet tune-pid --budget N`` runs it (N flights sets, each ~2-3 s on one core) and writes
+``./pid_gains.json`` (the CLI never writes inside the installed package; a developer updating
+the committed file copies it over); the committed file records the budget, the score and the
+time.
 """
 from __future__ import annotations
 
@@ -66,6 +69,19 @@ class TuneResult:
     evaluations: int
     wall_s: float
     history: list
+    #: what the search started from: "committed" (pid_gains.json) or "given"
+    start: str = "committed"
+
+    def line(self, out=None) -> str:
+        """One line: the evaluations, the starting gains' score beside the new one (m)."""
+        what = "committed gains" if self.start == "committed" else "starting gains"
+        gain = 100.0 * (1.0 - self.score / self.initial_score) if self.initial_score > 0 \
+            else 0.0
+        verdict = (f"{gain:.1f} % lower" if self.score < self.initial_score else
+                   f"no better gains found: the new file holds the {what}")
+        return (f"pid: {self.evaluations} evaluations in {self.wall_s:.1f} s; mean training "
+                f"RMSE (m): {what} {self.initial_score:.4f}, new {self.score:.4f} "
+                f"({verdict})" + (f" -> {out}" if out is not None else ""))
 
     def to_json(self) -> dict:
         return {"gains": self.gains.to_dict(),
@@ -73,6 +89,7 @@ class TuneResult:
                            "tuned": list(TUNED), "score": "mean position RMSE (m) over the "
                            "training circles r=3,4 m at 0.5,1,1.5,1.75 m/s, paper plant",
                            "best_score": self.score, "initial_score": self.initial_score,
+                           "start": self.start,
                            "evaluations": self.evaluations, "wall_s": self.wall_s,
                            "history": self.history}}
 
@@ -84,14 +101,16 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     """Search the :data:`TUNED` gains on the training flights (see the module docstring) of
     the vehicle ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird).
 
-    ``budget``: evaluations (each flies every training flight once). Writes the result to
+    ``budget``: evaluations (each flies every training flight once); ``start``: the gains
+    the search starts from (None: the committed ``pid_gains.json``). Writes the result to
     ``out`` (JSON, atomically) when given.
     """
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise ConfigError("budget", budget, "an integer >= 1 (evaluations)")
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
-    best = start or PidGains()
+    begin = "committed" if start is None else "given"
+    best = PidGains.load() if start is None else start
     best_score, _ = score_gains(best, flights, disturbances, airframe=airframe)
     initial = best_score
     history = [{"eval": 0, "score": best_score, "accepted": True}]
@@ -116,7 +135,7 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     if bar is not None:
         bar.close()
     result = TuneResult(best, best_score, initial, budget, time.perf_counter() - started,
-                        history)
+                        history, begin)
     if out is not None:
         _write_json(Path(out), result.to_json())
     return result

@@ -424,6 +424,8 @@ class Method:
             |D|/|P| budget, each method's reading of it; None = the config's own).
         oracle: the controller needs to be told what its oracle knows of the plant
             (``disturbances=``; ``NO_ORACLE`` to fly it without one, explicitly).
+        remark: one line said wherever the method's numbers appear (``fly``'s output, the
+            report), for a method whose numbers mean something other than they seem.
     """
 
     name: str
@@ -436,18 +438,28 @@ class Method:
     config: Callable | None = None
     oracle: bool = False
     resolve: Callable | None = None
+    remark: str | None = None
+
+
+#: the PID's remark: why its numbers are not those of a plain tuned PID
+PID_ORACLE_FED = ("oracle-fed: the PID's feed-forward uses the reference's exact flatness "
+                  "inputs (acceleration, body rates, rotor thrusts) and the plant's oracle "
+                  "(true mass, mean drag with the mean wind, motor efficiencies); without it "
+                  "the PID tracks about 12x worse (docs/deviations.md B5, 'PID against MPC')")
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
-    Method("ideal-mpc", "Ideal", "black", make_model=_ideal, oracle=True),
+    Method("ideal-mpc", "Ideal", "black", make_model=_ideal, oracle=True,
+           remark="oracle: Ideal MPC's model is the plant's deterministic part (drag, mean "
+                  "wind, motor efficiencies, mass), a floor no learned model can beat"),
     Method("ramp-net", "RAMP-Net", "tab:red", kind="pinn", suffix=".pinn", make_model=_pinn,
            train=_train_pinn, config=_pinn_config, resolve=_pinn_resolve),
     Method("knode-mpc", "KNODE-MPC", "tab:blue", kind="knode", suffix=".knode",
            make_model=_knode, train=_train_knode, config=_knode_config, resolve=_knode_resolve),
     Method("gp-mpc", "GP-MPC", "tab:green", kind="gp", suffix=".gp", make_model=_gp,
            train=_fit_gp, config=_gp_config, resolve=_gp_resolve),
-    Method("pid", "PID", "tab:orange", oracle=True),
+    Method("pid", "PID (oracle-fed)", "tab:orange", oracle=True, remark=PID_ORACLE_FED),
     # not in the paper: RAMP-Net over identified physics (issue 20, docs/pinn.md)
     Method("ramp-net-id", "RAMP-Net (identified)", "tab:purple", kind="pinn-id",
            suffix=".pinnid", make_model=_pinn_id, train=_train_pinn_id, config=_pinn_id_config,
@@ -486,6 +498,19 @@ MODEL_OF_CONTROLLER = {m.name: m.kind for m in METHODS.values() if m.kind}
 MODEL_SUFFIX = {m.kind: m.suffix for m in METHODS.values() if m.kind}
 LABEL = {m.name: m.label for m in METHODS.values()}
 COLOR = {m.name: m.color for m in METHODS.values()}
+
+
+def controller_help() -> str:
+    """``--controller``'s help: every controller with its label and remark."""
+    return "; ".join(f"{m.name}: {m.label}" + (f" ({m.remark})" if m.remark else "")
+                     for m in METHODS.values())
+
+
+def remarks(controllers) -> list[str]:
+    """``"name: remark"`` of every controller among ``controllers`` that has one (once each,
+    in the order given): the lines ``fly`` prints under its table."""
+    names = list(dict.fromkeys(controllers))
+    return [f"{n}: {METHODS[n].remark}" for n in names if n in METHODS and METHODS[n].remark]
 
 
 def method_of_kind(kind: str) -> Method:
@@ -744,4 +769,5 @@ def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) 
 
 __all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
            "LABEL", "COLOR", "Trained", "method_of_kind", "train_config", "make_model", "make_controller",
-           "train", "train_model", "reads_data", "resolve_train_config"]
+           "train", "train_model", "reads_data", "resolve_train_config", "remarks", "PID_ORACLE_FED",
+           "controller_help"]
