@@ -30,6 +30,9 @@ from rampnet.registry import LABEL, METHODS, remarks
     (130.0, 61.0, PARTLY),
     (-0.7, 61.0, NOT_REPRODUCED),  # the Fig. 4 result of the full run
     (0.0, 61.0, NOT_REPRODUCED),
+    (0.7, 61.0, NOT_REPRODUCED),   # the right sign, but a sliver of the claimed effect
+    (6.0, 61.0, NOT_REPRODUCED),   # below a tenth of it
+    (6.2, 61.0, PARTLY),
     (-20.0, -15.0, REPRODUCED),   # a claim that RAMP-Net is worse, measured so
     (float("nan"), 61.0, NOT_MEASURED),
     (10.0, float("nan"), NOT_MEASURED),
@@ -37,6 +40,7 @@ from rampnet.registry import LABEL, METHODS, remarks
 def test_the_verdict_rule(ours, paper, expected):
     assert judge(ours, paper) == expected
     assert f"factor {verdict.FACTOR:g}" in verdict.RULE  # the rule the report states
+    assert f"1/{verdict.NEGLIGIBLE:g}" in verdict.RULE
 
 
 def test_advantage_is_lower_is_better_percent():

@@ -134,9 +134,23 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         ax.set_xlabel("|D| / |P|")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
+    if 1.0 in ratios and "knode-mpc" in methods:  # where the paper's text puts RAMP-Net
+        for r in radii:
+            claim = PAPER_FIG4["ramp_vs_knode_lower_error_pct"].get(float(r))
+            kn = mean_std(pct[("knode-mpc", float(r), 1.0)])[0]
+            if claim is not None and math.isfinite(kn):
+                ax1.scatter([1.0], [kn * (1 - claim / 100)], marker="*", s=140,
+                            color=COLOR.get("ramp-net"), edgecolor="k", zorder=4,
+                            label=f"paper: RAMP-Net {claim:g} % below KNODE, r={r:g} m")
+        ax1.legend(fontsize=8)
     ax1.axhline(100, color="0.5", lw=0.8, ls="--")
     ax1.set_ylabel("DTW, % of nominal")
     ax1.set_title("(a) 3-D DTW tracking error")
+    lo, hi = PAPER_FIG4["training_time_range_s"]  # the paper's, beside ours
+    ax2.axhspan(lo, hi, color="0.6", alpha=0.25, label=f"paper: {lo:g}-{hi:g} s (GPU, 2000 "
+                                                      "epochs, every point)")
+    ax2.set_yscale("log")
+    ax2.legend(fontsize=8)
     ax2.set_ylabel("training time, s")
     ax2.set_title("(b) training time")
     path = save(fig, ctx.figure("fig4_skewness.png"))

@@ -207,10 +207,11 @@ def _block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     text += ["Paper text (Fig. 6): errors within ~"
              + ", ".join(f"{v:g}x ({LABEL[m]})" for m, v in PAPER_FIG6_TEXT.items())
              + " of Ideal's.", ""]
-    # figure
-    fig = new_figure(4.6 * len(trajs), 4.0)
+    # figure: RMSE per speed per trajectory, then Table II's average, ours beside the paper's
+    fig = new_figure(4.6 * (len(trajs) + 1), 4.0)
+    _table2_panel(fig.add_subplot(1, len(trajs) + 1, len(trajs) + 1), t2, methods, dataset)
     for i, traj in enumerate(trajs):
-        ax = fig.add_subplot(1, len(trajs), i + 1)
+        ax = fig.add_subplot(1, len(trajs) + 1, i + 1)
         for m in methods:
             ms = [mean_std(list(rmse[(traj, m, v)].values())) for v in speeds]
             y = np.array([a for a, _, _ in ms])
@@ -235,3 +236,27 @@ def _block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
     path = save(fig, ctx.figure(f"fig6_rmse{suffix}.png"))
     text += [f"![Fig. 6 ({dataset})]({path.name})", ""]
     return "\n".join(text), [path]
+
+
+def _table2_panel(ax, t2: dict, methods: list, dataset: str) -> None:
+    """Table II's average per controller: ours (mean ± std over seeds) beside the paper's."""
+    names = [m for m in methods if m != "ideal-mpc"]
+    x = np.arange(len(names))
+    ours = [mean_std(t2.get((m, "average"), [])) for m in names]
+    paper = [PAPER_TABLE2.get(m, {}).get("average", float("nan")) for m in names]
+    ax.bar(x - 0.2, [max(a, 1e-3) if math.isfinite(a) else 0 for a, _, _ in ours], 0.4,
+           yerr=[s if math.isfinite(s) else 0 for _, s, _ in ours], capsize=3,
+           color=[COLOR.get(m) for m in names], label="ours")
+    ax.bar(x + 0.2, [p if math.isfinite(p) else 0 for p in paper], 0.4, color="none",
+           edgecolor=[COLOR.get(m) for m in names], hatch="//", label="paper")
+    for i, p in enumerate(paper):
+        if not math.isfinite(p):
+            ax.text(x[i] + 0.2, 0.5, "-", transform=ax.get_xaxis_transform(), ha="center",
+                    fontsize=8, color="0.4")
+    ax.set_xticks(x)
+    ax.set_xticklabels([LABEL[m] for m in names], rotation=30, ha="right", fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("|RMSE - Ideal's| / Ideal's, speed-averaged")
+    ax.set_title(f"Table II average ({dataset}): ours, paper hatched", fontsize=9)
+    ax.grid(True, alpha=0.3, which="both", axis="y")
+    ax.legend(fontsize=7)

@@ -27,14 +27,17 @@ REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_MEASURED = (
 VERDICTS = (REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_MEASURED)
 #: ours within a factor FACTOR of the paper's advantage (same sign) counts as its size
 FACTOR = 2.0
+#: an advantage below 1/NEGLIGIBLE of the paper's is no effect of the kind claimed
+NEGLIGIBLE = 10.0
 
 RULE = (f"Each claim is RAMP-Net's advantage over another method in % (100 (1 - RAMP-Net / "
         "other) of a quantity where lower is better; positive: RAMP-Net better, as the paper "
         "claims), ours (mean over the seeds) beside the paper's. Rule: **reproduced** when "
         f"ours has the paper's sign and lies within a factor {FACTOR:g} of it; **partly** "
         "when it has the paper's sign but not its size (more than a factor "
-        f"{FACTOR:g} smaller or larger); **not reproduced** when it has the other sign or is "
-        "zero; **not measured** when a task behind it did not finish.")
+        f"{FACTOR:g} smaller or larger); **not reproduced** when it has the other sign, or "
+        f"is less than 1/{NEGLIGIBLE:g} of the paper's (no effect of the size claimed); **not "
+        "measured** when a task behind it did not finish.")
 
 #: why the PID looks so good wherever it appears (docs/deviations.md B5, M1 and "PID against
 #: MPC, explained")
@@ -70,9 +73,10 @@ def judge(ours: float, paper: float, factor: float = FACTOR) -> str:
         raise ValueError(f"factor = {factor!r}: must be >= 1")
     if not (math.isfinite(ours) and math.isfinite(paper)) or paper == 0:
         return NOT_MEASURED
-    if ours * paper <= 0:
+    ratio = ours / paper
+    if ratio < 1.0 / NEGLIGIBLE:  # the other sign, zero, or a sliver of the claimed effect
         return NOT_REPRODUCED
-    return REPRODUCED if 1.0 / factor <= ours / paper <= factor else PARTLY
+    return REPRODUCED if 1.0 / factor <= ratio <= factor else PARTLY
 
 
 def judged(claims: list[dict]) -> list[dict]:
@@ -209,5 +213,5 @@ def _figure(ctx: Ctx, claims: list[dict]) -> Path:
     return save(fig, ctx.out / "paper_vs_ours.png")
 
 
-__all__ = ["FACTOR", "PID_FACTOR", "PID_REMARK", "RULE", "VERDICTS", "clearest_negative", "judge",
-           "judged", "pid_remark", "section"]
+__all__ = ["FACTOR", "NEGLIGIBLE", "PID_FACTOR", "PID_REMARK", "RULE", "VERDICTS",
+           "clearest_negative", "judge", "judged", "pid_remark", "section"]
