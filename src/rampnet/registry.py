@@ -501,9 +501,11 @@ COLOR = {m.name: m.color for m in METHODS.values()}
 
 
 def controller_help() -> str:
-    """``--controller``'s help: every controller with its label and remark."""
-    return "; ".join(f"{m.name}: {m.label}" + (f" ({m.remark})" if m.remark else "")
-                     for m in METHODS.values())
+    """``--controller``'s help: what the oracle methods know (no hyphenated word: argparse
+    wraps at hyphens)."""
+    return ("pid is fed by an oracle: its feed forward uses the reference's exact flatness "
+            "inputs and the plant's true mass, mean drag and motor efficiencies "
+            "(docs/deviations.md B5); Ideal MPC's model is the plant's deterministic part")
 
 
 def remarks(controllers) -> list[str]:
