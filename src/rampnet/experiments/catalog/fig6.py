@@ -205,7 +205,8 @@ def _block(ctx: Ctx, dataset: str, suffix: str) -> tuple[str, list[Path]]:
         ctx.note(f"{PID_FACTOR} ({dataset})", "pid", factor)
         text += [pid_remark([factor]), ""]
     text += ["Paper text (Fig. 6): errors within ~"
-             + ", ".join(f"{v:g}x ({LABEL[m]})" for m, v in PAPER_FIG6_TEXT.items())
+             + ", ".join(f"{v:g}x ({'PID' if m == 'pid' else LABEL[m]})"  # the paper's PID
+                         for m, v in PAPER_FIG6_TEXT.items())
              + " of Ideal's.", ""]
     # figure: RMSE per speed per trajectory, then Table II's average, ours beside the paper's
     fig = new_figure(4.6 * (len(trajs) + 1), 4.0)

@@ -45,7 +45,7 @@ PID_REMARK = (
     "**PID is oracle-fed**: its feed-forward uses the reference's exact flatness inputs "
     "(acceleration, body rates, rotor thrusts) and the plant's oracle (true mass, mean drag "
     "with the mean wind, motor efficiencies; docs/deviations.md B5), with stiff tuned gains. "
-    "That is why it looks {factor} better than nominal MPC, and even better than Ideal MPC: "
+    "That is why it looks {factor} better than nominal MPC (and can beat Ideal MPC): "
     "nominal MPC predicts with the nominal model (no drag, no efficiencies) under Table I's "
     "soft weights (position 0.5 against 0.1 per N^2 of thrust deviation, docs/deviations.md "
     "M1), which leave a steady tracking offset. Measured (docs/deviations.md, 'PID against "
