@@ -228,3 +228,36 @@ def test_tune_pid_starts_from_the_committed_gains_and_says_both_scores():
     assert "no better gains found" in line and line.endswith("-> g.json")
     given = tune_pid(budget=1, seed=0, flights=flights, start=PidGains())  # the hand-set ones
     assert given.initial_score > committed and "starting gains" in given.line()
+
+
+# ------------------------------------------------------------------ solve times
+def test_solve_times_come_from_the_flight_logs_when_the_folder_holds_them(tmp_path):
+    """Every step's time of every log, per controller; without logs, each flight's median."""
+    from test_plots import synthetic_log
+
+    from rampnet.experiments.catalog import solvetimes
+    from rampnet.experiments.report_kit import Ctx
+
+    cfg = make_config("quick", only="fig4")
+    plan = build_plan(cfg)
+    rows = {r["key"]: r for r in _fake_rows(cfg, np.random.default_rng(8))}
+    ctx = Ctx(cfg, plan, rows, tmp_path)
+    summary, steps, from_logs = solvetimes.collect(ctx)
+    assert not from_logs and not steps
+    flights = [t for t in plan["fig4"] if t.kind == "fly"]
+    assert sum(map(len, summary.values())) == len(flights)
+    assert summary["nominal-mpc"] == [(2.0, 4.0)] * sum(
+        t.params["spec"]["controller"] == "nominal-mpc" for t in flights)
+    logs = {}
+    for t in flights:
+        log = synthetic_log(crash=False)
+        log.solve_ms = log.solve_ms + len(logs)  # each flight its own times
+        log.save(tmp_path / "flights" / t.key / "flight.npz")
+        logs[t.key] = (t.params["spec"]["controller"], log.solve_ms)
+    _, steps, from_logs = solvetimes.collect(ctx)
+    assert from_logs
+    for c in steps:
+        want = np.concatenate([ms for k, (cc, ms) in logs.items() if cc == c])
+        np.testing.assert_array_equal(np.sort(np.concatenate(steps[c])), np.sort(want))
+    text, paths = solvetimes.section(ctx)
+    assert "every control step of every flight" in text and paths[0].stat().st_size > 10_000
