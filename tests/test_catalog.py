@@ -16,7 +16,7 @@ from rampnet.experiments.report_kit import Ctx
 def test_every_experiment_has_a_module_in_the_registry():
     assert tuple(MODULES) == paper.EXPERIMENTS
     assert paper.EXPERIMENTS == ("fig4", "fig5", "fig6", "table3", "ablations", "generalization",
-                                 "robustness", "adaptation")
+                                 "robustness", "adaptation", "actuator")
     for name, mod in MODULES.items():
         assert mod.NAME == name
         assert mod.__name__ == f"rampnet.experiments.catalog.{name}"
@@ -51,7 +51,8 @@ def test_aliases_are_unique_and_resolve():
 
 def test_regime_free_experiments():
     assert [n for n, m in MODULES.items() if not m.PER_REGIME] == ["table3", "generalization",
-                                                                      "robustness", "adaptation"]
+                                                                      "robustness", "adaptation",
+                                                                      "actuator"]
 
 
 def test_one_module_is_an_experiment_for_the_planner_and_the_report(tmp_path, monkeypatch):

@@ -210,7 +210,7 @@ def test_plan_shares_models_and_only_validates():
                                           "fig6": {"datasets": FULL["fig6"]["datasets"]}})
     plan = build_plan(cfg)
     assert set(plan) == {"fig4", "fig5", "fig6", "table3", "ablations", "generalization",
-                         "robustness", "adaptation"}
+                         "robustness", "adaptation", "actuator"}
     default_data = {t.key for t in plan["fig5"] if t.kind == "collect"}
     trains = {e: {t.key for t in ts if t.kind == "train" and t.params["model"] == "pinn"
                   and t.labels["opts"]["data_ratio"] == 1.0 and len(t.labels["opts"]) == 3
