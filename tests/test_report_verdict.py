@@ -261,3 +261,16 @@ def test_solve_times_come_from_the_flight_logs_when_the_folder_holds_them(tmp_pa
         np.testing.assert_array_equal(np.sort(np.concatenate(steps[c])), np.sort(want))
     text, paths = solvetimes.section(ctx)
     assert "every control step of every flight" in text and paths[0].stat().st_size > 10_000
+
+
+def test_a_results_csv_that_is_not_a_regular_file_is_refused(tmp_path):
+    import json
+    import os
+
+    from rampnet.errors import ConfigError
+    from rampnet.experiments import write_report
+
+    (tmp_path / "config.json").write_text(json.dumps(make_config("quick", only="table3")))
+    os.mkfifo(tmp_path / "results.csv")  # would hang a reader
+    with pytest.raises(ConfigError, match="not a regular file"):
+        write_report(tmp_path)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -200,7 +201,7 @@ def csv_rows(path: Path) -> list[dict]:
 
 def _rows_of(out: Path) -> tuple[list[dict], str]:
     """The rows of the sweep in ``out`` and where they came from (a line of the report)."""
-    if not (out / RESULTS_JSONL).exists() and (out / RESULTS_CSV).is_file():
+    if not os.path.lexists(out / RESULTS_JSONL) and os.path.lexists(out / RESULTS_CSV):
         rows = csv_rows(out / RESULTS_CSV)
         return rows, (f"`{RESULTS_CSV}` ({len(rows)} rows; this folder has no "
                       f"`{RESULTS_JSONL}`, so its rows are **not audited** against their "
