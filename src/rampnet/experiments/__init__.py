@@ -70,9 +70,11 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
                 write_report(out)
             raise
         from rampnet.benchreport import machine_line
+        from rampnet.experiments.report import versions
 
         cfg["sweep"] = {"line": result.line(), "executor": executor, "workers": workers,
-                        "wall_s": result.wall_s, "machine": machine_line()}
+                        "wall_s": result.wall_s, "machine": machine_line(),
+                        "versions": versions()}
         _write_json(out / "config.json", cfg)
         if report:
             report_path = write_report(out)

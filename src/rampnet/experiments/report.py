@@ -86,6 +86,18 @@ def versions() -> dict:
     return out
 
 
+def _versions_line(swept: dict | None) -> str:
+    """The sweep's package versions where recorded, with this report's where they differ."""
+    now = versions()
+    if not isinstance(swept, dict):
+        return "of the sweep: not recorded; of this report: " + ", ".join(
+            f"{k} {v}" for k, v in now.items())
+    text = ", ".join(f"{k} {v}" for k, v in swept.items())
+    differ = {k: v for k, v in now.items() if swept.get(k) != v}
+    return text + ("" if not differ else "; this report written with " + ", ".join(
+        f"{k} {v}" for k, v in differ.items()))
+
+
 def _deviations_text() -> str:
     here = Path(__file__).resolve()
     for parent in here.parents:
@@ -231,7 +243,7 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     parts = [f"- experiments: {', '.join(cfg['experiments'])}; seeds: {cfg['seeds']}",
              f"- sweep's machine: {(cfg.get('sweep') or {}).get('machine') or 'not recorded'}"
              f"; this report written on: {machine_line()}",
-             "- versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()),
+             "- versions: " + _versions_line((cfg.get("sweep") or {}).get("versions")),
              f"- results: {source}; resolved config `{CONFIG_JSON}`", ""]
     if cfg.get("sweep"):
         s = cfg["sweep"]
