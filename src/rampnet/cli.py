@@ -23,13 +23,15 @@ from pathlib import Path
 from rampnet.fileio import check_no_links
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
-from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks
+from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks, train_config
 
 log = logging.getLogger("rampnet")
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_CRASHED = 0, 2, 3
 EXIT_WOULD_RERUN = 1  # rampnet verify: a re-run would run tasks again
 
+#: loggers whose INFO lines every command shows (a first acados build takes ~15 s)
+NOTICE_LOGGERS = ("rampnet.control.acados.build",)
 #: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
 MAX_INPUT_BYTES = 4 << 30
 #: largest --overrides file read, bytes (the full grids as JSON are ~5 kB)
@@ -244,9 +246,29 @@ def _follow_model(args: argparse.Namespace, airframe):
     return airframe, nodes
 
 
-def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
-    from rampnet.sim import PRESETS
+def _add_disturbances_argument(p: argparse.ArgumentParser) -> None:
+    from rampnet.sim.disturbances import PRESETS
 
+    p.add_argument("--disturbances", default="paper", choices=PRESETS, metavar="PRESET",
+                   help="the plant: one of the presets listed below")
+
+
+def _presets_epilog() -> str:
+    """One line per plant preset (``--disturbances``): its name and what the plant is."""
+    import textwrap
+
+    from rampnet.sim.disturbances import PRESET_NOTES
+
+    pad = max(map(len, PRESET_NOTES)) + 4
+    lines = ["plant presets (--disturbances PRESET; docs/deviations-sim.md, the changes: "
+             "docs/adaptation.md):"]
+    for name, note in PRESET_NOTES.items():
+        lines += textwrap.wrap(note, 100, initial_indent=f"  {name:<{pad - 2}}",
+                               subsequent_indent=" " * pad, break_on_hyphens=False)
+    return "\n".join(lines)
+
+
+def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     _add_airframe_argument(p, "the vehicle that flies (with --model: default the model's)")
     p.add_argument("--plant", help="your own plant: an import spec 'module:factory' of a "
                                    "function seed -> plant (rampnet.sim.PlantProtocol), "
@@ -262,7 +284,7 @@ def _add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=_positive_float("--height"), default=1.0, help="m")
     p.add_argument("--duration", type=_bounded_float("--duration", FLIGHT_DURATION_MAX),
                    help=f"s, at most {FLIGHT_DURATION_MAX:g} (default: the trajectory's)")
-    p.add_argument("--disturbances", default="paper", choices=PRESETS)
+    _add_disturbances_argument(p)
     p.add_argument("--seed", type=_seed("--seed"), default=0,
                    help="seed of the plant's noise")
     p.add_argument("--trajectory-seed", type=_seed("--trajectory-seed"),
@@ -780,8 +802,12 @@ class _FieldsHelpParser(_Parser):
             from rampnet.registry import train_config
 
             cls, presets = train_config(self.fields_kind)
-            self.epilog = (f"fields of {cls.__name__} (--set FIELD=VALUE; --preset gives "
-                           f"the values after ';'):\n" + describe_fields(cls, presets))
+            preset = self._option_string_actions["--preset"].default  # what a run gets
+            self.epilog = (f"fields of {cls.__name__} (--set FIELD=VALUE): type and allowed "
+                           f"values; default: the value under --preset\n{preset}, then the "
+                           "other presets' values where they differ; below it, the field's "
+                           "meaning:\n"
+                           + describe_fields(cls, presets, default_preset=preset))
         return super().format_help()
 
 
@@ -800,11 +826,19 @@ def _add_check_arguments(p: argparse.ArgumentParser, trainer: bool = False) -> N
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rampnet", description=__doc__.splitlines()[0])
+    from rampnet.presets import plain_text
+
+    # the module's docstring, as plain text: what rampnet is for, then its exit codes
+    parser = _Parser(prog="rampnet", description="RAMP-Net (Sanyal & Roy, ICRA 2023): train "
+                     "physics-informed dynamics models of a\nquadrotor, fly them in a "
+                     "real-time MPC and reproduce the paper's experiments (README.md).\n"
+                     "rampnet COMMAND --help lists the command's options.",
+                     epilog=plain_text(__doc__.split("\n\n", 1)[1]).strip())
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="-v: info, -vv: debug log lines")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    fly = sub.add_parser("fly", help="fly one closed-loop flight and report its tracking metrics")
+    fly = sub.add_parser("fly", help="fly one closed-loop flight and report its tracking metrics",
+                         epilog=_presets_epilog())
     _add_flight_arguments(fly)
     fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
     fly.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -813,17 +847,15 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--adapt", default="off", choices=ADAPT_METHODS,
                      help="online adaptation of the MPC's model (docs/adaptation.md): a "
                           "disturbance observer, RLS of physical parameters, or RLS of the "
-                          "network's last layer (ramp-net, knode-mpc); default off")
+                          "network's last layer (ramp-net, knode-mpc)")
     fly.add_argument("--motor-time-constant", type=_lag_seconds, default=0.0, metavar="S",
                      help="the rotor lag (s) the MPC's model carries, the rotor thrusts as "
                           "states (docs/actuator.md); default 0: none, or the lag a learned "
                           "model was trained behind")
     fly.set_defaults(func=_cmd_fly)
 
-    from rampnet.sim import PRESETS
-
     col = sub.add_parser("collect", help="fly training flights on the disturbed plant and save "
-                                         "the transition dataset D")
+                                         "the transition dataset D", epilog=_presets_epilog())
     col.add_argument("--out", type=Path, default=Path("runs/data/D.npz"))
     col.add_argument("--trajectory", default="circle", help=_trajectory_help())
     col.add_argument("--trajectory-seed", type=_seed("--trajectory-seed"),
@@ -842,7 +874,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="comma-separated, m (paper: 3,4)")
     col.add_argument("--speeds", type=_float_list("--speeds"), default=None,
                      help="comma-separated, m/s (D: 0.5,0.75,1,1.25,1.5,1.75)")
-    col.add_argument("--disturbances", default="paper", choices=PRESETS)
+    _add_disturbances_argument(col)
     col.add_argument("--excitation", type=float, default=0.25,
                      help="std of Gaussian thrust excitation, N")
     col.add_argument("--seed", type=_seed("--seed"), default=0)
@@ -869,7 +901,8 @@ def build_parser() -> argparse.ArgumentParser:
         k.add_argument("--out", type=Path, required=True,
                        help="model file to write (.safetensors)")
         k.add_argument("--preset", default="paper",
-                       help="paper (the paper's settings), quick; pinn also: fast (sigma = 0)")
+                       help=f"{', '.join(train_config(kind)[1])}: settings by name, each "
+                            "field's value below (paper: the paper's)")
         k.add_argument("--seed", type=_seed("--seed"), help="default 0")
         k.add_argument("--threads", type=_int_in("--threads", 1, THREADS_MAX),
                        help=f"torch threads (pinn, knode), 1 to {THREADS_MAX}")
@@ -1020,14 +1053,22 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
+def configure_logging(verbose: int) -> None:
+    """The command line's log lines on stderr: warnings, ``-v`` info, ``-vv`` debug; the INFO
+    lines of :data:`NOTICE_LOGGERS` at every level (they say why a command is silent)."""
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for name in NOTICE_LOGGERS:
+        logging.getLogger(name).setLevel(min(level, logging.INFO))
+
+
 def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
-                        format="%(levelname)s %(name)s: %(message)s")
+    configure_logging(args.verbose)
     started = time.perf_counter()
     old_term = None
     if threading.current_thread() is threading.main_thread():

@@ -1,6 +1,8 @@
 """Named presets for settings dataclasses: one way to build ``Config.preset(name, **overrides)``."""
 from __future__ import annotations
 
+import inspect
+import re
 from dataclasses import fields
 from typing import TypeVar
 
@@ -119,19 +121,113 @@ def defaults_table(cls: type, presets: dict[str, dict] | None = None) -> str:
     return "\n".join(lines)
 
 
-def describe_fields(cls: type, presets: dict[str, dict] | None = None) -> str:
-    """One line per field of dataclass ``cls``: name, type, default (and presets' values)."""
+# ------------------------------------------------------------------ fields explained
+_ROLE = re.compile(r":[a-z]+:`~?([^`<]*?)(?:\s*<[^>]*>)?`")
+
+
+def plain_text(rst: str) -> str:
+    """``rst`` (a docstring's reStructuredText) as plain text for a terminal: ````x```` -> x,
+    ``:class:`~a.b.C``` -> C, ``:func:`a.b``` -> a.b."""
+    def role(m: re.Match) -> str:
+        target = m.group(1)
+        return target.rsplit(".", 1)[-1] if m.group(0).count("~") else target
+
+    return _ROLE.sub(role, rst).replace("``", "")
+
+
+_ENTRY = re.compile(r"^(\w+(?:\s*,\s*\w+)*):\s+(.*)$")
+
+
+def field_notes(cls: type) -> dict[str, str]:
+    """Field name -> its meaning, from the ``Attributes:`` sections of the docstrings of ``cls``
+    and its bases (Google style: ``name: text`` or ``a, b: text`` for fields that share one,
+    continued on more indented lines), as one line of plain text."""
+    notes: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        doc = inspect.cleandoc(klass.__dict__.get("__doc__") or "")
+        lines = doc.splitlines()
+        if "Attributes:" not in lines:
+            continue
+        body, indent, names = lines[lines.index("Attributes:") + 1:], None, []
+        for line in body:
+            if not line.strip():
+                continue
+            depth = len(line) - len(line.lstrip())
+            if indent is None:
+                indent = depth
+            if depth < indent:  # the section ended
+                break
+            m = _ENTRY.match(line.strip()) if depth == indent else None
+            if m:
+                names = [n.strip() for n in m.group(1).split(",")]
+                for n in names:
+                    notes[n] = m.group(2).strip()
+            else:
+                for n in names:
+                    notes[n] += " " + line.strip()
+    return {n: plain_text(text) for n, text in notes.items()}
+
+
+_SENTENCE_END = re.compile(r"(?<=[a-z0-9)%])\.\s+(?=[A-Z])")
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text`` (up to a full stop followed by a capital)."""
+    return _SENTENCE_END.split(text, maxsplit=1)[0].rstrip(".") + "."
+
+
+def value_text(value) -> str:
+    """``value`` written as ``--set FIELD=VALUE`` takes it (:func:`parse_field` reads it
+    back): true/false, none, comma-separated tuples, numbers and strings as they are."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "none"
+    if isinstance(value, (tuple, list)):
+        return ",".join(map(value_text, value))
+    return str(value)
+
+
+def effective_defaults(cls: type, presets: dict[str, dict], preset: str) -> dict:
+    """Field name -> the value a run with ``preset`` and no ``--set`` has: the preset's own,
+    else the dataclass's default."""
     import dataclasses
 
+    return {f.name: presets[preset].get(f.name, f.default) for f in fields(cls)
+            if f.default is not dataclasses.MISSING}
+
+
+def describe_fields(cls: type, presets: dict[str, dict] | None = None,
+                    default_preset: str | None = None, width: int = 92) -> str:
+    """What ``rampnet train KIND --help`` lists of dataclass ``cls``: per field its name, type
+    (and, for a string field, its allowed values: ``cls.CHOICES``), its default under
+    ``default_preset`` (the dataclass's own without one), the other presets' values where they
+    differ, and its meaning (the first sentence of its ``Attributes:`` entry)."""
+    import dataclasses
+    import textwrap
+
+    presets = presets or {}
     types_ = _field_types(cls)
+    choices = getattr(cls, "CHOICES", {})
+    notes = field_notes(cls)
+    shown = (effective_defaults(cls, presets, default_preset) if default_preset
+             else {f.name: f.default for f in fields(cls)})
+    per_preset = {p: effective_defaults(cls, presets, p) for p in presets}
     lines = []
     for f in fields(cls):
-        default = f.default if f.default is not dataclasses.MISSING else "(required)"
         kind = getattr(types_[f.name], "__name__", None) or str(types_[f.name])
-        line = f"  {f.name} ({kind}, default {default!r})"
-        if presets:
-            given = [f"{p}: {v[f.name]!r}" for p, v in presets.items() if f.name in v]
-            if given:
-                line += "; " + ", ".join(given)
-        lines.append(line)
+        if f.name in choices:
+            kind += ": " + " | ".join(choices[f.name])
+        default = shown.get(f.name, dataclasses.MISSING)
+        head = f"  {f.name} ({kind}; default "
+        head += "(required)" if default is dataclasses.MISSING else value_text(default)
+        others = [f"{p} {value_text(v[f.name])}" for p, v in per_preset.items()
+                  if p != default_preset and f.name in v and v[f.name] != default]
+        if others:
+            head += "; " + ", ".join(others)
+        lines.append(head + ")")
+        note = notes.get(f.name)
+        lines.extend(textwrap.wrap(first_sentence(note) if note else "(not documented)",
+                                   width, initial_indent=" " * 6, subsequent_indent=" " * 6,
+                                   break_on_hyphens=False))
     return "\n".join(lines)

@@ -152,7 +152,7 @@ def _said_overfit(trained: Trained, result) -> Trained:
 
 
 def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
-    from rampnet.learning.pinn_train import TrainConfig
+    from rampnet.learning.train_configs import TrainConfig
 
     sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
              if v is not None}
@@ -160,7 +160,7 @@ def _pinn_resolve(preset: str, fields: dict, n_points, data_ratio):
 
 
 def _pinn_id_resolve(preset: str, fields: dict, n_points, data_ratio):
-    from rampnet.learning.pinn_id_train import IdTrainConfig
+    from rampnet.learning.train_configs import IdTrainConfig
 
     sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
              if v is not None}
@@ -168,13 +168,13 @@ def _pinn_id_resolve(preset: str, fields: dict, n_points, data_ratio):
 
 
 def _knode_resolve(preset: str, fields: dict, n_points, data_ratio):
-    from rampnet.learning.knode_train import KnodeTrainConfig
+    from rampnet.learning.train_configs import KnodeTrainConfig
 
     return KnodeTrainConfig.from_budget(preset, n_points, data_ratio, **fields)
 
 
 def _gp_resolve(preset: str, fields: dict, n_points, data_ratio):
-    from rampnet.learning.gp_fit import GpConfig
+    from rampnet.learning.train_configs import GpConfig
 
     # the GP selects its own ~20 support points per axis: |P| + |D| does not apply
     return GpConfig.preset(preset, **{k: v for k, v in fields.items()
@@ -379,28 +379,30 @@ def _judged(trained: Trained, model, data, val_fraction: float, seed: int) -> Tr
     return trained
 
 
+# the configs and resolvers read the light ``train_configs`` (no torch): a sweep's planning and
+# ``rampnet train KIND --help`` resolve settings without importing a trainer
 def _pinn_config():
-    from rampnet.learning.pinn_train import PRESETS, TrainConfig
+    from rampnet.learning.train_configs import PINN_PRESETS, TrainConfig
 
-    return TrainConfig, PRESETS
+    return TrainConfig, PINN_PRESETS
 
 
 def _pinn_id_config():
-    from rampnet.learning.pinn_id_train import PRESETS, IdTrainConfig
+    from rampnet.learning.train_configs import PINN_ID_PRESETS, IdTrainConfig
 
-    return IdTrainConfig, PRESETS
+    return IdTrainConfig, PINN_ID_PRESETS
 
 
 def _knode_config():
-    from rampnet.learning.knode_train import PRESETS, KnodeTrainConfig
+    from rampnet.learning.train_configs import KNODE_PRESETS, KnodeTrainConfig
 
-    return KnodeTrainConfig, PRESETS
+    return KnodeTrainConfig, KNODE_PRESETS
 
 
 def _gp_config():
-    from rampnet.learning.gp_fit import PRESETS, GpConfig
+    from rampnet.learning.train_configs import GP_PRESETS, GpConfig
 
-    return GpConfig, PRESETS
+    return GpConfig, GP_PRESETS
 
 
 # ------------------------------------------------------------------ the table

@@ -5,58 +5,22 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from rampnet.errors import POINTS_MAX, SEED_MAX, ConfigError, check_seed
+from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
+# the settings live in a light module (read by --help without torch); re-exported here
+from rampnet.learning.train_configs import GP_PRESETS as PRESETS
+from rampnet.learning.train_configs import GpConfig
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
-from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import split
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
 from rampnet.warnsummary import counted_warnings
 
 log = logging.getLogger(__name__)
-
-
-PRESETS: dict[str, dict] = {"paper": {}, "quick": {"n_restarts": 0}}
-
-
-@dataclass(frozen=True)
-class GpConfig:
-    """Settings of the GP fit (validated)."""
-
-    n_points: int = 20
-    per_bin: int = 10
-    quantile: float = 0.005
-    n_restarts: int = 3
-    val_fraction: float = 0.2
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        # sizes bounded before any fit: n_points support points per GP (exact GP: cubic
-        # cost), per_bin samples averaged into each
-        for name, lo, hi in (("n_points", 2, 2000), ("per_bin", 1, POINTS_MAX),
-                             ("n_restarts", 0, 100), ("seed", 0, SEED_MAX)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-                raise ConfigError(f"GpConfig.{name}", v, f"an integer in [{lo}, {hi}]")
-        check_seed("GpConfig.seed", self.seed)
-        if not (0 <= self.quantile < 0.5):
-            raise ConfigError("GpConfig.quantile", self.quantile, "a number in [0, 0.5)")
-        if not (0 <= self.val_fraction <= 0.9):
-            raise ConfigError("GpConfig.val_fraction", self.val_fraction, "a number in [0, 0.9]")
-
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "GpConfig":
-        """``"paper"`` (3 restarts) or ``"quick"`` (none), with field overrides."""
-        return from_preset(cls, PRESETS, name, overrides)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 
 def body_residuals(data: TransitionDataset) -> tuple[np.ndarray, np.ndarray]:

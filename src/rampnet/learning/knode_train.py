@@ -19,20 +19,20 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from rampnet.blas import limit_threads
-from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, ConfigError,
-                            check_seed, check_threads)
+from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
-    run_epochs)
+    BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar, run_epochs)
+# the settings live in a light module (read by --help without torch); re-exported here
+from rampnet.learning.train_configs import KNODE_PRESETS as PRESETS
+from rampnet.learning.train_configs import KnodeTrainConfig
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
-from rampnet.presets import from_preset
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
 
@@ -41,81 +41,6 @@ from rampnet.quadrotor.params import Airframe
 VAL_UNIT = ("mean over {n} validation transitions of sum_j (e_j / s_j)^2: e_j the one-step error "
             "of state component j, s_j the std of its increment x_{{k+1}} - x_k over the "
             "training transitions (floored at 1e-6)")
-
-
-@dataclass(frozen=True)
-class KnodeTrainConfig:
-    """Settings of one KNODE training run (bad values raise ConfigError)."""
-
-    hidden: int = DEFAULT_WIDTH
-    n_data: int = 2500
-    optimizer: str = "lbfgs"
-    lr: float = 1.0
-    history_size: int = 100
-    max_eval: int = MAX_EVAL
-    max_epochs: int = 2000
-    patience: int = 200
-    min_delta: float = 0.0
-    val_fraction: float = 0.2
-    time_budget_s: float | None = None
-    threads: int | None = None
-    seed: int = 0
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        def integer(name, lo, hi):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-                raise ConfigError(f"KnodeTrainConfig.{name}", v, f"an integer in [{lo}, {hi}]")
-
-        # every size bounded before anything is allocated (errors.py: the bounds)
-        for name, lo, hi in (("hidden", 1, HIDDEN_WIDTH_MAX), ("n_data", 1, POINTS_MAX),
-                             ("history_size", 1, 1000), ("max_eval", 1, 1000),
-                             ("max_epochs", 0, EPOCHS_MAX), ("patience", 1, EPOCHS_MAX)):
-            integer(name, lo, hi)
-        check_seed("KnodeTrainConfig.seed", self.seed)
-        check_seed("KnodeTrainConfig.seed", self.seed)
-        if self.optimizer not in ("lbfgs", "adam"):
-            raise ConfigError("KnodeTrainConfig.optimizer", self.optimizer, "'lbfgs' or 'adam'")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise ConfigError("KnodeTrainConfig.lr", self.lr, "a number > 0")
-        if not (0 <= self.min_delta < 1):
-            raise ConfigError("KnodeTrainConfig.min_delta", self.min_delta, "a number in [0, 1)")
-        # 0 held out: no validation loss, every epoch "non-finite" (issue 22)
-        if not (0.01 <= self.val_fraction <= 0.9):
-            raise ConfigError("KnodeTrainConfig.val_fraction", self.val_fraction,
-                              "a number in [0.01, 0.9]")
-        if self.time_budget_s is not None and not (self.time_budget_s > 0):
-            raise ConfigError("KnodeTrainConfig.time_budget_s", self.time_budget_s,
-                              "None or a time > 0 s")
-        check_threads("KnodeTrainConfig.threads", self.threads)
-
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "KnodeTrainConfig":
-        return from_preset(cls, PRESETS, name, overrides)
-
-    @classmethod
-    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None,
-                    **overrides) -> "KnodeTrainConfig":
-        """Preset ``name`` whose ``n_data`` is the |D| of a PINN budget: |P| + |D| = n_points
-        and |D|/|P| = data_ratio (default 1), KNODE seeing only the data (None: the preset's
-        own ``n_data``); ``overrides`` (e.g. ``n_data``) are applied last."""
-        sized = {}
-        if n_points is not None:
-            r = 1.0 if data_ratio is None else data_ratio
-            sized["n_data"] = int(round(n_points * r / (1.0 + r)))
-        return cls.preset(name, **{**sized, **overrides})
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-PRESETS = {
-    # "quick": one torch thread, as the PINN's presets (more threads than free cores stall an
-    # epoch); "paper" leaves torch's setting (every sweep task runs with one thread anyway)
-    "paper": dict(max_epochs=2000, patience=200, min_delta=1e-3),
-    "quick": dict(max_epochs=200, patience=100, min_delta=1e-3, threads=1, progress=False),
-}
 
 
 class KnodeNet(torch.nn.Module):

@@ -25,9 +25,8 @@ from typing import Callable
 import torch
 
 from rampnet.errors import NORMAL_STOPS, STILL_IMPROVING_TAIL, TrainingIncomplete
+from rampnet.learning.train_configs import MAX_EVAL
 
-#: loss evaluations per L-BFGS line search (one epoch), for every trainer
-MAX_EVAL = 25
 
 
 @dataclass(kw_only=True)

@@ -38,8 +38,10 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.integrators import rk4
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.pinn_train import PRESETS as PINN_PRESETS
-from rampnet.learning.pinn_train import TrainConfig, TrainResult, train_pinn
+from rampnet.learning.pinn_train import TrainResult, train_pinn
+# the settings live in a light module (read by --help without torch); re-exported here
+from rampnet.learning.train_configs import PINN_ID_PRESETS as PRESETS
+from rampnet.learning.train_configs import IdTrainConfig
 from rampnet.models.pinn_id import family
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS
 from rampnet.quadrotor.dynamics import NX
@@ -48,49 +50,6 @@ from rampnet.quadrotor.idphysics import (NOMINAL_THETA, NTHETA, PhysicsParams, f
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
-
-#: the PINN's presets (the identification's fields keep their defaults in every preset)
-PRESETS: dict[str, dict] = {name: dict(p) for name, p in PINN_PRESETS.items()}
-
-
-@dataclass(frozen=True)
-class IdTrainConfig(TrainConfig):
-    """:class:`~rampnet.learning.pinn_train.TrainConfig` plus the identification's settings.
-
-    Attributes:
-        identify: fit theta (False: nominal theta, i.e. the paper RAMP-Net's training).
-        id_prior: weight of the ridge toward nominal theta, per parameter in units of its
-            range (module doc); 1e-3: moving a parameter across its whole range costs 1e-3
-            of a loss that is ~13 (one per state component) at the nominal model.
-        id_max_evals: most residual evaluations of the least-squares fit.
-        id_substeps: RK4 steps of the fitted base over T (1: the model's own base map).
-    """
-
-    identify: bool = True
-    id_prior: float = 1e-3
-    id_max_evals: int = 100
-    id_substeps: int = NOMINAL_SUBSTEPS
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.identify, bool):
-            raise ConfigError("IdTrainConfig.identify", self.identify, "true or false")
-        v = self.id_prior
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or not 0 <= v <= 1e6:
-            raise ConfigError("IdTrainConfig.id_prior", v, "a number in [0, 1e6]")
-        for name, hi in (("id_max_evals", 10000), ("id_substeps", 100)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
-                raise ConfigError(f"IdTrainConfig.{name}", v, f"an integer in [1, {hi}]")
-
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "IdTrainConfig":
-        """The PINN's presets (``"paper"``, ``"fast"``, ``"quick"``) with field overrides."""
-        from rampnet.presets import from_preset
-
-        return from_preset(cls, PRESETS, name, overrides)
-
 
 @dataclass(kw_only=True)
 class IdTrainResult(TrainResult):

@@ -45,258 +45,27 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from rampnet.blas import limit_threads
-from rampnet.errors import (EPOCHS_MAX, POINTS_MAX, ConfigError, check_hidden, check_seed,
-                            check_threads)
+from rampnet.errors import ConfigError
 from rampnet.learning.collocation import (
-    Envelope, StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
+    StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    MAX_EVAL, BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
+    BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
     run_epochs)
+# the settings live in a light module (read by --help without torch); re-exported here
+from rampnet.learning.train_configs import PINN_PRESETS as PRESETS
+from rampnet.learning.train_configs import TrainConfig
 from rampnet.models.pinn_net import (
     PinnNet, base_ode, nominal_flow, physics_residual, remainder_targets, rk4_np)
-from rampnet.presets import from_preset
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
-
-_CHOICES = {
-    "mode": ("both", "physics", "data"),
-    "optimizer": ("lbfgs", "adam"),
-    "noise": ("expected", "epoch", "fixed"),
-    "residual_scaling": ("normalised", "none"),
-    "dtype": ("float64", "float32"),
-    "collocation_method": ("lhs", "sobol"),
-    "ansatz": ("nominal", "taylor", "increment"),
-    "noise_scale": ("relative", "raw"),
-}
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Settings of one PINN training run (validated; bad values raise ConfigError).
-
-    Attributes:
-        n_points: |P| + |D| used for training (paper 5000).
-        data_ratio: |D| / |P| (paper 1; the data-skewness sweep uses 1/16 .. 1).
-        mode: "both" (paper), "physics" (no D, ablation) or "data" (no P, ablation).
-        hidden: hidden layer widths (paper 4 x 128).
-        position_input: feed the position to the network (the paper's literal x0). False
-            (default) makes the model translation invariant, as the plant is: measured in
-            docs/pinn.md, a position input lets the network tie corrections to where D was
-            flown (RAMP-Net lost to nominal 1 m above D's height).
-        optimizer: "lbfgs" (full batch, strong Wolfe, paper) or "adam" (full batch).
-        lr: learning rate of the main optimiser (paper 1 for L-BFGS).
-        history_size: L-BFGS memory.
-        max_epochs: epochs of the main optimiser (paper 2000).
-        patience: early-stopping patience in epochs on the validation loss (paper 500; 200 by
-            default: the same best epoch in every training measured, docs/deviations.md P12).
-        min_delta: relative gain of the validation loss that counts as progress for
-            ``patience`` (:class:`~rampnet.learning.loop.BestWeights`; 0: any gain; the
-            weights returned are the best seen either way).
-        adam_epochs, adam_lr: optional full-batch Adam warm-up before the main optimiser.
-        sigma: std of the additive uncertainty f_hat (paper 1; 0 = ablation), in units of
-            ``noise_scale``.
-        noise: "expected" (the physics loss's exact expectation over f_hat, see the module
-            doc), "epoch" (its Monte-Carlo estimate: one draw, redrawn every epoch) or
-            "fixed" (one draw per collocation point for the whole run).
-        noise_scale: "relative" (sigma x the std of each component's one-step remainder,
-            default) or "raw" (sigma in the ODE's own units). See the module doc.
-        ansatz: "nominal" (RK4_t(x0, u) + t^2/T N, default: N = 0 is the nominal model),
-            "taylor" (x0 + t f + t^2/T N) or "increment" (x0 + t/T N).
-        max_eval: most loss evaluations per L-BFGS epoch (line search included).
-        w_physics, w_data: loss weights (paper 1, 1; here 0.01, 1: the physics loss knows
-            only the nominal ODE and pulls the learned correction toward zero where the data
-            are too; outside D it is the only term; measured in docs/pinn.md).
-        residual_scaling: "normalised" (per-component scales, default) or "none" (raw).
-        val_fraction: share of D held out for validation (val loss = data loss there;
-            physics-only: physics loss without noise on extra held-out collocation points).
-        collocation_method: "lhs" or "sobol"; collocation_margin: widening of D's ranges.
-        envelope_fraction: share of P drawn over the flight envelope (the rest over D's box);
-            1 (default): all of P over the envelope, which contains D's box; 0 = D's box only
-            (the first implementation). Dense points in D's box fight the data there.
-        envelope_speed, envelope_rate, envelope_tilt: the envelope's bounds (m/s per axis,
-            rad/s per axis, rad; None = the largest level-flight tilt), see
-            :class:`rampnet.learning.collocation.Envelope`.
-        dtype: arithmetic of training; the trained model is float64 either way. The paper
-            preset trains in float32 (measured 2.5-4x faster per epoch than float64 and no
-            less accurate, docs/pinn.md); the class default stays float64 (small runs).
-        threads: torch and BLAS threads during training (:class:`rampnet.blas.limit_threads`;
-            None: leave them). One thread per training: a second thread stalls waiting for a
-            core on a busy machine (measured in docs/pinn.md, Training time); every preset
-            sets 1.
-        time_budget_s: stop after this wall time (best weights kept); None = no limit.
-        seed: seeds the split, the collocation design, f_hat and the initial weights.
-        progress: show a tqdm bar with each loss term.
-    """
-
-    n_points: int = 5000
-    data_ratio: float = 1.0
-    mode: str = "both"
-    hidden: tuple = (128, 128, 128, 128)
-    position_input: bool = False
-    optimizer: str = "lbfgs"
-    lr: float = 1.0
-    history_size: int = 100
-    max_epochs: int = 2000
-    patience: int = 200
-    min_delta: float = 0.0
-    adam_epochs: int = 0
-    adam_lr: float = 1e-3
-    sigma: float = 1.0
-    noise: str = "expected"
-    noise_scale: str = "relative"
-    ansatz: str = "nominal"
-    max_eval: int = MAX_EVAL
-    w_physics: float = 0.01
-    w_data: float = 1.0
-    residual_scaling: str = "normalised"
-    val_fraction: float = 0.2
-    collocation_method: str = "lhs"
-    collocation_margin: float = 0.1
-    envelope_fraction: float = 1.0
-    envelope_speed: float = 10.0
-    envelope_rate: float = 5.0
-    envelope_tilt: float | None = None
-    dtype: str = "float64"
-    threads: int | None = None
-    time_budget_s: float | None = None
-    seed: int = 0
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "hidden", tuple(self.hidden))
-        for name, allowed in _CHOICES.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"TrainConfig.{name}", getattr(self, name),
-                                  " or ".join(repr(a) for a in allowed))
-
-        def integer(name, lo, hi=None):
-            v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo
-                    or (hi is not None and v > hi)):
-                raise ConfigError(f"TrainConfig.{name}", v, f"an integer >= {lo}"
-                                  + (f" and <= {hi}" if hi is not None else ""))
-
-        def number(name, lo, hi=math.inf, lo_open=False):
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            ok = ok and (v > lo if lo_open else v >= lo) and v <= hi
-            if not ok:
-                raise ConfigError(f"TrainConfig.{name}", v,
-                                  f"a number {'>' if lo_open else '>='} {lo}"
-                                  + (f" and <= {hi}" if hi < math.inf else ""))
-
-        # every size bounded before anything is allocated (errors.py: the bounds)
-        integer("n_points", 2, POINTS_MAX)
-        integer("history_size", 1, 1000)
-        integer("max_eval", 1, 1000)
-        integer("max_epochs", 0, EPOCHS_MAX)
-        integer("patience", 1, EPOCHS_MAX)
-        integer("adam_epochs", 0, EPOCHS_MAX)
-        integer("seed", 0)
-        check_seed("TrainConfig.seed", self.seed)
-        number("data_ratio", 0, 1e6, lo_open=True)
-        number("lr", 0, lo_open=True)
-        number("adam_lr", 0, lo_open=True)
-        number("sigma", 0)
-        number("w_physics", 0)
-        number("min_delta", 0, 1)
-        number("w_data", 0)
-        # 0 held out: no validation loss, every epoch "non-finite" (issue 22)
-        number("val_fraction", 0.01, 0.9)
-        number("collocation_margin", 0, 10)
-        number("envelope_fraction", 0, 1)
-        number("envelope_speed", 0, 100, lo_open=True)
-        number("envelope_rate", 0, 50, lo_open=True)
-        if self.envelope_tilt is not None:
-            number("envelope_tilt", 0, math.pi / 2, lo_open=True)
-        object.__setattr__(self, "hidden", check_hidden("TrainConfig.hidden", self.hidden))
-        check_threads("TrainConfig.threads", self.threads)
-        if self.time_budget_s is not None:
-            number("time_budget_s", 0, 1e7, lo_open=True)
-        # a split that leaves a term without points trains on nothing (non-finite losses)
-        if self.mode != "physics" and self.n_data < 1:
-            raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
-                              f"a |D|/|P| that gives |D| >= 1 of n_points = {self.n_points} "
-                              f"(it gives {self.n_data}): >= {1 / (self.n_points - 1):.3g}")
-        if self.mode != "data" and self.n_colloc < 1:
-            raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
-                              f"a |D|/|P| that leaves |P| >= 1 of n_points = {self.n_points}"
-                              f" (it leaves {self.n_colloc}): <= {self.n_points - 1:g}")
-        if self.mode == "both" and (self.w_physics == 0 or self.w_data == 0):
-            raise ConfigError("TrainConfig.w_physics/w_data", (self.w_physics, self.w_data),
-                              "both > 0 in mode 'both' (use mode 'physics' or 'data')")
-
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "TrainConfig":
-        """``"paper"`` (Sec. V-A), ``"fast"`` (paper with sigma = 0) or ``"quick"`` (tests/CI),
-        with field overrides."""
-        return from_preset(cls, PRESETS, name, overrides)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "TrainConfig":
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: (tuple(v) if k == "hidden" else v) for k, v in d.items() if k in known})
-
-    def envelope(self):
-        """The :class:`~rampnet.learning.collocation.Envelope` of P (None: D's box only)."""
-        if self.envelope_fraction == 0:
-            return None
-        return Envelope(speed=self.envelope_speed, rate=self.envelope_rate,
-                        tilt=self.envelope_tilt)
-
-    @property
-    def reads_data(self) -> bool:
-        """Whether a run reads D beyond its step T: not in mode "physics" with P drawn from
-        the flight envelope alone (D's box unused), so such runs are the same on any D."""
-        return self.mode != "physics" or self.envelope_fraction < 1
-
-    @property
-    def n_data(self) -> int:
-        if self.mode == "physics":
-            return 0
-        if self.mode == "data":
-            return self.n_points
-        return int(round(self.n_points * self.data_ratio / (1.0 + self.data_ratio)))
-
-    @property
-    def n_colloc(self) -> int:
-        return 0 if self.mode == "data" else self.n_points - self.n_data
-
-
-PRESETS: dict[str, dict] = {
-    # paper Sec. V-A: 5000 points, |D|/|P| = 1, 4 x 128 tanh, full-batch L-BFGS lr 1, 2000
-    # epochs, patience 500 (here 200 and progress >= 0.1 %, P12, P13), sigma = 1 (here: x the
-    # remainder scale, its expectation exact: noise = "expected", P4); loss weights 0.01 / 1
-    # (paper 1 / 1)
-    "paper": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                  lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=1.0,
-                  w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
-    # the paper's settings without f_hat (sigma = 0): since noise = "expected" the same
-    # weights as "paper" with the nominal ansatz (only the reported physics loss differs);
-    # against noise = "epoch" the most accurate and ~5x faster (docs/pinn.md)
-    "fast": dict(n_points=5000, data_ratio=1.0, hidden=(128, 128, 128, 128), optimizer="lbfgs",
-                 lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=0.0,
-                 w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
-    # one thread, as "paper" and every sweep task: torch's default (all cores) made an epoch
-    # ~28x slower on a loaded 2-core box, slower than a paper epoch (docs/pinn.md, Training)
-    "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
-                  lr=1.0, max_epochs=200, patience=100, min_delta=1e-3, sigma=1.0,
-                  w_physics=0.01, w_data=1.0, threads=1, progress=False),
-}
-
 
 @dataclass(kw_only=True)
 class TrainResult(TrainingRun):

@@ -46,6 +46,7 @@ import numpy as np
 from rampnet.errors import ConfigError, ModelFileError, ShapeError
 from rampnet.integrators import rk4
 from rampnet.models.base import Linearization, check_state_input
+from rampnet.models.defaults import KNODE_WIDTH
 from rampnet.models.nominal import OdeModel
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, _is_casadi, _is_torch, nominal_ode
@@ -55,7 +56,7 @@ from rampnet.safefile import load_model_file, save_model_file
 KNODE_FORMAT = "rampnet.knode/1"
 N_IN = NX - 3 + NU  # q, v, w, u
 N_OUT = 6           # dv (world), dw (body)
-DEFAULT_WIDTH = 64
+DEFAULT_WIDTH = KNODE_WIDTH
 WEIGHT_NAMES = ("W1", "b1", "W2", "b2", "in_mean", "in_std", "out_scale")
 
 

@@ -43,6 +43,7 @@ import torch
 from torch.func import jvp
 
 from rampnet.errors import ConfigError, ModelFileError
+from rampnet.models.defaults import NOMINAL_SUBSTEPS
 from rampnet.integrators import rk4
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
@@ -58,9 +59,6 @@ ANSATZES = ("nominal", "taylor", "increment")
 FLOW_MAPS = {"nominal": "RK4_t(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
              "taylor": "x0 + t f(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
              "increment": "x0 + (t/T) * (out_mean + out_scale * MLP(z))"}
-#: RK4 steps of the nominal flow in the "nominal" ansatz: one, as the nominal MPC model
-#: (``models.nominal.NominalModel``), so that N = 0 *is* the nominal model
-NOMINAL_SUBSTEPS = 1
 
 
 def input_groups(position_input: bool) -> list[str]:

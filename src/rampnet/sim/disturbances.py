@@ -291,24 +291,33 @@ _PAPER = dict(
 _PRESETS: dict[str, dict] = {
     "none": {},
     "paper": _PAPER,
-    # paper + a 30 ms first-order rotor lag (not in the paper; typical of small BLDC motors)
     "paper-lag": {**_PAPER, "motor_time_constant": 0.03},
-    # the deterministic part of "paper": drag, efficiencies, mean wind; no noise
     "paper-deterministic": {**_PAPER, "thrust_noise_std": 0.0, "voltage_noise_std": 0.0,
                             "wind_gust_std": 0.0},
-    # thrust noise only (the one disturbance the paper quantifies)
     "thrust-noise": {"thrust_noise_std": 1.0},
-    # paper + parametric mismatch: 10 % heavier, 20 % more inertia
     "paper-mismatch": {**_PAPER, "mass_scale": 1.1, "inertia_scale": 1.2},
-    # paper with 10x less thrust noise (0.1 N): the regime of the paper's Table II, where the
-    # oracle tracks far better than nominal, i.e. structured disturbances dominate the noise
     "paper-low-noise": {**_PAPER, "thrust_noise_std": 0.1},
-    # `rampnet calibrate` (docs/calibration.md): the setting whose Nominal-vs-Ideal rows come
-    # closest to the paper's Table II nominal row - 0.1 N white thrust noise, the paper drag,
-    # no wind, no gusts, no voltage noise, symmetric motors
     "calibrated": {**_PAPER, "thrust_noise_std": 0.1, "wind_gust_std": 0.0,
                    "voltage_noise_std": 0.0, "wind_mean": (0.0, 0.0, 0.0),
                    "motor_efficiency": (1.0, 1.0, 1.0, 1.0)},
+}
+
+#: one line per preset of :data:`PRESETS`: what the plant is (the help of ``--disturbances``;
+#: the ``*-CHANGE`` presets' lines are made with them below)
+PRESET_NOTES: dict[str, str] = {
+    "none": "no disturbances: the nominal ODE (paper Eq. 8) itself",
+    "paper": "the paper's plant: 1 N thrust noise, rotor and parasitic drag, 0.67 m/s mean "
+             "wind with gusts, asymmetric motors, voltage noise",
+    "paper-lag": "paper + a 30 ms first-order rotor lag (not in the paper; typical of small "
+                 "BLDC motors)",
+    "paper-deterministic": "the deterministic part of paper: drag, motor efficiencies, mean "
+                           "wind; no noise, no gusts",
+    "thrust-noise": "1 N thrust noise only (the one disturbance the paper quantifies)",
+    "paper-mismatch": "paper + parametric mismatch: 10 % heavier, 20 % more inertia",
+    "paper-low-noise": "paper with 10x less thrust noise (0.1 N): structured disturbances "
+                       "dominate, the regime of the paper's Table II",
+    "calibrated": "rampnet calibrate's choice (docs/calibration.md): 0.1 N thrust noise and "
+                  "the paper's drag; no wind, gusts or voltage noise, symmetric motors",
 }
 
 #: s, when the changes of the ``*-wind-step`` ... presets happen (after the speed ramp-up and
@@ -352,5 +361,7 @@ for _change in CHANGES:
     for _prefix, _base in (("paper", "paper"), ("clean", "paper-deterministic")):
         _PRESETS[f"{_prefix}-{_change}"] = with_change(
             Disturbances(**_PRESETS[_base]), _change).to_dict()
+        PRESET_NOTES[f"{_prefix}-{_change}"] = (f"{_base}, then at t = {CHANGE_TIME:g} s: "
+                                                f"{CHANGES[_change]}")
 
 PRESETS: tuple[str, ...] = tuple(_PRESETS)

@@ -225,8 +225,9 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
     The cache entry is ``cache_root/<model name>-<sha256 prefix>``; default ``cache_root`` is
     ``$RAMPNET_CACHE/acados`` or ``~/.cache/rampnet/acados``. The returned solver carries
     ``rampnet_cache_dir`` (Path), ``rampnet_cache_hit`` (bool) and ``rampnet_build_s`` (s).
-    Build and load output goes to ``logging`` (DEBUG), none to stdout. The entry is verified
-    (checksums) before its library is loaded, and rebuilt when damaged or incomplete.
+    Build and load output goes to ``logging`` (a build's start at INFO, the rest at DEBUG),
+    none to stdout. The entry is verified (checksums) before its library is loaded, and
+    rebuilt when damaged or incomplete.
     """
     from acados.acados_template.acados_ocp_solver import make_ocp_dims_consistent
 
@@ -249,6 +250,9 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
             if why is not None:
                 if why != "missing":
                     log.warning("acados cache entry %s: %s; rebuilding it", entry, why)
+                # said at INFO, which the command line shows (cli.main): not 15 s of silence
+                log.info("building the acados solver for %s (first use, ~15 s; cached in %s)",
+                         name, root)
                 _build_entry(ocp, root, entry, digest, name, t0)
             else:
                 make_ocp_dims_consistent(ocp)
