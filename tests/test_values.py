@@ -81,7 +81,8 @@ def test_editing_a_training_preset_reruns_exactly_the_trainings_and_their_flight
     before = _keys()
     presets = {k: dict(v) for k, v in pinn_train.PRESETS.items()}
     presets["quick"]["patience"] = presets["quick"].get("patience", 100) + 7
-    monkeypatch.setattr(pinn_train, "PRESETS", presets)
+    # in place: the table is TrainConfig's own (learning.train_configs), re-exported here
+    monkeypatch.setitem(pinn_train.PRESETS, "quick", presets["quick"])
     after = _keys()
     gone, new = set(before) - set(after), set(after) - set(before)
     pinn_trains = {k for k, t in before.items() if t.kind == "train"

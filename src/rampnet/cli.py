@@ -828,7 +828,7 @@ def _add_check_arguments(p: argparse.ArgumentParser, trainer: bool = False) -> N
 def build_parser() -> argparse.ArgumentParser:
     from rampnet.presets import plain_text
 
-    # the module's docstring, as plain text: what rampnet is for, then its exit codes
+    # the exit codes: the module's docstring after its first line, as plain text
     parser = _Parser(prog="rampnet", description="RAMP-Net (Sanyal & Roy, ICRA 2023): train "
                      "physics-informed dynamics models of a\nquadrotor, fly them in a "
                      "real-time MPC and reproduce the paper's experiments (README.md).\n"
@@ -998,7 +998,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="tasks at once (default: CPUs, at most 8; 0 = in this process)")
     rp.add_argument("--out", type=Path, default=Path("runs/reproduce"))
     rp.add_argument("--regimes", type=_preset_list,
-                    help="comma-separated plant presets, each experiment run in each (default: "
+                    help="comma-separated plant presets (rampnet fly --help says what each "
+                         "is), each experiment run in each (default: "
                          "--quick calibrated, --full paper,calibrated - docs/calibration.md)")
     rp.add_argument("--overrides", type=Path,
                     help="JSON object merged into the grids (docs/reproduce.md), e.g. "

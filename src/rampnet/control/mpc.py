@@ -19,7 +19,6 @@ from typing import Callable
 
 import numpy as np
 
-from rampnet.control.adapt import make_adapter
 from rampnet.control.reference import ReferenceTable
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.control.settings import MpcSettings
@@ -116,7 +115,13 @@ class MpcController:
                               "implemented")
         self.problem = RtiProblem.from_settings(self.settings, self.airframe, self.form.nx)
         self._tau = float(self.form.motor_time_constant)
-        self.adapter = make_adapter(self.settings.adapt, model, self.form)
+        self.adapter = None
+        if self.settings.adapt.on:
+            # local: adaptation imports scipy's BLAS and its compiled steps, which a flight
+            # with the frozen model never needs (issue 32: start-up)
+            from rampnet.control.adapt import make_adapter
+
+            self.adapter = make_adapter(self.settings.adapt, model, self.form)
         self.backend = make_backend(self.settings, self.problem, model, self.form)
         self.fault_injector = fault_injector
         self.name = f"{model.name}-mpc"
