@@ -752,6 +752,35 @@ CA_ROTOR parameters where it has them): each airborne part a flight, NED/FRD con
 topics resampled to the grid; docs/ulog.md."""
 
 
+class _ReadOnUse:
+    """argparse ``choices`` from a table read when an option is parsed (or refused), not when
+    the parser is built nor for ``--help`` (issue 32: the adaptation methods' table imports
+    casadi and scipy). ``load() -> iterable``."""
+
+    def __init__(self, load) -> None:
+        self._load, self._values = load, None
+
+    def _get(self) -> tuple:
+        if self._values is None:
+            self._values = tuple(self._load())
+        return self._values
+
+    def __contains__(self, value) -> bool:
+        return value in self._get()
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+
+def _adapt_methods() -> tuple[str, ...]:
+    from rampnet.control.settings import ADAPT_METHODS
+
+    return ADAPT_METHODS
+
+
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """Every option's help ends with its default (``(default: X)``) unless the default is
     None or a flag's False; descriptions and epilogs keep their line breaks."""
@@ -772,6 +801,19 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if shown is None or "%(default)" in text or getattr(action, "default_shown", False):
             return text
         return f"{text} (default: {shown.replace('%', '%%')})".lstrip()
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # never at a hyphen: an option named in a help (--motor-time-constant) stays whole
+        import textwrap
+
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             break_on_hyphens=False)
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        if isinstance(action.choices, _ReadOnUse):  # argparse lists choices for %(choices)s
+            action = copy.copy(action)
+            action.choices = None
+        return super()._expand_help(action)
 
     def _format_action(self, action: argparse.Action) -> str:
         shown = self.default_text(action)
@@ -842,12 +884,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_flight_arguments(fly)
     fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
     fly.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    from rampnet.control.settings import ADAPT_METHODS
-
-    fly.add_argument("--adapt", default="off", choices=ADAPT_METHODS,
-                     help="online adaptation of the MPC's model (docs/adaptation.md): a "
-                          "disturbance observer, RLS of physical parameters, or RLS of the "
-                          "network's last layer (ramp-net, knode-mpc)")
+    fly.add_argument("--adapt", default="off", choices=_ReadOnUse(_adapt_methods),
+                     metavar="METHOD",
+                     help="online adaptation of the MPC's model (docs/adaptation.md): off, "
+                          "or a method of rampnet.control.adapt.ADAPTERS: observer (a "
+                          "disturbance observer), params (RLS of physical parameters) or "
+                          "last-layer (RLS of the network's last layer: ramp-net, knode-mpc)")
     fly.add_argument("--motor-time-constant", type=_lag_seconds, default=0.0, metavar="S",
                      help="the rotor lag (s) the MPC's model carries, the rotor thrusts as "
                           "states (docs/actuator.md); default 0: none, or the lag a learned "

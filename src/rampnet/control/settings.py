@@ -6,7 +6,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from rampnet.control.adapt import ADAPTERS
 from rampnet.errors import ConfigError
 from rampnet.quadrotor.dynamics import NU, NX
 
@@ -14,9 +13,18 @@ TABLE_I_Q = (0.5,) * 3 + (0.1,) * 4 + (0.05,) * 3 + (0.01,) * 3
 TABLE_I_R = (0.1,) * 4
 BACKENDS = ("auto", "acados", "casadi")
 CASADI_QP_SOLVERS = ("qrqp", "osqp")
-#: online adaptation methods (``MpcSettings.adapt``; docs/adaptation.md): "off" and the rows of
-#: :data:`rampnet.control.adapt.ADAPTERS` (the table; validation reads it at each call)
-ADAPT_METHODS = ("off", *ADAPTERS)
+
+
+def __getattr__(name: str):
+    # ADAPT_METHODS, the online adaptation methods (``MpcSettings.adapt``; docs/adaptation.md):
+    # "off" and the rows of :data:`rampnet.control.adapt.ADAPTERS` (the table; validation
+    # reads it at each call). Read on use: the table imports casadi and scipy, which these
+    # settings (read by the command line's parser and by every flight) do not need (issue 32)
+    if name == "ADAPT_METHODS":
+        from rampnet.control.adapt import ADAPTERS
+
+        return ("off", *ADAPTERS)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -60,8 +68,12 @@ class AdaptSettings:
     gate: float = 50.0
 
     def __post_init__(self) -> None:
-        if self.method != "off" and self.method not in ADAPTERS:
-            raise ConfigError("adapt.method", self.method, f"one of off, {', '.join(ADAPTERS)}")
+        if self.method != "off":  # local: the table imports casadi and scipy (see above)
+            from rampnet.control.adapt import ADAPTERS
+
+            if self.method not in ADAPTERS:
+                raise ConfigError("adapt.method", self.method,
+                                  f"one of off, {', '.join(ADAPTERS)}")
         for name, lo, hi in (("measurement_std", 1e-6, 1e3), ("process_std", 0.0, 1e3),
                              ("angular_measurement_std", 1e-6, 1e4),
                              ("angular_process_std", 0.0, 1e4),
