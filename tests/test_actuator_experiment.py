@@ -1,6 +1,6 @@
 """The plan of the actuator experiment (issue 30): what each variant trains and flies."""
 from rampnet.experiments.paper import build_plan, make_config
-from rampnet.experiments.sweep import train_task, collect_task
+from rampnet.experiments.sweep import collect_task, train_task
 
 
 def _tasks(mode="full"):
@@ -54,3 +54,14 @@ def test_at_tau_zero_the_airframe_variant_is_the_unknown_one():
     _, plan, _ = _tasks()
     assert not any(t.labels.get("tau") == 0.0 and t.labels.get("variant") == "airframe"
                    for t in plan)
+
+
+def test_an_unknown_variant_is_named_at_planning():
+    import pytest
+
+    from rampnet.errors import ConfigError
+
+    cfg = make_config("quick", ["actuator"], 1)
+    cfg["actuator"]["variants"] = ["unknown", "oracle-ish"]
+    with pytest.raises(ConfigError, match="actuator.variants"):
+        build_plan(cfg)

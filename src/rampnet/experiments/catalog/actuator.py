@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rampnet.errors import ConfigError
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, save, spec_of, table
 from rampnet.experiments.sweep import collect_task, fly_task
 from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
@@ -76,6 +77,9 @@ def plan(cfg: dict, seed: int, tools) -> None:
     """Per regime and tau: D on the lagged vehicle, each variant's models trained on it, each
     reference flown by every method of each variant (Ideal once)."""
     c = cfg[NAME]
+    bad = [v for v in c["variants"] if v not in VARIANTS]
+    if bad:
+        raise ConfigError("actuator.variants", bad[0], f"some of {', '.join(VARIANTS)}")
     flight = dict(cfg.get("flight", {}))
     for regime in c["regimes"]:
         for tau in c["taus"]:
