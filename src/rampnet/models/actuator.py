@@ -44,7 +44,8 @@ import numpy as np
 
 from rampnet.errors import ConfigError, ShapeError
 from rampnet.integrators import rk4
-from rampnet.models.base import DynamicsModel, Linearization, ModelForm, ReducedLinearization
+from rampnet.models.base import (DynamicsModel, Linearization, ModelForm, ReducedLinearization,
+                                 check_state_input)
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
@@ -169,12 +170,7 @@ class ActuatedModel(DynamicsModel):
 
     # -- values ---------------------------------------------------------------------------
     def _split(self, z: np.ndarray, c: np.ndarray):
-        z = np.asarray(z, dtype=np.float64)
-        c = np.asarray(c, dtype=np.float64)
-        if z.ndim == 0 or z.shape[-1] != NZ:
-            raise ShapeError("z", z.shape, f"(..., {NZ}): the state and the rotor thrusts")
-        if c.ndim == 0 or c.shape[-1] != NU:
-            raise ShapeError("u", c.shape, f"(..., {NU})")
+        z, c = check_state_input(z, c, NZ)
         x, a = z[..., :NX], z[..., NX:]
         return x, a, c, c + self.g * (a - c)
 

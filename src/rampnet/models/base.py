@@ -135,12 +135,14 @@ class ModelForm:
         return self.solver != "compiled"
 
 
-def check_state_input(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validate and convert (…, 13) states and (…, 4) inputs to float64 arrays."""
+def check_state_input(x: np.ndarray, u: np.ndarray, nx: int = NX
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Validate and convert (…, nx) states (13; 17 with the rotor thrusts) and (…, 4) inputs
+    to float64 arrays."""
     x = np.asarray(x, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
-    if x.ndim == 0 or x.shape[-1] != NX:
-        raise ShapeError("x", x.shape, f"(..., {NX})")
+    if x.ndim == 0 or x.shape[-1] != nx:
+        raise ShapeError("x", x.shape, f"(..., {nx})")
     if u.ndim == 0 or u.shape[-1] != NU:
         raise ShapeError("u", u.shape, f"(..., {NU})")
     return x, u
