@@ -395,8 +395,8 @@ def actuator_table(zoo: dict, repeats: int, calls: int = 600) -> list[str]:
                     wall[m, v].append(float(np.median(w)))
     lines = [f"Median controller call (ms, N = 20, acados), {calls} calls at a flight's states, "
              f"median of {repeats} rounds, one core; without and with the rotor thrusts as "
-             f"states (tau = {1e3 * ACTUATOR_TAU:g} ms: 17 states, the lag's timing term "
-             "compiled into the model), taking turns of "
+             f"states (tau = {1e3 * ACTUATOR_TAU:g} ms: 17 states, the models at the step's "
+             "mean thrust), taking turns of "
              f"{ADAPT_BLOCK} states:", "", "| model | 13 states | 17 states | ratio |",
              "|---|---|---|---|"]
     for m in names:

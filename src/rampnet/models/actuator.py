@@ -171,7 +171,8 @@ class ActuatedModel(DynamicsModel):
     # -- values ---------------------------------------------------------------------------
     def _split(self, z: np.ndarray, c: np.ndarray):
         z, c = check_state_input(z, c, NZ)
-        x, a = z[..., :NX], z[..., NX:]
+        # contiguous copies: the inner models' batched paths (BLAS, compiled passes) want them
+        x, a = np.ascontiguousarray(z[..., :NX]), z[..., NX:]
         return x, a, c, c + self.g * (a - c)
 
     def mean_thrust(self, z: np.ndarray, c: np.ndarray) -> np.ndarray:
