@@ -167,7 +167,7 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             f"{r} {1e3 * tau:g} ms -> {1e3 * np.mean(v):.1f}" for (r, tau), v in
             sorted(found.items())) + ".", ""]
     figs = []
-    fig = new_figure(5.0 * len(c["regimes"]), 4.0)
+    fig = new_figure(5.0 * len(c["regimes"]), 4.6)
     styles = {"unknown": ":", "airframe": "-", "identified": "--"}
     for ir, regime in enumerate(c["regimes"]):
         body = []
@@ -190,14 +190,22 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                                           else v, m, "rmse"), []))[0] for t in c["taus"]]
                 if any(math.isfinite(y) for y in ys):
                     ax.plot([1e3 * t for t in c["taus"]], ys, styles.get(v, "-"), marker="o",
-                            color=COLOR[m], label=f"{LABEL[m]} ({v})", ms=3)
+                            color=COLOR[m], ms=3)
         ax.axhline(100.0, color="k", lw=0.8)  # the variant's nominal
         ax.axhline(10.0, color="0.5", lw=0.6, ls="-.")  # Ideal's target (issue 30)
         ax.set_yscale("log")
         ax.set_xlabel("rotor lag tau (ms)")
         ax.set_ylabel("RMSE % of the variant's nominal (line styles: variants)")
         ax.set_title(f"{regime}", fontsize=9)
-        ax.legend(fontsize=6, ncol=2)
+    # one legend for all panels: a colour per method, a line style per variant
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=COLOR[m], marker="o", ms=3, label=LABEL[m]) for m in methods]
+    handles += [Line2D([], [], color="0.3", ls=styles.get(v, "-"), label=f"tau {v}")
+                for v in c["variants"]]
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=7,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.subplots_adjust(bottom=0.28)
     path = save(fig, ctx.out / "actuator.png")
     figs.append(path)
     text += [f"![Motors that lag]({path.name})", ""]
