@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recorded import assert_matches_recorded
 
 from rampnet.control.adapt import Adapter
 from rampnet.control.adapt.base import Method
@@ -542,8 +543,11 @@ def test_the_params_regressor_is_the_plants_physics_at_level_attitude():
 
 
 # ------------------------------------------------------------------ closed loop
-def test_adaptation_off_flies_todays_controller_bit_for_bit():
-    """The spec and the commands of the frozen MPC at commit 20152e6 (fixtures/README.md)."""
+def test_adaptation_off_flies_todays_controller_to_the_last_rounding():
+    """The spec and the commands of the frozen MPC at commit 20152e6 (fixtures/README.md),
+    recorded on an Intel CPU: on another (an AMD EPYC) 1903 of the 2400 commands differ, by at
+    most 4 ulp of max|u| (1.8e-15 N), so the rule is a tolerance (tests/recorded.py); two
+    flights in one process are compared bit for bit in tests/test_mpc.py."""
     from rampnet.control.acados import acados_available
     from rampnet.flightspec import FlightSpec, run_flight
 
@@ -555,7 +559,13 @@ def test_adaptation_off_flies_todays_controller_bit_for_bit():
     assert spec.key() == "78fcaac256ee"
     log = run_flight(spec, plot=False).log
     with np.load(FIXTURE) as data:
-        assert np.array_equal(log.u, data["u"])
+        assert_matches_recorded(
+            log.u, data["u"], ulps=4096,
+            why="600 closed-loop steps, each an SQP-RTI iteration whose QP (condition ~1e3) "
+                "turns a one-ulp difference of libm/BLAS between CPUs into ~1e3 ulp; the "
+                "tracking loop contracts, so it does not accumulate (4 ulp measured on an AMD "
+                "EPYC); 4096 ulp of max|u| = 2.3 N is 2e-12 N, where any change of the "
+                "controller moves u by > 1e-6 N")
     assert log.series == {}
 
 

@@ -357,8 +357,8 @@ def test_old_dataset_files_load_as_one_flight():
     from pathlib import Path
 
     old = TransitionDataset.load(Path(__file__).parent / "fixtures" / "dataset.npz")
-    assert (old.flight == 0).all() and len(old.flights) == 1
-    assert old.flights[0] == old.meta
+    assert (old.flight == 0).all() and len(old.flights) == 1  # recorded-exact: integers
+    assert old.flights[0] == old.meta  # recorded-exact: metadata strings of the same file
 
 
 def test_a_damaged_flight_array_is_refused(tmp_path):

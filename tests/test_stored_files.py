@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recorded import assert_matches_recorded
 
 from rampnet.flightlog import FlightLog
 from rampnet.learning.dataset import TransitionDataset
@@ -24,8 +25,10 @@ EXPECTED = json.loads((FIXTURES / "expected.json").read_text())
 def test_dataset_loads_with_same_checksum():
     data = TransitionDataset.load(FIXTURES / "dataset.npz", airframe=hummingbird(),
                                   dt=EXPECTED["dt"])
-    assert data.sha256 == EXPECTED["dataset_sha256"]
-    np.testing.assert_array_equal(data.x[:3], np.array(EXPECTED["x"]))
+    assert data.sha256 == EXPECTED["dataset_sha256"]  # recorded-exact: checksum of stored bytes
+    assert_matches_recorded(data.x[:3], EXPECTED["x"], ulps=0,
+                            why="no arithmetic: float64 read back from the file, and JSON's "
+                                "shortest repr round-trips float64 exactly")
 
 
 @pytest.mark.parametrize("kind", ["pinn", "knode", "gp"])
@@ -37,10 +40,19 @@ def test_model_file_loads_and_predicts_as_before(kind):
     cls = {"pinn": PinnModel, "knode": KnodeModel, "gp": GpModel}[kind]
     model = cls.load(FIXTURES / f"{kind}.safetensors", airframe=hummingbird(), dt=EXPECTED["dt"])
     x, u = np.array(EXPECTED["x"]), np.array(EXPECTED["u"])
-    np.testing.assert_allclose(model.step(x, u), np.array(EXPECTED[kind]), rtol=0, atol=1e-12)
+    assert_matches_recorded(
+        model.step(x, u), EXPECTED[kind], ulps=4096,
+        why="recorded on another CPU; a step is an RK4 of a network (libm/SLEEF tanh, exp and "
+            "the dot products' summation order differ by an ulp between CPUs) or of a GP's "
+            "kernel sum exp(-d^2/2l^2) @ coef, whose terms cancel (coefficients of a solve with "
+            "an ill-conditioned kernel matrix): 237 ulp measured on an AMD EPYC, 0 for the "
+            "networks; 4096 ulp of |x| ~ 2.4 is 2e-12, where a changed model moves it > 1e-6")
 
 
 def test_flight_log_loads_with_same_metrics():
     log = FlightLog.load(FIXTURES / "flightlog.npz")
-    assert len(log.t) == EXPECTED["flightlog_len"]
-    assert flight_metrics(log)["rmse"] == pytest.approx(EXPECTED["flightlog_rmse"], rel=1e-12)
+    assert len(log.t) == EXPECTED["flightlog_len"]  # recorded-exact: an integer count
+    assert_matches_recorded(
+        flight_metrics(log)["rmse"], EXPECTED["flightlog_rmse"], ulps=256,
+        why="a root mean square of 100 norms read back from the file: the summation order "
+            "(SIMD width) differs between CPUs, changing the sum by at most ~n = 100 ulp")
