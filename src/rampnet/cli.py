@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from rampnet.fileio import check_no_links
+from rampnet.fileio import check_no_links, json_text
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
 from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks, train_config
@@ -319,13 +319,13 @@ def _lag_or_source(text: str) -> float | str:
 def _cmd_fly(args: argparse.Namespace) -> int:
     from rampnet.flightspec import FlightSpec, run_flight, summary_table
 
-    folder = args.trajectory.replace(":", "-").replace(".", "-")
-    out = args.out or Path("runs") / f"fly-{args.controller}-{folder}"
-    check_output(out, "--out", folder=True)
+    if args.adapt != "off" and args.controller == "pid":  # no option silently ignored
+        raise ConfigError("--adapt", args.adapt, "off with --controller pid (online "
+                          "adaptation adapts an MPC's model; the PID has none)")
     if args.model:
         check_input(args.model, "--model")
-        check_distinct({"--model": args.model}, {"--out": out}, {"--out": out})
-    check_no_links(out, "--out")
+    if args.out is not None:
+        check_output(args.out, "--out", folder=True)
     args.backend = check_solver_cache(args.backend)
     airframe, nodes = _follow_model(args, _airframe_of(args))
     spec = FlightSpec(
@@ -355,16 +355,76 @@ def _cmd_fly(args: argparse.Namespace) -> int:
             spec = replace(spec, airframe=plant.airframe.to_dict())
         else:
             _same_airframe(airframe, plant.airframe, f"plant {args.plant}")
+    out = args.out or default_flight_folder(spec, args.plant)
+    check_output(out, "--out", folder=True)
+    if args.model:
+        check_distinct({"--model": args.model}, {"--out": out}, {"--out": out})
+    check_no_links(out, "--out")
     with SweepLock(out, "flight"):  # a second flight into --out is refused, not mixed in
-        result = run_flight(spec, out_dir=out,
-                            progress=not args.json and sys.stderr.isatty(), plant=plant)
+        refuse_overwrite(out, args.force)
+        result = run_flight(spec, out_dir=out, plant=plant,
+                            plant_label=f"custom: {args.plant}" if args.plant else None,
+                            progress=not args.json and sys.stderr.isatty())
     if args.json:
-        sys.stdout.write(json.dumps(result.summary) + "\n")
+        sys.stdout.write(json_text(result.summary, indent=None))
     else:
         sys.stdout.write(summary_table([result.summary]) + "\n")
+        for line in flight_notes(result.summary):
+            sys.stdout.write(line + "\n")
         sys.stdout.write(f"log:  {result.log_path}\nplot: {result.plot_path}\n")
         sys.stdout.write("".join(f"note: {r}\n" for r in remarks([spec.controller])))
     return EXIT_CRASHED if result.summary["status"] in ("crashed", "aborted") else EXIT_OK
+
+
+#: the files whose presence marks a folder as holding a flight
+FLIGHT_OUTPUTS = ("summary.json", "flight.npz", "flight.png")
+
+
+def default_flight_folder(spec, plant: str | None) -> Path:
+    """``runs/fly-CONTROLLER-TRAJECTORY-KEY``: KEY hashes the spec (its ``key()``, as a
+    sweep's flight folders do) and a ``--plant``'s import spec, so two flights of different
+    specs never share a default folder."""
+    import hashlib
+
+    folder = spec.trajectory.replace(":", "-").replace(".", "-")[:60]
+    key = spec.key() if not plant else hashlib.sha256(
+        f"{spec.key()}|plant={plant}".encode()).hexdigest()[:12]
+    return Path("runs") / f"fly-{spec.controller}-{folder}-{key}"
+
+
+def refuse_overwrite(out: Path, force: bool) -> None:
+    """A ConfigError when ``out`` already holds a flight (unless ``--force``): runs never
+    overwrite runs."""
+    held = [n for n in FLIGHT_OUTPUTS if (out / n).exists()]
+    if held and not force:
+        raise ConfigError("--out", str(out), f"a folder without a flight ({', '.join(held)} "
+                          "already there, from an earlier flight): pass --force to replace "
+                          "it, or another --out")
+
+
+def flight_notes(summary: dict) -> list[str]:
+    """The lines under a flight's table: the plant when it is the user's, the adaptation's
+    mode and counts, the tracking before and after a change of the plant."""
+    lines = []
+    if summary.get("plant_source"):
+        lines.append(f"plant: {summary['disturbances']} ({summary['plant_source']}; "
+                     "not rampnet's --disturbances)")
+    if summary.get("adapt", "off") != "off":
+        lines.append(f"adaptation: {summary['adapt']} ({summary.get('adapt_updates', 0)} "
+                     f"updates, {summary.get('adapt_resets', 0)} resets, "
+                     f"{summary.get('adapt_rejected', 0)} rejected, "
+                     f"{summary.get('adapt_clipped', 0)} clipped)")
+    if "change_time" in summary:
+        def m(key, unit="m"):
+            v = summary.get(key)
+            return "-" if v is None or v != v else f"{v:.4f} {unit}"
+        rec = summary.get("recovery_s")
+        recovered = ("not recovered by the end" if rec is None or rec != rec
+                     else f"recovered {rec:.2f} s after it")
+        lines.append(f"plant change at t = {summary['change_time']:g} s: RMSE before "
+                     f"{m('rmse_pre_change')}, after {m('rmse_post_change')}, worst error "
+                     f"{m('worst_transient')}, {recovered}")
+    return lines
 
 
 def _float_list(name: str):
@@ -882,8 +942,13 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly one closed-loop flight and report its tracking metrics",
                          epilog=_presets_epilog())
     _add_flight_arguments(fly)
-    fly.add_argument("--out", type=Path, help="output folder (default runs/fly-CONTROLLER-TRAJ)")
+    fly.add_argument("--out", type=Path,
+                     help="output folder (default runs/fly-CONTROLLER-TRAJECTORY-KEY, KEY a "
+                          "hash of the flight's spec; a folder holding a flight is refused "
+                          "without --force)")
     fly.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    fly.add_argument("--force", action="store_true",
+                     help="replace the flight already in --out (refused without it)")
     fly.add_argument("--adapt", default="off", choices=_ReadOnUse(_adapt_methods),
                      metavar="METHOD",
                      help="online adaptation of the MPC's model (docs/adaptation.md): off, "

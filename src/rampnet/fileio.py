@@ -230,3 +230,47 @@ def _fsync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+#: why a value may be missing from a summary (the reason written beside its null)
+NULL_REASONS = {
+    "rmse": "no sample in the metric window (t >= metric_start)",
+    "dtw": "no sample in the metric window (t >= metric_start)",
+    "solve_ms_median": "no controller solve in the metric window",
+    "solve_ms_p99": "no controller solve in the metric window",
+    "solve_ms_mean": "no controller solve in the metric window",
+    "rmse_pre_change": "no sample before the plant's change",
+    "rmse_post_change": "no sample after the plant's change",
+    "worst_transient": "no sample after the plant's change",
+    "recovery_s": "not recovered by the end of the flight (or no pre-change error to "
+                  "recover to, or the flight did not end ok)",
+}
+NULL_REASONS_KEY = "null_reasons"
+
+
+def _strict(value, path: str, reasons: dict, known: dict):
+    """``value`` with every non-finite float replaced by None; ``reasons[path]`` says why."""
+    if isinstance(value, dict):
+        return {k: _strict(v, f"{path}.{k}" if path else str(k), reasons, known)
+                for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v, f"{path}[{i}]", reasons, known) for i, v in enumerate(value)]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return _strict(value.tolist(), path, reasons, known)
+    if isinstance(value, float) and not np.isfinite(value):
+        reasons[path] = f"{value!r}: " + known.get(path.rsplit(".", 1)[-1], "undefined")
+        return None
+    return value
+
+
+def json_text(obj, *, indent: int | None = 2, sort_keys: bool = False,
+              reasons: dict | None = None) -> str:
+    """Strict JSON text of ``obj`` (RFC 8259: no NaN / Infinity, which strict parsers refuse),
+    ending in a newline: every non-finite float becomes ``null`` and, when ``obj`` is a dict,
+    ``obj["null_reasons"][path]`` says what it was and why it is missing (``reasons`` maps a
+    key to its reason; default :data:`NULL_REASONS`). The one writer of rampnet's JSON files."""
+    found: dict = {}
+    clean = _strict(obj, "", found, {**NULL_REASONS, **(reasons or {})})
+    if found and isinstance(clean, dict):
+        clean[NULL_REASONS_KEY] = {**clean.get(NULL_REASONS_KEY, {}), **found}
+    return json.dumps(clean, indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n"

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, json_text
 
 
 #: largest radius / hover height (m) and speed (m/s) of a flight
@@ -107,6 +107,9 @@ class FlightSpec:
             raise ConfigError("oracle_feedforward", self.oracle_feedforward, "true or false")
         for name, value in resolve_values(self.to_dict()).items():
             object.__setattr__(self, name, value)
+        if self.controller == "pid" and self.adapt_method != "off":  # no option ignored
+            raise ConfigError("adapt", self.adapt_method, "off for the PID (online "
+                              "adaptation adapts an MPC's model; the PID has none)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -125,6 +128,13 @@ class FlightSpec:
         from rampnet.sim import Disturbances
 
         return Disturbances.from_dict(self.plant)
+
+    @property
+    def adapt_method(self) -> str:
+        """The MPC's online adaptation method (``off``, ``observer``, ...)."""
+        adapt = (self.mpc or {}).get("adapt")
+        return "off" if not adapt else str(adapt.get("method", "off") if isinstance(adapt, dict)
+                                           else adapt)
 
     @property
     def settings(self):
@@ -263,11 +273,15 @@ class FlightResult:
 
 
 def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bool = False,
-               plot: bool = True, plant=None) -> FlightResult:
+               plot: bool = True, plant=None, plant_label: str | None = None) -> FlightResult:
     """Fly ``spec``; write ``flight.npz``, ``flight.png`` and ``summary.json`` into ``out_dir``.
 
     ``plant``: a plant of your own (:class:`rampnet.sim.PlantProtocol`, on the spec's
-    airframe) instead of rampnet's with the spec's disturbances; the log's config says so.
+    airframe) instead of rampnet's with the spec's disturbances; the log's config and the
+    summary say so: their ``disturbances`` is ``plant_label`` (default ``custom: module.Class``
+    of the plant) and the summary's ``plant`` (the disturbance values of rampnet's plant,
+    which did not fly) is None. ``summary.json`` is strict JSON (a missing value is null,
+    its reason in ``null_reasons``).
     Raises InfeasibleReferenceError before flying a reference the airframe cannot fly, unless
     ``spec.allow_infeasible``.
     """
@@ -281,19 +295,26 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     built = spec.build(plant=plant)
     controller, plant, trajectory, feasible = (built.controller, built.plant, built.trajectory,
                                                built.feasible)
+    source = (f"custom: {type(plant).__module__}.{type(plant).__qualname__}" if custom
+              else "rampnet")
+    label = (plant_label or source) if custom else spec.disturbances
     config = {"controller": spec.controller, "trajectory": trajectory.label,
-              "disturbances": spec.disturbances, "spec": spec.to_dict(), "key": spec.key(),
+              "disturbances": label, "spec": spec.to_dict(), "key": spec.key(),
               "trajectory_config": trajectory.to_dict(),
               "disturbance_config": None if custom else spec.plant,
-              "plant": (f"custom: {type(plant).__module__}.{type(plant).__qualname__}"
-                        if custom else "rampnet"), "airframe": spec.airframe,
+              "plant": source, "airframe": spec.airframe,
               "feasible": feasible}
     log = fly(controller, plant, trajectory, control_rate=spec.control_rate,
               duration=spec.duration, config=config, progress=progress)
     changes = spec.disturbance_value.change_times() if not custom else []
-    summary = {**spec.to_dict(), "key": spec.key(), **flight_metrics(log),
+    summary = {**spec.to_dict(), "key": spec.key(),
+               **({"disturbances": label, "plant": None, "plant_source": source}
+                  if custom else {}),
+               "adapt": spec.adapt_method,
+               **flight_metrics(log),
                **adaptation_counts(log), "feasible": feasible,
-               **(change_metrics(log, changes[0][0]) if changes else {}),
+               **({"change_time": float(changes[0][0]), **change_metrics(log, changes[0][0])}
+                  if changes else {}),
                "backend": getattr(getattr(controller, "backend", None), "name", ""),
                "event": log.event, "wall_s": time.perf_counter() - started}
     log_path = plot_path = None
@@ -305,7 +326,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
             from rampnet.plots import plot_flight
 
             plot_path = plot_flight(log, out / "flight.png")
-        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json_text(summary, indent=2))
     return FlightResult(summary=summary, log=log, log_path=log_path, plot_path=plot_path)
 
 

@@ -17,7 +17,6 @@ time.
 """
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -28,7 +27,7 @@ import numpy as np
 
 from rampnet.control.pid import PidGains
 from rampnet.errors import ConfigError
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, json_text
 
 log = logging.getLogger(__name__)
 
@@ -142,7 +141,7 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
 
 
 def _write_json(path: Path, data: dict) -> Path:
-    return atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+    return atomic_write_text(path, json_text(data, indent=2))
 
 
 __all__ = ["tune_pid", "score_gains", "TuneResult", "TRAINING_FLIGHTS", "TUNED", "CRASH_SCORE"]

@@ -17,10 +17,9 @@ From Python::
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from rampnet.fileio import atomic_write_text, check_no_links
+from rampnet.fileio import atomic_write_text, check_no_links, json_text
 from rampnet.experiments.executors import SweepResult, run_sweep
 from rampnet.experiments.paper import (EXPERIMENTS, MAX_TASKS, build_plan, make_config,
                                        plan_tasks)
@@ -39,7 +38,7 @@ def write_report(out_dir, rows=None) -> Path:
 
 
 def _write_json(path: Path, obj) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, sort_keys=False) + "\n")
+    atomic_write_text(path, json_text(obj, indent=1))
 
 
 def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/reproduce",
@@ -60,7 +59,7 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
     tasks = plan_tasks(plan)
     with SweepLock(out):
         _write_json(out / "config.json", cfg)
-        atomic_write_text(out / "tasks.json", json.dumps([t.to_dict() for t in tasks], indent=0))
+        atomic_write_text(out / "tasks.json", json_text([t.to_dict() for t in tasks], indent=0))
         report_path = None
         try:
             result = run_sweep(tasks, out, executor=executor, workers=workers, address=address,

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from rampnet.errors import ConfigError
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, json_text
 from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
 from rampnet.experiments.store import ROW_CHECKSUM, ResultStore, SweepLock
 
@@ -329,7 +329,7 @@ def _search(cfg: CalibrationConfig, out_dir: Path | None, progress: bool, starte
         out_dir.mkdir(parents=True, exist_ok=True)
         store = ResultStore(out_dir, EVALUATIONS_JSONL)
         cache = _load_cache(store)
-        atomic_write_text(out_dir / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
+        atomic_write_text(out_dir / "config.json", json_text(cfg.to_dict(), indent=1))
     fkey = cfg.flights_key()
     order: list[dict] = []
     flown = 0
@@ -384,9 +384,9 @@ def _search(cfg: CalibrationConfig, out_dir: Path | None, progress: bool, starte
     result = CalibrationResult(best=best, evaluations=order, config=cfg,
                                wall_s=time.perf_counter() - started, flown=flown)
     if out_dir is not None:
-        atomic_write_text(out_dir / "calibration.json", json.dumps(
+        atomic_write_text(out_dir / "calibration.json", json_text(
             {"best": best, "config": cfg.to_dict(), "wall_s": result.wall_s,
-             "evaluations": len(order), "flown": flown}, indent=1) + "\n")
+             "evaluations": len(order), "flown": flown}, indent=1))
         atomic_write_text(out_dir / "calibration.md", result_markdown(result))
     return result
 

@@ -29,6 +29,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from rampnet.errors import ConfigError
+from rampnet.fileio import atomic_write_text, json_text
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.params import Airframe, layout_positions
 
@@ -138,5 +139,5 @@ def airframe_mapping(path: str | os.PathLike) -> dict:
 def save_airframe(airframe: Airframe, path: str | os.PathLike) -> Path:
     """Write ``airframe`` as JSON (every field, the inverse of :func:`load_airframe`)."""
     path = Path(path)
-    path.write_text(json.dumps(airframe.to_dict(), indent=2) + "\n")
+    atomic_write_text(path, json_text(airframe.to_dict(), indent=2))
     return path
