@@ -170,7 +170,13 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
     data = collect_task(seed=0, radii=(3.0,), speeds=(1.0,))
     model = train_task("pinn", data, "quick", seed=0)
     fly = fly_task(model, controller="ramp-net", trajectory="circle", duration=5.0)
-    monkeypatch.setattr(sweep_mod, "_run_collect", lambda task, out: {"status": "ok"})
+    def fake_collect(task, out):  # an ok collect records the file it wrote (issue 34)
+        p = sweep_mod.data_path(out, task.key)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(b"dataset")
+        return {"status": "ok", "files": sweep_mod.file_digests(out, [p])}
+
+    monkeypatch.setattr(sweep_mod, "_run_collect", fake_collect)
     run_sweep([data, model, fly], tmp_path, workers=0, progress=False)
     rows = {r["key"]: r for r in load_results(tmp_path)}
     assert rows[model.key]["status"].startswith("skipped: trainer 'rampnet.no_such_trainers")
@@ -311,7 +317,8 @@ def _report_of(out: Path, cfg: dict, rows: list[dict]) -> str:
     store = ResultStore(out)
     for r in rows:
         store.append(r)
-    return write_report(out).read_text()
+    # fake rows without flight files: unprovable, so given as the rows to report (issue 34)
+    return write_report(out, rows=load_results(out)).read_text()
 
 
 def test_report_has_every_section_and_figure(tmp_path):
@@ -321,7 +328,7 @@ def test_report_has_every_section_and_figure(tmp_path):
     store = ResultStore(tmp_path)
     for r in rows:
         store.append(r)
-    path = write_report(tmp_path)
+    path = write_report(tmp_path, rows=load_results(tmp_path))  # fake rows (no files)
     text = path.read_text()
     heads = [line for line in text.splitlines() if line.startswith("## ")]
     assert heads[0] == "## Verdict: did the paper reproduce?"  # the report opens with it
@@ -415,7 +422,7 @@ def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
     store = ResultStore(tmp_path)
     for r in rows:
         store.append(r)
-    text = write_report(tmp_path).read_text()
+    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
     assert "## RAMP-Net against its nominal prior" in text
     assert (f"DTW is above nominal's on **{above_dtw} of {n}** references, its RMSE on "
             f"**{above_rmse} of {n}**") in text

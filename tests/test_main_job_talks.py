@@ -272,7 +272,7 @@ def test_gp_convergence_warnings_are_counted_and_said_once(tmp_path, capsys, cap
 def test_the_report_sums_the_warnings_of_the_tasks_once(tmp_path):
     from test_experiments import _fake_rows
 
-    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments import load_results, make_config, write_report
     from rampnet.experiments.store import ResultStore
 
     cfg = make_config("quick", only="fig6")
@@ -285,7 +285,7 @@ def test_the_report_sums_the_warnings_of_the_tasks_once(tmp_path):
     store = ResultStore(tmp_path)
     for r in rows:
         store.append(r)
-    text = write_report(tmp_path).read_text()
+    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
     assert text.count("said once here") == 1
     assert "- 7 x `ConvergenceWarning` in 3 task(s)" in text
     assert "- 5 x `RuntimeWarning` in 1 task(s)" in text
@@ -353,7 +353,7 @@ def test_a_training_still_improving_at_max_epochs_says_so_everywhere(tmp_path, c
 def test_the_report_lists_trainings_that_did_not_converge(tmp_path):
     from test_experiments import _fake_rows
 
-    from rampnet.experiments import make_config, write_report
+    from rampnet.experiments import load_results, make_config, write_report
     from rampnet.experiments.store import ResultStore
 
     cfg = make_config("quick", only="fig6")
@@ -365,7 +365,7 @@ def test_the_report_lists_trainings_that_did_not_converge(tmp_path):
     store = ResultStore(tmp_path)
     for r in rows:
         store.append(r)
-    text = write_report(tmp_path).read_text()
+    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
     assert "**2 training(s) stopped at `max_epochs` while still improving**" in text
     assert all(f"`{r['key']}`" in text for r in trains)
 

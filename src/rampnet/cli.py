@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 from dataclasses import replace
 import logging
 import math
@@ -20,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from rampnet.fileio import check_no_links, json_text
+from rampnet.fileio import check_no_links, json_text, read_json, read_text
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
 from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks, train_config
@@ -99,7 +98,19 @@ def check_distinct(inputs: dict, outputs: dict, folders: dict | None = None) -> 
     are the same file by :func:`os.path.samefile` (the same path written otherwise, a
     symbolic link to it, a hard link of it); ``folders`` (flag -> output folder) also refuse
     an input that lies inside a folder the command fills (``--overrides`` inside
-    ``reproduce --out``)."""
+    ``reproduce --out``). Two outputs that name one file are refused too (``import
+    --holdout-out`` equal to ``--out`` overwrote the training part)."""
+    given = [(f, Path(p)) for f, p in outputs.items() if p is not None]
+    for i, (aflag, a) in enumerate(given):
+        for bflag, b in given[i + 1:]:
+            try:
+                same = a.resolve() == b.resolve() or (a.exists() and b.exists()
+                                                      and os.path.samefile(a, b))
+            except OSError:
+                same = False
+            if same:
+                raise ConfigError(bflag, str(b), f"a file other than {aflag} {a} (two outputs "
+                                  "of one command never share a file)")
     for iflag, ipath in inputs.items():
         if ipath is None or not Path(ipath).exists():
             continue
@@ -554,9 +565,16 @@ def _cmd_import(args: argparse.Namespace) -> int:
         check_input(csv, "--csv")
     for path in ulogs:
         check_input(path, "--ulog")
+    if args.holdout_out is not None and not args.holdout:  # no option silently ignored
+        raise ConfigError("--holdout-out", str(args.holdout_out), "given only with --holdout "
+                          "KEY=VALUE (without it no flight is held out)")
+    hold_out = None
+    if args.holdout:
+        hold_out = args.holdout_out or args.out.with_name(args.out.stem + ".holdout.npz")
+        check_output(hold_out, "--holdout-out", folder=False)
     check_output(args.out, "--out", folder=False)
     inputs = {**{f"--csv {c}": c for c in csvs}, **{f"--ulog {u}": u for u in ulogs}}
-    check_distinct(inputs, {"--out": args.out})
+    check_distinct(inputs, {"--out": args.out, "--holdout-out": hold_out})
     window = _pair(args.window, "--window")
     if csvs and window is not None:
         raise ConfigError("--window", args.window, "an option of --ulog logs (cut a CSV "
@@ -610,14 +628,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
         data, seen = import_tables(tables, args.dt, airframe, source="import", **options)
     else:
         data, seen = import_logs(csvs, args.dt, airframe, quat_order=args.quat_order,
-                                 rate_frame=args.rate_frame, command_range=rng or (0.0, 1.0),
+                                 rate_frame=args.rate_frame, command_range=rng,
                                  step_tol=args.step_tol, max_gap=args.max_gap, **options)
     outputs = [(data, args.out)]
     if holdout:
         rest, held = data.split_by(*holdout)
-        hold_out = args.holdout_out or args.out.with_name(args.out.stem + ".holdout.npz")
-        check_output(hold_out, "--holdout-out", folder=False)
-        check_distinct(inputs, {"--holdout-out": hold_out})
         outputs = [(rest, args.out), (held, hold_out)]
     vehicle = data.meta.get("thrust_map")
     if vehicle is not None:
@@ -697,6 +712,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     check_output(args.out, "--out", folder=True)
     check_no_links(args.out, "--out")
+    if args.address is not None and args.executor != "ray":  # no option silently ignored
+        raise ConfigError("--address", args.address, "given only with --executor ray (the "
+                          f"{args.executor} executor connects to no cluster)")
     if args.report_only and not (args.out / "config.json").is_file():
         raise ConfigError("--out", str(args.out), "the folder of a sweep (it has no "
                                                   "config.json: run rampnet reproduce first)")
@@ -713,7 +731,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
             require_kind(args.overrides, ("json",), "--overrides", "a JSON object file")
             try:
-                overrides = json.loads(args.overrides.read_text())
+                overrides = read_json(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
             except (OSError, ValueError) as exc:
                 raise ConfigError("--overrides", str(args.overrides),
                                   f"a readable JSON file ({exc})") from None
@@ -721,6 +739,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                 raise ConfigError("--overrides", str(args.overrides), "a JSON object")
         airframe = _airframe_of(args)
         if airframe is not None:  # every collect and flight of the sweep on this vehicle
+            if "airframe" in (overrides or {}):
+                raise ConfigError("--airframe", str(args.airframe), "absent when --overrides "
+                                  f"{args.overrides} sets 'airframe' (give the vehicle once)")
             overrides = {**(overrides or {}), "airframe": airframe.to_dict()}
         # plant regimes: every experiment but table3 and the generalization suite in each
         if args.regimes:
@@ -737,7 +758,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         line = f"{result.line()}\nresults: {args.out / 'results.jsonl'}\n"
     headline = path.parent / "headline.md"  # the key tables, ours beside the paper's
     if headline.exists():
-        sys.stdout.write(headline.read_text() + "\n")
+        sys.stdout.write(read_text(headline, "headline.md") + "\n")
     sys.stdout.write(f"{line}report:  {path}\n")
     if not args.report_only and result.statuses.get("error"):
         sys.stderr.write(f"rampnet reproduce: {result.statuses['error']} task(s) failed (see "
@@ -750,14 +771,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from rampnet.experiments.executors import verify_sweep
 
     folder = args.dir
-    if not (folder / "config.json").is_file() and not (folder / "results.jsonl").is_file():
-        raise ConfigError("DIR", str(folder), "the folder of a sweep (no config.json or "
-                                              "results.jsonl)")
+    if not folder.is_dir():
+        raise ConfigError("DIR", str(folder), "the folder of a sweep (rampnet reproduce --out)")
     total, rerun, described = verify_sweep(folder)
     for key, why in rerun.items():
         sys.stdout.write(f"would run again: {described[key]} [{key}]: {why}\n")
+    unverifiable = sum(why.startswith("unverifiable") for why in rerun.values())
     sys.stdout.write(f"{folder}: {total} tasks, {total - len(rerun)} verified, {len(rerun)} "
-                     "would run again\n")
+                     f"would run again ({unverifiable} of them unverifiable)\n"
+                     if unverifiable else f"{folder}: {total} tasks, {total - len(rerun)} "
+                     f"verified, {len(rerun)} would run again\n")
     return EXIT_OK if not rerun else EXIT_WOULD_RERUN
 
 
@@ -774,7 +797,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     result = calibrate(cfg, out=args.out, progress=True)
     best = result.best
     row = ", ".join(f"{t} {best['row'][t]:.2f} ({cfg.target[t]:g})" for t in cfg.trajectories)
-    sys.stdout.write((args.out / "calibration.md").read_text() + "\n")
+    sys.stdout.write(read_text(args.out / "calibration.md", "calibration.md") + "\n")
     sys.stdout.write(f"calibrate: {len(result.evaluations)} settings ({result.flown} flown) in "
                      f"{result.wall_s:.1f} s; chosen distance {best['distance']:.3f}; nominal "
                      f"row (paper) {row}\n-> {args.out / 'calibration.json'}\n")
@@ -1052,10 +1075,12 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--rate-frame", choices=("body", "world"), default="body",
                     help="frame of wx,wy,wz")
     im.add_argument("--command-range", metavar="LO,HI",
-                    help="range of m0..m3 commands (default 0,1); --ulog: the PWM of zero "
-                         "and full command of actuator_outputs (default the log's PWM_MIN/MAX)")
-    im.add_argument("--thrust-curve", type=float, default=1.0,
-                    help="a in T ~ a c^2 + (1 - a) c for m0..m3 (1: quadratic)")
+                    help="range of m0..m3 commands (default 0,1; refused for a log of thrusts "
+                         "T0..T3); --ulog: the PWM of zero and full command of "
+                         "actuator_outputs (default the log's PWM_MIN/MAX)")
+    im.add_argument("--thrust-curve", type=float,
+                    help="a in T ~ a c^2 + (1 - a) c for m0..m3 (default 1: quadratic; "
+                         "refused for a log of thrusts T0..T3)")
     im.add_argument("--step-tol", type=float, help="how far T may be from a multiple of the "
                                                    "log's median step, in steps (default 0.02)")
     im.add_argument("--max-gap", type=_positive_float("--max-gap"),

@@ -76,12 +76,14 @@ class CollectConfig:
                                  "airframe": self.airframe})
         object.__setattr__(self, "airframe", values["airframe"])
         object.__setattr__(self, "plant", values["plant"])
-        for name in ("radii", "speeds"):
+        from rampnet.flightspec import MAX_EXTENT_M, MAX_SPEED
+
+        for name, top, unit in (("radii", MAX_EXTENT_M, "m"), ("speeds", MAX_SPEED, "m/s")):
             values = tuple(getattr(self, name))
-            if not values or not all(math.isfinite(v) and v > 0 for v in values):
-                raise ConfigError(name, values, "one or more finite numbers > 0")
+            if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                     and 0 < v <= top for v in values):  # nan fails too
+                raise ConfigError(name, values, f"one or more numbers in (0, {top:g}] {unit}")
             object.__setattr__(self, name, tuple(float(v) for v in values))
-        from rampnet.flightspec import MAX_EXTENT_M
 
         if not (isinstance(self.height, (int, float)) and math.isfinite(self.height)
                 and 0 < self.height <= MAX_EXTENT_M):

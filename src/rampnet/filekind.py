@@ -53,7 +53,9 @@ def sniff(head: bytes, size: int) -> tuple[str, str]:
 
 def describe(path: str | os.PathLike) -> tuple[str, str]:
     """:func:`sniff` of the file at ``path`` (OSError when it cannot be read)."""
-    with open(path, "rb") as fh:
+    from rampnet.fileio import open_regular
+
+    with open_regular(path, "file", None) as fh:  # a FIFO or device: SpecialFileError
         head = fh.read(HEAD_BYTES)
         size = os.fstat(fh.fileno()).st_size
     return sniff(head, size)
@@ -65,8 +67,12 @@ def require_kind(path: str | os.PathLike, kinds: tuple[str, ...], what: str, exp
     the file is of one of ``kinds``; ``hints[kind]`` is added for a kind the user may have
     meant (a flight log given as a dataset). A file that cannot be read passes: the loader
     then says why."""
+    from rampnet.fileio import SpecialFileError
+
     try:
         kind, description = describe(path)
+    except SpecialFileError as exc:  # never handed on to a loader that would wait on it
+        raise ModelFileError(f"{what} {path} is not {expected}: {exc}") from None
     except OSError:
         return
     if kind not in kinds:

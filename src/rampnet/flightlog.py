@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ModelFileError
-from rampnet.fileio import arrays_sha256, atomic_write
+from rampnet.fileio import arrays_sha256, atomic_write, open_regular
 from rampnet.filekind import require_kind
 
 LOG_FORMAT = "rampnet.flightlog/1"
@@ -77,7 +77,7 @@ class FlightLog:
         require_kind(path, ("zip",), "flight log", "a rampnet flight log (flight.npz, from "
                      "rampnet fly)")
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open_regular(path, "flight log") as fh, np.load(fh, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 arrays = {k: data[k] for k in cls.ARRAYS}
                 arrays.update({k: data[k] for k in sorted(data.files)

@@ -77,16 +77,7 @@ class FlightSpec:
         if self.controller not in CONTROLLERS:
             raise ConfigError("controller", self.controller, f"one of {', '.join(CONTROLLERS)}")
         trajectory_factory(self.trajectory)  # a known name or an importable spec
-        for name in ("radius", "speed", "height", "control_rate", "sim_rate", "horizon"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(name, value, "a finite number > 0")
-        # beyond these, float64 positions lose the mm resolution a tracking error needs
-        # (--height 1e300 flew "ok" with a z error of exactly 0)
-        for name, top, unit in (("radius", MAX_EXTENT_M, "m"), ("height", MAX_EXTENT_M, "m"),
-                                ("speed", MAX_SPEED, "m/s")):
-            if getattr(self, name) > top:
-                raise ConfigError(name, getattr(self, name), f"a number in (0, {top:g}] {unit}")
+        check_flight_scalars(self.to_dict())
         substeps = self.sim_rate / self.control_rate
         if abs(substeps - round(substeps)) > 1e-9 * substeps or round(substeps) < 1:
             raise ConfigError("control_rate", self.control_rate,
@@ -213,6 +204,26 @@ class BuiltFlight:
     plant: object
     trajectory: object
     feasible: bool
+
+
+def check_flight_scalars(spec: dict) -> None:
+    """ConfigError for a number of a flight spec's dict outside its range: ``radius``,
+    ``speed``, ``height``, ``control_rate``, ``sim_rate``, ``horizon`` finite and > 0, the
+    extents and the speed bounded. Cheap: what a sweep checks of every flight at planning,
+    before any work starts (``--overrides`` speeds [1e300] trained 4 models before every
+    flight failed)."""
+    for name in ("radius", "speed", "height", "control_rate", "sim_rate", "horizon"):
+        value = spec.get(name)
+        finite = (isinstance(value, float) and math.isfinite(value)) or (
+            isinstance(value, int) and not isinstance(value, bool) and abs(value) < 10**300)
+        if not (finite and value > 0):
+            raise ConfigError(name, value, "a finite number > 0")
+    # beyond these, float64 positions lose the mm resolution a tracking error needs
+    # (--height 1e300 flew "ok" with a z error of exactly 0)
+    for name, top, unit in (("radius", MAX_EXTENT_M, "m"), ("height", MAX_EXTENT_M, "m"),
+                            ("speed", MAX_SPEED, "m/s")):
+        if spec[name] > top:
+            raise ConfigError(name, spec[name], f"a number in (0, {top:g}] {unit}")
 
 
 def _settings_kwargs(mpc: dict) -> dict:

@@ -26,12 +26,14 @@ import numpy as np
 
 import rampnet
 from rampnet.errors import ModelFileError
-from rampnet.fileio import atomic_write
+from rampnet.fileio import atomic_write, read_bytes
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import STATE_LAYOUT
 from rampnet.quadrotor.params import Airframe, airframe_mismatch
 
 HEADER_KEY = "rampnet.header"
+#: largest model file read, bytes (a 16 x 2048 network is ~0.5 GB of float64)
+MODEL_MAX_BYTES = 4 << 30
 HEADER_SHA_KEY = "rampnet.header_sha256"
 
 
@@ -102,7 +104,7 @@ def _require_model_file(path) -> None:
 def header_of(path: str | os.PathLike) -> dict:
     """The JSON header alone (no checks beyond parsing), for inspection tools."""
     _require_model_file(path)
-    blob = Path(path).read_bytes()
+    blob = read_bytes(path, "model file", MODEL_MAX_BYTES)
     return json.loads(read_metadata(blob, path)[HEADER_KEY])
 
 
@@ -114,7 +116,7 @@ def load_model_file(path: str | os.PathLike, fmt: str, airframe: Airframe | None
     path = Path(path)
     _require_model_file(path)
     try:
-        blob = path.read_bytes()
+        blob = read_bytes(path, "model file", MODEL_MAX_BYTES)
     except FileNotFoundError:
         raise ModelFileError(f"model file {path} does not exist") from None
     except OSError as exc:

@@ -27,7 +27,6 @@ automated search on the training trajectories only.
 """
 from __future__ import annotations
 
-import json
 import logging
 import math
 from dataclasses import asdict, dataclass, fields
@@ -38,6 +37,7 @@ import numpy as np
 from rampnet.control.oracle import oracle_drag_force
 from rampnet.control.reference import ReferenceTable
 from rampnet.errors import ConfigError, ShapeError
+from rampnet.fileio import read_json
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import NU, NX
 from rampnet.quadrotor.params import Airframe
@@ -92,7 +92,7 @@ class PidGains:
                      "tune-pid)", hints={"safetensors": "a learned model? fly it with its "
                                                         "controller (ramp-net, knode-mpc, gp-mpc)"})
         try:
-            data = json.loads(path.read_text())
+            data = read_json(path, "pid gains file", 1 << 20)
         except FileNotFoundError:
             raise ConfigError("pid gains file", str(path), "an existing JSON file") from None
         except (OSError, ValueError) as exc:

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from rampnet.errors import THREADS_MAX, ConfigError, RampnetError, check_threads
 from rampnet.fileio import check_no_links, die_with_parent, watch_parent
-from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final
+from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final, load_plan
 from rampnet.experiments.sweep import Task, run_task
 from rampnet.progress import progress as progress_of
 
@@ -220,19 +220,24 @@ class _RayBackend:
             self.reaper = None
 
 
-def trusted_results(previous: dict[str, dict], out: Path, reasons: dict | None = None
-                    ) -> dict[str, dict]:
-    """The stored rows a re-run may skip: final, their recorded files intact, a flight's
-    metrics those of its own flight files (:func:`~rampnet.experiments.store.audit`), and
-    every dependency trusted too (a task downstream of one that runs again runs again)."""
+def trusted_results(previous: dict[str, dict], out: Path, reasons: dict | None = None,
+                    plan: dict | None = None) -> dict[str, dict]:
+    """The stored rows a re-run may skip: final, provably their task's (``plan``: ``{key:
+    task dict}``; kind, fields and status, :func:`~rampnet.experiments.store.unprovable`),
+    their recorded files intact, a flight's metrics those of its own flight files
+    (:func:`~rampnet.experiments.store.audit`), and every dependency trusted too (a task
+    downstream of one that runs again runs again)."""
     cache: dict = {}
     results, stale = {}, []
     reasons = {} if reasons is None else reasons  # key -> why it runs again
     for k, r in previous.items():
+        if plan is not None and k not in plan:  # not this sweep's task: never trusted
+            reasons[k] = "unverifiable: its key is no task of the sweep's plan (tasks.json)"
+            continue
         if not is_final(r):
             reasons[k] = f"its row is not final (status {str(r.get('status'))[:200]!r})"
             continue
-        why = audit(r, out, cache)
+        why = audit(r, out, cache, plan)
         if why is not None:
             stale.append(f"{r.get('kind', '?')} {k}: {why}")
             reasons[k] = why
@@ -260,24 +265,24 @@ def verify_sweep(out_dir) -> tuple[int, dict[str, str], dict[str, str]]:
     has no row, its row is not final or is refused (checksum, a missing metric), its files
     changed, a flight's metrics disagree with its own ``summary.json`` / ``flight.npz``, or a
     task it depends on runs again (:func:`trusted_results`)."""
-    import json
-
     out = Path(out_dir).resolve()
     check_no_links(out, "DIR")
+    plan = load_plan(out)
+    if plan is None:
+        raise ConfigError("DIR", str(out_dir), "the folder of a sweep (it has no tasks.json, "
+                                               "the plan rampnet reproduce writes)")
     rows = ResultStore(out).by_key()
     described: dict[str, str] = {}
-    plan = out / "tasks.json"
-    if plan.is_file():
-        try:
-            for t in json.loads(plan.read_text()):
-                described[t["key"]] = Task(t["kind"], t["params"], tuple(t["deps"])).describe()
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ConfigError("DIR", str(out_dir), f"a sweep folder with a readable "
-                                                   f"tasks.json ({exc})") from None
+    try:
+        for k, t in plan.items():
+            described[k] = Task(t["kind"], t["params"], tuple(t.get("deps", ()))).describe()
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError("DIR", str(out_dir), f"a sweep folder with a readable "
+                                               f"tasks.json ({exc})") from None
     for k, r in rows.items():
-        described.setdefault(k, f"{r.get('kind', '?')} {k}")
+        described.setdefault(k, f"{str(r.get('kind', '?'))[:40]} {k}")
     reasons: dict[str, str] = {}
-    trusted = trusted_results(rows, out, reasons)
+    trusted = trusted_results(rows, out, reasons, plan)
     rerun = {k: reasons.get(k, "no row: never finished") for k in described if k not in trusted}
     return len(described), rerun, described
 
@@ -317,7 +322,8 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
     started = time.perf_counter()
     with SweepLock(out) if lock else contextlib.nullcontext():
         store = ResultStore(out)
-        results = trusted_results(store.by_key(), out)
+        results = trusted_results(store.by_key(), out,
+                                  plan={t.key: t.to_dict() for t in tasks})
         pending = [t for t in tasks if t.key not in results]
         summary = SweepResult(total=len(tasks), already_done=len(tasks) - len(pending), ran=0)
         if not pending:

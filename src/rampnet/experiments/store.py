@@ -30,7 +30,8 @@ import socket
 from pathlib import Path
 
 from rampnet.errors import NORMAL_STOPS, RampnetError
-from rampnet.fileio import atomic_write, file_sha256, open_nofollow, pid_alive, rename
+from rampnet.fileio import (atomic_write, file_sha256, open_nofollow, open_regular, pid_alive,
+                            read_text, rename)
 
 log = logging.getLogger(__name__)
 
@@ -215,19 +216,22 @@ def load_results(out_dir: str | os.PathLike, name: str = RESULTS_JSONL) -> list[
     """All result rows of the sweep in ``out_dir`` (file ``name``), one per key (the last one
     written wins), in the order their keys first appeared. Undecodable lines (a torn write)
     are skipped; a row that fails :func:`check_row` comes back as a ``refused: ...`` row."""
+    import io
+
     path = Path(out_dir) / name
-    if not path.exists():
+    if not os.path.lexists(path):
         return []
     rows: dict[str, dict] = {}
     bad = 0
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
+    with io.TextIOWrapper(open_regular(path, "results table", None), encoding="utf-8",
+                          errors="replace") as fh:  # a FIFO there is refused, never waited on
         for n, line in enumerate(fh, 1):
             line = line.strip()
             if not line:
                 continue
             try:
                 row = json.loads(line)
-            except json.JSONDecodeError:
+            except (json.JSONDecodeError, RecursionError):
                 log.warning("%s line %d is not valid JSON (an interrupted write?): skipped",
                             path, n)
                 continue
@@ -278,12 +282,13 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     ``recompute`` the RMSE (m) and DTW recomputed from ``flight.npz``
     (:func:`rampnet.metrics.flight_metrics`) equal to the row's to 1e-9 relative. Rows of
     other kinds, and flights that were not flown (``infeasible``), have nothing to compare."""
+    own = f"{FLIGHTS_DIR}/{row.get('key')}"  # where a sweep flies it (sweep.flight_dir)
+    if (row.get("kind") == "fly" and row.get("status") == "infeasible"
+            and os.path.lexists(Path(out_dir) / own / FLIGHT_FILES[1])):
+        return f"status 'infeasible', but {own} holds a flown flight's summary"
     if row.get("kind") != "fly" or row.get("status") not in ("ok", "crashed"):
         return None
-    own = f"{FLIGHTS_DIR}/{row.get('key')}"  # where a sweep flies it (sweep.flight_dir)
     recorded = {str(k) for k in (row.get("files") or {})}
-    if not row.get("path") and not (Path(out_dir) / own).exists():
-        return None  # a row that never had flight files (a test's or a user's fake flight)
     if row.get("path") not in (None, own):
         return f"path = {row.get('path')!r} is not its own flight folder {own}"
     missing = [n for n in FLIGHT_FILES if f"{own}/{n}" not in recorded]
@@ -293,15 +298,17 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     folder = Path(out_dir) / own
     summary_path = folder / FLIGHT_FILES[1]
     try:
-        if summary_path.stat().st_size > MAX_SUMMARY_BYTES:
-            return f"{summary_path.name} is larger than {MAX_SUMMARY_BYTES} bytes"
-        summary = json.loads(summary_path.read_text())
-    except (OSError, ValueError) as exc:
+        summary = json.loads(read_text(summary_path, summary_path.name, MAX_SUMMARY_BYTES))
+    except (OSError, ValueError, RecursionError) as exc:
         return f"{os.path.relpath(summary_path, out_dir)} is unreadable ({exc})"
     if not isinstance(summary, dict):
         return f"{os.path.relpath(summary_path, out_dir)} is not a summary"
+    nulls = summary.get("null_reasons") if isinstance(summary.get("null_reasons"), dict) else {}
     for name in FLIGHT_FIELDS:
-        if name in row and not _same(row.get(name), summary.get(name)):
+        theirs = summary.get(name)
+        if theirs is None and name in nulls:  # strict JSON: a NaN is written as null + why
+            theirs = float("nan")
+        if name in row and not _same(row.get(name), theirs):
             return (f"{name} = {row.get(name)!r} in the row but {summary.get(name)!r} in "
                     f"{os.path.relpath(summary_path, out_dir)}")
     if not recompute:
@@ -313,6 +320,9 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
         metrics = flight_metrics(FlightLog.load(folder / FLIGHT_FILES[0]))
     except Exception as exc:  # noqa: BLE001 - any unreadable log means: fly it again
         return f"{os.path.relpath(folder / 'flight.npz', out_dir)} is unreadable ({exc})"
+    if metrics["status"] != row.get("status"):
+        return (f"status = {row.get('status')!r} in the row but {metrics['status']!r} in "
+                f"{os.path.relpath(folder / 'flight.npz', out_dir)}")
     for name in ("rmse", "dtw"):
         a, b = row.get(name), metrics[name]
         if not (isinstance(a, (int, float)) and (math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
@@ -322,11 +332,120 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
     return None
 
 
-def audit(row: dict, out_dir: str | os.PathLike, cache: dict | None = None) -> str | None:
-    """Why a final row is not to be trusted given its files (None: it is): the files it
-    recorded (:func:`verify_files`) and, for a flight, its metrics against its own flight
+def audit(row: dict, out_dir: str | os.PathLike, cache: dict | None = None,
+          plan: dict | None = None) -> str | None:
+    """Why a final row is not to be trusted given its files (None: it is): its kind and
+    status (:func:`unprovable`, against ``plan``, ``{key: task dict}``, where known), the files
+    it recorded (:func:`verify_files`) and, for a flight, its metrics against its own flight
     files (:func:`verify_artifacts`)."""
-    return verify_files(row, out_dir, cache) or verify_artifacts(row, out_dir)
+    return (unprovable(row, plan) or verify_files(row, out_dir, cache)
+            or verify_artifacts(row, out_dir))
+
+
+# ------------------------------------------------------------------ provable rows (issue 34)
+#: the task kinds of a sweep, and the final statuses a row of each may have
+TASK_KINDS = ("collect", "train", "fly", "latency")
+FINAL_OF_KIND = {"collect": ("ok",), "train": ("ok",), "latency": ("ok",),
+                 "fly": FINAL_STATUSES}
+#: the kinds whose ``ok`` row must record the files it wrote
+WRITES_FILES = ("collect", "train", "fly")
+#: largest tasks.json read, bytes (a 3000-task plan is ~10 MB)
+MAX_PLAN_BYTES = 256 << 20
+UNVERIFIABLE = "unverifiable: "
+
+
+def stable_hash(obj) -> str:
+    """The key rule of sweep tasks: sha256 (16 hex digits) of canonical JSON."""
+    blob = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def task_fields(kind: str, params: dict, labels: dict | None = None) -> dict:
+    """The fields a row copies from its task (what the table and the report show of it)."""
+    labels = labels or {}
+    row: dict = {}
+    if kind == "fly":
+        s = params["spec"]
+        row.update(method=s["controller"], trajectory=s["trajectory"], radius=s["radius"],
+                   speed=s["speed"], seed=s["seed"], disturbances=s["disturbances"],
+                   duration=s["duration"], model=params["model"])
+    elif kind == "train":
+        row.update(method=params["model"], seed=params["config"].get("seed", 0),
+                   preset=labels.get("preset"), opts=labels.get("opts", {}),
+                   data=params["data"])
+    elif kind == "collect":
+        row.update(seed=params["config"]["seed"])
+    return row
+
+
+def load_plan(out_dir: str | os.PathLike) -> dict[str, dict] | None:
+    """``{key: task dict}`` of the sweep's ``tasks.json`` (None where there is none); a
+    ConfigError names a plan that is not one (not a regular file, too large, not JSON, a
+    task whose kind and params do not hash to its key)."""
+    from rampnet.errors import ConfigError
+
+    path = Path(out_dir) / "tasks.json"
+    if not os.path.lexists(path):
+        return None
+    try:
+        tasks = json.loads(read_text(path, "tasks.json", MAX_PLAN_BYTES))
+    except (OSError, ValueError, RecursionError) as exc:
+        raise ConfigError("tasks.json", str(path), f"the plan of a sweep ({exc})") from None
+    if not isinstance(tasks, list):
+        raise ConfigError("tasks.json", str(path), "the plan of a sweep (a JSON list of tasks)")
+    plan = {}
+    for n, t in enumerate(tasks):
+        ok = (isinstance(t, dict) and t.get("kind") in TASK_KINDS
+              and isinstance(t.get("params"), dict) and isinstance(t.get("deps", []), list)
+              and t.get("key") == stable_hash({"kind": t.get("kind"), "params": t.get("params")}))
+        if not ok:
+            raise ConfigError("tasks.json", str(path), f"the plan of a sweep (task {n} is not a "
+                              "task whose kind and params hash to its key)")
+        plan[t["key"]] = t
+    return plan
+
+
+def unprovable(row: dict, plan: dict | None = None) -> str | None:
+    """Why a final row cannot be proven to be its task's (None: it can): a kind that is no
+    task kind, a status that is no final status of its kind, an ``ok`` row of a kind that
+    writes files without the record of them; with the sweep's ``plan``: a key that is no
+    planned task, a kind, dependencies or task fields (controller, reference, speed, ...)
+    that are not its task's, and an ``infeasible`` flight whose reference is feasible."""
+    kind, status = row.get("kind"), str(row.get("status", ""))
+    if kind not in TASK_KINDS:
+        return f"{UNVERIFIABLE}kind {kind!r} is none of {', '.join(TASK_KINDS)}"
+    if status not in FINAL_OF_KIND[kind]:
+        return (f"{UNVERIFIABLE}status {status[:60]!r} is not a final status of a {kind} task "
+                f"({', '.join(FINAL_OF_KIND[kind])})")
+    if kind in WRITES_FILES and status in ("ok", "crashed") and not row.get("files"):
+        return (f"{UNVERIFIABLE}the row does not record its {'flight ' * (kind == 'fly')}"
+                f"files (an {status} {kind} task writes some)")
+    if plan is None:
+        return None
+    task = plan.get(row.get("key"))
+    if task is None:
+        return f"{UNVERIFIABLE}its key is no task of the sweep's plan (tasks.json)"
+    if task["kind"] != kind:
+        return f"{UNVERIFIABLE}kind {kind!r}, but its key is the key of a {task['kind']} task"
+    if list(row.get("deps") or []) != list(task.get("deps") or []):
+        return f"{UNVERIFIABLE}deps {row.get('deps')!r} are not its task's"
+    for name, value in task_fields(kind, task["params"], task.get("labels")).items():
+        if name in row and not _same(row[name], value) and not (
+                isinstance(value, (list, dict)) and row[name] == value):
+            return (f"{UNVERIFIABLE}{name} = {row[name]!r}, but its task has {value!r}")
+    if kind == "fly" and status == "infeasible":
+        try:
+            from rampnet.flightspec import FlightSpec
+            from rampnet.trajectories import check_feasibility
+
+            spec = FlightSpec(**{**task["params"]["spec"], "controller": "nominal-mpc",
+                                 "model_file": None})
+            feasible = check_feasibility(spec.build_trajectory(), spec.airframe_value).feasible
+        except Exception as exc:  # noqa: BLE001 - a spec that does not build: cannot tell
+            return f"{UNVERIFIABLE}its feasibility cannot be recomputed ({exc})"
+        if feasible:
+            return "status 'infeasible', but its reference is feasible for its airframe"
+    return None
 
 
 def audited_results(out_dir: str | os.PathLike) -> list[dict]:
@@ -335,8 +454,9 @@ def audited_results(out_dir: str | os.PathLike) -> list[dict]:
     back)."""
     cache: dict = {}
     rows = []
+    plan = load_plan(out_dir)
     for row in load_results(out_dir):
-        why = audit(row, out_dir, cache) if is_final(row) else None
+        why = audit(row, out_dir, cache, plan) if is_final(row) else None
         rows.append(row if why is None else refused(row, why))
     return rows
 
@@ -409,7 +529,7 @@ class SweepLock:
         except FileNotFoundError:
             return
         try:
-            text = aside.read_text().split()
+            text = read_text(aside, "lock file", 4096).split()
             if text and text[0] != str(dead_pid):  # not the stale one: restore it
                 try:
                     os.link(aside, self.path)
@@ -423,7 +543,7 @@ class SweepLock:
 
     def _owner(self) -> tuple[int, str] | None:
         try:
-            text = self.path.read_text().split()
+            text = read_text(self.path, "lock file", 4096).split()
             return int(text[0]), text[1] if len(text) > 1 else ""
         except (OSError, ValueError, IndexError):
             return None

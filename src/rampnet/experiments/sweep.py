@@ -99,6 +99,9 @@ def flight_params(**overrides) -> dict:
     d = out.get("duration")
     if d is not None and not (isinstance(d, (int, float)) and 0 < d <= FLIGHT_DURATION_MAX):
         raise ConfigError("duration", d, f"None or a flight time in (0, {FLIGHT_DURATION_MAX:g}] s")
+    from rampnet.flightspec import check_flight_scalars
+
+    check_flight_scalars(out)  # bounded at planning, before any work starts
     for name in ("radius", "speed", "height"):
         out[name] = float(out[name])
     out.update(resolve_values(out))  # the values that fly, so that the key hashes them

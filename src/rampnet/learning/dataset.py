@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError, ModelFileError, ShapeError
-from rampnet.fileio import arrays_sha256, atomic_write
+from rampnet.fileio import arrays_sha256, atomic_write, open_regular, read_text
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import NU, NX, STATE_LAYOUT
 from rampnet.quadrotor.params import Airframe, airframe_mismatch
@@ -341,10 +341,11 @@ class TransitionDataset:
             held[j] = (values[best] if weight[best] >= 0.5 * cover.sum()
                        else cover @ u[rows] / cover.sum())
             spreads[j] = float(np.ptp(u[rows], axis=0).max())
-        info = {"source": "log", "log_rows": k, "log_step_median_s": step,
+        info = {**(meta or {}),  # the caller's metadata never replaces what was measured here
+                "source": "log", "log_rows": k, "log_step_median_s": step,
                 "steps_per_T": n_mult, "step_tol": step_tol, "clock_drift_steps": drift,
                 "max_gap_s": max_gap, "u_spread_within_step_N": float(spreads.max()),
-                "u_spread_within_step_mean_N": float(spreads.mean()), **(meta or {})}
+                "u_spread_within_step_mean_N": float(spreads.mean())}
         return cls(xs[:-1], held, xs[1:], T, airframe, info)
 
     # ------------------------------------------------------------------ files
@@ -373,7 +374,8 @@ class TransitionDataset:
                                                           "--csv FILE --dt T --out D.npz makes "
                                                           "a dataset of it"})
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with open_regular(path, "dataset file") as fh, \
+                    np.load(fh, allow_pickle=False) as data:
                 header = json.loads(str(data["meta"][()]))
                 arrays = {k: np.array(data[k]) for k in _ARRAYS}
                 flight = np.array(data["flight"]) if "flight" in data.files else None
@@ -478,6 +480,30 @@ def synthetic_dataset(n: int, dt: float, airframe: Airframe, seed: int = 0,
 
 
 # ---------------------------------------------------------------------- CSV flight logs
+#: largest CSV read whole, bytes: ~1 h of a 20-column log at 100 Hz is ~100 MB; parsed, a
+#: byte of CSV costs ~10 bytes of memory (a 589 MB CSV reached 5.6 GB while parsing)
+MAX_CSV_BYTES = 256 << 20
+#: most ``#`` comment lines and their bytes in one CSV (metadata is a few lines; 10^6 of them
+#: made a 222 MB dataset of 119 transitions)
+MAX_COMMENT_LINES = 1000
+MAX_COMMENT_BYTES = 64 << 10
+
+
+
+def check_comments(lines: list[str], path) -> None:
+    """ConfigError for a CSV whose ``#`` comment block is larger than its bounds
+    (:data:`MAX_COMMENT_LINES` lines, :data:`MAX_COMMENT_BYTES` bytes)."""
+    n = size = 0
+    for line in lines:
+        if line.lstrip().startswith("#"):
+            n += 1
+            size += len(line) + 1
+            if n > MAX_COMMENT_LINES or size > MAX_COMMENT_BYTES:
+                raise ConfigError("--csv", str(path), f"a CSV with at most {MAX_COMMENT_LINES} "
+                                  f"comment lines of at most {MAX_COMMENT_BYTES} bytes in all "
+                                  "(metadata is a few '# key = value' lines)")
+
+
 #: columns of a CSV flight log (``rampnet import``): time s; position m (world); quaternion
 #: [w, x, y, z] body to world; velocity m/s (world); body rates rad/s; rotor thrusts N
 LOG_COLUMNS: tuple[str, ...] = ("t", "px", "py", "pz", "qw", "qx", "qy", "qz",
@@ -494,9 +520,10 @@ def read_log_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.nd
     """
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = read_text(path, "CSV file", MAX_CSV_BYTES).splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("--csv", str(path), f"a readable text file ({exc})") from None
+    check_comments(lines, path)
     body = [(i + 1, line) for i, line in enumerate(lines)
             if line.strip() and not line.lstrip().startswith("#")]
     if not body:

@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError
-from rampnet.learning.dataset import TransitionDataset, check_columns, csv_rows
+from rampnet.fileio import read_text
+from rampnet.learning.dataset import (MAX_CSV_BYTES, TransitionDataset, check_columns,
+                                      check_comments, csv_rows)
 from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
                                        kinematic_hint, validate_dataset)
 from rampnet.quadrotor.params import Airframe
@@ -42,6 +44,14 @@ COMMAND_COLUMNS = ("m0", "m1", "m2", "m3")
 #: fit's own error over a minute of hover (its residual) and a fresh battery; beyond it, the
 #: log's hover cannot be held within the rotors' max thrust (wrong range or airframe)
 MAX_MAP_SCALE = 1.1
+#: flight metadata rampnet writes itself (provenance): a ``# key = value`` comment may not set
+#: them (``# csv = /etc/passwd`` or ``# source = sim`` replaced the recorded values)
+PROVENANCE_KEYS = frozenset({
+    "csv", "ulog", "file", "source", "quat_columns", "quat_order", "rate_frame", "inputs",
+    "thrust_map", "thrust_scale_flight", "flight_in_log", "log_time_s", "airframe_name",
+    "t0_s", "idle_rows", "check_counts", "checks", "log_rows",
+    "log_step_median_s", "steps_per_T", "step_tol", "clock_drift_steps", "max_gap_s",
+    "u_spread_within_step_N", "u_spread_within_step_mean_N"})
 
 
 @dataclass(frozen=True)
@@ -89,16 +99,23 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
         raise ConfigError("--command-range", command_range, "LO,HI with HI > LO")
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        lines = read_text(path, "CSV log", MAX_CSV_BYTES).splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("--csv", str(path), f"a readable text file ({exc})") from None
+    check_comments(lines, path)
     meta: dict = {"csv": str(path)}
-    for line in lines:
+    for n, line in enumerate(lines, 1):
         text = line.strip()
         if text.startswith("#") and "=" in text:
             key, _, value = text.lstrip("#").partition("=")
-            if key.strip():
-                meta[key.strip()] = value.strip()
+            key = key.strip()
+            if key in PROVENANCE_KEYS:
+                raise ConfigError(f"--csv {path} line {n}: metadata key", key,
+                                  "a key rampnet does not record itself (not one of "
+                                  f"{', '.join(sorted(PROVENANCE_KEYS))}: their values say "
+                                  "where the data came from and how it was read)")
+            if key:
+                meta[key] = value.strip()
     body = [(i + 1, line) for i, line in enumerate(lines)
             if line.strip() and not line.lstrip().startswith("#")]
     if not body:
@@ -227,17 +244,21 @@ def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dic
 
 def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = None, *,
                quat_order: str | None = None, rate_frame: str = "body",
-               command_range: tuple[float, float] = (0.0, 1.0), thrust_curve: float = 1.0,
+               command_range: tuple[float, float] | None = None,
+               thrust_curve: float | None = None,
                step_tol: float | None = None, max_gap: float | None = None,
                rules: DataRules | None = None, velocity: str = "logged",
                check: bool = True) -> TransitionDataset:
     """One CSV flight log -> a dataset of one flight over step ``T`` (s):
     :func:`import_logs` of that one file (``check=False``: read, cleaned and resampled, the
-    physical checks left to the caller)."""
+    physical checks left to the caller). ``command_range`` (default (0, 1)) and
+    ``thrust_curve`` (default 1: quadratic) map motor commands: given for a log of rotor
+    thrusts, they are refused (:func:`refuse_unused`)."""
     if not check:
         rules = rules or DataRules()
-        table = read_flight_csv(path, quat_order, rate_frame, command_range,
+        table = read_flight_csv(path, quat_order, rate_frame, command_range or (0.0, 1.0),
                                 min_command=rules.min_command)
+        refuse_unused(table, path, command_range, thrust_curve)
         return table_dataset(table, T, airframe, thrust_curve=thrust_curve,
                              step_tol=step_tol, max_gap=max_gap, rules=rules,
                              velocity=velocity)[0]
@@ -246,9 +267,22 @@ def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = No
                        step_tol=step_tol, max_gap=max_gap, rules=rules, velocity=velocity)[0]
 
 
+def refuse_unused(table: "LogTable", path, command_range, thrust_curve) -> None:
+    """ConfigError when ``--command-range`` or ``--thrust-curve`` was given (not None) for
+    a log of rotor thrusts, where nothing would use it (no option is silently ignored)."""
+    if table.input_kind != "thrust":
+        return
+    for flag, value in (("--command-range", command_range), ("--thrust-curve", thrust_curve)):
+        if value is not None:
+            raise ConfigError(flag, value if flag == "--thrust-curve" else
+                              ",".join(f"{v:g}" for v in value),
+                              f"absent for {path}: it logs rotor thrusts T0..T3 in N, not "
+                              "motor commands m0..m3, so nothing would use it")
+
+
 def import_logs(paths, T: float, airframe: Airframe | None = None, *,
                 quat_order: str | None = None, rate_frame: str = "body",
-                command_range: tuple[float, float] = (0.0, 1.0), **options
+                command_range: tuple[float, float] | None = None, **options
                 ) -> tuple[TransitionDataset, dict]:
     """CSV flight logs -> one dataset (a flight per file) and the checks' measures:
     every file read (:func:`read_flight_csv`), then :func:`import_tables`; a file that cannot
@@ -257,15 +291,18 @@ def import_logs(paths, T: float, airframe: Airframe | None = None, *,
     tables, failed = [], []
     for path in paths:
         try:
-            tables.append(read_flight_csv(path, quat_order, rate_frame, command_range,
-                                          min_command=rules.min_command))
+            table = read_flight_csv(path, quat_order, rate_frame, command_range or (0.0, 1.0),
+                                    min_command=rules.min_command)
         except ConfigError as exc:
             failed.append(Failure(Path(path).name, "", None, "", message=str(exc)))
+            continue
+        refuse_unused(table, path, command_range, options.get("thrust_curve"))
+        tables.append(table)
     return import_tables(tables, T, airframe, failed=failed, **options)
 
 
 def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = None, *,
-                  thrust_curve: float = 1.0, step_tol: float | None = None,
+                  thrust_curve: float | None = None, step_tol: float | None = None,
                   max_gap: float | None = None, rules: DataRules | None = None,
                   velocity: str = "logged", settings: dict | None = None,
                   source: str = "import", failed: list | None = None,
@@ -292,6 +329,7 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
 
     airframe = airframe or hummingbird()
     rules = rules or DataRules()
+    thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
     from rampnet.learning.thrust_map import vehicle_map, warn_departures
 
     fails = list(failed or [])
@@ -381,7 +419,7 @@ def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
 
 
 def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *,
-                  thrust_curve: float = 1.0, step_tol: float | None = None,
+                  thrust_curve: float | None = None, step_tol: float | None = None,
                   max_gap: float | None = None, rules: DataRules | None = None,
                   velocity: str = "logged", name: str = "log", thrust_map: dict | None = None):
     """One log as read -> (its dataset of one flight over step ``T``, ``where(k) -> str``
@@ -398,6 +436,7 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
 
     airframe = airframe or hummingbird()
     rules = rules or DataRules()
+    thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
     t, x, u, held = clean_table(table, rules, velocity)
     meta = dict(table.meta)
     lines = table.line

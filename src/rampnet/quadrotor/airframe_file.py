@@ -22,14 +22,13 @@ nearest known one; every value is checked by ``Airframe`` (ConfigError naming th
 from __future__ import annotations
 
 import difflib
-import json
 import math
 import os
 from dataclasses import fields
 from pathlib import Path
 
 from rampnet.errors import ConfigError
-from rampnet.fileio import atomic_write_text, json_text
+from rampnet.fileio import atomic_write_text, json_text, loads_json, read_text
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.params import Airframe, layout_positions
 
@@ -115,7 +114,7 @@ def airframe_mapping(path: str | os.PathLike) -> dict:
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ConfigError("--airframe", str(path), f"a file of at most {MAX_FILE_BYTES} bytes")
         require_kind(path, ("json", "text", "csv"), "airframe file", "a TOML or JSON text file")
-        text = path.read_text()
+        text = read_text(path, "airframe file", MAX_FILE_BYTES)
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError("--airframe", str(path), f"a readable text file ({exc})") from None
     try:
@@ -127,7 +126,7 @@ def airframe_mapping(path: str | os.PathLike) -> dict:
 
             data = tomllib.loads(text)
         else:
-            data = json.loads(text)
+            data = loads_json(text, f"airframe file {path}")
     except ValueError as exc:  # tomllib.TOMLDecodeError and JSONDecodeError are ValueErrors
         raise ConfigError("--airframe", str(path), f"valid {path.suffix[1:].upper()} ({exc})") \
             from None

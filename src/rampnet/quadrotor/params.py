@@ -56,10 +56,19 @@ def layout_positions(layout: str, arm_length: float) -> tuple[tuple[float, float
     return tuple((arm_length * math.cos(a), arm_length * math.sin(a)) for a in ang)
 
 
+#: the largest magnitude of any airframe number (a 401-digit integer mass overflowed float)
+NUMBER_MAX = 1e9
+#: the largest thrust-to-weight ratio of an airframe (racing quadrotors reach ~15; 1e308 N
+#: rotors passed and the flight crashed in the solver)
+MAX_THRUST_TO_WEIGHT = 100.0
+
+
 def _number(name: str, value, ok, allowed: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-            or not ok(value):
-        raise ConfigError(f"Airframe.{name}", value, allowed)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not -NUMBER_MAX <= value <= NUMBER_MAX or not ok(value):  # nan fails the range
+        shown = value if not isinstance(value, int) or abs(value) < 10**20 else \
+            f"an integer of {len(str(abs(value)))} digits"
+        raise ConfigError(f"Airframe.{name}", shown, f"{allowed}, |value| <= {NUMBER_MAX:g}")
     return float(value)
 
 
@@ -151,6 +160,11 @@ class Airframe:
         self._check_inertia()
         self._check_mixer()
         hover = self.hover_thrusts
+        ratio = float(self.max_thrusts.sum()) / (self.mass * self.gravity)
+        if not ratio <= MAX_THRUST_TO_WEIGHT:
+            raise ConfigError("Airframe.rotor_max_thrust", self.max_thrusts.tolist(),
+                              f"rotors of at most {MAX_THRUST_TO_WEIGHT:g} x the weight in all "
+                              f"(thrust-to-weight {ratio:.3g} for a {self.mass:g} kg vehicle)")
         if (hover <= 0).any() or (hover > self.max_thrusts).any():
             raise ConfigError("Airframe.mass", self.mass,
                               f"a mass the rotors can hold in hover (hover thrusts "
