@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import importlib
-import json
 import logging
 import os
 import time
@@ -32,18 +30,14 @@ from pathlib import Path
 
 from rampnet.blas import limit_threads
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
-from rampnet.experiments.store import FLIGHTS_DIR, file_digests
+from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, stable_hash,
+                                      task_fields)
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
 from rampnet.warnsummary import counted_warnings
 
 log = logging.getLogger(__name__)
 
-KINDS = ("collect", "train", "fly", "latency")
-
-
-def stable_hash(obj) -> str:
-    blob = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
+KINDS = TASK_KINDS
 
 
 @dataclass(frozen=True)
@@ -191,20 +185,10 @@ def find_train_model():
 
 # ------------------------------------------------------------------ running one task
 def _base_row(task: Task) -> dict:
-    row = {"key": task.key, "kind": task.kind, "deps": list(task.deps)}
-    p = task.params
-    if task.kind == "fly":
-        s = p["spec"]
-        row.update(method=s["controller"], trajectory=s["trajectory"], radius=s["radius"],
-                   speed=s["speed"], seed=s["seed"], disturbances=s["disturbances"],
-                   duration=s["duration"], model=p["model"])
-    elif task.kind == "train":
-        row.update(method=p["model"], seed=p["config"].get("seed", 0),
-                   preset=task.labels.get("preset"), opts=task.labels.get("opts", {}),
-                   data=p["data"])
-    elif task.kind == "collect":
-        row.update(seed=p["config"]["seed"])
-    return row
+    """The row's start: its key, kind, dependencies and the fields copied from its task
+    (:func:`~rampnet.experiments.store.task_fields`, which ``verify`` checks against the plan)."""
+    return {"key": task.key, "kind": task.kind, "deps": list(task.deps),
+            **task_fields(task.kind, task.params, task.labels)}
 
 
 def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | None = None
