@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, read_text
 
 
 def time_call(fn: Callable[[], object], repeats: int, warmup: int = 20) -> dict:
@@ -48,7 +48,7 @@ def update_section(path: str | Path, name: str, body: str) -> Path:
     """Replace (or append) section ``name`` of the markdown file at ``path`` with ``body``."""
     path = Path(path)
     start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
-    text = path.read_text() if path.exists() else "# Performance\n"
+    text = read_text(path, "performance notes") if path.exists() else "# Performance\n"
     block = f"{start}\n{body.rstrip()}\n{end}"
     if start in text and end in text:
         head, rest = text.split(start, 1)

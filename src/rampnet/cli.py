@@ -707,6 +707,40 @@ def _preset_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def check_sweep_config(path: Path) -> None:
+    """ConfigError unless ``path`` is a sweep's resolved configuration (what ``reproduce``
+    writes): readable, bounded JSON; its sections of the ``--overrides`` schema's types;
+    ``mode``, ``experiments`` and ``seeds`` of their kinds (a truncated or wrong-typed
+    config.json gave internal errors in --report-only)."""
+    from rampnet.experiments.paper import MODULES, check_overrides
+
+    try:
+        cfg = read_json(path, "config.json", MAX_OVERRIDES_BYTES)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("--out", str(path.parent), f"a sweep folder with a readable "
+                          f"config.json ({shorten(exc, 300)})") from None
+    why = None
+    if not isinstance(cfg, dict):
+        why = "a JSON object"
+    elif cfg.get("mode") not in ("quick", "full"):
+        why = f"mode quick or full, not {shorten(repr(cfg.get('mode')), 60)}"
+    elif not (isinstance(cfg.get("experiments"), list)
+              and all(isinstance(e, str) and e in MODULES for e in cfg["experiments"])):
+        why = f"experiments a list of {', '.join(MODULES)}"
+    elif not (isinstance(cfg.get("seeds"), list) and cfg["seeds"] and all(
+            isinstance(s, int) and not isinstance(s, bool) for s in cfg["seeds"])):
+        why = "seeds a list of integers"
+    else:
+        try:
+            check_overrides({k: v for k, v in cfg.items()
+                             if k not in ("mode", "experiments", "seeds")})
+        except ConfigError as exc:
+            why = f"sections of the --overrides schema ({shorten(exc, 300)})"
+    if why:
+        raise ConfigError("--out", str(path.parent), f"a sweep folder whose config.json is "
+                          f"the configuration rampnet reproduce wrote: {why}")
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
@@ -721,6 +755,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if not args.report_only:
         check_solver_cache("auto")  # warns now, not after the first training
     if args.report_only:
+        check_sweep_config(args.out / "config.json")
         path, line = write_report(args.out), ""
     else:
         overrides = None

@@ -19,7 +19,8 @@ import tempfile
 from importlib import resources
 from pathlib import Path
 
-from rampnet.fileio import atomic_write, atomic_write_text, file_lock, file_sha256
+from rampnet.fileio import (atomic_write, atomic_write_text, file_lock, file_sha256, read_bytes,
+                            read_text)
 
 
 def default_cache_root() -> Path:
@@ -42,7 +43,8 @@ def compiled_library(source: str, stem: str, root: Path,
     name = f"{stem}-{source_digest(source, flags)}"
     lib, sha = root / f"{name}.so", root / f"{name}.sha256"
     with file_lock(root, name):
-        if lib.is_file() and sha.is_file() and sha.read_text().strip() == file_sha256(lib):
+        if lib.is_file() and sha.is_file() \
+                and read_text(sha, "checksum file", 4096).strip() == file_sha256(lib):
             return lib
         cc = os.environ.get("CC", "cc")
         if shutil.which(cc) is None:
@@ -55,7 +57,7 @@ def compiled_library(source: str, stem: str, root: Path,
             if res.returncode != 0 or not out.is_file():
                 raise RuntimeError(f"{cc} failed: {res.stderr[-2000:]}")
             with atomic_write(lib) as fh:
-                fh.write(out.read_bytes())
+                fh.write(read_bytes(out, "compiled library", None))
         atomic_write_text(sha, file_sha256(lib) + "\n")
     return lib
 

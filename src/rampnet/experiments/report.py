@@ -28,7 +28,7 @@ from rampnet.experiments.paper import build_plan, plan_regimes
 from rampnet.experiments.report_kit import Ctx, drop_empty_sections, fmt, table
 from rampnet.errors import STILL_IMPROVING_TAIL, ConfigError
 from rampnet.experiments.store import RESULTS_CSV, RESULTS_JSONL, audited_results
-from rampnet.fileio import atomic_write_text
+from rampnet.fileio import atomic_write_text, read_json, read_text
 from rampnet.registry import LABEL
 
 CONFIG_JSON = "config.json"
@@ -103,7 +103,7 @@ def _deviations_text() -> str:
     for parent in here.parents:
         cand = parent / "docs" / "deviations.md"
         if cand.exists():
-            body = cand.read_text()
+            body = read_text(cand, "docs/deviations.md")
             lines = body.splitlines()
             if lines and lines[0].startswith("# "):
                 lines = lines[1:]
@@ -206,9 +206,11 @@ def csv_rows(path: Path) -> list[dict]:
         raise ConfigError(str(path), f"{st.st_size} bytes" if stat.S_ISREG(st.st_mode) else
                           "not a regular file", f"a regular results.csv of at most "
                                                 f"{MAX_CSV_BYTES} bytes")
-    with path.open(newline="", encoding="utf-8") as fh:
-        return [{k: _csv_cell(k, v) for k, v in r.items() if v != ""}
-                for r in csv.DictReader(fh) if r.get("key")]
+    import io
+
+    text = read_text(path, RESULTS_CSV, MAX_CSV_BYTES)  # the one opener (issue 34)
+    return [{k: _csv_cell(k, v) for k, v in r.items() if v != ""}
+            for r in csv.DictReader(io.StringIO(text, newline="")) if r.get("key")]
 
 
 def _rows_of(out: Path) -> tuple[list[dict], str]:
@@ -229,7 +231,7 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     from rampnet.benchreport import machine_line
 
     out = Path(out_dir)
-    cfg = json.loads((out / CONFIG_JSON).read_text())
+    cfg = read_json(out / CONFIG_JSON, CONFIG_JSON)
     plan = build_plan(cfg)
     if rows is None:
         rows, source = _rows_of(out)

@@ -18,7 +18,7 @@ import numpy as np
 from rampnet.control.acados.env import (
     AcadosUnavailableError, _quiet, acados_version, setup_environment)
 from rampnet import native
-from rampnet.fileio import file_lock, file_sha256
+from rampnet.fileio import file_lock, file_sha256, read_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from acados.acados_template import AcadosOcp, AcadosOcpSolver
@@ -134,7 +134,7 @@ def _generate_and_compile(ocp: "AcadosOcp", workdir: Path, final: Path) -> None:
             "removed):\n"
             f"{build_log}\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}")
     # the JSON stores absolute paths; keep them relative to the entry (filled in at load)
-    data = json.loads(json_file.read_text())
+    data = json.loads(read_text(json_file, "acados solver JSON"))
     data["code_export_directory"] = "code"
     data["json_file"] = "acados_ocp_nlp.json"
     json_file.write_text(json.dumps(data))
@@ -150,7 +150,7 @@ def verify_entry(entry: Path, name: str) -> str | None:
     if not entry.is_dir():
         return "missing"
     try:
-        info = json.loads(marker.read_text())
+        info = json.loads(read_text(marker, "acados cache marker", 1 << 20))
     except (OSError, ValueError) as exc:
         return f"marker {marker.name} unreadable ({type(exc).__name__})"
     if not isinstance(info, dict) or "so_sha256" not in info or "json_sha256" not in info:
@@ -180,7 +180,7 @@ def _load(ocp: "AcadosOcp", entry: Path) -> "AcadosOcpSolver":
     from acados.acados_template import AcadosOcpSolver
 
     root = setup_environment()
-    data = json.loads((entry / _JSON).read_text())
+    data = json.loads(read_text(entry / _JSON, "acados solver JSON"))
     data["code_export_directory"] = str(entry / "code")
     data["acados_lib_path"] = str(root / "lib")
     data["acados_include_path"] = str(root / "include")
