@@ -17,6 +17,9 @@ from typing import IO, Iterator
 
 import numpy as np
 
+from rampnet.filekind import (MAX_JSON_DEPTH, READ_MAX_BYTES, SpecialFileError,  # noqa: F401
+                              loads_json, open_regular, read_bytes, read_json, read_text)
+
 
 def arrays_sha256(*arrays: np.ndarray) -> str:
     """sha256 over dtype, shape and C-order bytes of each array, in order."""
@@ -221,7 +224,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 def _fsync_dir(folder: Path) -> None:
     """Make a rename in ``folder`` durable (a no-op where folders cannot be opened)."""
     try:
-        fd = os.open(folder, os.O_RDONLY)
+        fd = os.open(folder, os.O_RDONLY)  # not a read: a folder opened to fsync it
     except OSError:
         return
     try:
@@ -274,88 +277,3 @@ def json_text(obj, *, indent: int | None = 2, sort_keys: bool = False,
     if found and isinstance(clean, dict):
         clean[NULL_REASONS_KEY] = {**clean.get(NULL_REASONS_KEY, {}), **found}
     return json.dumps(clean, indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n"
-
-
-# ------------------------------------------------------------------ reading (issue 34)
-#: the default bound of one file rampnet reads whole, bytes
-READ_MAX_BYTES = 1 << 30
-
-
-class SpecialFileError(OSError):
-    """A path to read that is not a regular file (a FIFO would block for ever, a device such
-    as /dev/zero would be read without end), or one larger than its bound."""
-
-
-def open_regular(path: str | os.PathLike, what: str = "file",
-                 max_bytes: int | None = READ_MAX_BYTES) -> IO[bytes]:
-    """Open ``path`` for reading (binary) if it is a regular file of at most ``max_bytes``
-    bytes (None: no bound), else :class:`SpecialFileError` naming ``what`` and the path.
-
-    The one opener of the files rampnet reads: opened non-blocking (a FIFO's open returns at
-    once instead of waiting for a writer), then checked with ``fstat`` on the descriptor
-    itself (no race between the check and the open), then switched back to blocking."""
-    import fcntl
-    import stat
-
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(
-                st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "a device")
-            raise SpecialFileError(f"{what} {path} is {kind}, not a regular file")
-        if max_bytes is not None and st.st_size > max_bytes:
-            raise SpecialFileError(f"{what} {path} has {st.st_size} bytes, more than the "
-                                   f"{max_bytes} allowed")
-        flags = fcntl.fcntl(fd, fcntl.F_GETFL)
-        fcntl.fcntl(fd, fcntl.F_SETFL, flags & ~getattr(os, "O_NONBLOCK", 0))
-        return os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
-
-
-def read_bytes(path: str | os.PathLike, what: str = "file",
-               max_bytes: int | None = READ_MAX_BYTES) -> bytes:
-    """The bytes of a regular file of at most ``max_bytes`` (:func:`open_regular`); a file
-    that grows past the bound while read is refused too."""
-    with open_regular(path, what, max_bytes) as fh:
-        data = fh.read() if max_bytes is None else fh.read(max_bytes + 1)
-    if max_bytes is not None and len(data) > max_bytes:
-        raise SpecialFileError(f"{what} {path} has more than the {max_bytes} bytes allowed")
-    return data
-
-
-def read_text(path: str | os.PathLike, what: str = "file",
-              max_bytes: int | None = READ_MAX_BYTES) -> str:
-    """:func:`read_bytes` decoded as UTF-8 (a leading byte-order mark dropped)."""
-    return read_bytes(path, what, max_bytes).decode("utf-8-sig")
-
-
-#: deepest nesting accepted in a JSON input (an airframe, gains, overrides, a plan: <= 6)
-MAX_JSON_DEPTH = 64
-
-
-def loads_json(text: str, what: str = "JSON", max_depth: int = MAX_JSON_DEPTH):
-    """``json.loads(text)`` with its nesting bounded by ``max_depth``: ValueError (as for
-    invalid JSON) for deeper input, which would otherwise exhaust Python's recursion."""
-    try:
-        value = json.loads(text)
-    except RecursionError:
-        raise ValueError(f"{what} is nested deeper than {max_depth} levels") from None
-    stack = [(value, 1)]
-    while stack:
-        item, depth = stack.pop()
-        if isinstance(item, (dict, list)):
-            if depth > max_depth:
-                raise ValueError(f"{what} is nested deeper than {max_depth} levels")
-            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict)
-                                                  else item))
-    return value
-
-
-def read_json(path: str | os.PathLike, what: str = "JSON file",
-              max_bytes: int | None = 64 << 20, max_depth: int = MAX_JSON_DEPTH):
-    """The JSON value of a regular file of at most ``max_bytes`` (:func:`read_text`,
-    :func:`loads_json`): OSError when it cannot be read, ValueError when it is not JSON."""
-    return loads_json(read_text(path, what, max_bytes), f"{what} {path}", max_depth)

@@ -22,14 +22,14 @@ nearest known one; every value is checked by ``Airframe`` (ConfigError naming th
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import os
 from dataclasses import fields
 from pathlib import Path
 
 from rampnet.errors import ConfigError
-from rampnet.fileio import atomic_write_text, json_text, loads_json, read_text
-from rampnet.filekind import require_kind
+from rampnet.filekind import loads_json, read_text, require_kind
 from rampnet.quadrotor.params import Airframe, layout_positions
 
 #: the largest airframe file read, bytes (a few hundred are plenty)
@@ -138,5 +138,5 @@ def airframe_mapping(path: str | os.PathLike) -> dict:
 def save_airframe(airframe: Airframe, path: str | os.PathLike) -> Path:
     """Write ``airframe`` as JSON (every field, the inverse of :func:`load_airframe`)."""
     path = Path(path)
-    atomic_write_text(path, json_text(airframe.to_dict(), indent=2))
+    path.write_text(json.dumps(airframe.to_dict(), indent=2, allow_nan=False) + "\n")
     return path
