@@ -331,6 +331,10 @@ def airframe_file(tmp_path):
 
 IGNORED = {
     "fly --adapt with pid": (["fly", "--controller", "pid", "--adapt", "observer"], "--adapt"),
+    "fly --model with nominal-mpc": (["fly", "--controller", "nominal-mpc", "--model",
+                                      "{airframe}"], "--model"),
+    "fly --model with ideal-mpc": (["fly", "--controller", "ideal-mpc", "--model",
+                                    "{airframe}"], "--model"),
     "import --holdout-out without --holdout": (
         ["import", "--csv", "{csv}", "--dt", "0.05", "--out", "{tmp}/D.npz", "--holdout-out",
          "{tmp}/H.npz"], "--holdout-out"),
@@ -361,3 +365,26 @@ def test_an_option_that_would_be_unused_is_refused(case, tmp_path, hover_csv, ai
     err = capsys.readouterr().err
     assert f"{flag} = " in err, err
     assert not (tmp_path / "D.npz").exists() and not (tmp_path / "s" / "results.jsonl").exists()
+
+
+def _gain_names():
+    from dataclasses import fields
+
+    from rampnet.control.pid import PidGains
+
+    return [f.name for f in fields(PidGains)]
+
+
+@pytest.mark.parametrize("missing", ["all"] + _gain_names())
+def test_a_gains_file_missing_a_gain_is_refused_not_filled_with_defaults(tmp_path, missing):
+    """``{"gains": {}}`` flew the default gains silently (issue 34)."""
+    from rampnet.control.pid import GAINS_FILE, PidGains
+
+    gains = json.loads(Path(GAINS_FILE).read_text())["gains"]
+    kept = {} if missing == "all" else {k: v for k, v in gains.items() if k != missing}
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps({"gains": kept}))
+    with pytest.raises(ConfigError, match="every gain"):
+        PidGains.load(path)
+    path.write_text(json.dumps({"gains": gains}))
+    assert PidGains.load(path) == PidGains.load()

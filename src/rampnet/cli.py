@@ -333,6 +333,13 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.adapt != "off" and args.controller == "pid":  # no option silently ignored
         raise ConfigError("--adapt", args.adapt, "off with --controller pid (online "
                           "adaptation adapts an MPC's model; the PID has none)")
+    from rampnet.registry import MODEL_OF_CONTROLLER
+
+    if args.model is not None and args.controller not in MODEL_OF_CONTROLLER \
+            and args.controller != "pid":
+        raise ConfigError("--model", str(args.model), f"absent with --controller "
+                          f"{args.controller} (it flies no model file; --model is for "
+                          f"{', '.join(MODEL_OF_CONTROLLER)} and pid's gains)")
     if args.model:
         check_input(args.model, "--model")
     if args.out is not None:

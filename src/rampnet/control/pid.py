@@ -99,6 +99,11 @@ class PidGains:
             raise ConfigError("pid gains file", str(path), f"readable JSON ({exc})") from None
         if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
             raise ConfigError("pid gains file", str(path), 'a JSON object with "gains"')
+        missing = sorted({f.name for f in fields(cls)} - set(data["gains"]))
+        if missing and set(data["gains"]) <= {f.name for f in fields(cls)}:
+            raise ConfigError("pid gains file", str(path), f"every gain (missing: "
+                              f"{', '.join(missing)}; a file never falls back on defaults "
+                              "silently; rampnet tune-pid writes a complete one)")
         return cls.from_dict(data["gains"])
 
 
