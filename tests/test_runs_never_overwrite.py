@@ -171,6 +171,23 @@ def test_every_json_file_rampnet_writes_goes_through_the_strict_writer():
     assert not found, found
 
 
+def test_a_results_row_is_strict_json_on_disk_and_nan_again_when_read(tmp_path):
+    """results.jsonl held NaN (strict parsers, jq among them, refuse it); on disk a
+    non-finite value is null with its reason, read back it is the float it was."""
+    from rampnet.experiments.store import ResultStore, load_results
+
+    row = {"key": "a", "kind": "latency", "status": "ok", "stop_reason": "completed",
+           "wall_s": math.nan, "latency": {"pinn": {"mean_s": math.inf, "runs": [1.0, math.nan]}}}
+    ResultStore(tmp_path).append(row)
+    line = (tmp_path / "results.jsonl").read_text()
+    stored = strict_loads(line)
+    assert stored["wall_s"] is None and stored["null_reasons"]["wall_s"].startswith("nan")
+    back = load_results(tmp_path)[0]
+    assert math.isnan(back["wall_s"]) and back["latency"]["pinn"]["mean_s"] == math.inf
+    assert math.isnan(back["latency"]["pinn"]["runs"][1]) and "null_reasons" not in back
+    assert not back["status"].startswith("refused")  # its checksum covers the stored form
+
+
 @pytest.mark.parametrize("writer", ["airframe", "pid gains", "sweep config"])
 def test_each_json_writer_writes_strict_json(tmp_path, writer):
     from rampnet.quadrotor import hummingbird

@@ -266,14 +266,53 @@ def _strict(value, path: str, reasons: dict, known: dict):
     return value
 
 
+def strict_value(obj, reasons: dict | None = None):
+    """``obj`` as strict JSON values: a dict gets every non-finite float replaced by None and
+    ``null_reasons`` (path -> what it was and why) added, as :func:`json_text` writes it."""
+    found: dict = {}
+    clean = _strict(obj, "", found, {**NULL_REASONS, **(reasons or {})})
+    if found and isinstance(clean, dict):
+        clean[NULL_REASONS_KEY] = {**clean.get(NULL_REASONS_KEY, {}), **found}
+    return clean
+
+
+def restore_nonfinite(obj: dict) -> dict:
+    """The inverse of :func:`strict_value` for a dict read back: every value named by a path
+    of ``null_reasons`` (``a.b``, ``x[1]``) that is null gets its float back (nan, inf, -inf,
+    from the reason's first word), and ``null_reasons`` is dropped."""
+    import copy
+    import re
+
+    reasons = obj.get(NULL_REASONS_KEY)
+    if not isinstance(reasons, dict):
+        return obj
+    out = copy.deepcopy({k: v for k, v in obj.items() if k != NULL_REASONS_KEY})
+    for path, why in reasons.items():
+        value = {"nan": float("nan"), "inf": float("inf"), "-inf": float("-inf")}.get(
+            str(why).split(":", 1)[0])
+        steps = [int(i) if i else k for k, i in re.findall(r"([^.\[\]]+)|\[(\d+)\]", str(path))]
+        node = out
+        for step in steps[:-1]:
+            try:
+                node = node[step]
+            except (KeyError, IndexError, TypeError):
+                node = None
+                break
+        if value is None or not steps or not isinstance(node, (dict, list)):
+            continue
+        try:
+            if node[steps[-1]] is None:
+                node[steps[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            pass
+    return out
+
+
 def json_text(obj, *, indent: int | None = 2, sort_keys: bool = False,
               reasons: dict | None = None) -> str:
     """Strict JSON text of ``obj`` (RFC 8259: no NaN / Infinity, which strict parsers refuse),
     ending in a newline: every non-finite float becomes ``null`` and, when ``obj`` is a dict,
     ``obj["null_reasons"][path]`` says what it was and why it is missing (``reasons`` maps a
     key to its reason; default :data:`NULL_REASONS`). The one writer of rampnet's JSON files."""
-    found: dict = {}
-    clean = _strict(obj, "", found, {**NULL_REASONS, **(reasons or {})})
-    if found and isinstance(clean, dict):
-        clean[NULL_REASONS_KEY] = {**clean.get(NULL_REASONS_KEY, {}), **found}
+    clean = strict_value(obj, reasons)
     return json.dumps(clean, indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n"

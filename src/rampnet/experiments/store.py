@@ -31,7 +31,7 @@ from pathlib import Path
 
 from rampnet.errors import NORMAL_STOPS, RampnetError
 from rampnet.fileio import (atomic_write, file_sha256, open_nofollow, open_regular, pid_alive,
-                            read_text, rename)
+                            read_text, rename, restore_nonfinite, strict_value)
 
 log = logging.getLogger(__name__)
 
@@ -84,9 +84,7 @@ def _jsonable(value):
         return str(value)
     if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
         return _jsonable(value.tolist())
-    if isinstance(value, float) and not math.isfinite(value):
-        return value  # json writes NaN / Infinity, Python reads them back
-    return value
+    return value  # a non-finite float: null + its reason on disk (fileio.strict_value)
 
 
 def row_checksum(row: dict) -> str:
@@ -120,9 +118,9 @@ class ResultStore:
         if "key" not in row:
             raise ValueError("a result row needs a 'key'")
         self.dir.mkdir(parents=True, exist_ok=True)
-        row = _jsonable(row)
+        row = strict_value(_jsonable(row))  # strict JSON: a NaN is null + its reason
         row[ROW_CHECKSUM] = row_checksum(row)
-        data = (json.dumps(row, sort_keys=True) + "\n").encode()
+        data = (json.dumps(row, sort_keys=True, allow_nan=False) + "\n").encode()
         fd = open_nofollow(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT)
         try:
             size = self._repair_tail(fd)
@@ -236,11 +234,11 @@ def load_results(out_dir: str | os.PathLike, name: str = RESULTS_JSONL) -> list[
                             path, n)
                 continue
             if isinstance(row, dict) and isinstance(row.get("key"), str):
-                why = check_row(row)
+                why = check_row(row)  # the row as stored: its checksum covers null_reasons
                 if why is not None:
                     bad += 1
                     row = refused(row, why)
-                rows[row["key"]] = row
+                rows[row["key"]] = restore_nonfinite(row)  # NaN again, as it was appended
     if bad:
         log.warning("%s: %d row(s) refused (checksum or values); their tasks run again",
                     path, bad)
