@@ -315,7 +315,8 @@ def test_no_file_is_read_outside_the_one_opener():
             continue
         for n in _raw_reads(path.read_text()):
             line = path.read_text().splitlines()[n - 1]
-            if rel in KERNEL_FILES and "/proc" in line or "# not a read:" in line:
+            if rel in KERNEL_FILES and "/proc" in line or "# not a read:" in line \
+                    or "# package data:" in line:  # importlib.resources, never a user's path
                 continue
             found.append(f"{rel}:{n}: {line.strip()}")
     assert not found, "\n".join(found)

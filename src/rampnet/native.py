@@ -65,8 +65,9 @@ def compiled_library(source: str, stem: str, root: Path,
 def package_sources(package: str, *names: str) -> str:
     """The text of the package data files ``names`` (paths relative to ``package``, e.g.
     ``"c/window.c"``), joined in order into one C source."""
-    root = resources.files(package)
-    return "\n".join(root.joinpath(name).read_text(encoding="utf-8") for name in names)
+    root = resources.files(package)  # package data: importlib's reader, never a user's path
+    return "\n".join(root.joinpath(name).read_text(encoding="utf-8")  # package data:
+                     for name in names)
 
 
 __all__ = ["compiled_library", "default_cache_root", "package_sources", "source_digest"]
