@@ -14,7 +14,6 @@ than :data:`MAP_DEPARTURE`.
 """
 from __future__ import annotations
 
-import json
 import logging
 import math
 from pathlib import Path
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError
+from rampnet.fileio import read_json
 from rampnet.learning.log_import import (MAX_MAP_SCALE, LogTable, clean_table, fit_thrust_map,
                                          thrust_impulse)
 from rampnet.quadrotor.params import Airframe
@@ -152,7 +152,7 @@ def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
                               "commands (its metadata has no thrust_map)")
     elif path.suffix.lower() == ".json":
         try:
-            fit = json.loads(path.read_text())
+            fit = read_json(path, "--thrust-map", 1 << 20)  # the one opener: bounded
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise ConfigError("--thrust-map", str(path), f"a readable JSON file ({exc})") \
                 from None
@@ -165,7 +165,7 @@ def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
     for name, value, ok in (("scale", scale, lambda v: 0 < v <= MAX_MAP_SCALE),
                             ("curve", curve, lambda v: 0 <= v <= 1)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value) or not ok(value):
+                or not -1e300 < value < 1e300 or not ok(value):  # nan fails; no int overflow
             raise ConfigError(f"--thrust-map {path}: {name}", value,
                               f"(0, {MAX_MAP_SCALE:g}]" if name == "scale" else "[0, 1]")
     full = fit.get("full_command_N")
