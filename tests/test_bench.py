@@ -15,6 +15,8 @@ SMOKE_ARGS = {
     "bench_latency.py": ["--repeats", "5", "--hidden", "8", "8", "--json", "{tmp}/lat.json",
                          "--write", "{tmp}/perf.md"],
     "bench_mpc.py": ["--repeats", "1", "--write", "{tmp}/perf.md"],
+    "bench_startup.py": ["--before", "HEAD", "--repeats", "1", "--write", "{tmp}/perf.md"],
+    "profile_flight.py": ["--duration", "2", "--top", "3"],  # prints a profile, writes nothing
     "bench_train.py": ["--repeats", "2", "--n-points", "120", "--hidden", "8", "8", "--lbfgs",
                        "--lbfgs-epochs", "1", "--train", "--train-epochs", "5",
                        "--write", "{tmp}/perf.md"],
@@ -34,7 +36,8 @@ def test_bench_script_runs(script, tmp_path):
     run = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=tmp_path,
                          env=env, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    section = script.removesuffix(".py")
-    assert f"<!-- {section}:start -->" in (tmp_path / "perf.md").read_text()
+    if "--write" in args:
+        section = script.removesuffix(".py")
+        assert f"<!-- {section}:start -->" in (tmp_path / "perf.md").read_text()
     if script == "bench_latency.py":
         assert json.loads((tmp_path / "lat.json").read_text())

@@ -27,6 +27,9 @@ import numpy as np
 
 from rampnet.errors import ConfigError
 from rampnet.fileio import read_text
+from rampnet.learning.thrust_map import (MAX_MAP_SCALE, apply_map, fit_thrust_map,  # noqa: F401
+                                         fit_vehicle_map, flight_scale, thrust_impulse,
+                                         warn_departures)
 from rampnet.learning.dataset import (MAX_CSV_BYTES, TransitionDataset, check_columns,
                                       check_comments, csv_rows)
 from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
@@ -40,10 +43,6 @@ NAMED_QUAT = ("qw", "qx", "qy", "qz")
 POSITIONAL_QUAT = ("q0", "q1", "q2", "q3")
 THRUST_COLUMNS = ("T0", "T1", "T2", "T3")
 COMMAND_COLUMNS = ("m0", "m1", "m2", "m3")
-#: a fitted thrust map may need at most this factor on T_max at full command: 10 % covers the
-#: fit's own error over a minute of hover (its residual) and a fresh battery; beyond it, the
-#: log's hover cannot be held within the rotors' max thrust (wrong range or airframe)
-MAX_MAP_SCALE = 1.1
 #: flight metadata rampnet writes itself (provenance): a ``# key = value`` comment may not set
 #: them (``# csv = /etc/passwd`` or ``# source = sim`` replaced the recorded values)
 PROVENANCE_KEYS = frozenset({
@@ -159,58 +158,6 @@ def read_flight_csv(path: str | os.PathLike, quat_order: str | None = None,
     meta.update({"quat_columns": ",".join(quat), "quat_order": quat_order or "wxyz",
                  "rate_frame": rate_frame, "inputs": kind})
     return LogTable(col["t"], x, u, kind, meta, lines_of)
-
-
-def thrust_impulse(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
-                   curve: float = 1.0) -> tuple[float, float, np.ndarray]:
-    """The two sides of :func:`fit_thrust_map`'s balance over one flight: ``need = m
-    (v_z,end - v_z,start + g duration)`` (N s), ``have = sum_i dt_i R33_i sum_r T_max,r
-    f(c_ir)`` (N s per unit scale), and the per-row lift (K,) (N per unit scale)."""
-    if not 0.0 <= curve <= 1.0:
-        raise ConfigError("--thrust-curve", curve, "a number in [0, 1] (1: T ~ c^2, 0: T ~ c)")
-    r33 = 1.0 - 2.0 * (x[:, 4] ** 2 + x[:, 5] ** 2)
-    lift = r33 * ((curve * c**2 + (1.0 - curve) * c) @ airframe.max_thrusts)
-    need = airframe.mass * (x[-1, 9] - x[0, 9] + airframe.gravity * (t[-1] - t[0]))
-    return float(need), float(np.sum(lift[:-1] * np.diff(t))), lift
-
-
-def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
-                   curve: float = 1.0) -> dict:
-    """Fit the scale of the thrust map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve)
-    c_i)`` (c in [0, 1]; ``curve`` = 1: thrust quadratic in the command, as thrust ~ rotor
-    speed^2 with speed ~ command; 0: linear) so that the log's vertical motion is the nominal
-    ODE's: over the whole log, ``m (v_z,end - v_z,start + g duration) = scale * sum_i dt_i
-    R33_i sum_r T_max,r f(c_ir)`` (the commands held between rows, R33 the body z axis's
-    vertical component). Integrating v_z instead of differentiating it makes the fit immune to
-    velocity noise; drag and wind average out over a flight that ends near where it began.
-
-    Returns ``{"scale", "curve", "residual_mps2", "full_command_N"}``: residual = RMS over
-    log rows of the vertical acceleration (from consecutive velocities) the fitted map leaves
-    unexplained. ConfigError when the map cannot hold the log's hover within the rotors' max
-    thrust (scale beyond :data:`MAX_MAP_SCALE`), naming the row that needs the most thrust,
-    or when the commands never lift.
-    """
-    tmax = airframe.max_thrusts
-    dt = np.diff(t)
-    need, have, lift = thrust_impulse(t, x, c, airframe, curve)
-    if not have > 0:
-        raise ConfigError("thrust map", "the commands never lift (sum of f(c) = 0)",
-                          "motor commands that hold the flight up")
-    scale = need / have
-    a_meas = np.diff(x[:, 9]) / dt
-    a_pred = scale * lift[:-1] / airframe.mass - airframe.gravity
-    residual = float(np.sqrt(np.mean((a_meas - a_pred) ** 2)))
-    if not (np.isfinite(scale) and 0 < scale <= MAX_MAP_SCALE):
-        row = int(np.argmax(c.max(axis=1)))
-        raise ConfigError("thrust map", f"scale {scale:.4g} (full command = {scale:.3g} x "
-                          f"T_max = {scale * float(tmax.max()):.4g} N)",
-                          f"a map that holds the log's hover within the rotors' max thrust "
-                          f"T_max = {float(tmax.max()):.4g} N (scale in (0, {MAX_MAP_SCALE:g}]; "
-                          f"row {row} commands {c[row].round(4).tolist()}): is --command-range "
-                          "or the airframe right?")
-    return {"scale": float(scale), "curve": float(curve), "residual_mps2": residual,
-            "full_command_N": (scale * tmax).tolist(),
-            "law": "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"}
 
 
 def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dict:
@@ -330,7 +277,6 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
     airframe = airframe or hummingbird()
     rules = rules or DataRules()
     thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
-    from rampnet.learning.thrust_map import vehicle_map, warn_departures
 
     fails = list(failed or [])
     names = [Path(str(t.meta.get("csv") or t.meta.get("ulog") or "log")).name
@@ -391,6 +337,40 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
     return data, seen
 
 
+def vehicle_map(tables: list[LogTable], names: list[str], airframe: Airframe, rules,
+                velocity: str, curve: float, given: dict | None = None,
+                holdout: tuple[str, str] | None = None) -> dict | None:
+    """The map every flight with commands of an import gets: ``given``, else fitted on the
+    training flights (those ``holdout`` does not hold out) cleaned as the import cleans them
+    (:func:`clean_table`). None where no flight has commands,
+    or where one flight without a holdout fits its own (the same map, with the import's
+    diagnostics of a failing fit)."""
+    commands = [i for i, t in enumerate(tables) if t.input_kind == "command"]
+    if given is not None:
+        if not commands:
+            log.warning("--thrust-map: the flights give thrusts in N (T0..T3, or PX4 "
+                        "CA_ROTOR thrust coefficients), not commands: the map is not used")
+        return dict(given)
+    if not commands or (holdout is None and len(commands) == 1):
+        return None
+    train = [i for i in commands
+             if holdout is None or str(tables[i].meta.get(holdout[0])) != str(holdout[1])]
+    if not train:
+        raise ConfigError("--holdout", f"{holdout[0]}={holdout[1]}", "training flights with "
+                          "motor commands to fit the vehicle's thrust map on (every flight "
+                          "with commands is held out; give --thrust-map FROM)")
+    flights = []
+    for i in train:
+        try:
+            t, x, u, _ = clean_table(tables[i], rules, velocity)
+        except ConfigError:
+            continue  # the import reports this flight's failure with every other one
+        flights.append((names[i], t, x, u))
+    if not flights:
+        return None
+    return fit_vehicle_map(flights, airframe, curve)
+
+
 def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
     """A log's rows cleaned before resampling: (t, x, u, held) with held samples bridged and
     velocities derived (:mod:`rampnet.learning.log_clean`; ``held`` its counts). ConfigError
@@ -449,7 +429,6 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
                 else f"t = {tk:.6g} s")
 
     if table.input_kind == "command" and thrust_map is not None:
-        from rampnet.learning.thrust_map import apply_map, flight_scale
 
         meta["thrust_map"] = thrust_map
         meta["thrust_scale_flight"] = flight_scale(t, x, u, airframe, thrust_map["curve"])

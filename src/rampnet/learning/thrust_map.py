@@ -2,13 +2,13 @@
 unchanged to held-out flights (``rampnet import --holdout`` / ``--thrust-map FROM``).
 
 A map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve) c_i)`` turns motor commands c in
-[0, 1] into rotor thrusts. Fitted on one flight (:func:`~rampnet.learning.log_import.
-fit_thrust_map`), the scale absorbs whatever that flight's vertical motion needs: on a
-held-out flight that is the leak of issue 31 (a held-out 12 m/s wind flight fitted 0.575
-against 0.66-0.70 on the training flights, hiding a 4.8 N vertical force a model was meant to
-predict). So the vehicle's map is fitted once, on the training flights together
-(:func:`fit_vehicle_map`: the vertical impulse balance of fit_thrust_map summed over them),
-and every flight, held out or not, gets it. Each flight's own scale is kept as a diagnostic
+[0, 1] into rotor thrusts. Fitted on one flight (:func:`fit_thrust_map`), the scale absorbs
+whatever that flight's vertical motion needs: on a held-out flight that is the leak of
+issue 31 (a held-out 12 m/s wind flight fitted 0.575 against 0.66-0.70 on the training
+flights, hiding a 4.8 N vertical force a model was meant to predict). So the vehicle's map
+is fitted once, on the training flights together (:func:`fit_vehicle_map`: the vertical
+impulse balance of fit_thrust_map summed over them), and every flight, held out or not, gets
+it. Each flight's own scale is kept as a diagnostic
 (``thrust_scale_flight`` in its metadata), warned of where it departs from the map by more
 than :data:`MAP_DEPARTURE`.
 """
@@ -22,8 +22,6 @@ import numpy as np
 
 from rampnet.errors import ConfigError
 from rampnet.fileio import read_json
-from rampnet.learning.log_import import (MAX_MAP_SCALE, LogTable, clean_table, fit_thrust_map,
-                                         thrust_impulse)
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -36,6 +34,64 @@ MAP_DEPARTURE = 0.05
 LAW = "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"
 
 
+#: a fitted thrust map may need at most this factor on T_max at full command: 10 % covers the
+#: fit's own error over a minute of hover (its residual) and a fresh battery; beyond it, the
+#: log's hover cannot be held within the rotors' max thrust (wrong range or airframe)
+MAX_MAP_SCALE = 1.1
+
+
+def thrust_impulse(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
+                   curve: float = 1.0) -> tuple[float, float, np.ndarray]:
+    """The two sides of :func:`fit_thrust_map`'s balance over one flight: ``need = m
+    (v_z,end - v_z,start + g duration)`` (N s), ``have = sum_i dt_i R33_i sum_r T_max,r
+    f(c_ir)`` (N s per unit scale), and the per-row lift (K,) (N per unit scale)."""
+    if not 0.0 <= curve <= 1.0:
+        raise ConfigError("--thrust-curve", curve, "a number in [0, 1] (1: T ~ c^2, 0: T ~ c)")
+    r33 = 1.0 - 2.0 * (x[:, 4] ** 2 + x[:, 5] ** 2)
+    lift = r33 * ((curve * c**2 + (1.0 - curve) * c) @ airframe.max_thrusts)
+    need = airframe.mass * (x[-1, 9] - x[0, 9] + airframe.gravity * (t[-1] - t[0]))
+    return float(need), float(np.sum(lift[:-1] * np.diff(t))), lift
+
+
+def fit_thrust_map(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe,
+                   curve: float = 1.0) -> dict:
+    """Fit the scale of the thrust map ``T_i = scale * T_max,i * (curve c_i^2 + (1 - curve)
+    c_i)`` (c in [0, 1]; ``curve`` = 1: thrust quadratic in the command, as thrust ~ rotor
+    speed^2 with speed ~ command; 0: linear) so that the log's vertical motion is the nominal
+    ODE's: over the whole log, ``m (v_z,end - v_z,start + g duration) = scale * sum_i dt_i
+    R33_i sum_r T_max,r f(c_ir)`` (the commands held between rows, R33 the body z axis's
+    vertical component). Integrating v_z instead of differentiating it makes the fit immune to
+    velocity noise; drag and wind average out over a flight that ends near where it began.
+
+    Returns ``{"scale", "curve", "residual_mps2", "full_command_N"}``: residual = RMS over
+    log rows of the vertical acceleration (from consecutive velocities) the fitted map leaves
+    unexplained. ConfigError when the map cannot hold the log's hover within the rotors' max
+    thrust (scale beyond :data:`MAX_MAP_SCALE`), naming the row that needs the most thrust,
+    or when the commands never lift.
+    """
+    tmax = airframe.max_thrusts
+    dt = np.diff(t)
+    need, have, lift = thrust_impulse(t, x, c, airframe, curve)
+    if not have > 0:
+        raise ConfigError("thrust map", "the commands never lift (sum of f(c) = 0)",
+                          "motor commands that hold the flight up")
+    scale = need / have
+    a_meas = np.diff(x[:, 9]) / dt
+    a_pred = scale * lift[:-1] / airframe.mass - airframe.gravity
+    residual = float(np.sqrt(np.mean((a_meas - a_pred) ** 2)))
+    if not (np.isfinite(scale) and 0 < scale <= MAX_MAP_SCALE):
+        row = int(np.argmax(c.max(axis=1)))
+        raise ConfigError("thrust map", f"scale {scale:.4g} (full command = {scale:.3g} x "
+                          f"T_max = {scale * float(tmax.max()):.4g} N)",
+                          f"a map that holds the log's hover within the rotors' max thrust "
+                          f"T_max = {float(tmax.max()):.4g} N (scale in (0, {MAX_MAP_SCALE:g}]; "
+                          f"row {row} commands {c[row].round(4).tolist()}): is --command-range "
+                          "or the airframe right?")
+    return {"scale": float(scale), "curve": float(curve), "residual_mps2": residual,
+            "full_command_N": (scale * tmax).tolist(),
+            "law": "T_i = scale * T_max_i * (curve * c^2 + (1 - curve) * c)"}
+
+
 def apply_map(fit: dict, c: np.ndarray, airframe: Airframe) -> np.ndarray:
     """Rotor thrusts (K, 4) N of commands ``c`` (K, 4) in [0, 1] by the map ``fit``."""
     a = fit["curve"]
@@ -44,8 +100,8 @@ def apply_map(fit: dict, c: np.ndarray, airframe: Airframe) -> np.ndarray:
 
 def fit_vehicle_map(flights: list, airframe: Airframe, curve: float = 1.0) -> dict:
     """The vehicle's map from ``flights`` ``[(name, t (K,), x (K, 13), c (K, 4)), ...]``
-    together: ``scale = sum_f need_f / sum_f have_f`` (:func:`~rampnet.learning.log_import.
-    thrust_impulse`; one flight: :func:`~rampnet.learning.log_import.fit_thrust_map` itself).
+    together: ``scale = sum_f need_f / sum_f have_f`` (:func:`thrust_impulse`; one flight:
+    :func:`fit_thrust_map` itself).
     Returns ``{"scale", "curve", "residual_mps2", "full_command_N", "law", "fitted_on"}``
     (residual: RMS over every row of the vertical acceleration the map leaves unexplained).
     ConfigError when the commands never lift or the map needs more than
@@ -85,40 +141,6 @@ def flight_scale(t: np.ndarray, x: np.ndarray, c: np.ndarray, airframe: Airframe
     None where its commands never lift."""
     need, have, _ = thrust_impulse(t, x, c, airframe, curve)
     return float(need / have) if have > 0 else None
-
-
-def vehicle_map(tables: list[LogTable], names: list[str], airframe: Airframe, rules,
-                velocity: str, curve: float, given: dict | None = None,
-                holdout: tuple[str, str] | None = None) -> dict | None:
-    """The map every flight with commands of an import gets: ``given``, else fitted on the
-    training flights (those ``holdout`` does not hold out) cleaned as the import cleans them
-    (:func:`~rampnet.learning.log_import.clean_table`). None where no flight has commands,
-    or where one flight without a holdout fits its own (the same map, with the import's
-    diagnostics of a failing fit)."""
-    commands = [i for i, t in enumerate(tables) if t.input_kind == "command"]
-    if given is not None:
-        if not commands:
-            log.warning("--thrust-map: the flights give thrusts in N (T0..T3, or PX4 "
-                        "CA_ROTOR thrust coefficients), not commands: the map is not used")
-        return dict(given)
-    if not commands or (holdout is None and len(commands) == 1):
-        return None
-    train = [i for i in commands
-             if holdout is None or str(tables[i].meta.get(holdout[0])) != str(holdout[1])]
-    if not train:
-        raise ConfigError("--holdout", f"{holdout[0]}={holdout[1]}", "training flights with "
-                          "motor commands to fit the vehicle's thrust map on (every flight "
-                          "with commands is held out; give --thrust-map FROM)")
-    flights = []
-    for i in train:
-        try:
-            t, x, u, _ = clean_table(tables[i], rules, velocity)
-        except ConfigError:
-            continue  # the import reports this flight's failure with every other one
-        flights.append((names[i], t, x, u))
-    if not flights:
-        return None
-    return fit_vehicle_map(flights, airframe, curve)
 
 
 def warn_departures(vehicle: dict, names: list[str], flights: list[dict]) -> None:
@@ -181,5 +203,5 @@ def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
             **({"fitted_on": fit["fitted_on"]} if "fitted_on" in fit else {})}
 
 
-__all__ = ["apply_map", "fit_vehicle_map", "flight_scale", "vehicle_map", "warn_departures",
-           "load_thrust_map", "MAP_DEPARTURE", "LAW"]
+__all__ = ["apply_map", "fit_thrust_map", "fit_vehicle_map", "flight_scale", "thrust_impulse",
+           "warn_departures", "load_thrust_map", "MAP_DEPARTURE", "MAX_MAP_SCALE", "LAW"]
