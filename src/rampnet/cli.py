@@ -690,6 +690,31 @@ def _counts_line(counts: dict) -> str:
     return ", ".join(said)
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from rampnet.evaluation import evaluate_files, write_outputs
+    from rampnet.learning.evaluate import format_evaluation
+
+    out = args.out or Path("runs") / f"evaluate-{args.data.stem}"
+    check_output(out, "--out", folder=True)
+    check_input(args.data, "--data")
+    for m in args.model:
+        check_input(m, "--model")
+    check_distinct({"--data": args.data, **{f"--model {m}": m for m in args.model}},
+                   {}, {"--out": out})
+    check_no_links(out, "--out")
+    ev, kinds = evaluate_files(args.data, args.model, args.horizon, args.by)
+    js, png = write_outputs(ev, out, kinds, {"data": str(args.data),
+                                             "models": [str(m) for m in args.model]})
+    sys.stdout.write(f"open-loop RMSE of each state group's error norm on {args.data}: "
+                     f"{ev.n_windows} windows of {ev.horizon_steps} steps of {ev.dt:g} s in "
+                     f"{len(ev.flights)} flights; (P %) = P % of nominal's. {js.name} also "
+                     "has every step, the mean error norm, per flight"
+                     + (f" and per {args.by}" if args.by else "") + "\n")
+    sys.stdout.write(format_evaluation(ev) + "\n")
+    sys.stdout.write(f"json: {js}\nplot: {png}\n")
+    return EXIT_OK
+
+
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
     from rampnet.pid_tune import tune_pid
 
@@ -1141,6 +1166,23 @@ def build_parser() -> argparse.ArgumentParser:
                          "earlier import, or a .json {scale, curve}) instead of fitting one: "
                          "for held-out flights imported on their own")
     im.set_defaults(func=_cmd_import)
+
+    ev = sub.add_parser("evaluate", help="open-loop errors of model files on a (held-out) "
+                                         "dataset against the nominal model: table and plot")
+    ev.add_argument("--data", type=Path, required=True,
+                    help="dataset (rampnet import / collect; e.g. the --holdout-out file)")
+    ev.add_argument("--model", type=Path, action="append", required=True,
+                    help="a model file of any kind (pinn, pinn-id, knode, gp) for the "
+                         "dataset's airframe and step; repeatable. One trained behind a "
+                         "rotor lag is given the dataset through the same lag")
+    ev.add_argument("--horizon", type=_bounded_float("--horizon", 60.0), default=0.5,
+                    help="longest open-loop prediction, s (every step up to it is evaluated)")
+    ev.add_argument("--by", metavar="KEY",
+                    help="also per value of this flight-metadata key (e.g. condition)")
+    ev.add_argument("--out", type=Path,
+                    help="folder for evaluate.json and evaluate.png (default "
+                         "runs/evaluate-DATA)")
+    ev.set_defaults(func=_cmd_evaluate)
 
     tp = sub.add_parser("tune-pid", help="tune the PID gains, from the committed ones (prints both scores)")
     tp.add_argument("--out", type=Path, default=Path("pid_gains.json"),

@@ -4,8 +4,10 @@
   time (ramp-up shaded, RMSE in the legend, fallback steps and the crash marked) and rotor
   thrusts (with ``T_max``).
 * :func:`plot_loss_curves` -- log-scale loss per term over epochs.
+* :func:`plot_horizon_errors` -- open-loop error against horizon per state group, a line per
+  model (``rampnet evaluate``).
 
-Both write atomically (:func:`rampnet.fileio.atomic_write`), so an interrupted run
+All write atomically (:func:`rampnet.fileio.atomic_write`), so an interrupted run
 never leaves a truncated PNG behind.
 """
 from __future__ import annotations
@@ -260,5 +262,53 @@ def plot_loss_curves(history: dict[str, list[float]], path, title: str | None = 
     ax.set_title(title or "training loss")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=9)
+    fig.tight_layout()
+    return _save_atomic(fig, path)
+
+
+def plot_horizon_errors(horizons_s, curves: dict[str, dict[str, np.ndarray]],
+                        units: dict[str, str], path, title: str | None = None) -> Path:
+    """Write a PNG of open-loop error against the prediction horizon: one panel per state
+    group, one line per model (``rampnet evaluate``).
+
+    Args:
+        horizons_s: (H,) horizons, s.
+        curves: model name -> group -> (H,) error (e.g. RMSE) in ``units[group]``; the first
+            model (the baseline, nominal) is drawn dashed black, its variants ("nominal (..)")
+            dotted grey; non-finite values are gaps.
+        path: PNG to write (atomically).
+    """
+    h = np.asarray(horizons_s, dtype=np.float64)
+    if h.ndim != 1 or h.size == 0:
+        raise ShapeError("horizons_s", h.shape, "(H,) with H >= 1")
+    if not curves:
+        raise ValueError("curves must name at least one model")
+    fig = _new_figure(size_px=(1400, 900))
+    groups = list(units)
+    colors = iter(("tab:red", "tab:purple", "tab:blue", "tab:green", "tab:orange", "tab:brown",
+                   "tab:pink", "tab:olive", "tab:cyan", "tab:gray"))
+    first = next(iter(curves))
+    styles = {}
+    for i, name in enumerate(curves):  # the baseline, and its variants ("nominal (lag ..)")
+        styles[name] = (dict(color="k", linestyle="--", linewidth=1.8, zorder=3) if i == 0 else
+                        dict(color="0.45", linestyle=":", linewidth=1.8, zorder=3)
+                        if name.startswith(f"{first} (") else
+                        dict(color=next(colors, None), linewidth=1.4))
+    for j, g in enumerate(groups):
+        ax = fig.add_subplot(2, (len(groups) + 1) // 2, j + 1)
+        for name, by_group in curves.items():
+            y = np.asarray(by_group[g], dtype=np.float64)
+            if y.shape != h.shape:
+                raise ShapeError(f"curves[{name!r}][{g!r}]", y.shape, f"{h.shape}")
+            y = np.where(np.isfinite(y), y, np.nan)
+            ax.plot(h, y, marker="." if h.size < 30 else None, label=name, **styles[name])
+        ax.set_xlabel("horizon (s)")
+        ax.set_ylabel(f"{g} ({units[g]})")
+        ax.set_title(g)
+        ax.grid(alpha=0.3)
+        if j == 0:
+            ax.legend(fontsize=9)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     return _save_atomic(fig, path)

@@ -766,6 +766,28 @@ def motor_time_constant_of(model_file: str | Path | None) -> float:
     return float(actuator.get("motor_time_constant", 0.0))
 
 
+def model_kind_of(model_file: str | Path) -> str:
+    """The learned-model kind (:data:`KINDS`) of a model file, from its header's ``format``
+    (``rampnet.KIND/VERSION``); ModelFileError for a file of no kind rampnet trains."""
+    from rampnet.errors import ModelFileError
+    from rampnet.safefile import header_of
+
+    fmt = str(header_of(model_file).get("format", ""))
+    kind = fmt.split("/", 1)[0].removeprefix("rampnet.")
+    if not fmt.startswith("rampnet.") or kind not in KINDS:
+        raise ModelFileError(f"model file {model_file}: format {fmt!r} is not a learned model "
+                             f"of rampnet ({', '.join(f'rampnet.{k}/N' for k in KINDS)})")
+    return kind
+
+
+def load_model(model_file: str | Path, airframe: Airframe, dt: float):
+    """``(kind, DynamicsModel)`` of a model file of any learned kind (pinn, pinn-id, knode,
+    gp), loaded for ``airframe`` and step ``dt`` (refused, naming what differs, when it was
+    trained for another)."""
+    kind = model_kind_of(model_file)
+    return kind, method_of_kind(kind).make_model(airframe, dt, model_file, None)
+
+
 def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) -> dict:
     """:func:`train`, returning its summary row (the sweeps' entry point)."""
     return train(kind, data_path, out_path, **opts).summary
@@ -774,4 +796,4 @@ def train_model(kind: str, data_path: str | Path, out_path: str | Path, **opts) 
 __all__ = ["Method", "METHODS", "CONTROLLERS", "KINDS", "MODEL_OF_CONTROLLER", "MODEL_SUFFIX",
            "LABEL", "COLOR", "Trained", "method_of_kind", "train_config", "make_model", "make_controller",
            "train", "train_model", "reads_data", "resolve_train_config", "remarks", "PID_ORACLE_FED",
-           "controller_help"]
+           "controller_help", "model_kind_of", "load_model"]
