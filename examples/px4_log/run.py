@@ -9,12 +9,13 @@ their open-loop errors on the flight against the nominal model.
    PX4 SITL's estimator velocity is 1.135 x its own positions' derivative, so the velocity
    is taken from the positions.
 2. ``rampnet train pinn|pinn-id|knode|gp --preset quick`` on D.
-3. The open-loop 1-step and 5-step (0.5 s) errors of nominal and of each model on D:
-   rampnet has no ``evaluate`` command yet, so this uses the library's
-   :func:`rampnet.learning.evaluate.compare_models` (RMS of each state group's error norm).
-   The errors are **in-sample**: the log has one 11 s flight and every trainer needs at
-   least 100 transitions, so at 0.1 s nothing is left to hold out (``--window`` cuts a
-   held-out part from a longer log). ``results.md`` has the table.
+3. ``rampnet evaluate --data D.npz --model pinn.safetensors ... --horizon 0.5``: the open-loop
+   errors of nominal and of each model at every step up to 5 steps (0.5 s), per state
+   group (position, velocity, attitude as a geodesic angle, rates), as RMSE and mean error
+   norm (``evaluate/evaluate.json``, ``evaluate/evaluate.png``). The errors are
+   **in-sample**: the log has one 11 s flight and every trainer needs at least 100
+   transitions, so at 0.1 s nothing is left to hold out (``--window`` cuts a held-out part
+   from a longer log). ``results.md`` has the table.
 
 The log is a format and pipeline test, not a dynamics data set: a simulated quadrotor that
 climbs to 2.2 m and lands (about 10 s airborne, almost only vertical motion).
@@ -22,6 +23,8 @@ climbs to 2.2 m and lands (about 10 s airborne, almost only vertical motion).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import logging
 from pathlib import Path
 
@@ -38,22 +41,6 @@ def _run(argv: list[str]) -> None:
     code = rampnet(argv)
     if code != 0:
         raise SystemExit(f"rampnet {' '.join(argv)} failed (exit {code})")
-
-
-def load_models(out: Path, data) -> dict:
-    """Nominal and the four trained models of ``out`` for the dataset's airframe and step."""
-    from rampnet.models.gp import GpModel
-    from rampnet.models.knode import KnodeModel
-    from rampnet.models.nominal import NominalModel
-    from rampnet.models.pinn import PinnModel
-    from rampnet.models.pinn_id import IdPinnModel
-
-    classes = {"pinn": PinnModel, "pinn-id": IdPinnModel, "knode": KnodeModel, "gp": GpModel}
-    models = {"nominal": NominalModel(data.airframe, data.dt)}
-    for kind in KINDS:
-        models[kind] = classes[kind].load(out / f"{kind}.safetensors", airframe=data.airframe,
-                                          dt=data.dt)
-    return models
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,16 +65,15 @@ def main(argv: list[str] | None = None) -> int:
         _run(["train", kind, "--data", str(out / "D.npz"), "--out",
               str(out / f"{kind}.safetensors"), "--preset", args.preset, *extra])
 
-    from rampnet.learning.dataset import TransitionDataset
-    from rampnet.learning.evaluate import compare_models, format_table
-
-    data = TransitionDataset.load(out / "D.npz")
-    results = compare_models(load_models(out, data), data, horizons=(1, 5))
-    table = format_table(results)
+    table = io.StringIO()
+    with contextlib.redirect_stdout(table):
+        _run(["evaluate", "--data", str(out / "D.npz"), "--horizon", "0.5",
+              "--out", str(out / "evaluate"),
+              *(a for kind in KINDS for a in ("--model", str(out / f"{kind}.safetensors")))])
     (out / "results.md").write_text(
-        f"# Open-loop errors on {args.log.name}, in-sample ({len(data)} transitions over "
-        f"T = {data.dt:g} s; H = steps; the models were trained on these)\n\n{table}\n")
-    log.info("%s", table)
+        f"# Open-loop errors on {args.log.name}, in-sample (the models were trained on these "
+        f"transitions)\n\n{table.getvalue()}")
+    log.info("%s", table.getvalue())
     return 0
 
 
