@@ -707,8 +707,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                              "models": [str(m) for m in args.model]})
     sys.stdout.write(f"open-loop RMSE of each state group's error norm on {args.data}: "
                      f"{ev.n_windows} windows of {ev.horizon_steps} steps of {ev.dt:g} s in "
-                     f"{len(ev.flights)} flight{'s' * (len(ev.flights) != 1)}; (P %) = P % of nominal's. {js.name} also "
-                     "has every step, the mean error norm, per flight"
+                     f"{len(ev.flights)} flight{'s' * (len(ev.flights) != 1)}; (P %) = P % of "
+                     f"nominal's. {js.name} also has every step, the mean error norm, per flight"
                      + (f" and per {args.by}" if args.by else "") + "\n")
     sys.stdout.write(format_evaluation(ev) + "\n")
     sys.stdout.write(f"json: {js}\nplot: {png}\n")
