@@ -15,6 +15,7 @@ from rampnet.models.knode import KnodeModel, zero_weights
 from rampnet.models.nominal import NominalModel
 from rampnet.quadrotor.params import hummingbird
 from rampnet.quadrotor.quaternion import rotvec_to_quat
+from recorded import assert_matches_recorded
 
 DT = 0.05
 
@@ -203,7 +204,7 @@ def test_evaluate_command_table_json_plot_and_refusals(tmp_path, capsys):
     out = tmp_path / "ev"
     argv = ["evaluate", "--data", str(tmp_path / "held.npz"), "--horizon", "0.3",
             "--by", "condition", "--out", str(out)]
-    assert main(argv + [a for m in models for a in ("--model", str(m))]) == 0
+    assert main(argv + [a for m in models for a in ("--model", str(m))]) == 0  # recorded-exact: an exit code
     text = capsys.readouterr().out
     assert "| plant | 6 (0.3 s) |" in text and "| nominal | 1 (0.05 s) |" in text
     assert "lagged: evaluated on the dataset taken through its 30 ms rotor lag" in text
@@ -215,8 +216,10 @@ def test_evaluate_command_table_json_plot_and_refusals(tmp_path, capsys):
     assert set(doc["conditions"]) == {"calm", "wind"} and len(doc["flights"]) == 2
     assert max(doc["overall"]["plant"]["rmse"]["position"]) < 1e-12
     want = evaluate_models(data, {"plant": plant}, 0.3).overall
-    assert doc["overall"]["nominal"]["mean_norm"]["attitude"] == \
-        pytest.approx(list(want["nominal"].mean["attitude"]), rel=1e-12)
+    # this run's library numbers, written and parsed back (repr round-trips float64)
+    assert_matches_recorded(doc["overall"]["nominal"]["mean_norm"]["attitude"],
+                            list(want["nominal"].mean["attitude"]), ulps=0,
+                            why="no arithmetic: this run's numbers, JSON round trip")
     assert (out / "evaluate.png").stat().st_size > 10_000
 
     # refusals: exit 2, one line naming the value, no traceback
@@ -228,5 +231,5 @@ def test_evaluate_command_table_json_plot_and_refusals(tmp_path, capsys):
         assert main(argv + ["--model", str(tmp_path / name)]) == 2
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err, err
-    assert main(argv[:-4] + ["--by", "nokey", "--model", str(models[0])]) == 2
+    assert main(argv[:-4] + ["--by", "nokey", "--model", str(models[0])]) == 2  # recorded-exact: an exit code
     assert "present:" in capsys.readouterr().err
