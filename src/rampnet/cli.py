@@ -214,47 +214,36 @@ def _airframe_of(args: argparse.Namespace):
     return load_airframe(args.airframe)
 
 
+def _as_option(exc: ConfigError, option: str) -> ConfigError:
+    """The library's refusal of a value, named as the command-line option that gave it."""
+    return ConfigError(option, exc.value, exc.allowed)
+
+
 def _same_airframe(given, recorded, what: str) -> None:
     """Refuse a vehicle ``given`` (--airframe) that is not the one ``what`` was made for."""
-    from rampnet.quadrotor.params import airframe_differences
+    from rampnet.flightspec import same_airframe
 
-    diffs = airframe_differences(recorded, given)
-    if diffs:
-        raise ConfigError("--airframe", given.name, f"the airframe {what} was made for "
-                          f"({recorded.name!r}); it differs in " + "; ".join(diffs))
+    try:
+        same_airframe(given, recorded, what)
+    except ConfigError as exc:
+        raise _as_option(exc, "--airframe") from None
 
 
 def _follow_model(args: argparse.Namespace, airframe):
-    """The airframe and N of a flight with a learned model: the model's airframe (and, when
-    --nodes is not given, the N whose step horizon / N is the model's T); a given --airframe
-    or --nodes that disagrees with the model is refused, naming what differs."""
-    from rampnet.quadrotor.params import Airframe
+    """The airframe and N of a flight with a learned model (the library's rule,
+    :meth:`rampnet.flightspec.FlightSpec.for_model`), its refusals named as the options."""
+    from rampnet.flightspec import FlightSpec
     from rampnet.registry import MODEL_OF_CONTROLLER
-    from rampnet.safefile import header_of
 
-    nodes = args.nodes
     if args.model is None or args.controller not in MODEL_OF_CONTROLLER:
-        return airframe, 20 if nodes is None else nodes
+        return airframe, 20 if args.nodes is None else args.nodes
     try:
-        header = header_of(args.model)
-        recorded, T = Airframe.from_dict(header["airframe"]), float(header["T"])
-    except Exception:  # noqa: BLE001 - not a model file: loading it later says why, exactly
-        return airframe, 20 if nodes is None else nodes
-    if airframe is None:
-        airframe = recorded
-    else:
-        _same_airframe(airframe, recorded, f"model {args.model}")
-    if nodes is None:
-        n = args.horizon / T
-        if abs(n - round(n)) > 1e-9 * n or round(n) < 2:
-            raise ConfigError("--horizon", args.horizon, f"a multiple of the model's step T = "
-                              f"{T:g} s ({args.model}), or give --nodes")
-        nodes = int(round(n))
-    elif abs(args.horizon / nodes - T) > 1e-12:
-        raise ConfigError("--nodes", nodes, f"N with horizon / N = the model's step T = {T:g} s "
-                          f"({args.model}); horizon {args.horizon:g} s / N = "
-                          f"{args.horizon / nodes:g} s")
-    return airframe, nodes
+        spec = FlightSpec.for_model(args.model, args.controller, horizon=args.horizon,
+                                    N=args.nodes, airframe=airframe)
+    except ConfigError as exc:
+        option = {"airframe": "--airframe", "N": "--nodes", "horizon": "--horizon"}
+        raise _as_option(exc, option.get(exc.field, exc.field)) from None
+    return (spec.airframe_value if spec.airframe is not None else airframe), spec.N
 
 
 def _add_disturbances_argument(p: argparse.ArgumentParser) -> None:

@@ -146,3 +146,13 @@ def check_hidden(name: str, hidden) -> tuple[int, ...]:
         raise ConfigError(name, hidden, f"1 to {HIDDEN_LAYERS_MAX} layer widths, each an "
                                         f"integer in [1, {HIDDEN_WIDTH_MAX}]")
     return tuple(int(h) for h in widths)
+
+
+def same_step(a: float, b: float) -> bool:
+    """Two time steps (s) are one: equal to 1e-9 relative. The one rule wherever a step is
+    compared (a model file's T, a network's, the MPC's horizon / N): float64 sums of a
+    horizon / N and a recorded T differ in their last digits, any real mismatch is orders
+    larger."""
+    a, b = float(a), float(b)
+    return abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+

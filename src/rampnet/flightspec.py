@@ -17,7 +17,8 @@ import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed
+from rampnet.errors import (FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed,
+                            same_step)
 from rampnet.fileio import atomic_write_text, json_text
 
 
@@ -104,6 +105,37 @@ class FlightSpec:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def for_model(cls, model_file: str | Path, controller: str, horizon: float = 1.0,
+                  N: int | None = None, airframe=None, **fields) -> "FlightSpec":
+        """A flight of ``controller`` with the learned model ``model_file``, following the
+        model: its airframe (a given ``airframe``, an :class:`~rampnet.quadrotor.Airframe`,
+        must be the one the model was made for), the N whose step ``horizon / N`` is the
+        model's T (a given N must agree), and the rotor lag it was trained behind (the
+        MPC's ``motor_time_constant``). ConfigError names what disagrees; ``fields``: the
+        spec's other fields. A file without a model header is passed on unread (loading it
+        when the flight is built says why)."""
+        from rampnet.quadrotor.params import Airframe
+        from rampnet.safefile import header_of
+
+        mpc = dict(fields.pop("mpc", None) or {})
+        try:
+            header = header_of(model_file)
+            recorded, T = Airframe.from_dict(header["airframe"]), float(header["T"])
+        except Exception:  # noqa: BLE001 - not a model file: building the flight says why
+            return cls(controller=controller, model_file=str(model_file), horizon=horizon,
+                       N=20 if N is None else N, mpc=mpc or None,
+                       airframe=None if airframe is None else airframe.to_dict(), **fields)
+        if airframe is not None:
+            same_airframe(airframe, recorded, f"model {model_file}")
+        N = nodes_for_step(horizon, T, N, f"the model's step ({model_file})")
+        lag = float(((header.get("training") or {}).get("actuator") or {})
+                    .get("motor_time_constant", 0.0))
+        if lag and "motor_time_constant" not in mpc:
+            mpc["motor_time_constant"] = lag
+        return cls(controller=controller, model_file=str(model_file), horizon=horizon, N=N,
+                   airframe=recorded.to_dict(), mpc=mpc or None, **fields)
 
     # --- the resolved values ---------------------------------------------------------------
     @property
@@ -224,6 +256,31 @@ def check_flight_scalars(spec: dict) -> None:
                             ("speed", MAX_SPEED, "m/s")):
         if spec[name] > top:
             raise ConfigError(name, spec[name], f"a number in (0, {top:g}] {unit}")
+
+
+def nodes_for_step(horizon: float, T: float, N: int | None, what: str) -> int:
+    """The N with ``horizon / N == T`` (:func:`same_step`); a given N must be it."""
+    if N is None:
+        n = horizon / T
+        if abs(n - round(n)) > 1e-9 * n or round(n) < 2:
+            raise ConfigError("horizon", horizon, f"a multiple of {what} T = {T:g} s, or "
+                              "give N (--nodes)")
+        return int(round(n))
+    if not same_step(horizon / N, T):
+        raise ConfigError("N", N, f"N with horizon / N = {what} T = {T:g} s; horizon "
+                          f"{horizon:g} s / N = {horizon / N:g} s")
+    return int(N)
+
+
+def same_airframe(given, recorded, what: str) -> None:
+    """Refuse a vehicle ``given`` that is not the one ``what`` was made for, naming what
+    differs (:func:`rampnet.quadrotor.params.airframe_differences`)."""
+    from rampnet.quadrotor.params import airframe_differences
+
+    diffs = airframe_differences(recorded, given)
+    if diffs:
+        raise ConfigError("airframe", given.name, f"the airframe {what} was made for "
+                          f"({recorded.name!r}); it differs in " + "; ".join(diffs))
 
 
 def _settings_kwargs(mpc: dict) -> dict:

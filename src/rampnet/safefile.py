@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import rampnet
-from rampnet.errors import ModelFileError
+from rampnet.errors import ModelFileError, same_step
 from rampnet.fileio import atomic_write, read_bytes
 from rampnet.filekind import require_kind
 from rampnet.quadrotor.dynamics import STATE_LAYOUT
@@ -145,7 +145,7 @@ def load_model_file(path: str | os.PathLike, fmt: str, airframe: Airframe | None
         why = airframe_mismatch(airframe, header.get("airframe", {}))
         if why:
             raise ModelFileError(f"model file {path} was trained for another airframe ({why})")
-    if T is not None and float(T) != float(header.get("T")):
+    if T is not None and not same_step(T, header.get("T")):
         raise ModelFileError(f"model file {path} predicts over T = {header.get('T')} s, "
                              f"expected {float(T)} s (the MPC step)")
     return arrays, header

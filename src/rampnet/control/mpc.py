@@ -22,7 +22,7 @@ import numpy as np
 from rampnet.control.reference import ReferenceTable
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.control.settings import MpcSettings
-from rampnet.errors import ConfigError, ShapeError
+from rampnet.errors import ConfigError, ShapeError, same_step
 from rampnet.models.actuator import ActuatedModel
 from rampnet.models.base import DynamicsModel, Linearization, ModelForm
 from rampnet.quadrotor.dynamics import NX, hover_input
@@ -98,7 +98,7 @@ class MpcController:
     def __init__(self, model: DynamicsModel, trajectory, settings: MpcSettings | None = None,
                  fault_injector: Callable[[int], str | None] | None = None) -> None:
         self.settings = settings or MpcSettings()
-        if abs(model.dt - self.settings.dt) > 1e-12:
+        if not same_step(model.dt, self.settings.dt):
             raise ConfigError("model.dt", model.dt,
                               f"the MPC step horizon/N = {self.settings.dt:g} s")
         if self.settings.motor_time_constant > 0.0 and not isinstance(model, ActuatedModel):

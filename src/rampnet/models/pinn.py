@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from rampnet import blas
-from rampnet.errors import ConfigError, ShapeError
+from rampnet.errors import ConfigError, ShapeError, same_step
 from rampnet.integrators import rk4
 from rampnet.models.base import (
     DynamicsModel,
@@ -106,7 +106,7 @@ class PinnModel(DynamicsModel):
         self.jacobian_dtype = jacobian_dtype
         self._torch_w = None
         dt = net.T if dt is None else float(dt)
-        if abs(dt - net.T) > 1e-12 * net.T:
+        if not same_step(dt, net.T):
             raise ConfigError("dt", dt, f"the network's step T = {net.T} s")
         super().__init__(airframe, dt)
         self.net = net.to(torch.float64).eval()
