@@ -24,7 +24,7 @@ PROFILES: dict[str, dict] = {
                 "max_kinematic_rel": 0.7, "max_attitude_jump": 0.2,
                 "max_residual_accel": 60.0, "max_residual_alpha": 2000.0,
                 "thrust_scale_range": (0.33, 3.0), "max_held_gap": 0.25,
-                "max_held_fraction": 0.8},
+                "max_held_fraction": 0.8, "max_input_ratio": 0.9, "max_shift_ratio": 1.5},
 }
 
 _FIELDS = {f.name: f for f in dataclasses.fields(DataRules)}

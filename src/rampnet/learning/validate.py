@@ -19,7 +19,12 @@ Rules (:class:`DataRules`, all bounds configurable; profiles in
   ``position`` -- ``|p|_inf <= max_position`` m; ``body_rates`` -- ``|w|_inf <= max_rate``
   rad/s (10:13); ``thrusts`` -- every ``u`` in ``[0, T_max]`` N (relative tolerance 1e-9).
 * ``duplicates`` / ``near_duplicates`` -- at most ``max_duplicate_fraction`` of the rows
-  repeat an earlier ``(x, u)`` exactly / after rounding.
+  repeat an earlier ``(x, u)`` exactly / after rounding; ``min_distinct`` -- at least
+  ``min_distinct_fraction`` of the rows distinct beyond ``distinct_tolerance`` of each
+  column's spread and ``distinct_floor`` in SI units (copies of a few rows with jitter).
+* ``input_consistency`` -- the recorded ``u`` explains the body rates' and vertical
+  velocity's steps better than ``u`` permuted across the rows (``max_input_ratio``) and than
+  ``u`` shifted a row within each flight (``max_shift_ratio``): shuffled or misaligned columns.
 * row rules, the rows past the limit dropped up to a share of the flight
   (``max_bad_fraction``; ``max_static_fraction`` for ``static_rows``): ``time_consistency``
   -- the one-step error of the nominal model (RK4 over ``dt``) as the unmodelled
@@ -110,6 +115,24 @@ class DataRules:
     #: warn when a log's thrusts changed inside a step by more than this share of T_max (the
     #: dataset holds u constant over the step; 0 for a controller running at 1/T)
     warn_u_spread_fraction: float = 0.02
+    #: input_consistency: the nominal model's one-step error of the body rates and vertical
+    #: velocity with the recorded u over the same error with u permuted across the rows;
+    #: collected D 0.41, with a 0.03 s rotor lag 0.60, the fixture 0.13; u shuffled against x
+    #: 0.99-1.03 (the recorded u explains x no better than any other row's)
+    max_input_ratio: float = 0.8
+    #: the same error over the best of u shifted one row back or ahead within each flight:
+    #: collected D 0.42, with a 0.03 s rotor lag 0.94 (the lag mixes the previous command
+    #: into each step), the fixture 0.13; u one row ahead or behind 1.7-7.6
+    max_shift_ratio: float = 1.25
+    #: min_distinct: rows equal within this share of each column's spread over the dataset,
+    #: and within distinct_floor in SI units (m, m/s, rad/s, N; quaternion components), are
+    #: one transition: 1 mm, 1 mm/s, 1 mrad/s, 1 mN is at or below a sensor's resolution, and
+    #: a real step moves a row by dt |dx/dt| >> that in some column
+    distinct_tolerance: float = 1e-3
+    distinct_floor: float = 1e-3
+    #: the share of distinct rows (within the tolerance) below which a dataset is refused:
+    #: 1.000 on collected D, the fixtures and the degraded flight; copies with jitter <= 1e-4: <= 0.035
+    min_distinct_fraction: float = 0.5
     #: import only, s: held (repeated) log samples are bridged by interpolation over at most
     #: this span from the last fresh sample to the next (the grid interpolates over one log
     #: step anyway; over 0.1 s the linear velocity's error is h^2/8 |jerk| <= 0.03 m/s at
@@ -368,6 +391,15 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
                              f"at least {1 - rules.max_duplicate_fraction:g} of the {m} rows "
                              f"distinct beyond 1e-6 of each column's spread (only {n_eff} "
                              "distinct (x, u): copies with jitter?)"))
+    n_tol = effective_distinct(x, u, rules.distinct_tolerance, rules.distinct_floor)
+    seen["distinct_fraction"] = n_tol / m
+    if n_tol / m < rules.min_distinct_fraction and not any(
+            f.rule in ("duplicates", "near_duplicates") for f in fails):
+        fails.append(Failure("", "min_distinct", round(n_tol / m, 4),
+                             f"at least {rules.min_distinct_fraction:g} of the {m} rows "
+                             f"distinct beyond {rules.distinct_tolerance:g} of each column's "
+                             f"spread and {rules.distinct_floor:g} in SI units (only {n_tol} "
+                             "distinct (x, u): copies of a few transitions with jitter?)"))
     # ---- physics, per flight, against the nominal model's one step
     warn = _Warnings(source)
     static = np.all(np.abs(xn - x) <= 1e-12 * (1.0 + np.abs(x)), axis=1)
@@ -403,6 +435,24 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
         float(v) for v in np.percentile(a_v[k], [50, 99]))
     for what, vals in (("position", a_p), ("velocity", a_v), ("body_rates", alpha)):
         seen[f"residual_{what}"] = float(vals.max())
+    cons = input_consistency(x, u, xn, NominalModel(airframe, dt), fid, keep)
+    seen["input_consistency"] = cons
+    if cons["measurable"]:
+        bad_perm = not cons["ratio_permuted"] <= rules.max_input_ratio
+        bad_shift = not cons["ratio_shifted"] <= rules.max_shift_ratio
+        if bad_perm or bad_shift:
+            fails.append(Failure(
+                "", "input_consistency",
+                round(cons["ratio_permuted"] if bad_perm else cons["ratio_shifted"], 3),
+                f"the recorded u to explain x_next better than other rows' u: the nominal "
+                f"model's one-step error of the body rates and vertical velocity with the "
+                f"recorded u at most {rules.max_input_ratio:g} x the error with u permuted "
+                f"across the rows ({cons['ratio_permuted']:.3g} x) and at most "
+                f"{rules.max_shift_ratio:g} x the error with u shifted one row "
+                f"{cons['best_shift']} within each flight ({cons['ratio_shifted']:.3g} x): "
+                "the inputs do not match the states (u "
+                + ("misaligned by a row against x" if not bad_perm else
+                   "shuffled or from another log") + "?)"))
     if 0 < keep.sum() < rules.min_transitions:
         fails.append(Failure("", "min_transitions", int(keep.sum()),
                              f"at least {rules.min_transitions} transitions after dropping "
@@ -617,7 +667,8 @@ def versus_nominal(model, data, val_fraction: float, seed: int) -> dict:
 __all__ = ["DataRules", "DataCheckError", "Failure", "flight_names", "validate_dataset",
            "versus_nominal", "GROSS_RATIO", "WORSE_TOL",
            "attitude_kinematics", "implied_body_rates", "implied_step",
-           "vertical_thrust_scale", "effective_distinct", "kinematic_hint"]
+           "vertical_thrust_scale", "effective_distinct", "kinematic_hint",
+           "input_consistency"]
 
 
 # ---------------------------------------------------------------------- physical measures
@@ -728,6 +779,51 @@ def vertical_thrust_scale(x: np.ndarray, x_next: np.ndarray, pred: np.ndarray, d
     return s, float(np.sqrt(np.mean((meas - s * nom) ** 2))) / dt
 
 
+#: state columns judged by :func:`input_consistency`: vertical velocity and body rates,
+#: the ones the thrusts drive within one step
+INPUT_COLUMNS = [9, 10, 11, 12]
+
+
+def input_consistency(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, model,
+                      flight: np.ndarray, keep: np.ndarray) -> dict:
+    """How much better the recorded thrusts explain the states than other rows' thrusts.
+
+    The nominal model's (``model.step``) one-step error of v_z and the body rates (columns
+    :data:`INPUT_COLUMNS`, each over the RMS of its own step ``x_next - x``) with the recorded
+    u, against the same with u permuted across the rows (seeded) and with u one row
+    back / ahead within each flight, over the kept rows (M,) bool that have both neighbours in
+    their flight. Returns ``{"rows", "error", "permuted", "previous", "next",
+    "ratio_permuted", "ratio_shifted", "best_shift", "measurable"}``; not measurable with
+    fewer than 10 rows or when no other u changes the prediction by half the recorded u's
+    error (a hover whose thrusts barely vary: u carries no information to check)."""
+    m = len(x)
+    idx = np.arange(1, m - 1)
+    ok = ((flight[idx] == flight[idx - 1]) & (flight[idx] == flight[idx + 1])
+          & keep[idx] & keep[idx - 1] & keep[idx + 1])
+    rows = idx[ok]
+    out = {"rows": int(len(rows)), "measurable": False, "ratio_permuted": float("nan"),
+           "ratio_shifted": float("nan"), "best_shift": ""}
+    if len(rows) < 10:
+        return out
+    c = INPUT_COLUMNS
+    xr, xnr = x[rows], x_next[rows]
+    scale = np.sqrt(np.mean((xnr[:, c] - xr[:, c]) ** 2, axis=0))
+    scale = np.where(scale > 0, scale, 1.0)
+    pred = {"error": model.step(xr, u[rows]),
+            "permuted": model.step(xr, u[np.random.default_rng(0).permutation(rows)]),
+            "previous": model.step(xr, u[rows - 1]), "next": model.step(xr, u[rows + 1])}
+    for k, p in pred.items():
+        out[k] = float(np.sqrt(np.mean(((xnr[:, c] - p[:, c]) / scale) ** 2)))
+    effect = float(np.sqrt(np.mean(((pred["permuted"][:, c] - pred["error"][:, c])
+                                    / scale) ** 2)))
+    shift = min(("previous", "next"), key=lambda k: out[k])
+    out["best_shift"] = "back" if shift == "previous" else "ahead"
+    out["ratio_permuted"] = out["error"] / max(out["permuted"], 1e-300)
+    out["ratio_shifted"] = out["error"] / max(out[shift], 1e-300)
+    out["measurable"] = bool(effect >= 0.5 * out["error"] and effect > 0)
+    return out
+
+
 def effective_distinct(x: np.ndarray, u: np.ndarray, quantum: float = 1e-6,
                        floor: float = 1e-7) -> int:
     """Number of distinct ``(x, u)`` rows after rounding each column to ``quantum`` times its
@@ -737,6 +833,6 @@ def effective_distinct(x: np.ndarray, u: np.ndarray, quantum: float = 1e-6,
     a column's spread and >= 1e-5 in SI units here - does."""
     xu = np.concatenate([x, u], axis=1)
     scale = np.maximum(xu.std(axis=0) * quantum, floor)
-    q = np.round(xu / scale)
-    q = np.ascontiguousarray(q)
+    # + 0.0: -0.0 (a tiny negative value rounded) and 0.0 are one value, not two byte strings
+    q = np.ascontiguousarray(np.round(xu / scale) + 0.0)
     return len(np.unique(q.view(np.dtype((np.void, q.dtype.itemsize * q.shape[1])))))
