@@ -94,7 +94,8 @@ def test_u_one_row_off_within_each_flight_is_refused(collected, k):
 
 def test_the_ratios_agree_with_a_direct_computation(collected):
     """The measure against a second implementation: the errors of the recorded and the
-    one-row-back u computed row by row over one flight's interior rows."""
+    one-row-back u computed row by row over one flight's interior rows, after a per-column
+    straight-line fit of the predicted steps to the recorded ones (numpy's polyfit)."""
     d = collected
     first = np.flatnonzero(np.asarray(d.flight) == 0)
     sub = d.take(first, "one flight")
@@ -102,17 +103,25 @@ def test_the_ratios_agree_with_a_direct_computation(collected):
                              np.zeros(len(sub), int), np.ones(len(sub), bool))
     model = NominalModel(sub.airframe, sub.dt)
     c = INPUT_COLUMNS
-    e_rec, e_prev, steps = [], [], []
+    p_rec, p_prev, steps = [], [], []
     for i in range(1, len(sub) - 1):
         xi = sub.x[i:i + 1]
-        e_rec.append(sub.x_next[i, c] - model.step(xi, sub.u[i:i + 1])[0, c])
-        e_prev.append(sub.x_next[i, c] - model.step(xi, sub.u[i - 1:i])[0, c])
+        p_rec.append(model.step(xi, sub.u[i:i + 1])[0, c] - sub.x[i, c])
+        p_prev.append(model.step(xi, sub.u[i - 1:i])[0, c] - sub.x[i, c])
         steps.append(sub.x_next[i, c] - sub.x[i, c])
+    steps = np.asarray(steps)
     scale = np.sqrt(np.mean(np.square(steps), axis=0))
-    rms = lambda e: np.sqrt(np.mean((np.asarray(e) / scale) ** 2))  # noqa: E731
+
+    def fitted_rms(pred):
+        pred = np.asarray(pred) / scale
+        y = steps / scale
+        res = [y[:, j] - np.polyval(np.polyfit(pred[:, j], y[:, j], 1), pred[:, j])
+               for j in range(len(c))]
+        return np.sqrt(np.mean(np.square(res)))
+
     assert cons["rows"] == len(sub) - 2
-    assert cons["error"] == pytest.approx(rms(e_rec), rel=1e-9)
-    assert cons["previous"] == pytest.approx(rms(e_prev), rel=1e-9)
+    assert cons["error"] == pytest.approx(fitted_rms(p_rec), rel=1e-6)
+    assert cons["previous"] == pytest.approx(fitted_rms(p_prev), rel=1e-6)
 
 
 @pytest.mark.parametrize("jitter", [1e-6, 1e-5, 1e-4])

@@ -437,7 +437,9 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
         seen[f"residual_{what}"] = float(vals.max())
     cons = input_consistency(x, u, xn, NominalModel(airframe, dt), fid, keep)
     seen["input_consistency"] = cons
-    if cons["measurable"]:
+    # judged only where the states passed their own checks: a layout mistake in x (rates in
+    # the world frame, degrees) also makes u look foreign, and is named by its own rule
+    if cons["measurable"] and not fails:
         bad_perm = not cons["ratio_permuted"] <= rules.max_input_ratio
         bad_shift = not cons["ratio_shifted"] <= rules.max_shift_ratio
         if bad_perm or bad_shift:
@@ -784,12 +786,26 @@ def vertical_thrust_scale(x: np.ndarray, x_next: np.ndarray, pred: np.ndarray, d
 INPUT_COLUMNS = [9, 10, 11, 12]
 
 
+def _affine_residual(step: np.ndarray, predicted: np.ndarray) -> float:
+    """RMS over the columns of what a per-column least-squares ``a * predicted + b`` leaves of
+    ``step`` (both (n, k)): a vehicle far from the nominal model (its thrust scale, mass, mean
+    drag) scales and shifts the predicted steps, which this takes out, so the rule judges
+    whether the inputs match the states, not whether the nominal model does."""
+    res = []
+    for j in range(step.shape[1]):
+        design = np.stack([predicted[:, j], np.ones(len(step))], axis=1)
+        coef, *_ = np.linalg.lstsq(design, step[:, j], rcond=None)
+        res.append(np.mean((step[:, j] - design @ coef) ** 2))
+    return float(np.sqrt(np.mean(res)))
+
+
 def input_consistency(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, model,
                       flight: np.ndarray, keep: np.ndarray) -> dict:
     """How much better the recorded thrusts explain the states than other rows' thrusts.
 
     The nominal model's (``model.step``) one-step error of v_z and the body rates (columns
-    :data:`INPUT_COLUMNS`, each over the RMS of its own step ``x_next - x``) with the recorded
+    :data:`INPUT_COLUMNS`, each over the RMS of its own step ``x_next - x``, after the best
+    per-column affine map of the predicted steps: :func:`_affine_residual`) with the recorded
     u, against the same with u permuted across the rows (seeded) and with u one row
     back / ahead within each flight, over the kept rows (M,) bool that have both neighbours in
     their flight. Returns ``{"rows", "error", "permuted", "previous", "next",
@@ -812,8 +828,9 @@ def input_consistency(x: np.ndarray, u: np.ndarray, x_next: np.ndarray, model,
     pred = {"error": model.step(xr, u[rows]),
             "permuted": model.step(xr, u[np.random.default_rng(0).permutation(rows)]),
             "previous": model.step(xr, u[rows - 1]), "next": model.step(xr, u[rows + 1])}
+    step = (xnr[:, c] - xr[:, c]) / scale
     for k, p in pred.items():
-        out[k] = float(np.sqrt(np.mean(((xnr[:, c] - p[:, c]) / scale) ** 2)))
+        out[k] = _affine_residual(step, (p[:, c] - xr[:, c]) / scale)
     effect = float(np.sqrt(np.mean(((pred["permuted"][:, c] - pred["error"][:, c])
                                     / scale) ** 2)))
     shift = min(("previous", "next"), key=lambda k: out[k])
