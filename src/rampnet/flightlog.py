@@ -52,6 +52,31 @@ class FlightLog:
     #: prefix of the series' arrays in the file
     SERIES = "series_"
 
+    def __repr__(self) -> str:
+        """One line: controller, steps, duration, status (event), position RMSE, fallbacks."""
+        t = np.asarray(self.t, dtype=float)
+        span = float(t[-1] - t[0]) if t.size else 0.0
+        status = self.status + (f" ({self.event})" if self.event else "")
+        cfg = self.config or {}
+        inner = cfg.get("controller_config")
+        who = cfg.get("controller") or (inner.get("controller") if isinstance(inner, dict)
+                                        else None)
+        what = " on ".join(str(v)[:40] for v in (who, cfg.get("trajectory")) if v)
+        return (f"FlightLog({what + ': ' if what else ''}{t.size} steps over {span:.2f} s, "
+                f"{status[:60]}, rmse {self.position_rmse():.4g} m, "
+                f"{self.failures} fallback steps)")
+
+    def position_rmse(self) -> float:
+        """Position RMSE in m over the metric window (as :func:`rampnet.metrics.flight_metrics`:
+        the finite prefix of the flight, t >= ``metric_start``); nan when the window is empty."""
+        p, p_ref = np.asarray(self.x)[:, 0:3], np.asarray(self.x_ref)[:, 0:3]
+        ok = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(p_ref), axis=1)
+        n_flown = int(np.argmin(ok)) if not np.all(ok) else ok.size
+        win = (np.arange(ok.size) < n_flown) & (np.asarray(self.t) >= self.metric_start)
+        if not np.any(win):
+            return float("nan")
+        return float(np.sqrt(np.mean(np.sum((p[win] - p_ref[win]) ** 2, axis=1))))
+
     @property
     def failures(self) -> int:
         """Number of steps on which the controller fell back (solver or model fault)."""

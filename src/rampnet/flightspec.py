@@ -334,10 +334,31 @@ def resolve_values(spec: dict) -> dict:
 
 @dataclass
 class FlightResult:
+    """What :func:`run_flight` returns.
+
+    Attributes:
+        summary: the flight's numbers (``summary.json``'s content): the spec's fields, ``key``,
+            ``status``, ``rmse`` / ``dtw`` (m), ``solve_ms_*`` (ms), ``failures`` (fallback
+            steps), ``wall_s`` (s), adaptation counts and change metrics where they apply.
+        log: the :class:`rampnet.flightlog.FlightLog` (t, x, u, x_ref, ... per control step).
+        log_path, plot_path: ``flight.npz`` / ``flight.png`` written, None when not written.
+    """
+
     summary: dict
     log: object
     log_path: Path | None
     plot_path: Path | None
+
+    def __repr__(self) -> str:
+        """One line: controller, reference, status, RMSE, fallbacks, wall time, folder."""
+        s = self.summary
+        rmse = s.get("rmse")
+        folder = None if self.log_path is None else Path(self.log_path).parent
+        return (f"FlightResult({s.get('controller')} on {s.get('trajectory')} at "
+                f"{s.get('speed')} m/s: {s.get('status')}, rmse "
+                + (f"{rmse:.4g} m" if isinstance(rmse, (int, float)) else "n/a")
+                + f", {s.get('failures')} fallbacks, {s.get('wall_s', float('nan')):.1f} s"
+                + (f", in {folder}" if folder is not None else ", not saved") + ")")
 
 
 def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bool = False,
@@ -352,6 +373,11 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
     its reason in ``null_reasons``).
     Raises InfeasibleReferenceError before flying a reference the airframe cannot fly, unless
     ``spec.allow_infeasible``.
+
+    Returns:
+        :class:`FlightResult`: ``summary`` (the numbers of ``summary.json``: ``rmse``, ``dtw``
+        in m, ``solve_ms_*``, ``failures``, ...), ``log`` (the :class:`FlightLog`), and the
+        paths written (``log_path``, ``plot_path``; None without ``out_dir`` or ``plot``).
     """
     from rampnet.flight import fly
     from rampnet.metrics import change_metrics, flight_metrics

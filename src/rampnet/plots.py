@@ -100,6 +100,20 @@ def plot_flight(log: FlightLog, path, title: str | None = None) -> Path:
     the legend, fallback steps as red ticks, crash time marked; (d) rotor thrusts with
     ``T_max`` (from ``log.config["max_thrust"]``) dashed. Non-finite samples (a diverged
     crashed simulation) are left out of the lines.
+
+    Args:
+        log: the flight (:func:`rampnet.flight.fly`'s return, ``run_flight(...).log`` or
+            ``FlightLog.load("flight.npz")``).
+        path: the PNG to write (folders are not created); replaced atomically.
+        title: the figure's title; default the controller, reference and plant of
+            ``log.config``.
+
+    Returns:
+        ``Path(path)``, the file written. In a notebook, show it with
+        ``IPython.display.Image(filename=...)``::
+
+            from rampnet.plots import plot_flight
+            png = plot_flight(log, "flight.png")
     """
     t, x, x_ref, u, fb = _check_log(log)
     p, p_ref = x[:, 0:3], x_ref[:, 0:3]

@@ -56,13 +56,43 @@ def _gp(airframe, dt, model_file, disturbances):
 # ------------------------------------------------------------------ trainers by kind
 @dataclass
 class Trained:
-    """What a training produced: the model file, a summary row and the loss curves."""
+    """What a training produced (:func:`train`'s return).
+
+    Attributes:
+        kind: "pinn", "pinn-id", "knode" or "gp".
+        path: the model file written.
+        summary: the training's numbers (``wall_s`` in s, ``n_data``, ``n_val``, ``best_val``
+            beside ``val_nominal`` in ``val_unit``, or the GP's ``val_rmse`` per axis in m/s^2,
+            ``worse_than_nominal``, ...).
+        line: the closing line printed by ``rampnet train``.
+        curves: per-epoch losses by term (None for the GP).
+    """
 
     kind: str
     path: Path
     summary: dict
     line: str
     curves: dict[str, list[float]] | None = field(default=None)
+
+    def __repr__(self) -> str:
+        """One line: kind, file, sample counts, best validation loss beside nominal's, time
+        (the loss's meaning is ``summary["val_unit"]``)."""
+        s = self.summary or {}
+        best, nominal, wall = s.get("best_val"), s.get("val_nominal"), s.get("wall_s")
+        text = (f"Trained({self.kind} -> {Path(self.path).name}: {s.get('n_data', '?')} "
+                f"transitions")
+        if isinstance(best, (int, float)):
+            text += f", best val {best:.3e} on {s.get('n_val', '?')}"
+            if isinstance(nominal, (int, float)):
+                share = _percent(best, nominal)
+                text += f" (nominal {nominal:.3e}" + (f", {share})" if share != "n/a" else ")")
+        rmse, nominal_rmse = s.get("val_rmse"), s.get("nominal_val_rmse")
+        if isinstance(rmse, list) and isinstance(nominal_rmse, list):  # the GP's, per axis
+            text += (f", val residual RMSE {'/'.join(f'{v:.3g}' for v in rmse)} m/s^2 on "
+                     f"{s.get('n_val', '?')} (nominal {'/'.join(f'{v:.3g}' for v in nominal_rmse)})")
+        if isinstance(wall, (int, float)):
+            text += f", {wall:.1f} s"
+        return text + ")"
 
 
 def _percent(mine: float, nominal: float) -> str:

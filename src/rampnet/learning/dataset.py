@@ -94,6 +94,15 @@ class TransitionDataset:
     def __len__(self) -> int:
         return self.x.shape[0]
 
+    def __repr__(self) -> str:
+        """One line: transitions, step, flights, airframe, source."""
+        name = getattr(self.airframe, "name", type(self.airframe).__name__)
+        source = (self.meta or {}).get("source")
+        return (f"TransitionDataset({len(self)} transitions over dt = {self.dt:g} s, "
+                f"{len(self.flights)} flights, airframe {name}"
+                + (f", source {source}" if isinstance(source, str) and len(source) < 40 else "")
+                + ")")
+
     @property
     def sha256(self) -> str:
         return arrays_sha256(self.x, self.u, self.x_next)
