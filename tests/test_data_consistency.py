@@ -51,8 +51,10 @@ def _shifted(d, k):
 
 
 def _rules(d):
+    """The rules that refuse ``d`` with foreign inputs refused (the strict profile's setting;
+    the default only warns: see test_foreign_inputs_are_a_warning_by_default)."""
     with pytest.raises(DataCheckError) as err:
-        validate_dataset(d)
+        validate_dataset(d, rules=rules_for("default", {"refuse_foreign_inputs": "1"}))
     return {f.rule for f in err.value.failures}, str(err.value)
 
 
@@ -83,6 +85,17 @@ def test_u_shuffled_against_x_is_refused(collected, lagged, which):
     rules, msg = _rules(_with_u(d, d.u[perm]))
     assert "input_consistency" in rules
     assert "inputs do not match the states" in msg
+
+
+def test_foreign_inputs_are_a_warning_by_default(collected, caplog):
+    """The default profile says it once, with the ratios, and keeps the data (a real
+    near-vertical flight whose thrusts barely vary, PX4's SITL log, measures as a shuffle)."""
+    d = _with_u(collected, collected.u[np.random.default_rng(1).permutation(len(collected))])
+    with caplog.at_level("WARNING"):
+        seen = validate_dataset(d)
+    said = [r.getMessage() for r in caplog.records if "explains the body rates" in r.getMessage()]
+    assert len(said) == 1 and "--checks strict" in said[0]
+    assert seen["input_consistency"]["ratio_permuted"] > rules_for("default").max_input_ratio
 
 
 @pytest.mark.parametrize("k", [1, -1])
@@ -153,7 +166,8 @@ def test_the_distinct_count_is_a_grid_count():
 def test_the_limits_are_settable(collected):
     """An override loosens a rule: the one-row-off u passes with max_input_ratio=1.5,
     max_shift_ratio=3; the copies pass with min_distinct_fraction=0."""
-    loose = rules_for("default", {"max_input_ratio": "1.5", "max_shift_ratio": "3"})
+    loose = rules_for("default", {"max_input_ratio": "1.5", "max_shift_ratio": "3",
+                                  "refuse_foreign_inputs": "1"})
     validate_dataset(_shifted(collected, 1), rules=loose)
     rng = np.random.default_rng(0)
     i = len(collected) // 2

@@ -65,7 +65,10 @@ def test_flightlog_repr_of_a_saved_flight_and_of_an_empty_window():
     log = FlightLog.load(FIXTURES / "flightlog.npz")
     text = _one_line(repr(log))
     assert f"{expected['flightlog_len']} steps" in text and ", ok," in text
-    assert _number_after(text, "rmse") == pytest.approx(expected["flightlog_rmse"], rel=1e-3)
+    # the recorded RMSE as the repr prints it (4 significant digits: far coarser than any
+    # machine's rounding of the recorded value)
+    shown = f"rmse {expected['flightlog_rmse']:.4g} m"
+    assert shown in text  # recorded-exact: a 4-digit rendering of the recorded number
     early = _crashed_log(nan_from=10)                          # crashed before metric_start
     assert "rmse nan m" in _one_line(repr(early)) and np.isnan(early.position_rmse())
 

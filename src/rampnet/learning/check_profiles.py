@@ -19,7 +19,8 @@ from rampnet.learning.validate import DataRules
 PROFILES: dict[str, dict] = {
     "default": {},
     "strict": {"max_bad_fraction": 0.0, "max_static_fraction": 0.01, "max_step_error": 0.05,
-               "max_held_fraction": 0.01, "max_attitude_jump": 0.05},
+               "max_held_fraction": 0.01, "max_attitude_jump": 0.05,
+               "refuse_foreign_inputs": 1.0},
     "lenient": {"max_bad_fraction": 0.25, "max_static_fraction": 0.25, "max_step_error": 0.35,
                 "max_kinematic_rel": 0.7, "max_attitude_jump": 0.2,
                 "max_residual_accel": 60.0, "max_residual_alpha": 2000.0,

@@ -116,14 +116,19 @@ class DataRules:
     #: dataset holds u constant over the step; 0 for a controller running at 1/T)
     warn_u_spread_fraction: float = 0.02
     #: input_consistency: the nominal model's one-step error of the body rates and vertical
-    #: velocity with the recorded u over the same error with u permuted across the rows;
-    #: collected D 0.41, with a 0.03 s rotor lag 0.60, the fixture 0.13; u shuffled against x
-    #: 0.99-1.03 (the recorded u explains x no better than any other row's)
+    #: velocity with the recorded u over the same error with u permuted across the rows
+    #: (after an affine map of the predictions); collected D 0.07, with a 0.03 s rotor lag
+    #: 0.59, the fixture 0.18; u shuffled against x 1.00 (the recorded u explains x no better
+    #: than any other row's), and also PX4's SITL takeoff and landing 0.997 (a near-vertical
+    #: flight whose thrusts barely vary): hence a warning by default, a refusal only with
+    #: refuse_foreign_inputs (the strict profile)
     max_input_ratio: float = 0.8
     #: the same error over the best of u shifted one row back or ahead within each flight:
     #: collected D 0.42, with a 0.03 s rotor lag 0.94 (the lag mixes the previous command
     #: into each step), the fixture 0.13; u one row ahead or behind 1.7-7.6
     max_shift_ratio: float = 1.25
+    #: 1: input_consistency past its limits refuses the dataset (strict); 0: one warning
+    refuse_foreign_inputs: float = 0.0
     #: min_distinct: rows equal within this share of each column's spread over the dataset,
     #: and within distinct_floor in SI units (m, m/s, rad/s, N; quaternion components), are
     #: one transition: 1 mm, 1 mm/s, 1 mrad/s, 1 mN is at or below a sensor's resolution, and
@@ -280,6 +285,13 @@ class _Warnings:
                             "%.3g m/s^2 (more than any drag or wind of this project's "
                             "plants%s)", s, worst,
                             self._flights(entries, lambda v: f"{v:.3g}"))
+            elif kind == "foreign_inputs":
+                perm, shift = entries[0][1]
+                log.warning("%s: the recorded u explains the body rates and vertical velocity "
+                            "no better than other rows' u (%.3g x the error with u permuted, "
+                            "%.3g x with u shifted a row): a u column shuffled or misaligned "
+                            "against x, or a flight whose thrusts barely vary; --checks strict "
+                            "refuses it (docs/data-checks.md)", s, perm, shift)
             elif kind == "u_spread":
                 worst = max(v for _, v in entries)
                 log.warning("%s: the thrusts change inside a step by up to %.3g N%s: the "
@@ -442,7 +454,9 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
     if cons["measurable"] and not fails:
         bad_perm = not cons["ratio_permuted"] <= rules.max_input_ratio
         bad_shift = not cons["ratio_shifted"] <= rules.max_shift_ratio
-        if bad_perm or bad_shift:
+        if (bad_perm or bad_shift) and not rules.refuse_foreign_inputs:
+            warn.add("foreign_inputs", "", (cons["ratio_permuted"], cons["ratio_shifted"]))
+        elif bad_perm or bad_shift:
             fails.append(Failure(
                 "", "input_consistency",
                 round(cons["ratio_permuted"] if bad_perm else cons["ratio_shifted"], 3),
