@@ -19,7 +19,7 @@ import numpy as np
 
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.models.actuator import lag_factors, timing_term
+from rampnet.models.actuator import lag_factors, lag_states, timing_term
 
 log = logging.getLogger(__name__)
 
@@ -38,14 +38,15 @@ def chains(data: TransitionDataset, tol: float = 1e-9) -> np.ndarray:
     return start
 
 
-def lag_states_of(data: TransitionDataset, tau: float) -> np.ndarray:
-    """The rotor thrusts (M, 4) at each row's start: the lag over each chain's commands."""
-    e, _ = lag_factors(tau, data.dt)
-    start = chains(data)
-    c = data.u
-    a = np.empty_like(c)
-    for k in range(len(data)):
-        a[k] = c[k] if start[k] else c[k - 1] + e * (a[k - 1] - c[k - 1])
+def lag_states_of(data: TransitionDataset, tau: float,
+                  start: np.ndarray | None = None) -> np.ndarray:
+    """The rotor thrusts (M, 4) at each row's start: the lag over each chain's commands
+    (:func:`rampnet.models.actuator.lag_states` per chain; ``start``: :func:`chains`)."""
+    start = chains(data) if start is None else start
+    bounds = list(np.flatnonzero(start)) + [len(data)]
+    a = np.empty_like(data.u)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        a[lo:hi] = lag_states(data.u[lo:hi], tau, data.dt)
     return a
 
 
@@ -60,13 +61,14 @@ def lagged_transitions(data: TransitionDataset, tau: float,
         return data
     if not (np.isfinite(tau) and 0 < tau <= 1):
         raise ConfigError("motor_time_constant", tau, "a time in [0, 1] s")
-    a = lag_states_of(data, tau)
+    start = chains(data)
+    a = lag_states_of(data, tau, start)
     _, g = lag_factors(tau, data.dt)
     ubar = data.u + g * (a - data.u)
     x_next = data.x_next
     if timing:
         x_next = x_next - timing_term(data.x, a, data.u, data.airframe, data.dt, tau)
-    breaks = int(chains(data).sum())
+    breaks = int(start.sum())
     meta = {**data.meta, "actuator": {"model": "first-order lag", "motor_time_constant": tau,
                                       "timing": bool(timing), "chains": breaks}}
     return replace(data, u=ubar, x_next=x_next, meta=meta)

@@ -200,7 +200,11 @@ def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = No
     :func:`import_logs` of that one file (``check=False``: read, cleaned and resampled, the
     physical checks left to the caller). ``command_range`` (default (0, 1)) and
     ``thrust_curve`` (default 1: quadratic) map motor commands: given for a log of rotor
-    thrusts, they are refused (:func:`refuse_unused`)."""
+    thrusts, they are refused (:func:`refuse_unused`). ``airframe``: default the Hummingbird
+    (the import's one library default; :func:`import_logs` and below take a value)."""
+    from rampnet.quadrotor.params import hummingbird
+
+    airframe = airframe or hummingbird()
     if not check:
         rules = rules or DataRules()
         table = read_flight_csv(path, quat_order, rate_frame, command_range or (0.0, 1.0),
@@ -227,7 +231,7 @@ def refuse_unused(table: "LogTable", path, command_range, thrust_curve) -> None:
                               "motor commands m0..m3, so nothing would use it")
 
 
-def import_logs(paths, T: float, airframe: Airframe | None = None, *,
+def import_logs(paths, T: float, airframe: Airframe, *,
                 quat_order: str | None = None, rate_frame: str = "body",
                 command_range: tuple[float, float] | None = None, **options
                 ) -> tuple[TransitionDataset, dict]:
@@ -248,7 +252,7 @@ def import_logs(paths, T: float, airframe: Airframe | None = None, *,
     return import_tables(tables, T, airframe, failed=failed, **options)
 
 
-def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = None, *,
+def import_tables(tables: list[LogTable], T: float, airframe: Airframe, *,
                   thrust_curve: float | None = None, step_tol: float | None = None,
                   max_gap: float | None = None, rules: DataRules | None = None,
                   velocity: str = "logged", settings: dict | None = None,
@@ -272,9 +276,6 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe | None = 
 
     Returns (dataset, measures of validate_dataset).
     """
-    from rampnet.quadrotor.params import hummingbird
-
-    airframe = airframe or hummingbird()
     rules = rules or DataRules()
     thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
 
@@ -398,7 +399,7 @@ def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
     return t, x, u, held
 
 
-def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *,
+def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
                   thrust_curve: float | None = None, step_tol: float | None = None,
                   max_gap: float | None = None, rules: DataRules | None = None,
                   velocity: str = "logged", name: str = "log", thrust_map: dict | None = None):
@@ -412,9 +413,7 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe | None = None, *
     ``rules.max_held_gap`` dropped. The counts are in the flight's metadata
     (``check_counts``). Not the physical checks (:func:`import_tables`)."""
     from rampnet.learning.log_clean import steps_over
-    from rampnet.quadrotor.params import hummingbird
 
-    airframe = airframe or hummingbird()
     rules = rules or DataRules()
     thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
     t, x, u, held = clean_table(table, rules, velocity)

@@ -80,7 +80,7 @@ def _timing(x, a, c, airframe: Airframe, dt: float, tau: float):
     """D(x, a, c) (..., 13) over any array kind: RK4 of the nominal ODE with the thrust
     a(t) = c + (a - c) exp(-t/tau) at its stage times, minus RK4 with the mean held
     (:data:`TIMING_SUBSTEPS` each)."""
-    g = tau / dt * -math.expm1(-dt / tau)
+    _, g = lag_factors(tau, dt)
     ubar = c + g * (a - c)
 
     def ode(y, u):
