@@ -389,3 +389,20 @@ def test_a_gains_file_missing_a_gain_is_refused_not_filled_with_defaults(tmp_pat
         PidGains.load(path)
     path.write_text(json.dumps({"gains": gains}))
     assert PidGains.load(path) == PidGains.load()
+
+
+def test_the_config_a_finished_sweep_writes_is_a_sweep_config(tmp_path):
+    """--report-only refused every finished sweep: its config.json carries the run's record
+    (``sweep``) beside the grids, which the type check did not know. The keys a run writes
+    are one tuple (paper.RUN_KEYS); a record of the wrong type is still refused."""
+    from rampnet.cli import check_sweep_config
+    from rampnet.errors import ConfigError
+    from rampnet.experiments.paper import make_config
+
+    path = tmp_path / "config.json"
+    cfg = make_config("quick", ["actuator"], 1)
+    path.write_text(json.dumps({**cfg, "sweep": {"line": "13 tasks", "workers": 2}}))
+    check_sweep_config(path)
+    path.write_text(json.dumps({**cfg, "sweep": ["13 tasks"]}))
+    with pytest.raises(ConfigError, match="sweep"):
+        check_sweep_config(path)

@@ -731,9 +731,9 @@ def _preset_list(text: str) -> tuple[str, ...]:
 def check_sweep_config(path: Path) -> None:
     """ConfigError unless ``path`` is a sweep's resolved configuration (what ``reproduce``
     writes): readable, bounded JSON; its sections of the ``--overrides`` schema's types;
-    ``mode``, ``experiments`` and ``seeds`` of their kinds (a truncated or wrong-typed
-    config.json gave internal errors in --report-only)."""
-    from rampnet.experiments.paper import MODULES, check_overrides
+    ``mode``, ``experiments``, ``seeds`` and the sweep's record of their kinds (a truncated or
+    wrong-typed config.json gave internal errors in --report-only)."""
+    from rampnet.experiments.paper import MODULES, RUN_KEYS, check_overrides
 
     try:
         cfg = read_json(path, "config.json", MAX_OVERRIDES_BYTES)
@@ -751,10 +751,11 @@ def check_sweep_config(path: Path) -> None:
     elif not (isinstance(cfg.get("seeds"), list) and cfg["seeds"] and all(
             isinstance(s, int) and not isinstance(s, bool) for s in cfg["seeds"])):
         why = "seeds a list of integers"
+    elif not isinstance(cfg.get("sweep", {}), dict):
+        why = "sweep (the run's record) a JSON object"
     else:
         try:
-            check_overrides({k: v for k, v in cfg.items()
-                             if k not in ("mode", "experiments", "seeds")})
+            check_overrides({k: v for k, v in cfg.items() if k not in RUN_KEYS})
         except ConfigError as exc:
             why = f"sections of the --overrides schema ({shorten(exc, 300)})"
     if why:

@@ -117,7 +117,7 @@ class FlightSpec:
         spec's other fields. A file without a model header is passed on unread (loading it
         when the flight is built says why)."""
         from rampnet.quadrotor.params import Airframe
-        from rampnet.safefile import header_of
+        from rampnet.safefile import header_of, trained_lag
 
         mpc = dict(fields.pop("mpc", None) or {})
         try:
@@ -130,8 +130,7 @@ class FlightSpec:
         if airframe is not None:
             same_airframe(airframe, recorded, f"model {model_file}")
         N = nodes_for_step(horizon, T, N, f"the model's step ({model_file})")
-        lag = float(((header.get("training") or {}).get("actuator") or {})
-                    .get("motor_time_constant", 0.0))
+        lag = trained_lag(header)
         if lag and "motor_time_constant" not in mpc:
             mpc["motor_time_constant"] = lag
         return cls(controller=controller, model_file=str(model_file), horizon=horizon, N=N,

@@ -787,13 +787,12 @@ def motor_time_constant_of(model_file: str | Path | None) -> float:
     """The rotor lag (s) a model file was trained behind (0: none, or no file)."""
     if model_file is None:
         return 0.0
-    from rampnet.safefile import header_of
+    from rampnet.safefile import header_of, trained_lag
 
     try:
-        actuator = (header_of(model_file).get("training") or {}).get("actuator") or {}
+        return trained_lag(header_of(model_file))
     except Exception:  # noqa: BLE001 - not a model file (e.g. PID gains): loading says why
         return 0.0
-    return float(actuator.get("motor_time_constant", 0.0))
 
 
 def model_kind_of(model_file: str | Path) -> str:

@@ -101,6 +101,13 @@ def _require_model_file(path) -> None:
                      "json": "PID gains? fly them with --controller pid --model FILE"})
 
 
+def trained_lag(header: dict) -> float:
+    """The rotor lag (s) a model was trained behind, from its file's header (the training
+    record's ``actuator``; 0: none, as every file written before the lag existed)."""
+    actuator = ((header.get("training") or {}).get("actuator") or {})
+    return float(actuator.get("motor_time_constant", 0.0))
+
+
 def header_of(path: str | os.PathLike) -> dict:
     """The JSON header alone (no checks beyond parsing), for inspection tools."""
     _require_model_file(path)

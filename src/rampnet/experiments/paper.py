@@ -315,6 +315,12 @@ def parse_only(text: str | None) -> list[str]:
     return [e for e in EXPERIMENTS if e in names]
 
 
+#: the keys of a run's config.json beside the grids of the --overrides schema: what
+#: :func:`make_config` adds, and the sweep's own record (``sweep``: its result line, executor,
+#: machine and versions, written by :func:`rampnet.experiments.reproduce` when it ends)
+RUN_KEYS = ("mode", "experiments", "seeds", "sweep")
+
+
 def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds: int = 1,
                 overrides: dict | None = None) -> dict:
     """The resolved configuration of a ``rampnet reproduce`` run (JSON-able); ``overrides``

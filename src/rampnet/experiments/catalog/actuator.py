@@ -67,9 +67,15 @@ def _frame(cfg: dict, tau: float) -> dict:
     return {**frame, "motor_time_constant": float(tau)}
 
 
+def _flown_as(tau: float, variant: str) -> str:
+    """The variant whose tasks stand for ``variant`` at ``tau``: at tau = 0 the airframe says
+    "no lag", so that variant is "unknown" itself (the same tasks)."""
+    return "unknown" if (tau == 0.0 and variant == "airframe") else variant
+
+
 def _variants(c: dict, tau: float) -> list[str]:
-    # at tau = 0 the airframe says "no lag": that variant is "unknown" itself (same tasks)
-    return [v for v in c["variants"] if not (tau == 0.0 and v == "airframe")]
+    """The variants planned at ``tau`` (each once)."""
+    return [v for v in c["variants"] if _flown_as(tau, v) == v]
 
 
 # ------------------------------------------------------------------ plan
@@ -166,7 +172,9 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         text += ["Identified tau (ms, mean over seeds) against the true one: " + "; ".join(
             f"{r} {1e3 * tau:g} ms -> {1e3 * np.mean(v):.1f}" for (r, tau), v in
             sorted(found.items())) + ".", ""]
-    figs = []
+    def cell(regime, tau, v, m, metric):
+        return mean_std(cells.get((regime, tau, _flown_as(tau, v), m, metric), []))
+
     fig = new_figure(5.0 * len(c["regimes"]), 4.6)
     styles = {"unknown": ":", "airframe": "-", "identified": "--"}
     for ir, regime in enumerate(c["regimes"]):
@@ -175,9 +183,8 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
             for v in c["variants"]:
                 row = [LABEL[m], v]
                 for tau in c["taus"]:
-                    vv = "unknown" if (tau == 0.0 and v == "airframe") else v
-                    r, _, n = mean_std(cells.get((regime, tau, vv, m, "rmse"), []))
-                    d, _, _ = mean_std(cells.get((regime, tau, vv, m, "dtw"), []))
+                    r, _, n = cell(regime, tau, v, m, "rmse")
+                    d, _, _ = cell(regime, tau, v, m, "dtw")
                     row.append(f"{fmt(r, 0)} ({fmt(d, 0)})" if n else "-")
                 body.append(row)
         text += [f"Plant regime `{regime}`: RMSE % (DTW %) of the variant's nominal", "",
@@ -186,8 +193,7 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
         ax = fig.add_subplot(1, len(c["regimes"]), ir + 1)
         for m in methods:
             for v in c["variants"]:
-                ys = [mean_std(cells.get((regime, t, "unknown" if (t == 0.0 and v == "airframe")
-                                          else v, m, "rmse"), []))[0] for t in c["taus"]]
+                ys = [cell(regime, t, v, m, "rmse")[0] for t in c["taus"]]
                 if any(math.isfinite(y) for y in ys):
                     ax.plot([1e3 * t for t in c["taus"]], ys, styles.get(v, "-"), marker="o",
                             color=COLOR[m], ms=3)
@@ -207,6 +213,5 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
                bbox_to_anchor=(0.5, 0.0))
     fig.subplots_adjust(bottom=0.28)
     path = save(fig, ctx.out / "actuator.png")
-    figs.append(path)
     text += [f"![Motors that lag]({path.name})", ""]
-    return "\n".join(text), figs
+    return "\n".join(text), [path]
