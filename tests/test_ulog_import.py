@@ -230,6 +230,13 @@ def write_ulog(path: Path, topics: dict, params: dict) -> Path:
     return path
 
 
+def _rows_of(d: TransitionDataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A one-flight dataset's rows as a log has them: times (K + 1,) s, states (K + 1, 13),
+    thrusts (K + 1, 4) N (the last held)."""
+    return (d.dt * np.arange(len(d) + 1), np.vstack([d.x, d.x_next[-1:]]),
+            np.vstack([d.u, d.u[-1:]]))
+
+
 def flight_as_ulog(path: Path, t: np.ndarray, x: np.ndarray, u: np.ndarray, airframe: Airframe,
                    start_us: int = 1_000_000, ftype: str = "double",
                    airborne_from_s: float = -0.5) -> Path:
@@ -283,9 +290,7 @@ def test_simulated_flight_round_trips_through_a_ulog(simulated, tmp_path):
     them) and for nothing else."""
     d = simulated
     af = d.airframe
-    t = d.dt * np.arange(len(d) + 1)
-    x = np.vstack([d.x, d.x_next[-1:]])
-    u = np.vstack([d.u, d.u[-1:]])
+    t, x, u = _rows_of(d)
     path = flight_as_ulog(tmp_path / "sim.ulg", t, x, u, af)
     back, frame = import_ulog(path, d.dt, af)
     assert frame == af  # CA_ROTOR (float32) agree with the airframe: its exact values kept
@@ -306,9 +311,7 @@ def test_float32_topics_as_px4_logs_them_round_trip_to_float32_precision(simulat
     """PX4 logs float32: the same flight comes back to float32's 6-7 digits (positions of a
     few m: 1e-6 m; thrusts ~2 N: 1e-6 N), not worse (no resampling error added)."""
     d = simulated
-    t = d.dt * np.arange(len(d) + 1)
-    x = np.vstack([d.x, d.x_next[-1:]])
-    u = np.vstack([d.u, d.u[-1:]])
+    t, x, u = _rows_of(d)
     path = flight_as_ulog(tmp_path / "sim32.ulg", t, x, u, d.airframe, ftype="float")
     back, _ = import_ulog(path, d.dt, d.airframe)
     np.testing.assert_allclose(back.x, d.x, rtol=0, atol=5e-6)
@@ -319,9 +322,7 @@ def test_a_coarser_grid_averages_the_motors_and_samples_the_states(simulated, tm
     """On T = 2 x the log's step the states are the log's every other row (grid = samples)
     and u_k the mean of the two held thrusts of the step."""
     d = simulated
-    t = d.dt * np.arange(len(d) + 1)
-    x = np.vstack([d.x, d.x_next[-1:]])
-    u = np.vstack([d.u, d.u[-1:]])
+    t, x, u = _rows_of(d)
     path = flight_as_ulog(tmp_path / "sim.ulg", t, x, u, d.airframe)
     (table,) = read_ulog(path, 2 * d.dt, d.airframe).tables  # the grid, before any check
     n = len(table.t) - 1
@@ -344,9 +345,7 @@ def test_a_log_without_ca_parameters_takes_px4s_mixer_order(simulated, tmp_path,
     through the fitted thrust map, which finds the simulated thrusts back (scale ~1)."""
     d = simulated
     af = d.airframe
-    t = d.dt * np.arange(len(d) + 1)
-    x = np.vstack([d.x, d.x_next[-1:]])
-    u = np.vstack([d.u, d.u[-1:]])
+    t, x, u = _rows_of(d)
     path = flight_as_ulog(tmp_path / "sim.ulg", t, x, u, af)
     ulog = ULog(str(path))
     motors = next(m for m in ulog._data_list if m.name == "actuator_motors")
@@ -407,9 +406,7 @@ def test_an_airborne_part_the_topics_do_not_cover_is_refused(simulated, tmp_path
     """Armed and airborne only after the state topics stop (the log goes on: the vehicle's
     status is logged for 4 s more)."""
     d = simulated
-    t = d.dt * np.arange(len(d) + 1)
-    x = np.vstack([d.x, d.x_next[-1:]])
-    u = np.vstack([d.u, d.u[-1:]])
+    t, x, u = _rows_of(d)
     path = flight_as_ulog(tmp_path / "late.ulg", t, x, u, d.airframe,
                           airborne_from_s=float(t[-1]) + 1.0)
     ulog = ULog(str(path))
