@@ -4,12 +4,9 @@ killed with SIGKILL mid-run, finishes with rows equal to a local run's."""
 from __future__ import annotations
 
 import os
-import shutil
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -18,81 +15,10 @@ import pytest
 from test_experiments import comparable, tiny_flights
 
 from rampnet.experiments import load_results, run_sweep
+from rampnet.experiments.loopback import LoopbackCluster, children, pids_with
 from rampnet.experiments.sweep import fly_task
 
 pytestmark = pytest.mark.slow
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pids_with(text: str) -> dict[int, str]:
-    """{pid: command line} of the processes whose command line contains ``text``."""
-    out = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                continue
-            if text in cmd:
-                out[int(d.name)] = cmd
-    return out
-
-
-def _children(pids) -> set[int]:
-    kids = set()
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid in pids:
-                kids.add(int(d.name))
-    return kids
-
-
-class _Cluster:
-    """A head and one worker node on 127.0.0.1, in their own temp dir; ``stop()`` ends only
-    the processes of this cluster (never ``ray stop``, which would end every Ray here)."""
-
-    def __init__(self) -> None:
-        self.temp = tempfile.mkdtemp(prefix="rnr-", dir="/tmp")  # short: socket path limit
-        self.port = _free_port()
-        self.address = f"127.0.0.1:{self.port}"
-        self.env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-        ray = [sys.executable, "-m", "ray.scripts.scripts", "start", "--node-ip-address",
-               "127.0.0.1", "--num-cpus", "1", "--temp-dir", self.temp,
-               "--disable-usage-stats"]
-        self._run(ray + ["--head", "--port", str(self.port), "--include-dashboard", "false"])
-        head = set(self._raylets())
-        self._run(ray + ["--address", self.address])
-        worker = set(self._raylets()) - head
-        assert len(head) == 1 and len(worker) == 1, (head, worker)
-        self.worker_raylet = worker.pop()
-
-    def _run(self, argv) -> None:
-        subprocess.run(argv, env=self.env, check=True, timeout=180, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL)
-
-    def _raylets(self) -> list[int]:
-        return [p for p, cmd in _pids_with(self.temp).items() if "raylet/raylet" in cmd]
-
-    def stop(self) -> None:
-        for _ in range(3):
-            mine = set(_pids_with(self.temp))
-            mine = (mine | _children(mine)) - {os.getpid()}
-            for pid in mine:
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            time.sleep(1)
-        shutil.rmtree(self.temp, ignore_errors=True)
 
 
 @pytest.mark.parametrize("kill", ["raylet", "node"])
@@ -108,7 +34,7 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(kill, t
                                         speed=v, radius=3.0, duration=10.0,
                                         disturbances="paper", seed=1) for v in (1.0, 1.5)]
     run_sweep(tasks, tmp_path / "local", workers=1, progress=False)
-    cluster = _Cluster()
+    cluster = LoopbackCluster(nodes=2, cpus_per_node=1)
     out = tmp_path / "ray"
     killed = []
 
@@ -117,13 +43,13 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(kill, t
         that node's raylet), SIGKILL the raylet: the task is lost mid-flight."""
         deadline = time.time() + 300
         while time.time() < deadline:
-            busy = [pid for pid, cmd in _pids_with("ray::run_task").items()
-                    if pid in _children({cluster.worker_raylet})]
+            busy = [pid for pid, cmd in pids_with("ray::run_task").items()
+                    if pid in children({cluster.worker_raylets[0]})]
             if busy:
                 time.sleep(1.0)  # well inside its flight
-                victims = [cluster.worker_raylet]
+                victims = [cluster.worker_raylets[0]]
                 if kill == "node":
-                    victims += sorted(_children({cluster.worker_raylet}))
+                    victims += sorted(children({cluster.worker_raylets[0]}))
                 for pid in victims:
                     try:
                         os.kill(pid, signal.SIGKILL)
@@ -148,7 +74,7 @@ def test_a_sweep_on_two_nodes_survives_a_killed_node_with_the_local_rows(kill, t
     assert len(rows) == len(tasks) and all(r["status"] == "ok" for r in rows), \
         [r["status"] for r in rows]
     assert comparable(rows) == comparable(load_results(tmp_path / "local"))
-    assert _pids_with(cluster.temp) == {}  # nothing of the cluster left
+    assert pids_with(cluster.temp) == {}  # nothing of the cluster left
 
 
 DRIVER = """
@@ -173,12 +99,12 @@ def test_a_killed_driver_leaves_no_process_of_its_local_ray_behind(tmp_path):
     sid = proc.pid
 
     def session():
-        return [p for p in _pids_with("") if _sid(p) == sid and not _zombie(p)]
+        return [p for p in pids_with("") if _sid(p) == sid and not _zombie(p)]
 
     try:
         deadline = time.time() + 240
         while time.time() < deadline and not any(
-                "ray::run_task" in _pids_with("ray::run_task").get(p, "") for p in session()):
+                "ray::run_task" in pids_with("ray::run_task").get(p, "") for p in session()):
             assert proc.poll() is None, (tmp_path / "err.txt").read_text()[-2000:]
             time.sleep(0.5)
         assert time.time() < deadline, "the task never started"
@@ -186,7 +112,7 @@ def test_a_killed_driver_leaves_no_process_of_its_local_ray_behind(tmp_path):
         proc.kill()
         proc.wait(10)
         time.sleep(20)
-        assert session() == [], {p: _pids_with("").get(p, "")[:80] for p in session()}
+        assert session() == [], {p: pids_with("").get(p, "")[:80] for p in session()}
     finally:
         for pid in session():
             try:
