@@ -7,6 +7,7 @@ import stat
 
 import pytest
 import torch
+from helpers import work_started
 
 
 @pytest.fixture
@@ -16,6 +17,19 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(old)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Any training, flight or sweep fails the test: the checks must refuse before work starts.
+    A test file that guards more entry points overrides it, asking for this one."""
+    import rampnet.experiments as experiments
+    import rampnet.flightspec as flightspec
+    import rampnet.registry as registry
+
+    for mod, name in ((registry, "train"), (flightspec, "run_flight"),
+                      (experiments, "run_sweep")):
+        monkeypatch.setattr(mod, name, work_started)
 
 
 @pytest.fixture

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import TESTS, child_env
 
 from rampnet.control import acados as ab
 from rampnet.errors import ConfigError, ShapeError
@@ -402,11 +403,8 @@ print(json.dumps({{"hit": s.rampnet_cache_hit, "dir": str(s.rampnet_cache_dir),
 
 def _run(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """``code`` in a fresh interpreter that can import this test module's helpers."""
-    here = str(Path(__file__).parent)
-    env = {**os.environ, "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": os.pathsep.join(filter(None, [here, os.environ.get("PYTHONPATH")]))}
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
-                          text=True, timeout=timeout, env=env)
+                          text=True, timeout=timeout, env=child_env(TESTS, OMP_NUM_THREADS="1"))
 
 
 def _snapshot(root: Path) -> dict:

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import TESTS, child_env
 
 from rampnet.control import acados as ab
 
@@ -31,11 +32,9 @@ print(json.dumps(out))
 
 
 def _build(root: Path, rs) -> dict:
-    here = str(Path(__file__).parent)
-    env = {**os.environ, "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": os.pathsep.join(filter(None, [here, os.environ.get("PYTHONPATH")]))}
     res = subprocess.run([sys.executable, "-c", SCRIPT, str(root), json.dumps(list(rs))],
-                         capture_output=True, text=True, timeout=300, env=env)
+                         capture_output=True, text=True, timeout=300,
+                         env=child_env(TESTS, OMP_NUM_THREADS="1"))
     assert res.returncode == 0, f"exit {res.returncode}: {res.stderr[-3000:]}"
     return json.loads(res.stdout.strip().splitlines()[-1])
 

@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import SRC, child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 #: tiny-repeat arguments of every script in bench/ (``{tmp}``: a temporary folder)
@@ -31,10 +31,8 @@ def test_every_bench_script_has_a_smoke_run():
 @pytest.mark.parametrize("script", sorted(SMOKE_ARGS))
 def test_bench_script_runs(script, tmp_path):
     args = [a.replace("{tmp}", str(tmp_path)) for a in SMOKE_ARGS[script]]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(ROOT / "src")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
     run = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=tmp_path,
-                         env=env, capture_output=True, text=True, timeout=900)
+                         env=child_env(SRC), capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     if "--write" in args:
         section = script.removesuffix(".py")

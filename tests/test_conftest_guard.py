@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import TESTS, child_env
 
 CHILD = r"""
 import ctypes, os, shutil, sys
@@ -42,9 +43,7 @@ def test_guard_names_a_library_truncated_in_place_only(tmp_path):
     if src is None:
         pytest.skip("no libm file to copy")
     a, b = tmp_path / "a.so", tmp_path / "b.so"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        filter(None, [str(Path(__file__).parent), os.environ.get("PYTHONPATH")]))}
     res = subprocess.run([sys.executable, "-c", CHILD, src, str(a), str(b)],
-                         capture_output=True, text=True, timeout=60, env=env)
+                         capture_output=True, text=True, timeout=60, env=child_env(TESTS))
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == repr([str(a)])

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
+from helpers import work_started
 
 import rampnet
 from rampnet.cli import build_parser, check_solver_cache, main
@@ -15,24 +16,17 @@ PKG = Path(rampnet.__file__).resolve().parent
 
 
 @pytest.fixture
-def no_work(monkeypatch):
-    """Any training, tuning, collection, flight or sweep fails the test: the checks must
-    refuse before work starts."""
-    import rampnet.experiments as experiments
-    import rampnet.flightspec as flightspec
+def no_work(no_work, monkeypatch):
+    """conftest's, and no tuning, collection, reproduction or calibration either: the checks
+    must refuse before work starts."""
     import rampnet.collect as collect
-    import rampnet.pid_tune as pid_tune
-    import rampnet.registry as registry
-
-    def boom(*a, **k):
-        raise AssertionError("work started before the checks refused")
-
+    import rampnet.experiments as experiments
     import rampnet.experiments.calibrate as calibrate
+    import rampnet.pid_tune as pid_tune
 
-    for mod, name in ((registry, "train"), (pid_tune, "tune_pid"), (collect, "collect"),
-                      (flightspec, "run_flight"), (experiments, "reproduce"),
-                      (calibrate, "calibrate")):
-        monkeypatch.setattr(mod, name, boom)
+    for mod, name in ((pid_tune, "tune_pid"), (collect, "collect"),
+                      (experiments, "reproduce"), (calibrate, "calibrate")):
+        monkeypatch.setattr(mod, name, work_started)
 
 
 def test_tune_pid_default_is_in_the_working_folder_and_the_package_is_refused(

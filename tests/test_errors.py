@@ -1,7 +1,9 @@
-"""Property-based bad-input tests: every bad value gets an error naming the field, never a crash.
+"""Errors for bad input: every bad value gets an error naming the field, never a crash
+(property-based), and out-of-range seeds, sizes and rates at the command line (issue 14,
+failure 9).
 
 The number of examples hypothesis tried is recorded by ``docs/reliability.md``'s command
-(``pytest tests/test_bad_input.py --hypothesis-show-statistics``).
+(``pytest tests/test_errors.py --hypothesis-show-statistics``).
 """
 import math
 
@@ -12,7 +14,7 @@ from hypothesis import strategies as st
 
 from rampnet.cli import main
 from rampnet.control import MpcSettings
-from rampnet.errors import ConfigError, RampnetError, ShapeError
+from rampnet.errors import SEED_MAX, ConfigError, RampnetError, ShapeError
 from rampnet.flightspec import FlightSpec
 from rampnet.models import NominalModel
 from rampnet.quadrotor import Airframe, hover_state, hummingbird
@@ -136,3 +138,46 @@ def test_cli_bad_arguments_exit_2_without_traceback(case, capsys):
     assert code == 2, (case, err)
     assert "Traceback" not in err
     assert err.strip()
+
+
+# ------------------------------------------------------------------ out-of-range values
+def test_large_seeds_are_refused_with_a_clear_error(tmp_path, capsys):
+    data = tmp_path / "D.npz"
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.quadrotor.params import hummingbird
+
+    synthetic_dataset(300, 0.05, hummingbird(), seed=1).save(data)
+    big = str(10**20)
+    for argv in (["train", "knode", "--data", str(data), "--out", str(tmp_path / "m")],
+                 ["collect", "--out", str(tmp_path / "c.npz")], ["fly"], ["tune-pid"],
+                 ["calibrate"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--seed", big])
+        assert exc.value.code == 2
+        assert f"[0, {SEED_MAX}]" in capsys.readouterr().err
+    from rampnet.flightspec import FlightSpec
+    from rampnet.learning.knode_train import KnodeTrainConfig
+    from rampnet.learning.gp_fit import GpConfig
+    from rampnet.learning.pinn_train import TrainConfig
+
+    for make in (lambda: TrainConfig(seed=2**40), lambda: KnodeTrainConfig(seed=2**40),
+                 lambda: GpConfig(seed=2**33), lambda: FlightSpec(seed=2**63)):
+        with pytest.raises(ConfigError, match="seed"):
+            make()
+    assert main(["train", "gp", "--data", str(data), "--out", str(tmp_path / "m.gp"),
+                 "--preset", "quick", "--seed", str(SEED_MAX)]) == 0  # the largest works
+
+
+@pytest.mark.parametrize("flag,value", [("--height", "1e300"), ("--radius", "1e300"),
+                                        ("--speed", "1e200")])
+def test_absurd_flight_sizes_are_refused(flag, value, tmp_path, capsys):
+    assert main(["fly", flag, value, "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert flag.lstrip("-") in err and "Traceback" not in err
+    assert not (tmp_path / "f" / "summary.json").exists()
+
+
+def test_rate_mismatch_names_the_control_rate(tmp_path, capsys):
+    assert main(["fly", "--control-rate", "300", "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert "control_rate" in err and "sim_rate = 500 Hz" in err and "duration" not in err

@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import fake_rows, report_of
 
 from rampnet.errors import ConfigError
 from rampnet.experiments import (
     SweepLocked, build_plan, load_results, make_config, plan_tasks, run_sweep, write_report)
 from rampnet.experiments import sweep as sweep_mod
 from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
-from rampnet.experiments.catalog.table3 import PAPER_TABLE3
 from rampnet.experiments.paper import FULL, parse_only
 from rampnet.experiments.store import LOCK_FILE, ResultStore, SweepLock
 from rampnet.experiments.sweep import collect_task, fly_task, train_task
@@ -289,47 +289,9 @@ def test_a_training_that_reads_no_data_is_keyed_without_it_and_shared_by_regimes
 
 
 # ------------------------------------------------------------------ report
-def _fake_rows(cfg: dict, rng) -> list[dict]:
-    rows = []
-    for t in plan_tasks(build_plan(cfg)):
-        row = {"key": t.key, "kind": t.kind, "status": "ok", "wall_s": 1.0,
-               "stop_reason": "completed"}  # rows of tasks that ended normally
-        if t.kind == "fly":
-            s = t.params["spec"]
-            if s["speed"] >= 10:
-                row["status"] = "infeasible"
-            else:
-                scale = 1.0 if s["controller"] == "nominal-mpc" else 0.3 + 0.5 * rng.random()
-                row.update(rmse=0.1 * scale * s["speed"], dtw=2.0 * scale * s["speed"],
-                           solve_ms_median=1.0 + scale, solve_ms_p99=3.0 + scale)
-        elif t.kind == "train":
-            row["train_s"] = 10 + 5 * rng.random()
-        elif t.kind == "latency":
-            row["latency"] = {k: {"mean_s": m / 10, "median_s": md / 10}
-                              for k, (m, md) in PAPER_TABLE3.items()}
-        rows.append(row)
-    return rows
-
-
-def _report_of(out: Path, cfg: dict, rows: list[dict]) -> str:
-    """The text of the report of a run of ``cfg`` in ``out`` whose store holds ``rows``."""
-    (out / "config.json").write_text(json.dumps(cfg))
-    store = ResultStore(out)
-    for r in rows:
-        store.append(r)
-    # fake rows without flight files: unprovable, so given as the rows to report (issue 34)
-    return write_report(out, rows=load_results(out)).read_text()
-
-
 def test_report_has_every_section_and_figure(tmp_path):
     cfg = make_config("quick", seeds=2)
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    rows = _fake_rows(cfg, np.random.default_rng(0))
-    store = ResultStore(tmp_path)
-    for r in rows:
-        store.append(r)
-    path = write_report(tmp_path, rows=load_results(tmp_path))  # fake rows (no files)
-    text = path.read_text()
+    text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(0)))
     heads = [line for line in text.splitlines() if line.startswith("## ")]
     assert heads[0] == "## Verdict: did the paper reproduce?"  # the report opens with it
     for head in ("## Task status", "## Fig. 4", "## Fig. 5", "## Fig. 6 and Table II",
@@ -369,7 +331,7 @@ def test_report_runs_every_experiment_in_each_regime(tmp_path):
         assert {t.labels["regime"] for t in plan[exp]} == set(regimes)
     one = build_plan(make_config("quick", only="fig5", overrides={"regimes": ["paper"]}))
     assert {t.key for t in one["fig5"]} < {t.key for t in plan["fig5"]}  # paper tasks shared
-    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(1)))
+    text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(1)))
     assert "## Plant regimes side by side" in text and "Table II average (D)" in text
     for regime in regimes:
         assert f"## Fig. 5 — DTW heatmaps, % of nominal — `{regime}` plant" in text
@@ -385,8 +347,7 @@ def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
     regime, the references where RAMP-Net's seed-mean DTW / RMSE exceeds nominal's; the
     expected counts are computed here from the plan directly (a second grouping)."""
     cfg = make_config("quick", seeds=2, overrides={"regimes": ["paper", "calibrated"]})
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    rows = _fake_rows(cfg, np.random.default_rng(2))
+    rows = fake_rows(cfg, np.random.default_rng(2))
     plan = build_plan(cfg)
     by_key = {r["key"]: r for r in rows}
     # make RAMP-Net worse than nominal on two references, one only in RMSE
@@ -419,10 +380,7 @@ def test_report_lists_every_reference_where_ramp_net_is_above_nominal(tmp_path):
         above_dtw += mean["ramp-net"][0] > mean["nominal-mpc"][0]
         above_rmse += mean["ramp-net"][1] > mean["nominal-mpc"][1]
     assert above_dtw >= 1 and above_rmse >= 2 and n >= 10
-    store = ResultStore(tmp_path)
-    for r in rows:
-        store.append(r)
-    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
+    text = report_of(tmp_path, cfg, rows)
     assert "## RAMP-Net against its nominal prior" in text
     assert (f"DTW is above nominal's on **{above_dtw} of {n}** references, its RMSE on "
             f"**{above_rmse} of {n}**") in text

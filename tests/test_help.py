@@ -139,3 +139,30 @@ def test_no_help_prints_raw_rst(capsys):
         assert not rst.search(text), (argv, rst.search(text).group(0))
     top = _help([], capsys)
     assert "Exit codes: 0 success" in top and "rampnet verify" in top
+
+
+# ------------------------------------------------------------------ every default shown (issue 22)
+def test_every_help_shows_every_default():
+    """For every subcommand and every option whose default is not None (nor a flag's False),
+    the --help text says ``default: VALUE`` (generated from the parser, not a list)."""
+    checked = 0
+    for argv, parser in _parsers(build_parser()):
+        name = " ".join(["rampnet", *argv])
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            d = action.default
+            if (not action.option_strings or d is None or d is argparse.SUPPRESS
+                    or isinstance(d, bool)):
+                continue
+            shown = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else str(d)
+            entry = " ".join(parser._get_formatter()._format_action(action).split())
+            assert f"(default: {shown})" in entry, (name, entry)
+            assert entry in text  # the entry is the one --help prints
+            checked += 1
+    assert checked >= 40  # every command has some
+
+
+def test_train_preset_default_is_in_its_help(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "pinn", "--help"])
+    assert "(default: paper)" in " ".join(capsys.readouterr().out.split())

@@ -17,21 +17,6 @@ from rampnet.errors import ConfigError
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "reproduce.md"
 
 
-@pytest.fixture
-def no_work(monkeypatch):
-    """Any training, flight or sweep fails the test: the checks must refuse first."""
-    import rampnet.experiments as experiments
-    import rampnet.flightspec as flightspec
-    import rampnet.registry as registry
-
-    def boom(*a, **k):
-        raise AssertionError("work started before the checks refused")
-
-    for mod, name in ((registry, "train"), (flightspec, "run_flight"),
-                      (experiments, "run_sweep")):
-        monkeypatch.setattr(mod, name, boom)
-
-
 # ------------------------------------------------------------------ class 4: sizes
 @pytest.mark.parametrize("kind, args", [
     ("pinn", ["--set", "hidden=100000,100000"]),               # 80 GB of weights

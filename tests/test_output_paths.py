@@ -8,26 +8,18 @@ import os
 from pathlib import Path
 
 import pytest
+from helpers import work_started
 
 from rampnet.cli import main
 from rampnet.experiments.store import RESULTS_JSONL, ResultStore
 
 
 @pytest.fixture
-def no_work(monkeypatch):
-    import rampnet.experiments as experiments
-    import rampnet.flightspec as flightspec
-    import rampnet.registry as registry
-
-    def boom(*a, **k):
-        raise AssertionError("work started before the checks refused")
-
-    for mod, name in ((registry, "train"), (flightspec, "run_flight"),
-                      (experiments, "run_sweep")):
-        monkeypatch.setattr(mod, name, boom)
+def no_work(no_work, monkeypatch):
+    """conftest's, and no log CSV read either."""
     import rampnet.learning.dataset as dataset
 
-    monkeypatch.setattr(dataset, "read_log_csv", boom)
+    monkeypatch.setattr(dataset, "read_log_csv", work_started)
 
 
 def _same_file_spellings(tmp_path: Path, src: Path, suffix: str) -> list[Path]:

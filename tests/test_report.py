@@ -8,7 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
-from test_experiments import _fake_rows, _report_of
+from helpers import fake_rows, report_of
 
 from rampnet.experiments import build_plan, make_config
 from rampnet.experiments.catalog import verdict
@@ -63,7 +63,7 @@ def test_the_clearest_negative_result_is_the_largest_claim_lost_against_no_oracl
 def _fig4_rows(cfg, ramp_over_knode: float) -> list[dict]:
     """Fake rows of a quick Fig. 4 sweep: nominal DTW 1, KNODE 0.5, RAMP-Net
     ``ramp_over_knode`` x KNODE's, on every flight."""
-    rows = _fake_rows(cfg, np.random.default_rng(0))
+    rows = fake_rows(cfg, np.random.default_rng(0))
     by = {r["key"]: r for r in rows}
     for t in build_plan(cfg)["fig4"]:
         if t.kind == "fly":
@@ -86,7 +86,7 @@ def _verdict_row(text: str, claim: str) -> list[str]:
 def test_the_report_opens_with_the_verdict_derived_from_the_rows(tmp_path, ramp_over_knode,
                                                                  expected):
     cfg = make_config("quick", only="fig4")
-    text = _report_of(tmp_path, cfg, _fig4_rows(cfg, ramp_over_knode))
+    text = report_of(tmp_path, cfg, _fig4_rows(cfg, ramp_over_knode))
     heads = [ln for ln in text.splitlines() if ln.startswith("## ")]
     assert heads[0] == "## Verdict: did the paper reproduce?"
     row = _verdict_row(text, "RAMP-Net lower DTW than KNODE-MPC, |D|/|P| = 1, circle r = 3 m")
@@ -125,8 +125,8 @@ def test_a_table_without_rows_says_why():
 @pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
 def test_no_table_of_the_report_or_the_headline_is_without_rows(tmp_path, fraction):
     cfg = make_config("quick")
-    rows = _fake_rows(cfg, np.random.default_rng(4))
-    text = _report_of(tmp_path, cfg, rows[:int(fraction * len(rows))])
+    rows = fake_rows(cfg, np.random.default_rng(4))
+    text = report_of(tmp_path, cfg, rows[:int(fraction * len(rows))])
     for doc in (text, (tmp_path / "headline.md").read_text(),
                 (tmp_path / "appendix.md").read_text()):
         for t in _tables(doc):
@@ -139,7 +139,7 @@ def test_pid_is_marked_oracle_fed_wherever_it_appears(tmp_path):
     assert remarks(["pid", "ramp-net", "pid"]) == [f"pid: {METHODS['pid'].remark}"]
     assert "flatness" in METHODS["pid"].remark
     cfg = make_config("quick", only="fig6,generalization")
-    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(5)))
+    text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(5)))
     for line in text.splitlines():
         if line.startswith("|") and "PID" in line:
             assert "PID (oracle-fed)" in line, line
@@ -160,10 +160,10 @@ def test_a_folder_with_only_results_csv_reports_the_same_numbers(tmp_path):
     """A committed results folder keeps results.csv, not results.jsonl: the report from
     the CSV has the numbers of the report from the rows, and says it is not audited."""
     cfg = make_config("quick", only="fig4,fig5,table3")
-    rows = _fake_rows(cfg, np.random.default_rng(6))
+    rows = fake_rows(cfg, np.random.default_rng(6))
     first = tmp_path / "a"
     first.mkdir()
-    text = _report_of(first, cfg, rows)
+    text = report_of(first, cfg, rows)
     second = tmp_path / "b"
     second.mkdir()
     shutil.copy(first / "config.json", second)
@@ -197,7 +197,7 @@ def test_the_fig5_heatmaps_are_centred_on_100_percent(tmp_path, monkeypatch):
 
     monkeypatch.setattr(matplotlib.axes.Axes, "imshow", spy)
     cfg = make_config("quick", only="fig5")
-    _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(7)))
+    report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(7)))
     assert seen
     for norm in seen:
         assert norm(100.0) == pytest.approx(0.5)
@@ -240,7 +240,7 @@ def test_solve_times_come_from_the_flight_logs_when_the_folder_holds_them(tmp_pa
 
     cfg = make_config("quick", only="fig4")
     plan = build_plan(cfg)
-    rows = {r["key"]: r for r in _fake_rows(cfg, np.random.default_rng(8))}
+    rows = {r["key"]: r for r in fake_rows(cfg, np.random.default_rng(8))}
     ctx = Ctx(cfg, plan, rows, tmp_path)
     summary, steps, from_logs = solvetimes.collect(ctx)
     assert not from_logs and not steps

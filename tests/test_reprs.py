@@ -3,7 +3,6 @@ examples/quickstart.py run whole as a script (slow)."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import SRC, child_env
 
 from rampnet.flightlog import FlightLog
 from rampnet.flightspec import FlightResult, FlightSpec, run_flight
@@ -121,13 +121,9 @@ def test_flight_result_repr_names_status_rmse_and_folder(tmp_path):
 @pytest.mark.slow
 def test_quickstart_example_runs_as_a_script(tmp_path):
     """examples/quickstart.py: D collected, a GP fitted, nominal and GP-MPC flown, plotted."""
-    import rampnet
-
-    # the subprocess imports the rampnet this test imports (PYTHONPATH may be relative)
-    src = str(Path(rampnet.__file__).resolve().parents[1])
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    # the subprocess imports the rampnet this test imports (helpers.SRC)
     done = subprocess.run([sys.executable, str(ROOT / "examples" / "quickstart.py"), "out"],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+                          cwd=tmp_path, env=child_env(SRC), capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     out = tmp_path / "out"
     for name in ("D.npz", "gp.safetensors", "gp-mpc.png", "nominal-mpc/flight.png",

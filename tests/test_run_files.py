@@ -1,17 +1,25 @@
-"""Issue 34, class 2: runs never overwrite runs, provenance is true, adaptation results are in
-the output, and every JSON file rampnet writes is strict JSON (RFC 8259: no NaN)."""
+"""The files a run writes (issue 34, class 2; issue 14, failure 9): runs never overwrite runs,
+provenance is true, adaptation results are in the output, every JSON file rampnet writes is
+strict JSON (RFC 8259: no NaN), one flight a folder, no temp file left by a killed writer, and
+files get the permissions of the umask."""
 from __future__ import annotations
 
 import ast
 import hashlib
 import json
 import math
+import os
+import signal
+import stat
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
 import pytest
 
 from rampnet.cli import default_flight_folder, main
+from rampnet.fileio import atomic_write
 from rampnet.flightspec import FlightSpec
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "rampnet"
@@ -206,3 +214,59 @@ def test_each_json_writer_writes_strict_json(tmp_path, writer):
 
         _write_json(path, {"speeds": [1.0, math.nan]})
     strict_loads(path.read_text())
+
+
+# ------------------------------------------------------------ one flight a folder, no temp files, umask
+def test_two_flights_on_one_out_folder_are_not_mixed(tmp_path, capsys):
+    from rampnet.experiments.store import SweepLock
+
+    out = tmp_path / "fly"
+    with SweepLock(out, "flight"):  # a flight in progress there
+        assert main(["fly", "--duration", "5", "--backend", "casadi", "--out", str(out)]) == 2
+    assert "another flight" in capsys.readouterr().err
+    assert not (out / "flight.npz").exists() and not (out / "summary.json").exists()
+    assert main(["fly", "--duration", "5", "--backend", "casadi", "--out", str(out),
+                 "--json"]) == 0
+    assert not (out / ".lock").exists()
+    import json
+
+    from rampnet.flightlog import FlightLog
+
+    summary = json.loads((out / "summary.json").read_text())
+    log = FlightLog.load(out / "flight.npz")
+    assert log.config["key"] == summary["key"]  # one flight's log beside its own summary
+
+
+def test_a_killed_writer_leaves_no_temp_file_after_the_next_write(tmp_path):
+    target = tmp_path / "loss.png"
+    script = textwrap.dedent(f"""
+        import os, signal
+        from rampnet.fileio import atomic_write
+        with atomic_write({str(target)!r}) as fh:
+            fh.write(b"half a png")
+            os.kill(os.getpid(), signal.SIGKILL)  # killed mid-plot
+    """)
+    res = subprocess.run([sys.executable, "-c", script], timeout=60)
+    assert res.returncode == -signal.SIGKILL
+    left = [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert len(left) == 1 and not target.exists()
+    from rampnet.plots import plot_loss_curves
+
+    plot_loss_curves({"total": [3.0, 2.0, 1.0]}, target)  # the next write of that plot
+    assert target.exists()
+    assert [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_files_get_the_permissions_of_the_umask(umask, tmp_path):
+    from rampnet.experiments.store import ResultStore
+
+    old = os.umask(umask)
+    try:
+        with atomic_write(tmp_path / "a.bin") as fh:
+            fh.write(b"x")
+        ResultStore(tmp_path).append({"key": "k", "status": "ok"})
+    finally:
+        os.umask(old)
+    for name in ("a.bin", "results.jsonl"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o666 & ~umask, name

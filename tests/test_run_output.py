@@ -1,10 +1,8 @@
-"""Issue 22, class 8: the main job talks - progress off a terminal, the report's path first,
-no empty headings, every --help shows its defaults."""
+"""What a run says (issue 22, class 8): progress off a terminal, the report's path first, no
+empty headings, warnings said once, trainings that did not converge named."""
 from __future__ import annotations
 
-import argparse
 import io
-import json
 import re
 import subprocess
 import sys
@@ -12,6 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from helpers import fake_rows, report_of
 
 from rampnet.progress import LINE_PERIOD_S, LINE_STEP, LineProgress, progress
 
@@ -159,13 +158,11 @@ def empty_headings(text: str) -> list[str]:
 ])
 def test_no_heading_without_content_in_the_report_or_the_headline(tmp_path, only, regimes,
                                                                  fraction):
-    from test_experiments import _fake_rows, _report_of
-
     from rampnet.experiments import make_config
 
     cfg = make_config("quick", only=only, overrides={"regimes": regimes})
-    rows = _fake_rows(cfg, np.random.default_rng(3))
-    report = _report_of(tmp_path, cfg, rows[:int(fraction * len(rows))])
+    rows = fake_rows(cfg, np.random.default_rng(3))
+    report = report_of(tmp_path, cfg, rows[:int(fraction * len(rows))])
     headline = (tmp_path / "headline.md").read_text()
     assert empty_headings(report) == [] and empty_headings(headline) == []
     assert "plant:" not in headline  # the old plain-text regime headers
@@ -174,44 +171,6 @@ def test_no_heading_without_content_in_the_report_or_the_headline(tmp_path, only
         assert has == (("fig5" in only or "fig6" in only) and len(regimes) > 1), headline
         n_tables = headline.count("Fig. 5: mean DTW") + headline.count("Table II (")
         assert headline.count("plant\n") <= n_tables
-
-
-# ------------------------------------------------------------------ --help
-def _parsers(parser: argparse.ArgumentParser, name: str = "rampnet"):
-    yield name, parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub_name, sub in action.choices.items():
-                yield from _parsers(sub, f"{name} {sub_name}")
-
-
-def test_every_help_shows_every_default():
-    """For every subcommand and every option whose default is not None (nor a flag's False),
-    the --help text says ``default: VALUE`` (generated from the parser, not a list)."""
-    from rampnet.cli import build_parser
-
-    checked = 0
-    for name, parser in _parsers(build_parser()):
-        text = " ".join(parser.format_help().split())
-        for action in parser._actions:
-            d = action.default
-            if (not action.option_strings or d is None or d is argparse.SUPPRESS
-                    or isinstance(d, bool)):
-                continue
-            shown = ",".join(map(str, d)) if isinstance(d, (list, tuple)) else str(d)
-            entry = " ".join(parser._get_formatter()._format_action(action).split())
-            assert f"(default: {shown})" in entry, (name, entry)
-            assert entry in text  # the entry is the one --help prints
-            checked += 1
-    assert checked >= 40  # every command has some
-
-
-def test_train_preset_default_is_in_its_help(capsys):
-    from rampnet.cli import main
-
-    with pytest.raises(SystemExit):
-        main(["train", "pinn", "--help"])
-    assert "(default: paper)" in " ".join(capsys.readouterr().out.split())
 
 
 # ------------------------------------------------------------------ warnings said once
@@ -270,22 +229,15 @@ def test_gp_convergence_warnings_are_counted_and_said_once(tmp_path, capsys, cap
 
 
 def test_the_report_sums_the_warnings_of_the_tasks_once(tmp_path):
-    from test_experiments import _fake_rows
-
-    from rampnet.experiments import load_results, make_config, write_report
-    from rampnet.experiments.store import ResultStore
+    from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="fig6")
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    rows = _fake_rows(cfg, np.random.default_rng(0))
+    rows = fake_rows(cfg, np.random.default_rng(0))
     trains = [r for r in rows if r["kind"] == "train"][:3]
     for r, n in zip(trains, (4, 2, 1)):
         r["warnings"] = {"ConvergenceWarning": n}
     trains[0]["warnings"]["RuntimeWarning"] = 5
-    store = ResultStore(tmp_path)
-    for r in rows:
-        store.append(r)
-    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
+    text = report_of(tmp_path, cfg, rows)
     assert text.count("said once here") == 1
     assert "- 7 x `ConvergenceWarning` in 3 task(s)" in text
     assert "- 5 x `RuntimeWarning` in 1 task(s)" in text
@@ -351,21 +303,14 @@ def test_a_training_still_improving_at_max_epochs_says_so_everywhere(tmp_path, c
 
 
 def test_the_report_lists_trainings_that_did_not_converge(tmp_path):
-    from test_experiments import _fake_rows
-
-    from rampnet.experiments import load_results, make_config, write_report
-    from rampnet.experiments.store import ResultStore
+    from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="fig6")
-    (tmp_path / "config.json").write_text(json.dumps(cfg))
-    rows = _fake_rows(cfg, np.random.default_rng(0))
+    rows = fake_rows(cfg, np.random.default_rng(0))
     trains = [r for r in rows if r["kind"] == "train"][:2]
     for r in trains:
         r["still_improving"] = "stopped at max_epochs after 40 epochs while still improving"
-    store = ResultStore(tmp_path)
-    for r in rows:
-        store.append(r)
-    text = write_report(tmp_path, rows=load_results(tmp_path)).read_text()  # fake rows
+    text = report_of(tmp_path, cfg, rows)
     assert "**2 training(s) stopped at `max_epochs` while still improving**" in text
     assert all(f"`{r['key']}`" in text for r in trains)
 
@@ -375,16 +320,14 @@ def test_a_generalization_of_nominal_alone_has_no_empty_figure(tmp_path):
     no columns, and matplotlib warned 'identical low and high xlims')."""
     import warnings
 
-    from test_experiments import _fake_rows, _report_of
-
     from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="generalization",
                       overrides={"generalization": {"methods": ["nominal-mpc"]}})
-    rows = _fake_rows(cfg, np.random.default_rng(4))
+    rows = fake_rows(cfg, np.random.default_rng(4))
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        text = _report_of(tmp_path, cfg, rows)
+        text = report_of(tmp_path, cfg, rows)
     assert "Only Nominal MPC was flown" in text
     assert not (tmp_path / "generalization.png").exists()
     assert [str(w.message) for w in seen if "xlim" in str(w.message)] == []
@@ -394,21 +337,19 @@ def test_robustness_without_a_single_factor_case_has_no_empty_figure(tmp_path):
     """The quick grid flies the combined change alone: there is no factor axis, and the
     section wrote a blank robustness.png and linked it. It now says so and draws nothing;
     with a single-factor case the figure is drawn."""
-    from test_experiments import _fake_rows, _report_of
-
     from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="robustness")
     assert all(c["factor"] not in ("mass", "inertia", "motor")
                for c in cfg["robustness"]["cases"])
-    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(5)))
+    text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(5)))
     assert "No single-factor change was flown" in text
     assert not (tmp_path / "robustness.png").exists() and "robustness.png" not in text
     full = make_config("full", only="robustness")
     one = [c for c in full["robustness"]["cases"] if c["factor"] == "mass"][:2]
     cfg = make_config("quick", only="robustness", overrides={"robustness": {"cases": one}})
     (tmp_path / "mass").mkdir()
-    text = _report_of(tmp_path / "mass", cfg, _fake_rows(cfg, np.random.default_rng(6)))
+    text = report_of(tmp_path / "mass", cfg, fake_rows(cfg, np.random.default_rng(6)))
     assert "](robustness.png)" in text
     assert (tmp_path / "mass" / "robustness.png").stat().st_size > 10_000
 
@@ -416,11 +357,9 @@ def test_robustness_without_a_single_factor_case_has_no_empty_figure(tmp_path):
 def test_no_side_by_side_table_without_an_experiment_run_per_regime(tmp_path):
     """`--full --only adaptation` (its own regimes; nothing run per plant regime) wrote a
     "Plant regimes side by side" heading over a table with no rows."""
-    from test_experiments import _fake_rows, _report_of
-
     from rampnet.experiments import make_config
 
     cfg = make_config("quick", only="adaptation", overrides={"regimes": ["paper", "calibrated"]})
-    text = _report_of(tmp_path, cfg, _fake_rows(cfg, np.random.default_rng(5)))
+    text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(5)))
     assert "## Online adaptation" in text and "side by side" not in text
     assert "| quantity | method |" not in text

@@ -9,9 +9,9 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
+from helpers import TESTS, child_env
 
 HEAVY = ("torch", "scipy", "casadi", "matplotlib", "sklearn")
 
@@ -147,11 +147,8 @@ def test_the_first_acados_build_is_said_once(tmp_path):
     ok, why = ab.acados_available()
     if not ok:
         pytest.skip(f"acados unavailable: {why}")
-    here = str(Path(__file__).parent)
     res = subprocess.run([sys.executable, "-c", _BUILD, str(tmp_path)], capture_output=True,
-                         text=True, timeout=300,
-                         env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join(
-                             filter(None, [here, os.environ.get("PYTHONPATH")]))})
+                         text=True, timeout=300, env=child_env(TESTS, OMP_NUM_THREADS="1"))
     assert res.returncode == 0, res.stderr[-3000:]
     said = [line for line in res.stderr.splitlines() if "building the acados solver" in line]
     # the build, not the cache hit after it, at the default verbosity

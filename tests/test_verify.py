@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import SRC, child_env
 
 from rampnet.cli import main
 from rampnet.experiments import load_results, run_sweep
@@ -167,8 +168,7 @@ def test_a_fifo_as_results_jsonl_is_refused_not_waited_on(sweep, tmp_path):
     os.mkfifo(out / RESULTS_JSONL)
     (out / "config.json").write_text(json.dumps(
         __import__("rampnet.experiments", fromlist=["make_config"]).make_config("quick")))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(Path(__file__).resolve().parents[1] / "src"), os.environ.get("PYTHONPATH", "")])}
+    env = child_env(SRC)
     for argv in (["verify", str(out)], ["reproduce", "--report-only", "--out", str(out)]):
         proc = subprocess.run([sys.executable, "-m", "rampnet.cli", *argv], env=env,
                               capture_output=True, text=True, timeout=120)
