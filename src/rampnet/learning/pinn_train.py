@@ -3,9 +3,10 @@
 Loss (``residual_scaling = "normalised"``, the default; ``"none"`` gives the paper's raw sums):
   * physics: mean over P of sum_j (w_j (dphi_j/dt - f_j(phi, u) - f_hat_j))^2,
   * data:    mean over D of sum_j (v_j (phi_j(T; x_k, u_k) - x_{k+1, j}))^2.
-``"taylor"`` ansatz (default): w_j = 1 / s_j and v_j = 1 / (T s_j) with s_j the network's
-output scale (std of the one-step remainder ``(x_{k+1} - x_k - T f) / T``, a derivative
-scale): both residuals are measured in the unit of what the network learns. ``"increment"``:
+``"nominal"`` (default) and ``"taylor"`` ansatz: w_j = 1 / s_j and v_j = 1 / (T s_j) with s_j
+the network's output scale (std of the one-step remainder over the base, ``(x_{k+1} -
+RK4_T(x_k, u_k)) / T`` or ``(x_{k+1} - x_k - T f) / T``, a derivative scale): both residuals
+are measured in the unit of what the network learns. ``"increment"``:
 w_j = 1 / sqrt((s_j / T)^2 + std(f_hat_j)^2), v_j = 1 / s_j with s_j the std of the nominal
 increment T f (the first implementation). Raw residuals differ by orders of magnitude between
 components and between terms (angular accelerations of ~100 rad/s^2 against position errors

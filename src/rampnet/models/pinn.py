@@ -16,10 +16,11 @@ all 13 outputs. Reverse mode (13 rows) is cheaper than forward mode (17 columns)
 is one compiled call (:mod:`rampnet.models.pinn_kernel`: the same GEMMs through scipy's BLAS
 pointers, the elementwise passes as C loops) where that can be built, else ~20 NumPy calls
 (4 layers) whatever N (``network_pass``; the same numbers within rounding). The
-"taylor" ansatz adds ``T df/dx`` and ``T df/du`` of the nominal ODE (a CasADi function of
-the exact Jacobians, mapped over the N stages).
+"taylor" ansatz adds ``T df/dx`` and ``T df/du`` of the nominal ODE, the "nominal" ansatz the
+exact Jacobians of its RK4 step (CasADi functions, mapped over the N stages).
 
-``jacobian_dtype="float32"`` (what ``"auto"``, the default, picks for the "taylor" ansatz)
+``jacobian_dtype="float32"`` (what ``"auto"``, the default, picks for the "taylor" and
+"nominal" ansatzes)
 runs the reverse-mode GEMMs in float32: the network part of A and B is ~T * out_scale
 small, so the float32 rounding (~1e-7 relative) leaves A, B within ~1e-8 of float64 (tested
 to 1e-6), at ~half the cost; values F always come from the float64 forward pass.

@@ -1,9 +1,15 @@
 """The RAMP-Net PINN: a flow map ``phi(t; x0, u)`` with the initial condition built in, and its
 model file (:func:`save_pinn`, :func:`load_pinn`, at the end).
 
-Two ansatzes (``PinnNet(..., ansatz=...)``), both with ``phi(0; x0, u) == x0`` exactly:
+Three ansatzes (``PinnNet(..., ansatz=...)``; ``PinnNet``'s own default is ``"taylor"``, the
+trainers' ``TrainConfig.ansatz`` is ``"nominal"``), all with ``phi(0; x0, u) == x0`` exactly:
 
-``"taylor"`` (default):  ``phi = x0 + t f(x0, u) + (t^2 / T) N(t, x0, u)``
+``"nominal"``:  ``phi = RK4_t(x0, u) + (t^2 / T) N(t, x0, u)``
+    with RK4_t one RK4 step of size t of the nominal ODE (or of ``ode``, an identified
+    family): N = 0 is the nominal MPC's model, so the network learns only what the plant adds
+    (the data loss at t = T fits ``N(T) = (x_{k+1} - RK4_T(x_k, u_k)) / T``), and where no
+    loss term asks for a correction the model falls back on the nominal RK4 step.
+``"taylor"``:  ``phi = x0 + t f(x0, u) + (t^2 / T) N(t, x0, u)``
     with f the nominal ODE (paper Eq. 8). The first-order Taylor term is exact, so
     ``dphi/dt(0) = f(x0, u)`` holds for any weights and the physics residual vanishes at
     t = 0; the network learns only the O(t^2) remainder: the nominal second-order term plus
@@ -21,10 +27,11 @@ Normalisation (stored in the network as buffers, hence in model files):
   * inputs (t, x0, u) (x0 without position when ``position_input`` is False) are
     standardised with the mean/std over D and P (std floored per group, see ``_IN_FLOOR``);
   * outputs are scaled per state component: ``N = out_mean + out_scale * MLP(...)``;
-    ``"taylor"``: mean/std of the one-step remainder ``(x_{k+1} - x_k - T f) / T`` over D
-    and of the nominal RK4 remainder over P (:func:`remainder_targets`); ``"increment"``:
+    ``"taylor"`` / ``"nominal"``: mean/std of the one-step remainder over the base
+    (``(x_{k+1} - x_k - T f) / T`` / ``(x_{k+1} - RK4_T) / T``) over D and of the nominal RK4
+    remainder over P (:func:`remainder_targets`); ``"increment"``:
     mean/std of the nominal Euler increment ``T f(x0, u)`` over D and P. Std floored at 1e-9
-    (and, for "taylor", at 1e-4 x the std of f_j).
+    (and, for "taylor" and "nominal", at 1e-4 x the std of f_j).
 
 Physics residual: ``r = dphi/dt - (f(phi, u) + f_hat)`` with ``f`` the nominal ODE at the
 network output (as PINC does). ``dphi/dt`` by forward mode in t: :meth:`PinnNet.phi_and_dt`
@@ -113,7 +120,7 @@ def nominal_flow(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: A
 class PinnNet(torch.nn.Module):
     """The flow map ``phi(t; x0, u)`` (see the module doc); tensors (...,), (..., 13), (..., 4).
 
-    ``airframe`` (the nominal ODE of the "taylor" ansatz) may be given later by
+    ``airframe`` (the nominal ODE of the "taylor" and "nominal" ansatzes) may be given later by
     :meth:`fit_normalisation` or by assigning ``net.airframe``. ``ode`` ((x, u) -> dx/dt,
     default None: the airframe's nominal ODE) replaces the ODE of the base (an identified
     physics family; it is not part of the weights: the model file's owner restores it).
