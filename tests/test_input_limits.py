@@ -1,5 +1,5 @@
-"""Issue 34, classes 7 and 9: inputs bounded and typed at the edge, no option silently
-ignored. Each rule is tested over the cases found (the issue's probes are samples): output
+"""The limits of the inputs (issue 34, classes 7 and 9): inputs bounded and typed at the edge,
+no option silently ignored. Each rule is tested over the cases found (the issue's probes are samples): output
 paths distinct from each other; CSV size, comment block and JSON depth bounded; metadata
 comments never set provenance keys; numbers bounded where they are read; overrides bounded
 at planning; special files refused by every reader (and no reader outside ``filekind``);

@@ -1,4 +1,5 @@
-"""Issue 14, failure 1: interrupted work is never stored as done, nor exits 0."""
+"""Interrupted trainings and sweeps (issue 14, failure 1): interrupted work is never stored as
+done, nor exits 0."""
 from __future__ import annotations
 
 import importlib

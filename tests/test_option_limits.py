@@ -1,6 +1,7 @@
-"""Issue 22, classes 4 and 5: every size has an upper bound checked before any allocation,
-every numeric training option has a range in which training can succeed, and
-``--overrides`` is checked against one schema generated from the experiment catalog."""
+"""The limits of the options (issue 22, classes 4 and 5): every size has an upper bound checked
+before any allocation, every numeric training option has a range in which training can
+succeed, and ``--overrides`` is checked against one schema generated from the experiment
+catalog."""
 from __future__ import annotations
 
 import json

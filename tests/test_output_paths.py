@@ -1,4 +1,4 @@
-"""Issue 22, class 2: an output that names an input never destroys it (same file by
+"""Output paths (issue 22, class 2): an output that names an input never destroys it (same file by
 ``os.path.samefile``: the same path, another spelling, a symbolic or a hard link), and nothing
 inside an output folder is followed out of it (a planted symbolic link is refused, never
 written through, and the torn-line repair never truncates a file elsewhere)."""

@@ -1,5 +1,6 @@
-"""Issue 14, failure 7: SIGTERM / SIGINT to ``rampnet reproduce`` leaves no process behind
-(workers, forkserver, resource tracker), counted with ``ps`` over the run's session."""
+"""A sweep's shutdown (issue 14, failure 7): SIGTERM / SIGINT to ``rampnet reproduce`` leaves no
+process behind (workers, forkserver, resource tracker), counted with ``ps`` over the run's
+session."""
 from __future__ import annotations
 
 import os

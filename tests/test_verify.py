@@ -1,9 +1,9 @@
-"""Issue 34, class 6: every stored row is provable. A row's kind and fields must be its
-task's (the plan's task of its key, whose kind and params hash to it), its status a final
-status of its kind that its artifacts agree with; a row that cannot be checked is reported as
-unverifiable (``rampnet verify`` exits 1) and runs again on resume; ``verify`` refuses a
-folder that is not a sweep; a FIFO where a sweep's file should be is refused, never waited
-on."""
+"""``rampnet verify`` and the provable row (issue 34, class 6): every stored row is provable. A
+row's kind and fields must be its task's (the plan's task of its key, whose kind and params
+hash to it), its status a final status of its kind that its artifacts agree with; a row that
+cannot be checked is reported as unverifiable (``rampnet verify`` exits 1) and runs again on
+resume; ``verify`` refuses a folder that is not a sweep; a FIFO where a sweep's file should be
+is refused, never waited on."""
 from __future__ import annotations
 
 import json
