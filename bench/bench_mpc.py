@@ -32,7 +32,7 @@ _BLAS_LIMIT = None
 def _pin_one_core() -> None:
     """One core, one torch thread, one BLAS thread per library (before this limit, the
     benches pinned the core but left OpenBLAS at its default: two threads on one core,
-    which stalled the adapter's small products; docs/performance.md, Notes)."""
+    which stalled the adapter's small products; docs/performance.md, log: the adaptation cost)."""
     global _BLAS_LIMIT
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})

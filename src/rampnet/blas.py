@@ -7,7 +7,7 @@ The matrix products of one control step are small (a 260 x 128 GEMM of the PINN 
 machine with fewer free cores than threads (a busy box, a process pinned to one core, the
 workers of a sweep) the calling thread then spins until its helpers are scheduled: measured
 5x the one-thread time for last-layer adaptation's update with two threads on one busy core
-(docs/performance.md, Notes). One thread is as fast when idle.
+(docs/performance.md, log: the adaptation cost). One thread is as fast when idle.
 """
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ class limit_threads:
     More threads than free cores make the small products of a training epoch or a model step
     much slower (the caller spins until its helpers are scheduled): ``rampnet train pinn
     --preset quick`` with torch's two threads took 68.9 s where one thread took 2.4 s on a
-    loaded 2-core box (docs/pinn.md, Training)."""
+    loaded 2-core box (docs/pinn.md, log: `quick` is one thread)."""
 
     def __init__(self, threads: int | None) -> None:
         self._torch = self._old = self._pools = None

@@ -51,7 +51,7 @@ PINN_PRESETS: dict[str, dict] = {
                  lr=1.0, max_epochs=2000, patience=200, min_delta=1e-3, sigma=0.0,
                  w_physics=0.01, w_data=1.0, dtype="float32", threads=1),
     # one thread, as "paper" and every sweep task: torch's default (all cores) made an epoch
-    # ~28x slower on a loaded 2-core box, slower than a paper epoch (docs/pinn.md, Training)
+    # ~28x slower on a loaded 2-core box, slower than a paper epoch (docs/pinn.md, log)
     "quick": dict(n_points=1000, data_ratio=1.0, hidden=(64, 64, 64), optimizer="lbfgs",
                   lr=1.0, max_epochs=200, patience=100, min_delta=1e-3, sigma=1.0,
                   w_physics=0.01, w_data=1.0, threads=1, progress=False),
@@ -111,7 +111,7 @@ class TrainConfig:
             less accurate, docs/pinn.md); the class default stays float64 (small runs).
         threads: torch and BLAS threads during training (:class:`rampnet.blas.limit_threads`;
             None: leave them). One thread per training: a second thread stalls waiting for a
-            core on a busy machine (measured in docs/pinn.md, Training time); every preset
+            core on a busy machine (measured in docs/pinn.md, Training and its log); every preset
             sets 1.
         time_budget_s: stop after this wall time (best weights kept); None = no limit.
         seed: seeds the split, the collocation design, f_hat and the initial weights.
