@@ -763,6 +763,22 @@ def check_sweep_config(path: Path) -> None:
                           f"the configuration rampnet reproduce wrote: {why}")
 
 
+def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
+    """``reproduce --plan``: the plan's tasks and estimated core time per experiment and kind
+    (:func:`rampnet.experiments.cost.plan_table`), written to stdout; nothing runs."""
+    from rampnet.experiments.cost import plan_table
+    from rampnet.experiments.executors import default_workers
+    from rampnet.experiments.paper import build_plan, make_config
+
+    cfg = make_config("full" if args.full else "quick", args.only, args.seeds, overrides)
+    plan = build_plan(cfg, args.max_tasks)
+    workers = default_workers() if args.workers is None else max(1, args.workers)
+    sys.stdout.write(f"plan of rampnet reproduce --{cfg['mode']} --seeds {args.seeds} "
+                     f"({', '.join(cfg['experiments'])}); estimated on the 2026-12-22 "
+                     "calibration (rampnet.experiments.cost):\n\n" + plan_table(plan, workers))
+    return EXIT_OK
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from rampnet.experiments import reproduce, write_report
 
@@ -774,7 +790,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.report_only and not (args.out / "config.json").is_file():
         raise ConfigError("--out", str(args.out), "the folder of a sweep (it has no "
                                                   "config.json: run rampnet reproduce first)")
-    if not args.report_only:
+    if args.plan and args.report_only:
+        raise ConfigError("--plan", "given", "absent with --report-only (--plan prints what "
+                          "a run would do; --report-only runs nothing)")
+    if not args.report_only and not args.plan:
         check_solver_cache("auto")  # warns now, not after the first training
     if args.report_only:
         check_sweep_config(args.out / "config.json")
@@ -803,6 +822,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         # plant regimes: every experiment but table3 and the generalization suite in each
         if args.regimes:
             overrides = {**(overrides or {}), "regimes": list(args.regimes)}
+        if args.plan:  # the tasks and their estimated cost; nothing runs, nothing written
+            return _print_plan(args, overrides)
         from rampnet.experiments.report import REPORT_MD
 
         sys.stdout.write(f"report:  {args.out / REPORT_MD} (written when the run ends; "
@@ -1223,6 +1244,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "task counts of --full)")
     rp.add_argument("--report-only", action="store_true",
                     help="only rewrite report.md from the results in --out")
+    rp.add_argument("--plan", action="store_true",
+                    help="print the tasks and estimated core time per experiment and kind, "
+                         "and the wall on --workers, then stop (nothing runs or is written)")
     rp.set_defaults(func=_cmd_reproduce)
 
     ve = sub.add_parser("verify", help="check a sweep folder: every row against its own files "

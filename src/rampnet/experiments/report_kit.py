@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.experiments.store import ended_normally
+from rampnet.experiments.sweep import seed_matters
 from rampnet.fileio import atomic_write
 
 __all__ = ["Ctx", "advantage", "drop_empty_sections", "fmt", "heading_level", "mean_std", "new_figure", "num",
@@ -214,11 +215,16 @@ class Ctx:
                 and (role is None or t.labels.get("role") == role)]
 
     def baseline(self, exp: str, spec: dict) -> dict | None:
-        """The Nominal MPC row on the same reference, plant and seed as ``spec``."""
+        """The Nominal MPC row on the same reference, plant and seed as ``spec`` (a baseline
+        whose flight does not depend on its seed, :func:`~rampnet.experiments.sweep.
+        seed_matters`, is planned once, with seed 0, for every seed)."""
         for t in self.flights(exp, "baseline"):
             s = spec_of(t)
-            if all(s[k] == spec[k] for k in ("trajectory", "radius", "speed", "seed",
+            if all(s[k] == spec[k] for k in ("trajectory", "radius", "speed",
                                              "disturbances", "height", "duration")) and \
+                    (s["seed"] == spec["seed"] or (t.params.get("model") is None
+                                                   and "lag_from" not in t.params
+                                                   and not seed_matters(s))) and \
                     all(s.get(k) == spec.get(k) for k in ("trajectory_seed",
                                                           "trajectory_params")):
                 return self.row(t)

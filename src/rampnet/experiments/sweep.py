@@ -102,6 +102,30 @@ def flight_params(**overrides) -> dict:
     return out
 
 
+#: the plant's random processes (:class:`rampnet.sim.Disturbances`): all zero, in the plant
+#: and in each of its events, and its noise streams add exactly nothing
+NOISE_FIELDS = ("thrust_noise_std", "voltage_noise_std", "wind_gust_std")
+
+
+def seed_matters(spec: dict) -> bool:
+    """Whether a flight without a model file (nominal, ideal, PID) depends on its ``seed``
+    (:func:`flight_params`' resolved dict): the seed seeds the plant's noise and, where
+    ``trajectory_seed`` is None, a seeded built-in reference (``random``). False on a
+    noise-free plant (every :data:`NOISE_FIELDS` 0, in its events too) flying a reference
+    without a seed: the flight is the same bit for bit whatever the seed. A reference given
+    by import spec is not imported at planning time, so its seed is assumed to matter."""
+    plant = spec.get("plant") or {}
+    noisy = [plant] + [e for e in plant.get("events") or () if isinstance(e, dict)]
+    if any(float(p.get(n) or 0.0) != 0.0 for p in noisy for n in NOISE_FIELDS):
+        return True
+    if spec.get("trajectory_seed") is not None:
+        return False
+    from rampnet.trajectories import TRAJECTORIES, trajectory_parameters
+
+    name = spec.get("trajectory")
+    return name not in TRAJECTORIES or "seed" in trajectory_parameters(name)[0]
+
+
 def collect_task(seed: int = 0, **config) -> Task:
     from rampnet.collect import CollectConfig
 
@@ -140,6 +164,8 @@ def fly_task(model: Task | None = None, labels: dict | None = None,
     without a model file, e.g. the nominal MPC beside models trained behind an identified
     lag)."""
     params = {"spec": flight_params(**spec), "model": None if model is None else model.key}
+    if model is None and lag_from is None and not seed_matters(params["spec"]):
+        params["spec"]["seed"] = 0  # keyed on what flies: the same flight for every seed
     deps = () if model is None else (model.key,)
     if lag_from is not None:
         params["lag_from"] = lag_from.key

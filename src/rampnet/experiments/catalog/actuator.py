@@ -41,15 +41,18 @@ REFERENCES = [
     {"name": "lemniscate 5 m/s", "trajectory": "lemniscate", "radius": 3.0, "speed": 5.0},
 ]
 
-#: tau in s: none, then the 10-50 ms of real ESC + rotor lags
-FULL = {"regimes": ["paper", "calibrated"], "taus": [0.0, 0.01, 0.02, 0.03, 0.05],
-        "variants": list(VARIANTS),
+#: tau in s: none, or 30 ms (real ESC + rotor lags are 10-50 ms)
+#: --full: the calibrated regime, no lag and 30 ms, the MPC not knowing and knowing tau from
+#: the airframe, circle at 1.5 m/s, every method: sized to the 50x-quick budget of
+#: ``--full --seeds 3`` (docs/reproduce.md "What --full costs"; each lagged vehicle and
+#: variant costs its own D and four trainings per seed); more taus, the identified variant
+#: and ``REFERENCES`` by --overrides
+FULL = {"regimes": ["calibrated"], "taus": [0.0, 0.03],
+        "variants": ["unknown", "airframe"],
         "methods": ["nominal-mpc", "ideal-mpc", "ramp-net", "ramp-net-id", "knode-mpc",
                     "gp-mpc"],
-        "references": REFERENCES}
-QUICK = {**FULL, "regimes": ["calibrated"], "taus": [0.0, 0.03],
-         "variants": ["unknown", "airframe"], "methods": ["nominal-mpc", "ideal-mpc", "gp-mpc"],
-         "references": REFERENCES[:1]}
+        "references": REFERENCES[:1]}
+QUICK = {**FULL, "methods": ["nominal-mpc", "ideal-mpc", "gp-mpc"]}
 
 OVERRIDE_FIELDS = {"references": "flight"}
 NOTES: list[str] = [

@@ -47,8 +47,12 @@ CASES = [
      "speed": 1.5, "height": 1.0, "motor_time_constant": 0.03},
 ]
 
-FULL = {"regimes": ["paper", "paper-deterministic", "calibrated"],
-        "methods": list(CONTROLLERS), "cases": CASES}
+#: --full: the calibrated regime (D and models shared with Fig. 5/6), every case but the
+#: lagging rotors (the actuator experiment's subject): sized to the 50x-quick budget of
+#: ``--full --seeds 3`` (docs/reproduce.md "What --full costs"); the other regimes and the
+#: lag case are one --overrides entry away
+FULL = {"regimes": ["calibrated"], "methods": list(CONTROLLERS),
+        "cases": [c for c in CASES if "motor_time_constant" not in c]}
 QUICK = {**FULL, "regimes": ["calibrated"], "cases": [CASES[6]]}
 
 #: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):

@@ -41,12 +41,15 @@ CASES = ([_case("none")]
 #: "own": trained on the changed plant's D; "nominal": on the unchanged plant's D
 TRAININGS = ("own", "nominal")
 
-FULL = {"base": "calibrated", "trajectories": ["circle", "lemniscate"], "radius": 3.0,
-        "speeds": [2.5, 5.0], "methods": list(CONTROLLERS), "cases": CASES}
+#: --full: the combined change alone (each changed plant costs its own D and four trainings
+#: per seed), circle at 2.5 m/s, every controller: sized to the 50x-quick budget of
+#: ``--full --seeds 3`` (docs/reproduce.md "What --full costs"); ``CASES`` (each factor alone
+#: at several values) is the grid to pass by --overrides
+FULL = {"base": "calibrated", "trajectories": ["circle"], "radius": 3.0,
+        "speeds": [2.5], "methods": list(CONTROLLERS), "cases": [CASES[-2]]}
 #: the quick run: one changed plant, and the methods of the claim under test (the paper's
 #: RAMP-Net and the identified one) between the nominal and the ideal MPC
-QUICK = {**FULL, "trajectories": ["circle"], "speeds": [2.5], "cases": [CASES[-2]],
-         "methods": ["nominal-mpc", "ideal-mpc", "ramp-net", "ramp-net-id"]}
+QUICK = {**FULL, "methods": ["nominal-mpc", "ideal-mpc", "ramp-net", "ramp-net-id"]}
 
 NOTES = [
     "Robustness: the unchanged plant is `robustness.base` (default `calibrated`); a case "
