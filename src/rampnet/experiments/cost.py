@@ -238,7 +238,7 @@ def plan_table(plan: dict, workers: int) -> str:
         if r["experiment"] != "all":
             per_exp[r["experiment"]] = per_exp.get(r["experiment"], 0.0) + r["core_s"]
     wall = max(total / max(1, workers), chain)
-    lines += ["", "| experiment | est. core s (its own tasks) | share |", "|---|---|---|"]
+    lines += ["", "| experiment | est. core s (of the tasks it adds) | share |", "|---|---|---|"]
     lines += [f"| {e} | {s:.0f} | {100 * s / total if total else 0:.0f} % |"
               for e, s in per_exp.items()]
     lines += ["", f"{n} tasks, estimated {total:.0f} core s ({_clock(total)}); on {workers} "

@@ -34,21 +34,21 @@ METHODS = {"nominal-mpc": ["off", "observer", "params"], "ideal-mpc": ["off"],
            "gp-mpc": ["off", "observer", "params"]}
 #: --full: the calibrated plant (its D and models shared with Fig. 5/6; nearly noise-free:
 #: 0.1 N thrust noise, no gusts), the four changes, circle at 2.5 m/s, the change after the
-#: 2.5 s ramp and 5 s of cruise: sized to the 50x-quick budget of ``--full --seeds 3``
+#: 2.5 s ramp and 4.5 s of cruise, 7 s after it: sized to the 50x-quick budget of ``--full --seeds 3``
 #: (docs/reproduce.md "What --full costs"); ``paper`` / ``paper-deterministic``, lemniscates
 #: and 5 m/s by --overrides
 FULL = {"regimes": ["calibrated"],
         "changes": ["wind-step", "payload", "motor-loss", "prop-guard"],
         "trajectories": ["circle"], "speeds": [2.5], "radius": 3.0,
-        "change_time": 7.5, "duration": 15.0, "methods": METHODS}
+        "change_time": 7.0, "duration": 14.0, "methods": METHODS}
 #: the quick run: on the calibrated plant of the other experiments (its D and models shared)
 QUICK = {**FULL, "changes": ["payload"], "change_time": 5.0,
          "duration": 10.0,
          "methods": {m: METHODS[m] for m in ("nominal-mpc", "ideal-mpc", "ramp-net")}}
 
 NOTES: list[str] = [
-    "Adaptation: the plant changes once, at `change_time` (`--full`: 7.5 s, after the 2.5 s "
-    "speed ramp and 5 s of cruise; the quick run: 5 s), relative to the regime's own "
+    "Adaptation: the plant changes once, at `change_time` (`--full`: 7 s, after the 2.5 s "
+    "speed ramp and 4.5 s of cruise; the quick run: 5 s), relative to the regime's own "
     "values; the learned models are the regime's (trained on D of the unchanged plant). "
     "The estimate of every adaptive variant starts at zero at take-off and adapts before "
     "the change too (to the model's error on the unchanged plant), so 'before' compares "

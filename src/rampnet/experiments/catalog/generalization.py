@@ -48,11 +48,12 @@ CASES = [
 ]
 
 #: --full: the calibrated regime (D and models shared with Fig. 5/6), every case but the
-#: lagging rotors (the actuator experiment's subject): sized to the 50x-quick budget of
-#: ``--full --seeds 3`` (docs/reproduce.md "What --full costs"); the other regimes and the
-#: lag case are one --overrides entry away
+#: circle at 2 m height (three other cases leave D's height) and the lagging rotors (the
+#: actuator experiment's subject): sized to the 50x-quick budget of ``--full --seeds 3``
+#: (docs/reproduce.md "What --full costs"); the other regimes and cases are one
+#: --overrides entry away
 FULL = {"regimes": ["calibrated"], "methods": list(CONTROLLERS),
-        "cases": [c for c in CASES if "motor_time_constant" not in c]}
+        "cases": [c for c in CASES[1:] if "motor_time_constant" not in c]}
 QUICK = {**FULL, "regimes": ["calibrated"], "cases": [CASES[6]]}
 
 #: settings dataclass of the entries of a grid key (the --overrides schema, paper.py):
