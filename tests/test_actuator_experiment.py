@@ -4,7 +4,12 @@ from rampnet.experiments.sweep import collect_task, train_task
 
 
 def _tasks(mode="full"):
-    cfg = make_config(mode, ["actuator"], 1)
+    """The actuator plan with every variant and both regimes (the --full grid, sized to the
+    --full budget, flies two variants in one regime)."""
+    from rampnet.experiments.catalog.actuator import VARIANTS
+
+    cfg = make_config(mode, ["actuator"], 1, {"actuator": {
+        "variants": list(VARIANTS), "regimes": ["paper", "calibrated"]}})
     plan = build_plan(cfg, 20000)["actuator"]
     return cfg, plan, {t.key: t for t in plan}
 

@@ -345,8 +345,9 @@ def test_robustness_without_a_single_factor_case_has_no_empty_figure(tmp_path):
     text = report_of(tmp_path, cfg, fake_rows(cfg, np.random.default_rng(5)))
     assert "No single-factor change was flown" in text
     assert not (tmp_path / "robustness.png").exists() and "robustness.png" not in text
-    full = make_config("full", only="robustness")
-    one = [c for c in full["robustness"]["cases"] if c["factor"] == "mass"][:2]
+    from rampnet.experiments.catalog.robustness import CASES
+
+    one = [c for c in CASES if c["factor"] == "mass"][:2]
     cfg = make_config("quick", only="robustness", overrides={"robustness": {"cases": one}})
     (tmp_path / "mass").mkdir()
     text = report_of(tmp_path / "mass", cfg, fake_rows(cfg, np.random.default_rng(6)))
