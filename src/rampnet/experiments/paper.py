@@ -79,7 +79,7 @@ QUICK: dict = copy.deepcopy({**COMMON_QUICK, **{name: m.QUICK for name, m in MOD
 MODES = {"quick": QUICK, "full": FULL}
 
 #: the most tasks a planned sweep may have without ``max_tasks`` (``--max-tasks``) raised:
-#: ``--full --seeds 3`` is 2901 tasks (docs/reproduce.md "What --full costs"); an overrides
+#: ``--full --seeds 3`` is 2880 tasks (docs/reproduce.md "What --full costs"); an overrides
 #: file with 10000 variants is refused
 MAX_TASKS = 8000
 #: the hard ceiling of ``max_tasks`` (a sweep's plan and rows are held in memory)
