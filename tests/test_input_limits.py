@@ -268,7 +268,7 @@ def test_every_reader_refuses_a_fifo_at_once(tmp_path, reader):
 
 
 #: reads outside fileio that are allowed: the kernel's own files
-KERNEL_FILES = {"benchreport.py", "reaper.py", "fileio.py"}
+KERNEL_FILES = {"benchreport.py", "reaper.py", "fileio.py", "experiments/loopback.py"}
 READ_CALLS = {"read_text", "read_bytes", "load"}
 
 

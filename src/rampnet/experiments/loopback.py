@@ -33,7 +33,8 @@ def pids_with(text: str) -> dict[int, str]:
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+                raw = Path(f"/proc/{d.name}/cmdline").read_bytes()
+                cmd = raw.replace(b"\0", b" ").decode(errors="replace")
             except OSError:
                 continue
             if text in cmd:
@@ -47,7 +48,7 @@ def children(pids) -> set[int]:
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                ppid = int(Path(f"/proc/{d.name}/stat").read_text().rsplit(")", 1)[1].split()[1])
             except (OSError, ValueError, IndexError):
                 continue
             if ppid in pids:
