@@ -200,11 +200,11 @@ def test_train_without_train_model_is_skipped_and_retried(tmp_path, monkeypatch)
     assert res.already_done == 1 and res.ran == 1
     row = {r["key"]: r for r in load_results(tmp_path)}[model.key]
     assert row["status"] == "ok" and row["train_s"] >= 0 and row["train_info"] == {"epochs": 3}
-    # the trainer gets the resolved config (the value the task is keyed by), not a name
+    # the trainer gets the resolved config value (the one the task is keyed by), not a name
     from rampnet.learning.pinn_train import TrainConfig
 
-    assert calls == [("pinn", {"config": TrainConfig.preset("quick", seed=0,
-                                                            progress=False).to_dict()})]
+    assert calls == [("pinn", {"config": TrainConfig.preset("quick", seed=0, progress=False)})]
+    assert type(calls[0][1]["config"]) is TrainConfig
 
 
 # ------------------------------------------------------------------ plan

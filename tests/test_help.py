@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
+import typing
 
 import pytest
 
@@ -115,7 +116,9 @@ def test_string_fields_list_exactly_what_the_config_accepts(kind, capsys):
     cls, presets = train_config(kind)
     preset = _default_preset(kind)
     lines = _field_lines(_help(["train", kind], capsys))
-    strings = [f.name for f in dataclasses.fields(cls) if f.type in ("str", str)]
+    hints = typing.get_type_hints(cls)  # str, or a value type of names (the Ansatz)
+    strings = [f.name for f in dataclasses.fields(cls)
+               if isinstance(hints[f.name], type) and issubclass(hints[f.name], str)]
     assert set(strings) == set(getattr(cls, "CHOICES", {}))  # every string field has a list
     for name in strings:
         listed = re.match(r"str: (.*?);", lines[name][0]).group(1).split(" | ")

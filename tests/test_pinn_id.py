@@ -183,7 +183,9 @@ def test_physics_only_training_keeps_nominal_theta_exactly():
     # and the network is the paper RAMP-Net's training, weight for weight
     from rampnet.learning.pinn_train import train_pinn
 
-    paper = train_pinn(TrainConfig.from_dict(cfg.to_dict()), AF, None, T=T)
+    plain = {f.name for f in dataclasses.fields(TrainConfig)}  # the identification's fields off
+    paper = train_pinn(TrainConfig.from_dict({k: v for k, v in cfg.to_dict().items()
+                                              if k in plain}), AF, None, T=T)
     for (k, a), (_, b) in zip(res.net.state_dict().items(), paper.net.state_dict().items()):
         assert torch.equal(a, b), k
 

@@ -16,8 +16,10 @@ def test_table_is_consistent():
     assert registry.MODEL_OF_CONTROLLER["ramp-net"] == "pinn"
     for name, m in registry.METHODS.items():
         assert m.name == name and m.label and m.color
-        assert (m.kind is None) == (m.suffix is None) == (m.train is None) == (m.config is None)
-        assert (m.make_model is None) == (name == "pid")
+        assert (m.kind is None) == (m.suffix is None) == (m.trainer is None) \
+            == (m.config is None) == (m.model is None)
+        assert m.has_model == (m.controller is not registry._pid)
+        assert m.takes_file == (m.kind is not None or m.gains)
     assert len(set(registry.MODEL_SUFFIX.values())) == len(registry.KINDS)
 
 
@@ -64,7 +66,7 @@ def test_gp_presets_like_the_other_trainers():
 @pytest.mark.parametrize("name", registry.CONTROLLERS)
 def test_no_controller_is_built_on_a_silent_default(name):
     """Every controller needs what it cannot work without, or says so: an oracle controller
-    (Ideal MPC, PID) without ``disturbances=`` raises (``NO_ORACLE`` flies it knowingly
+    (Ideal MPC, PID) without ``oracle=`` raises (``oracle=None`` flies it knowingly
     without one); a learned one without its model file raises; the rest build."""
     from rampnet.sim import Disturbances
     from rampnet.trajectories import circle
@@ -75,14 +77,16 @@ def test_no_controller_is_built_on_a_silent_default(name):
         with pytest.raises(ConfigError, match="oracle"):
             registry.make_controller(name, af, traj)
         with pytest.raises(ConfigError):
-            registry.make_controller(name, af, traj, disturbances="storm")
-        blind = registry.make_controller(name, af, traj, disturbances=registry.NO_ORACLE)
-        told = registry.make_controller(name, af, traj, disturbances=Disturbances.preset("paper"))
+            registry.make_controller(name, af, traj, oracle="storm")
+        with pytest.raises(ConfigError, match="oracle"):  # the old keyword is no oracle
+            registry.make_controller(name, af, traj, disturbances=Disturbances.preset("paper"))
+        blind = registry.make_controller(name, af, traj, oracle=None)
+        told = registry.make_controller(name, af, traj, oracle=Disturbances.preset("paper"))
         x = traj.sample(5.0, af).state()[0]
         if name == "pid":  # the feed-forward of the oracle changes the command
             assert blind.oracle is None and told.oracle is not None
             assert not np.allclose(blind(5.0, x), told(5.0, x))
-        else:  # NO_ORACLE: the nominal model; told: the plant's deterministic part
+        else:  # oracle=None: the nominal model; told: the plant's deterministic part
             u = np.full(4, af.hover_thrust)
             nominal = registry.make_model("nominal-mpc", af, 0.05)
             assert np.allclose(blind.model.step(x, u), nominal.step(x, u), atol=1e-12)

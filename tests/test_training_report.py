@@ -127,7 +127,7 @@ def test_a_validation_loss_that_rose_over_40_percent_is_said_as_overfitting(capl
     """The hint is judged on the last epoch against the best one: 41 % above is said (log
     and line), 39 % is not; NaNs after the best are skipped."""
     from rampnet.learning.loop import OVERFIT_RISE, overfit_note, overfit_rise, run_epochs
-    from rampnet.registry import Trained, _said_overfit
+    from rampnet.learning.trained import Trained, said_overfit
 
     assert OVERFIT_RISE == 0.4
     rose = _fake_run([3.0, 1.0, 1.2, 1.41, float("nan")], 1)
@@ -136,7 +136,7 @@ def test_a_validation_loss_that_rose_over_40_percent_is_said_as_overfitting(capl
     assert overfit_note(_fake_run([3.0, 1.0, 1.2, 1.39], 1)) is None
     assert overfit_rise(_fake_run([3.0, 1.0], 1)) is None  # nothing after the best
     with caplog.at_level(logging.WARNING):
-        trained = _said_overfit(Trained("knode", None, {}, "knode: trained"), rose)
+        trained = said_overfit(Trained("knode", None, {}, "knode: trained"), rose)
     assert trained.line.startswith("WARNING: overfitting (validation loss 41 % above")
     assert trained.summary["overfit_rise"] == pytest.approx(0.41)
     assert any("overfits" in r.getMessage() for r in caplog.records)
@@ -148,7 +148,7 @@ def test_a_training_forced_to_overfit_says_so():
     the training loss falls, the validation loss ends > 40 % above its best, and the
     registry's line says so."""
     from rampnet.learning.knode_train import KnodeTrainConfig, train_knode
-    from rampnet.registry import Trained, _said_overfit
+    from rampnet.learning.trained import Trained, said_overfit
 
     syn = synthetic_dataset(40, T, AF, seed=5)
     rng = np.random.default_rng(0)
@@ -157,7 +157,7 @@ def test_a_training_forced_to_overfit_says_so():
     r = train_knode(KnodeTrainConfig.preset("quick", hidden=64, max_epochs=150,
                                             patience=150), data)
     assert r.history["loss"][-1] < 0.5 * r.history["loss"][r.best_epoch]
-    trained = _said_overfit(Trained("knode", None, {}, "knode: trained"), r)
+    trained = said_overfit(Trained("knode", None, {}, "knode: trained"), r)
     assert trained.summary["overfit_rise"] > 0.4, r.history["val"]
     assert trained.line.startswith("WARNING: overfitting")
 

@@ -146,13 +146,13 @@ def test_a_training_states_and_records_how_much_data_it_fits(tmp_path):
     assert "capped at n_data = 500" in said[-1] and "--budget all" in said[-1]
 
 
-def test_a_concatenation_of_imported_logs_is_imported():
+def test_a_concatenation_of_imported_logsis_imported():
     from rampnet.learning.dataset import TransitionDataset, synthetic_dataset
-    from rampnet.registry import _is_imported
+    from rampnet.learning.trained import is_imported
 
     syn = synthetic_dataset(40, 0.05, hummingbird(), seed=1)
     logs = [TransitionDataset(syn.x, syn.u, syn.x_next, 0.05, syn.airframe, {"source": "log"})
             for _ in range(2)]
-    assert _is_imported(TransitionDataset.concatenate(logs))
-    assert not _is_imported(syn)
-    assert not _is_imported(TransitionDataset.concatenate([logs[0], syn]))
+    assert is_imported(TransitionDataset.concatenate(logs))
+    assert not is_imported(syn)
+    assert not is_imported(TransitionDataset.concatenate([logs[0], syn]))

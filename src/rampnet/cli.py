@@ -318,14 +318,13 @@ def _lag_or_source(text: str) -> float | str:
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     from rampnet.flightspec import FlightSpec, run_flight, summary_table
+    from rampnet.registry import MODEL_OF_CONTROLLER, method
 
-    if args.adapt != "off" and args.controller == "pid":  # no option silently ignored
-        raise ConfigError("--adapt", args.adapt, "off with --controller pid (online "
-                          "adaptation adapts an MPC's model; the PID has none)")
-    from rampnet.registry import MODEL_OF_CONTROLLER
-
-    if args.model is not None and args.controller not in MODEL_OF_CONTROLLER \
-            and args.controller != "pid":
+    row = method(args.controller)
+    if args.adapt != "off" and not row.has_model:  # no option silently ignored
+        raise ConfigError("--adapt", args.adapt, f"off with --controller {args.controller} "
+                          "(online adaptation adapts an MPC's model; it has none)")
+    if args.model is not None and not row.takes_file:
         raise ConfigError("--model", str(args.model), f"absent with --controller "
                           f"{args.controller} (it flies no model file; --model is for "
                           f"{', '.join(MODEL_OF_CONTROLLER)} and pid's gains)")

@@ -72,11 +72,10 @@ class FlightSpec:
     oracle_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        from rampnet.registry import CONTROLLERS
+        from rampnet.registry import method
         from rampnet.trajectories import trajectory_factory
 
-        if self.controller not in CONTROLLERS:
-            raise ConfigError("controller", self.controller, f"one of {', '.join(CONTROLLERS)}")
+        row = method(self.controller)  # a known controller
         trajectory_factory(self.trajectory)  # a known name or an importable spec
         check_flight_scalars(self.to_dict())
         substeps = self.sim_rate / self.control_rate
@@ -99,9 +98,9 @@ class FlightSpec:
             raise ConfigError("oracle_feedforward", self.oracle_feedforward, "true or false")
         for name, value in resolve_values(self.to_dict()).items():
             object.__setattr__(self, name, value)
-        if self.controller == "pid" and self.adapt_method != "off":  # no option ignored
-            raise ConfigError("adapt", self.adapt_method, "off for the PID (online "
-                              "adaptation adapts an MPC's model; the PID has none)")
+        if not row.has_model and self.adapt_method != "off":  # no option ignored
+            raise ConfigError("adapt", self.adapt_method, f"off for {self.controller} (online "
+                              "adaptation adapts an MPC's model; it has none)")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -173,7 +172,7 @@ class FlightSpec:
         PidGains` for the PID instead of ``model_file``. Raises InfeasibleReferenceError
         before building a reference the airframe cannot fly, unless ``allow_infeasible``.
         """
-        from rampnet.registry import NO_ORACLE, make_controller
+        from rampnet.registry import make_controller
         from rampnet.sim import Plant
         from rampnet.trajectories import check_feasibility
 
@@ -184,12 +183,12 @@ class FlightSpec:
             raise InfeasibleReferenceError(
                 feasibility.message + " (pass --allow-infeasible to fly it anyway)")
         dist = self.disturbance_value
-        oracle = dist if self.oracle_feedforward or self.controller != "pid" else NO_ORACLE
         extra = {"gains": gains} if gains is not None else {}
-        if self.controller != "pid":
-            extra["oracle_feedforward"] = self.oracle_feedforward
+        # the oracle methods know the spec's plant; oracle_feedforward=False is read by the
+        # method's builder (the PID: no oracle; Ideal MPC: the nominal flatness reference)
         controller = make_controller(self.controller, airframe, trajectory, self.settings,
-                                     model_file=self.model_file, disturbances=oracle, **extra)
+                                     model_file=self.model_file, oracle=dist,
+                                     oracle_feedforward=self.oracle_feedforward, **extra)
         if plant is None:
             plant = Plant(airframe, dist, sim_rate=self.sim_rate, seed=self.seed)
         return BuiltFlight(controller, plant, trajectory, feasibility.feasible)

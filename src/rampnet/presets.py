@@ -48,8 +48,8 @@ def _parse_scalar(kind, text: str, where: str):
             return float(text)
         except ValueError:
             raise ConfigError(where, text, "a number") from None
-    if kind is str:
-        return text
+    if kind is str or (isinstance(kind, type) and issubclass(kind, str)):
+        return text  # a name: a value type of names (an Ansatz) is parsed by its dataclass
     raise ConfigError(where, text, f"a value of type {kind!r} (not settable from text)")
 
 
@@ -215,7 +215,10 @@ def describe_fields(cls: type, presets: dict[str, dict] | None = None,
     per_preset = {p: effective_defaults(cls, presets, p) for p in presets}
     lines = []
     for f in fields(cls):
-        kind = getattr(types_[f.name], "__name__", None) or str(types_[f.name])
+        hint = types_[f.name]
+        # a value type of names (an Ansatz) is typed as its name, a str
+        kind = ("str" if isinstance(hint, type) and issubclass(hint, str)
+                else getattr(hint, "__name__", None) or str(hint))
         if f.name in choices:
             kind += ": " + " | ".join(choices[f.name])
         default = shown.get(f.name, dataclasses.MISSING)

@@ -140,8 +140,8 @@ def _scalar_spec(kind) -> tuple:
         return ("int",)
     if kind is float:
         return ("number",)
-    if kind is str:
-        return ("str",)
+    if kind is str or (isinstance(kind, type) and issubclass(kind, str)):
+        return ("str",)  # a name (an Ansatz is parsed by its config)
     return ("any",)
 
 

@@ -6,7 +6,8 @@ same work asked by two experiments is one task, and a re-run finds it done. Kind
 
 * ``collect`` -- dataset D (:func:`rampnet.collect.collect`), ``data/KEY.npz``.
 * ``train`` -- a learned model from a dataset through :func:`train_model` (the one entry
-  point of every trainer), ``models/KEY.<kind>``; its row records the training time.
+  point of every trainer) with the task's stored config value (``from_dict`` of the kind's
+  config class), ``models/KEY.<kind>``; its row records the training time.
 * ``fly`` -- a :class:`~rampnet.flightspec.FlightSpec` (``model_file`` filled in from the
   ``model`` dependency), ``flights/KEY/flight.npz`` + ``summary.json``. A reference the
   airframe cannot fly is recorded with status ``infeasible`` and not flown.
@@ -32,7 +33,7 @@ from rampnet.blas import limit_threads
 from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
 from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, stable_hash,
                                       task_fields)
-from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX
+from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX, train_config
 from rampnet.warnsummary import counted_warnings
 
 log = logging.getLogger(__name__)
@@ -289,7 +290,9 @@ def _run_train(task: Task, out_dir: Path) -> dict:
     inputs = file_digests(out_dir, [data])
     t0 = time.perf_counter()
     extra = {"motor_time_constant": p["motor_time_constant"]} if "motor_time_constant" in p else {}
-    info = fn(p["model"], str(data), str(out), config=p["config"], **extra)
+    # the stored config is the run's value: rebuilt by its class, no preset name in between
+    config = train_config(p["model"])[0].from_dict(p["config"])
+    info = fn(p["model"], str(data), str(out), config=config, **extra)
     train_s = time.perf_counter() - t0
     row = {"status": "ok", "train_s": train_s, "path": str(out.relative_to(out_dir)),
            "inputs": inputs, "files": file_digests(out_dir, [out])}

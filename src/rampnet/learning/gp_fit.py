@@ -6,6 +6,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -14,9 +15,11 @@ from rampnet.learning.dataset import TransitionDataset
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import GP_PRESETS as PRESETS
 from rampnet.learning.train_configs import GpConfig
+from rampnet.learning.trained import Trained, judged, percent, record_data_use
 from rampnet.models.gp import AXES, Gp1d, GpModel
 from rampnet.models.nominal import NominalModel
 from rampnet.quadrotor.dynamics import split
+from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
 from rampnet.warnsummary import counted_warnings
 
@@ -136,5 +139,34 @@ def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     return res
 
 
+def train_to_file(cfg: GpConfig, data: TransitionDataset, airframe: Airframe, out: Path
+                  ) -> Trained:
+    """Fit the GP with ``cfg`` on ``data`` and save it to ``out`` (the methods table's trainer
+    of kind "gp"; ``airframe``: the dataset's, unused by the fit itself)."""
+    result = fit_gp(cfg, data)
+    record_data_use(result.model, cfg, data)
+    path = result.model.save(out)
+
+    def fmt(v):
+        return "/".join(f"{a:.3f}" for a in v)
+
+    n_support = "/".join(str(len(g.support)) for g in result.model.gps)
+    warned = result.model.header["training"].get("warnings", {})
+    share = "/".join(percent(a, b) for a, b in zip(result.val_rmse, result.nominal_val_rmse))
+    line = (f"gp: fitted in {result.wall_s:.1f} s on {result.n_data} transitions "
+            f"({n_support} support points); val residual RMSE x/y/z {fmt(result.val_rmse)} "
+            f"m/s^2 (nominal {fmt(result.nominal_val_rmse)}, {share} of nominal; "
+            f"{VAL_UNIT.format(n=result.n_val)})"
+            + "".join(f"; {n} scikit-learn {name}s (a hyperparameter at a bound)"
+                      for name, n in warned.items()))
+    summary = {"wall_s": result.wall_s, "n_data": result.n_data, "n_val": result.n_val,
+               "val_unit": VAL_UNIT.format(n=result.n_val),
+               "val_rmse": list(map(float, result.val_rmse)),
+               "nominal_val_rmse": list(map(float, result.nominal_val_rmse)),
+               "stopped_reason": "converged", "warnings": warned}
+    return judged(Trained("gp", Path(path), summary, line), result.model, data,
+                  cfg.val_fraction, cfg.seed)
+
+
 __all__ = ["GpConfig", "PRESETS", "VAL_UNIT", "GpFitResult", "fit_gp", "fit_sklearn_gp", "select_support",
-           "body_residuals"]
+           "body_residuals", "train_to_file"]

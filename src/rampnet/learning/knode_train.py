@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -32,6 +33,7 @@ from rampnet.learning.loop import (
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import KNODE_PRESETS as PRESETS
 from rampnet.learning.train_configs import KnodeTrainConfig
+from rampnet.learning.trained import Trained, epochs_trained
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
@@ -182,5 +184,16 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
     return result
 
 
+def train_to_file(cfg: KnodeTrainConfig, data: TransitionDataset, airframe: Airframe,
+                  out: Path) -> Trained:
+    """Train KNODE with ``cfg`` on ``data`` for ``airframe`` and save it to ``out`` (the
+    methods table's trainer of kind "knode")."""
+    result = train_knode(cfg, data, airframe)
+    h = result.history
+    final = f"final loss {h['loss'][-1]:.3e}" if h["loss"] else "no epochs"
+    return epochs_trained("knode", cfg, data, result, result.model, out,
+                          {"total": h["loss"], "val": h["val"]}, final)
+
+
 __all__ = ["KnodeTrainConfig", "KnodeNet", "KnodeTrainResult", "train_knode", "hybrid_step",
-           "residual_targets", "PRESETS"]
+           "residual_targets", "PRESETS", "train_to_file"]

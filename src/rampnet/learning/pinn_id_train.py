@@ -32,16 +32,18 @@ import logging
 import math
 import time
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
 from rampnet.errors import ConfigError
 from rampnet.integrators import rk4
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.pinn_train import TrainResult, train_pinn
+from rampnet.learning.pinn_train import TrainResult, pinn_trained, train_pinn
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import PINN_ID_PRESETS as PRESETS
 from rampnet.learning.train_configs import IdTrainConfig
+from rampnet.learning.trained import Trained, percent
 from rampnet.models.pinn_id import family
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS
 from rampnet.quadrotor.dynamics import NX
@@ -198,4 +200,36 @@ def train_pinn_id(config: IdTrainConfig, airframe: Airframe,
     return IdTrainResult(**base, physics=physics, identification=info)
 
 
-__all__ = ["IdTrainConfig", "IdTrainResult", "PRESETS", "identify_physics", "train_pinn_id"]
+def train_to_file(cfg: IdTrainConfig, data: TransitionDataset, airframe: Airframe, out: Path
+                  ) -> Trained:
+    """Identify theta, train RAMP-Net over it with ``cfg`` on ``data`` for ``airframe`` and
+    save it to ``out`` (the methods table's trainer of kind "pinn-id"); the summary carries
+    the identified physics (``physics``, flat ``theta_NAME``, ``identification_fallback``)."""
+    from rampnet.models.pinn_id import IdPinnModel
+    from rampnet.quadrotor.idphysics import THETA_NAMES
+
+    result = train_pinn_id(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
+    model = IdPinnModel.from_training(result, airframe)
+    ident = result.identification
+    base = ""
+    if "val_error" in ident:  # the identified base alone against nominal, on validation
+        base = (f"; its base alone: one-step val error {ident['val_error']:.3e} (nominal "
+                f"{ident['val_error_nominal']:.3e}, "
+                f"{percent(ident['val_error'], ident['val_error_nominal'])} of nominal; "
+                "mean over the validation transitions of sum_j (e_j / s_j)^2, s_j the std of "
+                "the nominal model's one-step error over the fitted transitions)")
+    trained = pinn_trained("pinn-id", cfg, data, result, model, out,
+                           f"; identified physics: {result.physics.table()}"
+                           + (" (fallback to nominal)" if ident.get("fallback") else "")
+                           + base)
+    trained.summary["physics"] = result.physics.to_dict()
+    trained.summary["identification"] = result.identification
+    # flat numbers too: a sweep's results row keeps the scalars of a summary
+    trained.summary.update({f"theta_{n}": float(v) for n, v in
+                            zip(THETA_NAMES, result.physics.vector())})
+    trained.summary["identification_fallback"] = bool(result.identification.get("fallback"))
+    return trained
+
+
+__all__ = ["IdTrainConfig", "IdTrainResult", "PRESETS", "identify_physics", "train_pinn_id",
+           "train_to_file"]

@@ -47,6 +47,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -62,6 +63,8 @@ from rampnet.learning.loop import (
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import PINN_PRESETS as PRESETS
 from rampnet.learning.train_configs import TrainConfig
+from rampnet.learning.trained import Trained, epochs_trained
+from rampnet.models.ansatz import Ansatz
 from rampnet.models.pinn_net import (
     PinnNet, base_ode, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.quadrotor.params import Airframe
@@ -97,7 +100,7 @@ class _Problem:
         T = net.T
         self.ansatz = net.ansatz
         # "taylor" and "nominal": N is a remainder over a nominal base, in derivative units
-        self.remainder = net.ansatz in ("taylor", "nominal")
+        self.remainder = net.ansatz.has_base
         scale = net.out_scale.detach().to(dtype)
         # std of f_hat per component: sigma in ODE units ("raw", the paper's literal reading)
         # or sigma x the typical one-step remainder of each component ("relative")
@@ -127,9 +130,9 @@ class _Problem:
                 return None
             t, x0, u = tens(c.t), tens(c.x0), tens(c.u)
             f0 = None
-            if self.ansatz == "taylor":
+            if self.ansatz is Ansatz.TAYLOR:
                 f0 = tens(base_ode(airframe, net.ode)(c.x0, c.u))
-            elif self.ansatz == "nominal":
+            elif self.ansatz is Ansatz.NOMINAL:
                 # the nominal flow and its time derivative do not depend on the weights:
                 # computed once, in float64
                 t64, x64, u64 = (torch.as_tensor(np.asarray(a, dtype=np.float64))
@@ -240,11 +243,12 @@ class _Problem:
                     "of the 13 state components in their own units (m, -, m/s, rad/s)")
         base = "the nominal model's" if self.net.ode is None else "the base model's (the " \
             "identified physics')"
-        scale = {"nominal": f"the std of {base} one-step error over the training "
+        scale = {Ansatz.NOMINAL: f"the std of {base} one-step error over the training "
                             "transitions",
-                 "taylor": "the std of the one-step remainder x_{k+1} - x_k - T f over the "
+                 Ansatz.TAYLOR: "the std of the one-step remainder x_{k+1} - x_k - T f over the "
                            "training transitions",
-                 "increment": "the std of the nominal increment T f over D and P"}[self.ansatz]
+                 Ansatz.INCREMENT: "the std of the nominal increment T f over D and P"
+                 }[self.ansatz]
         return (f"mean over {n} validation transitions of sum_j (e_j / s_j)^2: e_j the one-step "
                 f"error of state component j, s_j {scale} (floored); 13 would be an error as "
                 "large as that spread on every component")
@@ -357,7 +361,8 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode=
                                     airframe, cfg.ansatz, ode))
     # "nominal": the remainder over P is only the RK4 truncation (~0); the output scale
     # and the noise unit are the size of what the data add to the nominal flow
-    remainders = rs[0] if (cfg.ansatz == "nominal" and data is not None) else np.concatenate(rs)
+    remainders = (rs[0] if (cfg.ansatz is Ansatz.NOMINAL and data is not None)
+                  else np.concatenate(rs))
     noise_unit = np.maximum(remainders.std(axis=0), 1e-9)
     if init_net is None:
         torch.manual_seed(cfg.seed)
@@ -366,7 +371,7 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode=
         net.ode = ode
         x_all, u_all = np.concatenate(xs), np.concatenate(us)
         # "taylor"/"nominal": output statistics of the remainders above; "increment": default
-        targets = None if cfg.ansatz == "increment" else remainders
+        targets = remainders if cfg.ansatz.has_base else None
         net.fit_normalisation(np.concatenate(ts), x_all, u_all, airframe, targets=targets)
     else:
         net = PinnNet(T, init_net.hidden, init_net.position_input, dtype=torch.float64,
@@ -448,4 +453,28 @@ def quick_config(**overrides) -> TrainConfig:
     return TrainConfig.preset("quick", **overrides)
 
 
-__all__ = ["TrainConfig", "TrainResult", "PRESETS", "train_pinn", "quick_config"]
+def pinn_trained(kind: str, cfg: TrainConfig, data: TransitionDataset, result: TrainResult,
+                 model, out: Path, line_extra: str = "") -> Trained:
+    """The saved, judged :class:`~rampnet.learning.trained.Trained` of a PINN-network training
+    (paper or identified): its curves by loss term and its closing loss phrase."""
+    h = result.history
+    curves = {"total": h["loss"], "physics": h["physics"], "data": h["data"], "val": h["val"]}
+    final = (f"final loss {h['loss'][-1]:.3e} (physics {h['physics'][-1]:.3e}, "
+             f"data {h['data'][-1]:.3e})" if h["loss"] else "no epochs")
+    return epochs_trained(kind, cfg, data, result, model, out, curves, final, line_extra)
+
+
+def train_to_file(cfg: TrainConfig, data: TransitionDataset, airframe: Airframe, out: Path
+                  ) -> Trained:
+    """Train RAMP-Net with ``cfg`` on ``data`` for ``airframe`` and save it to ``out``
+    (the methods table's trainer of kind "pinn"; :func:`rampnet.registry.train`)."""
+    from rampnet.models.pinn import PinnModel
+
+    # a run that reads nothing of D but its step is recorded as trained on no dataset
+    result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
+    return pinn_trained("pinn", cfg, data, result, PinnModel.from_training(result, airframe),
+                        out)
+
+
+__all__ = ["TrainConfig", "TrainResult", "PRESETS", "train_pinn", "quick_config", "train_to_file",
+           "pinn_trained"]

@@ -17,11 +17,21 @@ import numpy as np
 
 from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, SEED_MAX, ConfigError,
                             check_hidden, check_seed, check_threads)
+from rampnet.models.ansatz import ANSATZES, Ansatz
 from rampnet.models.defaults import KNODE_WIDTH, NOMINAL_SUBSTEPS
 from rampnet.presets import from_preset
 
 #: loss evaluations per L-BFGS line search (one epoch), for every trainer
 MAX_EVAL = 25
+
+def _from_fields(cls, d: dict):
+    """``cls(**d)``, refusing a key that is none of its fields by name (not a TypeError)."""
+    known = [f.name for f in fields(cls)]
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ConfigError(f"{cls.__name__} field", unknown[0], f"one of {', '.join(known)}")
+    return cls(**d)
+
 
 # ------------------------------------------------------------------ PINN
 #: the allowed values of the PINN's string fields
@@ -32,7 +42,7 @@ PINN_CHOICES: dict[str, tuple[str, ...]] = {
     "residual_scaling": ("normalised", "none"),
     "dtype": ("float64", "float32"),
     "collocation_method": ("lhs", "sobol"),
-    "ansatz": ("nominal", "taylor", "increment"),
+    "ansatz": ANSATZES,
     "noise_scale": ("relative", "raw"),
 }
 
@@ -137,7 +147,7 @@ class TrainConfig:
     sigma: float = 1.0
     noise: str = "expected"
     noise_scale: str = "relative"
-    ansatz: str = "nominal"
+    ansatz: Ansatz = Ansatz.NOMINAL
     max_eval: int = MAX_EVAL
     w_physics: float = 0.01
     w_data: float = 1.0
@@ -157,6 +167,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
+        # the ansatz's name (a TOML/JSON/--set string) becomes its value here, once
+        object.__setattr__(self, "ansatz", Ansatz.parse(self.ansatz, "TrainConfig.ansatz"))
         for name, allowed in self.CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"TrainConfig.{name}", getattr(self, name),
@@ -225,15 +237,37 @@ class TrainConfig:
         with field overrides."""
         return from_preset(cls, cls.PRESETS, name, overrides)
 
+    @classmethod
+    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None, /,
+                    **overrides):
+        """Preset ``name`` with the paper's budget |P| + |D| = ``n_points`` and |D|/|P| =
+        ``data_ratio`` (None: the preset's own); ``overrides`` are applied last."""
+        sizes = {k: v for k, v in (("n_points", n_points), ("data_ratio", data_ratio))
+                 if v is not None}
+        return cls.preset(name, **{**sizes, **overrides})
+
+    @staticmethod
+    def all_rows(rows: int, data_ratio: float | None) -> dict:
+        """The fields that make |D| every one of ``rows`` training transitions at |D|/|P| =
+        ``data_ratio`` (default 1): the fewest |P| + |D| whose |D| = round(n r / (1 + r))
+        still holds every row (``rampnet train --budget all``)."""
+        r = 1.0 if data_ratio is None else data_ratio
+        n = max(2, int(-(-rows * (1.0 + r) // r)))
+        while n > 2 and int(round((n - 1) * r / (1.0 + r))) >= rows:
+            n -= 1
+        return {"n_points": n}
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
+        d["ansatz"] = self.ansatz.value  # the name, as configs and sweep keys store it
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: (tuple(v) if k == "hidden" else v) for k, v in d.items() if k in known})
+        """The config :meth:`to_dict` wrote (a sweep task's stored value; ConfigError for a
+        field it has not)."""
+        return _from_fields(cls, {k: (tuple(v) if k == "hidden" else v) for k, v in d.items()})
 
     def envelope(self):
         """The :class:`~rampnet.learning.collocation.Envelope` of P (None: D's box only)."""
@@ -395,7 +429,7 @@ class KnodeTrainConfig:
         return from_preset(cls, cls.PRESETS, name, overrides)
 
     @classmethod
-    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None,
+    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None, /,
                     **overrides) -> "KnodeTrainConfig":
         """Preset ``name`` whose ``n_data`` is the |D| of a PINN budget: |P| + |D| = n_points
         and |D|/|P| = data_ratio (default 1), KNODE seeing only the data (None: the preset's
@@ -406,8 +440,18 @@ class KnodeTrainConfig:
             sized["n_data"] = int(round(n_points * r / (1.0 + r)))
         return cls.preset(name, **{**sized, **overrides})
 
+    @staticmethod
+    def all_rows(rows: int, data_ratio: float | None) -> dict:
+        """The fields that make KNODE fit every one of ``rows`` training transitions."""
+        return {"n_data": max(1, rows)}
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "KnodeTrainConfig":
+        """The config :meth:`to_dict` wrote (ConfigError for a field it has not)."""
+        return _from_fields(cls, d)
 
 
 # ------------------------------------------------------------------ GP
@@ -457,8 +501,27 @@ class GpConfig:
         """``"paper"`` (3 restarts) or ``"quick"`` (none), with field overrides."""
         return from_preset(cls, cls.PRESETS, name, overrides)
 
+    @classmethod
+    def from_budget(cls, name: str, n_points: int | None, data_ratio: float | None, /,
+                    **overrides) -> "GpConfig":
+        """Preset ``name`` with ``overrides``: the GP selects its own ~20 support points per
+        axis, so the paper's |P| + |D| budget does not apply (and it runs no torch threads
+        and no epochs to report)."""
+        return cls.preset(name, **{k: v for k, v in overrides.items()
+                                   if k not in ("threads", "progress")})
+
+    @staticmethod
+    def all_rows(rows: int, data_ratio: float | None) -> dict:
+        """None: the GP bins every training row already."""
+        return {}
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "GpConfig":
+        """The config :meth:`to_dict` wrote (ConfigError for a field it has not)."""
+        return _from_fields(cls, d)
 
 
 

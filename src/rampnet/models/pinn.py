@@ -54,6 +54,7 @@ from rampnet.models.base import (
     ReducedLinearization,
     check_state_input,
 )
+from rampnet.models.ansatz import Ansatz
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, save_pinn
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
@@ -101,9 +102,9 @@ class PinnModel(DynamicsModel):
             raise ConfigError("jacobian_dtype", jacobian_dtype, "'auto', 'float32' or 'float64'")
         self.backend = backend
         self.blas_threads = blas_threads
+        ansatz = Ansatz.parse(getattr(net, "ansatz", Ansatz.INCREMENT))
         if jacobian_dtype == "auto":
-            jacobian_dtype = ("float32" if getattr(net, "ansatz", "increment")
-                              in ("taylor", "nominal") else "float64")
+            jacobian_dtype = "float32" if ansatz.has_base else "float64"
         self.jacobian_dtype = jacobian_dtype
         self._torch_w = None
         dt = net.T if dt is None else float(dt)
@@ -117,8 +118,8 @@ class PinnModel(DynamicsModel):
             p.requires_grad_(False)
         # the nominal base increment b(x, u) that the network output adds to:
         # T f(x, u) ("taylor"), RK4_T(x, u) - x ("nominal"), none ("increment")
-        self.ansatz = getattr(net, "ansatz", "increment")
-        self.has_base = self.ansatz in ("taylor", "nominal")
+        self.ansatz = ansatz
+        self.has_base = ansatz.has_base
         self.header = header or {}
         self._fold()
 
@@ -203,7 +204,7 @@ class PinnModel(DynamicsModel):
     def _base(self, x, u):
         """The nominal base increment b(x, u) (see ``__init__``); NumPy (n, 13), (n, 4) or
         CasADi symbols."""
-        if self.ansatz == "nominal":
+        if self.ansatz is Ansatz.NOMINAL:
             return rk4(lambda xx, uu: nominal_ode(xx, uu, self.airframe), x, u, self.dt,
                        NOMINAL_SUBSTEPS) - x
         return self.dt * nominal_ode(x, u, self.airframe)
@@ -419,7 +420,8 @@ class PinnModel(DynamicsModel):
         (N, 13, k + 4), z (N, k + 4)); torch backend: a dense :class:`Linearization` with
         zero columns outside :attr:`correction_x_cols`."""
         if not self.has_base:
-            raise ConfigError("ansatz", self.ansatz, "'nominal' or 'taylor' (a model with a base)")
+            raise ConfigError("ansatz", self.ansatz.value,
+                              "'nominal' or 'taylor' (a model with a base)")
         if not (isinstance(x, np.ndarray) and isinstance(u, np.ndarray)
                 and x.dtype == np.float64 and u.dtype == np.float64):
             x, u = check_state_input(x, u)

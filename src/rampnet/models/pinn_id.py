@@ -16,6 +16,7 @@ import os
 
 from rampnet.errors import ConfigError, ModelFileError
 from rampnet.integrators import rk4
+from rampnet.models.ansatz import Ansatz
 from rampnet.models.pinn import PinnModel
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn
 from rampnet.quadrotor.idphysics import PhysicsParams, family_ode
@@ -50,7 +51,7 @@ class IdPinnModel(PinnModel):
 
     def _base(self, x, u):
         """b(x, u) over the identified family (NumPy (n, 13), (n, 4) or CasADi symbols)."""
-        if self.ansatz == "nominal":
+        if self.ansatz is Ansatz.NOMINAL:
             return rk4(self.net.ode, x, u, self.dt, NOMINAL_SUBSTEPS) - x
         return self.dt * self.net.ode(x, u)
 

@@ -54,6 +54,7 @@ from rampnet.models.defaults import NOMINAL_SUBSTEPS
 from rampnet.integrators import rk4
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
+from rampnet.models.ansatz import Ansatz
 from rampnet.safefile import load_model_file, save_model_file
 
 # floors of input std per group: t (fraction of T), p (m), q, v (m/s), w (rad/s), u (N)
@@ -62,10 +63,6 @@ _OUT_FLOOR = 1e-9
 #: an ODE (x, u) -> dx/dt over any array kind (NumPy, torch, CasADi)
 Ode = Callable[[Any, Any], Any]
 _REL_FLOOR = 1e-4  # "taylor": out_scale_j >= 1e-4 x std of f_j over the points
-ANSATZES = ("nominal", "taylor", "increment")
-FLOW_MAPS = {"nominal": "RK4_t(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
-             "taylor": "x0 + t f(x0, u) + (t^2/T) (out_mean + out_scale MLP(z))",
-             "increment": "x0 + (t/T) * (out_mean + out_scale * MLP(z))"}
 
 
 def input_groups(position_input: bool) -> list[str]:
@@ -89,11 +86,11 @@ def rk4_np(x0: np.ndarray, u: np.ndarray, airframe: Airframe, T: float, substeps
 
 
 def remainder_targets(x0: np.ndarray, u: np.ndarray, x_next: np.ndarray, T: float,
-                      airframe: Airframe, ansatz: str = "taylor", ode: Ode | None = None
-                      ) -> np.ndarray:
+                      airframe: Airframe, ansatz: Ansatz | str = Ansatz.TAYLOR,
+                      ode: Ode | None = None) -> np.ndarray:
     """What the network must output at t = T, (n, 13): ``(x_next - x0 - T f(x0, u)) / T``
     for "taylor", ``(x_next - RK4_T(x0, u)) / T`` for "nominal"."""
-    if ansatz == "nominal":
+    if Ansatz.parse(ansatz) is Ansatz.NOMINAL:
         base = rk4_np(x0, u, airframe, T, NOMINAL_SUBSTEPS, ode)
     else:
         base = np.asarray(x0) + T * base_ode(airframe, ode)(x0, u)
@@ -127,11 +124,10 @@ class PinnNet(torch.nn.Module):
     """
 
     def __init__(self, T: float, hidden=(128, 128, 128, 128), position_input: bool = True,
-                 dtype: torch.dtype = torch.float64, ansatz: str = "taylor",
+                 dtype: torch.dtype = torch.float64, ansatz: Ansatz | str = Ansatz.TAYLOR,
                  airframe: Airframe | None = None) -> None:
         super().__init__()
-        if ansatz not in ANSATZES:
-            raise ConfigError("ansatz", ansatz, " or ".join(map(repr, ANSATZES)))
+        ansatz = Ansatz.parse(ansatz)
         self.T = float(T)
         self.hidden = tuple(int(h) for h in hidden)
         self.position_input = bool(position_input)
@@ -168,14 +164,14 @@ class PinnNet(torch.nn.Module):
                            for g in input_groups(self.position_input)])
         std = np.maximum(std, floors)
         if targets is None:
-            if self.ansatz == "increment":
+            if not self.ansatz.has_base:
                 targets = self.T * nominal_ode(x0, u, airframe)
             else:
                 targets = remainder_targets(x0, u, rk4_np(x0, u, airframe, self.T, ode=self.ode),
                                             self.T, airframe, self.ansatz, self.ode)
         targets = np.asarray(targets, dtype=np.float64)
         floor = _OUT_FLOOR
-        if self.ansatz in ("taylor", "nominal"):
+        if self.ansatz.has_base:
             # a component whose remainder vanishes on these points (e.g. the yaw rate under
             # constant thrusts when jx = jy) must not get a weight of 1e9: floor relative to
             # the component's derivative scale
@@ -200,7 +196,8 @@ class PinnNet(torch.nn.Module):
     def _require_airframe(self) -> Airframe:
         if self.airframe is None:
             raise ConfigError("PinnNet.airframe", None,
-                              f"an Airframe (the nominal ODE of the {self.ansatz!r} ansatz)")
+                              f"an Airframe (the nominal ODE of the {self.ansatz.value!r} "
+                              "ansatz)")
         return self.airframe
 
     def _ode(self, x, u):
@@ -226,9 +223,9 @@ class PinnNet(torch.nn.Module):
     def compose(self, t, x0, u, n, f0=None):
         """phi from the network output ``n`` = N(t, x0, u) (f0 = f(x0, u) if known)."""
         s = (t / self.T).unsqueeze(-1)
-        if self.ansatz == "increment":
+        if self.ansatz is Ansatz.INCREMENT:
             return x0 + s * n
-        if self.ansatz == "nominal":
+        if self.ansatz is Ansatz.NOMINAL:
             return (nominal_rk4(t, x0, u, self._require_airframe(), self.ode)
                     + (t.unsqueeze(-1) * s) * n)
         if f0 is None:
@@ -291,10 +288,10 @@ class PinnNet(torch.nn.Module):
         n_dt = dn.shape[0]
         s = (t / self.T).unsqueeze(-1)
         sd = s[:n_dt]
-        if self.ansatz == "increment":
+        if self.ansatz is Ansatz.INCREMENT:
             return x0 + s * n, n[:n_dt] / self.T + sd * dn
         tt = t.unsqueeze(-1)
-        if self.ansatz == "nominal":
+        if self.ansatz is Ansatz.NOMINAL:
             base, dbase = (nominal_flow(t, x0, u, self._require_airframe(), self.ode)
                            if f0 is None else f0)
             return (base + tt * s * n,
@@ -310,7 +307,7 @@ class PinnNet(torch.nn.Module):
     def architecture(self) -> dict:
         return {"kind": "mlp", "activation": "tanh", "hidden": list(self.hidden),
                 "n_in": self.n_in, "n_out": NX, "position_input": self.position_input,
-                "T": self.T, "ansatz": self.ansatz, "flow_map": FLOW_MAPS[self.ansatz]}
+                "T": self.T, "ansatz": self.ansatz.value, "flow_map": self.ansatz.flow_map}
 
 
 class _TangentMLP(torch.autograd.Function):
