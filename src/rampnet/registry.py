@@ -18,7 +18,7 @@ from typing import Callable
 
 from rampnet.errors import ConfigError
 from rampnet.learning.trained import (BUDGETS, Trained, budget_fields, data_use, data_use_line,
-                                      held_out)
+                                      held_out, resolve_motor_time_constant, training_data)
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -401,42 +401,13 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
         ``overfit_rise``, ``worse_than_nominal``, ...) and ``curves`` (per-epoch losses for
         the loss plot; None for the GP).
     """
-    import numpy as np
-
-    from rampnet.learning.check_profiles import rules_of_dataset
-    from rampnet.learning.dataset import TransitionDataset
-    from rampnet.learning.validate import validate_dataset
-
     row = method_of_kind(kind)
     cls = row.config_class()
     given_value = not isinstance(config, dict) and config is not None
     if given_value:
         _check_value(cls, config, preset=preset, seed=seed, n_points=n_points,
                      data_ratio=data_ratio, threads=threads, budget=budget, opts=opts)
-    data = TransitionDataset.load(data_path)
-    airframe = data.airframe
-    if checks is None:
-        checks, words = rules_of_dataset(data)
-        if words != "default":
-            log.info("dataset %s: data checks %s (as imported)",
-                                             data_path, words)
-    seen = validate_dataset(data, airframe, checks, source=f"dataset {data_path}")
-    if not seen["keep"].all():
-        data = data.take(np.flatnonzero(seen["keep"]), "rows past the data checks' limits "
-                                                       "dropped before training")
-    tau, identified = resolve_motor_time_constant(motor_time_constant, data)
-    if tau == 0.0 and airframe.motor_time_constant > 0:
-        log.warning(
-            "dataset %s: its airframe's rotors lag %g ms, and this model learns the commands "
-            "without it (on a 30 ms lag such maps tracked 2-3x worse than nominal MPC, behind "
-            "the lag 5-8x better: docs/actuator.md); --motor-time-constant airframe learns "
-            "behind it", data_path, 1e3 * airframe.motor_time_constant)
-    if tau > 0.0:
-        from rampnet.learning.actuator_data import lagged_transitions
-
-        data = lagged_transitions(data, tau)
-        if identified is not None:
-            data.meta["actuator"]["identified"] = identified
+    data = training_data(data_path, checks, motor_time_constant)
     if given_value:
         cfg, budget_name = config, "given config's"
     else:
@@ -446,7 +417,7 @@ def train(kind: str, data_path: str | Path, out_path: str | Path, *, preset: str
                                              {} if threads is None else {"threads": threads})})
     if announce is not None:
         announce(data_use_line(kind, data_use(cfg, data), budget_name))
-    return named(row.trainer)(cfg, data, airframe, Path(out_path))
+    return named(row.trainer)(cfg, data, data.airframe, Path(out_path))
 
 
 def _check_value(cls, config, *, budget: str, opts: dict, **given) -> None:
@@ -475,22 +446,6 @@ def _sized_config(kind: str, cls, preset: str, data, budget: str, n_points, data
     n_points = sized.pop("n_points", n_points)
     return resolve_train_config(kind, preset, n_points=n_points, data_ratio=data_ratio,
                                 config=config, **{**fields, **sized}), budget_name
-
-
-def resolve_motor_time_constant(value: float | str, data) -> tuple[float, dict | None]:
-    """(tau in s, the identification's record or None) of a training's
-    ``motor_time_constant``: a number, ``"airframe"`` or ``"identified"``."""
-    if value == "airframe":
-        return float(data.airframe.motor_time_constant), None
-    if value == "identified":
-        from rampnet.learning.actuator_data import identify_motor_time_constant
-
-        found = identify_motor_time_constant(data)
-        return found["motor_time_constant"], found
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-        raise ConfigError("motor_time_constant", value,
-                          "a time in [0, 1] s, 'airframe' or 'identified'")
-    return float(value), None
 
 
 def motor_time_constant_of(model_file: str | Path | None) -> float:

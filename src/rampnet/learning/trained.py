@@ -244,3 +244,58 @@ def judged(trained: Trained, model, data, val_fraction: float, seed: int) -> Tra
             ratios)
         trained.line = f"WARNING: worse than the nominal model on validation; {trained.line}"
     return trained
+
+
+# ------------------------------------------------------------------ the data a training reads
+def training_data(data_path, checks=None, motor_time_constant: float | str = 0.0):
+    """The dataset file ``data_path`` as a training reads it: its content validated
+    (:func:`rampnet.learning.validate.validate_dataset` under ``checks``, default the
+    settings it was imported with, else the default profile; rows past a row limit dropped,
+    counted and warned), then taken through the rotor lag ``motor_time_constant`` (see
+    :func:`resolve_motor_time_constant`; recorded in ``meta["actuator"]``)."""
+    import numpy as np
+
+    from rampnet.learning.check_profiles import rules_of_dataset
+    from rampnet.learning.dataset import TransitionDataset
+    from rampnet.learning.validate import validate_dataset
+
+    data = TransitionDataset.load(data_path)
+    airframe = data.airframe
+    if checks is None:
+        checks, words = rules_of_dataset(data)
+        if words != "default":
+            log.info("dataset %s: data checks %s (as imported)", data_path, words)
+    seen = validate_dataset(data, airframe, checks, source=f"dataset {data_path}")
+    if not seen["keep"].all():
+        data = data.take(np.flatnonzero(seen["keep"]), "rows past the data checks' limits "
+                                                       "dropped before training")
+    tau, identified = resolve_motor_time_constant(motor_time_constant, data)
+    if tau == 0.0 and airframe.motor_time_constant > 0:
+        log.warning(
+            "dataset %s: its airframe's rotors lag %g ms, and this model learns the commands "
+            "without it (on a 30 ms lag such maps tracked 2-3x worse than nominal MPC, behind "
+            "the lag 5-8x better: docs/actuator.md); --motor-time-constant airframe learns "
+            "behind it", data_path, 1e3 * airframe.motor_time_constant)
+    if tau > 0.0:
+        from rampnet.learning.actuator_data import lagged_transitions
+
+        data = lagged_transitions(data, tau)
+        if identified is not None:
+            data.meta["actuator"]["identified"] = identified
+    return data
+
+
+def resolve_motor_time_constant(value: float | str, data) -> tuple[float, dict | None]:
+    """(tau in s, the identification's record or None) of a training's
+    ``motor_time_constant``: a number, ``"airframe"`` or ``"identified"``."""
+    if value == "airframe":
+        return float(data.airframe.motor_time_constant), None
+    if value == "identified":
+        from rampnet.learning.actuator_data import identify_motor_time_constant
+
+        found = identify_motor_time_constant(data)
+        return found["motor_time_constant"], found
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+        raise ConfigError("motor_time_constant", value,
+                          "a time in [0, 1] s, 'airframe' or 'identified'")
+    return float(value), None
