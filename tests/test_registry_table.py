@@ -304,3 +304,22 @@ def test_the_scan_finds_a_branch_on_a_name():
     assert sorted(_string_comparisons(tree, {"pid", "pinn", "pinn-id"})) == [
         (1, "pid"), (1, "pinn"), (1, "pinn-id")]
     assert list(_string_comparisons(tree, {"taylor"})) == [(3, "taylor")]
+
+
+@pytest.mark.parametrize("feedforward", [True, False])
+def test_a_flight_spec_tells_the_oracle_methods_what_they_know(feedforward):
+    """FlightSpec passes its plant as ``oracle=`` to every controller; the rows' builders read
+    ``oracle_feedforward``: off, the PID flies without an oracle and Ideal MPC keeps the
+    nominal flatness reference (its model still knows the plant)."""
+    from rampnet.control.oracle import OracleReference
+    from rampnet.flightspec import FlightSpec
+
+    common = dict(trajectory="circle", disturbances="paper", duration=6.0,
+                  oracle_feedforward=feedforward)
+    pid = FlightSpec(controller="pid", **common).build().controller
+    assert (pid.oracle is not None) == feedforward
+    ideal = FlightSpec(controller="ideal-mpc", **common).build().controller
+    assert isinstance(ideal.trajectory, OracleReference) == feedforward
+    assert type(ideal.model).__name__ == "IdealModel"
+    nominal = FlightSpec(controller="nominal-mpc", **common).build().controller
+    assert not isinstance(nominal.trajectory, OracleReference)

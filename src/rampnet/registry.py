@@ -132,6 +132,8 @@ class Method:
         gains: its ``model_file`` is a gains file (the PID's), not a learned model.
         remark: one line said wherever the method's numbers appear (``fly``'s output, the
             report), for a method whose numbers mean something other than they seem.
+        help: what ``--controller``'s help says of it (no hyphenated word: argparse wraps
+            at hyphens).
     """
 
     name: str
@@ -148,6 +150,7 @@ class Method:
     oracle_reference: bool = False
     gains: bool = False
     remark: str | None = None
+    help: str | None = None
 
     @property
     def has_model(self) -> bool:
@@ -178,7 +181,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("nominal-mpc", "Nominal", "tab:gray", make_model=_nominal),
     Method("ideal-mpc", "Ideal", "black", make_model=_ideal, oracle=True, oracle_reference=True,
            remark="oracle: Ideal MPC's model is the plant's deterministic part (drag, mean "
-                  "wind, motor efficiencies, mass), a floor no learned model can beat"),
+                  "wind, motor efficiencies, mass), a floor no learned model can beat",
+           help="Ideal MPC's model is the plant's deterministic part"),
     Method("ramp-net", "RAMP-Net", "tab:red", kind="pinn", suffix=".pinn",
            model="rampnet.models.pinn:PinnModel",
            trainer="rampnet.learning.pinn_train:train_to_file", config=f"{_CONFIGS}:TrainConfig"),
@@ -190,7 +194,10 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            model="rampnet.models.gp:GpModel", trainer="rampnet.learning.gp_fit:train_to_file",
            config=f"{_CONFIGS}:GpConfig"),
     Method("pid", "PID (oracle-fed)", "tab:orange", controller=_pid, oracle=True, gains=True,
-           remark=PID_ORACLE_FED),
+           remark=PID_ORACLE_FED,
+           help="pid is fed by an oracle: its feed forward uses the reference's exact "
+                "flatness inputs and the plant's true mass, mean drag and motor efficiencies "
+                "(docs/deviations.md B5)"),
     # not in the paper: RAMP-Net over identified physics (issue 20, docs/pinn.md)
     Method("ramp-net-id", "RAMP-Net (identified)", "tab:purple", kind="pinn-id",
            suffix=".pinnid", model="rampnet.models.pinn_id:IdPinnModel",
@@ -217,11 +224,8 @@ def kinds() -> tuple[str, ...]:
 
 
 def controller_help() -> str:
-    """``--controller``'s help: what the oracle methods know (no hyphenated word: argparse
-    wraps at hyphens)."""
-    return ("pid is fed by an oracle: its feed forward uses the reference's exact flatness "
-            "inputs and the plant's true mass, mean drag and motor efficiencies "
-            "(docs/deviations.md B5); Ideal MPC's model is the plant's deterministic part")
+    """``--controller``'s help: what the methods with a ``help`` (the oracle methods) are."""
+    return "; ".join(m.help for m in METHODS.values() if m.help)
 
 
 def remarks(controllers) -> list[str]:
