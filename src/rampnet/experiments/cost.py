@@ -58,6 +58,8 @@ BEST_EPOCH = 30
 NOISE_EPOCH_FACTOR = 1.9   # noise = "epoch" (ablation): 44.9 s against 23.4 s
 DATA_ONLY_FACTOR = 0.5     # mode = "data" (ablation): 11.6 s against 23.4 s
 GP_S = 0.5
+#: model kinds fitted at a fixed cost (no epochs): core s
+FIT_S = {"gp": GP_S}
 COLLECT_S_PER_REFERENCE = 0.46
 LATENCY_S_PER_REPEAT = 0.0015
 #: points per epoch that EPOCH_S is quoted at
@@ -126,8 +128,8 @@ def train_s(params: dict, preset: str | None, data_params: dict | None) -> float
     """Estimated core s of a training (a train task's params; ``data_params``: its collect
     task's params, None when it reads no data)."""
     model, cfg = params["model"], params.get("config") or {}
-    if model == "gp":
-        return GP_S
+    if model in FIT_S:  # a fit of fixed cost, not an epoch loop
+        return FIT_S[model]
     max_epochs = int(cfg.get("max_epochs") or 2000)
     patience = int(cfg.get("patience") or 200)
     plant = ((data_params or {}).get("config") or {}).get("plant")
