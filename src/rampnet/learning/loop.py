@@ -2,7 +2,8 @@
 their times): :func:`run_epochs`.
 
 An *epoch* is one L-BFGS iteration (one search direction and its strong-Wolfe line search, at
-most ``MAX_EVAL`` loss evaluations) or one Adam step. :class:`CachedClosure` avoids
+most ``MAX_EVAL`` loss evaluations) or one Adam step (with :class:`Minibatches`: one pass of
+Adam steps over the minibatches, :func:`minibatch_epoch`). :class:`CachedClosure` avoids
 re-evaluating the loss at a point already evaluated by the line search (torch's L-BFGS
 re-evaluates the accepted point at the start of each ``step``). :class:`BestWeights` keeps the
 best validation epoch's weights, :func:`stop_reason` (the one stop rule: a non-finite training
@@ -115,12 +116,81 @@ def make_optimizer(name: str, params: list[torch.Tensor], lr: float, history_siz
     return torch.optim.Adam(params, lr=lr)
 
 
-def optimizer_step(name: str, opt: torch.optim.Optimizer, closure: CachedClosure
+class Minibatches:
+    """Shuffled minibatches over a training set's parts (e.g. the collocation points P and
+    the transitions D, of ``sizes`` rows each; a part of 0 rows has none): every
+    :meth:`epoch` draws a new permutation of each part (one seeded generator of its own, so
+    no other random stream moves) and cuts each into :attr:`n_batches` nearly equal chunks;
+    batch i holds chunk i of every part, so each batch keeps the parts' ratio.
+
+    ``n_batches = ceil(sum(sizes) / batch_size)``, at most the smallest non-empty part (every
+    batch holds a row of every part). One batch (``batch_size >= sum(sizes)``) is the full
+    batch itself, unpermuted: :meth:`epoch` gives ``[None]`` and the training is the
+    full-batch one exactly."""
+
+    def __init__(self, sizes: tuple[int, ...], batch_size: int, seed: int) -> None:
+        self.sizes = tuple(int(n) for n in sizes)
+        parts = [n for n in self.sizes if n > 0]
+        if not parts or batch_size < 1:
+            raise ValueError(f"Minibatches: sizes {self.sizes}, batch_size {batch_size}")
+        self.n_batches = max(1, min(math.ceil(sum(parts) / int(batch_size)), min(parts)))
+        self.gen = torch.Generator().manual_seed(int(seed))
+
+    def epoch(self) -> list:
+        """This epoch's batches: tuples of index tensors (one per part, None for an empty
+        part), or ``[None]`` (the full batch) when there is one batch."""
+        if self.n_batches == 1:
+            return [None]
+        chunks = [torch.tensor_split(torch.randperm(n, generator=self.gen), self.n_batches)
+                  if n else (None,) * self.n_batches for n in self.sizes]
+        return list(zip(*chunks))
+
+
+def _batch_rows(batch) -> int:
+    return sum(int(i.numel()) for i in batch if i is not None)
+
+
+def minibatch_epoch(opt: torch.optim.Optimizer, closure: CachedClosure, batches: Minibatches,
+                    select: Callable[[object], None]) -> torch.Tensor:
+    """One pass of ``opt`` (Adam) over this epoch's ``batches``: ``select(batch)`` points
+    the loss at a batch, then one step on it; ``select(None)`` restores the full batch.
+    Returns the epoch's training loss, the row-weighted mean of the batches' losses (each
+    before its step, as full-batch Adam reports); ``closure.aux``, when a tuple of numbers,
+    becomes the same mean of the batches' ``aux``."""
+    total, rows, auxes = 0.0, 0, []
+    try:
+        for batch in batches.epoch():
+            select(batch)
+            closure.clear()  # the same parameters on another batch are another loss
+            opt.zero_grad(set_to_none=True)
+            loss = closure()
+            opt.step()
+            n = _batch_rows(batch) if batch is not None else 1
+            total, rows = total + float(loss) * n, rows + n
+            auxes.append((n, closure.aux))
+    finally:
+        select(None)
+        closure.clear()
+    if all(isinstance(a, tuple) for _, a in auxes):
+        closure.aux = tuple(sum(n * float(a[k]) for n, a in auxes) / rows
+                            for k in range(len(auxes[0][1])))
+    return torch.tensor(total / rows)
+
+
+def optimizer_step(name: str, opt: torch.optim.Optimizer, closure: CachedClosure,
+                   batches: Minibatches | None = None,
+                   select: Callable[[object], None] | None = None
                    ) -> tuple[torch.Tensor, bool]:
     """One epoch of optimiser ``name``; returns (loss at the new point, converged).
 
     L-BFGS has converged when its step left the parameters unchanged; Adam never "converges".
+    With ``batches`` of more than one batch (Adam only), the epoch is one pass over them
+    (:func:`minibatch_epoch`).
     """
+    if batches is not None and batches.n_batches > 1:
+        if name != "adam" or select is None:
+            raise ValueError(f"minibatches need optimizer 'adam' and a select, got {name!r}")
+        return minibatch_epoch(opt, closure, batches, select), False
     if name == "lbfgs":
         before = flat_params(closure.params)
         opt.step(closure)
@@ -212,11 +282,15 @@ class StopFlag:
 class Stage:
     """One optimiser's share of a training: up to ``epochs`` epochs of ``optimizer`` (a torch
     optimiser over the closure's parameters), named ``name`` ("lbfgs" or "adam": how
-    :func:`optimizer_step` steps it)."""
+    :func:`optimizer_step` steps it); ``batches`` (Adam only; None: full batch) and
+    ``select`` (``batch -> None``: the trainer's loss on that batch) make each epoch one pass
+    over minibatches (:func:`minibatch_epoch`)."""
 
     name: str
     epochs: int
     optimizer: torch.optim.Optimizer
+    batches: Minibatches | None = None
+    select: Callable[[object], None] | None = None
 
 
 @dataclass
@@ -264,7 +338,8 @@ def run_epochs(stages: list[Stage], closure: CachedClosure, *, val: Callable[[],
                 for _ in range(stage.epochs):
                     if before_epoch is not None:
                         before_epoch(epoch)
-                    loss, converged = optimizer_step(stage.name, stage.optimizer, closure)
+                    loss, converged = optimizer_step(stage.name, stage.optimizer, closure,
+                                                     stage.batches, stage.select)
                     values = report(float(loss))
                     v = float(val())
                     row = (epoch, stage.name, *values, v, time.perf_counter() - t_start)
@@ -393,7 +468,8 @@ def check_complete(kind: str, result, save: Callable[[], Path]) -> None:
 
 
 __all__ = ["MAX_EVAL", "TrainingRun", "CachedClosure", "BestWeights", "StopFlag", "flat_params",
-           "make_optimizer", "optimizer_step", "progress_bar", "stop_reason", "partial_path",
+           "make_optimizer", "optimizer_step", "Minibatches", "minibatch_epoch", "progress_bar",
+           "stop_reason", "partial_path",
            "STILL_IMPROVING_TAIL", "still_improving", "OVERFIT_RISE", "overfit_rise",
            "overfit_note", "Stage", "LoopEnd", "run_epochs",
            "check_complete"]

@@ -58,7 +58,7 @@ from rampnet.learning.collocation import (
     StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
-    BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar,
+    BestWeights, CachedClosure, Minibatches, Stage, TrainingRun, make_optimizer, progress_bar,
     run_epochs)
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import PINN_PRESETS as PRESETS
@@ -70,6 +70,10 @@ from rampnet.models.pinn_net import (
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
+
+#: added to the seed of the minibatch shuffle (its own generator; the split, P and the
+#: weights keep ``seed`` itself)
+MINIBATCH_SEED = 104729
 
 @dataclass(kw_only=True)
 class TrainResult(TrainingRun):
@@ -161,6 +165,7 @@ class _Problem:
                 net.features(self.P[0], self.P[1], self.P[2]),
                 net.features(torch.full((nD,), T, dtype=dtype), self.D[0], self.D[1])])
         self.f_hat = None
+        self._batch = None  # the minibatch :meth:`loss` is on (None: the full batch)
         #: the physics loss's part that no weights change: E sum_j (w_j f_hat_j)^2 under
         #: ``noise = "expected"`` (added to the reported losses, not optimised), else 0
         self.loss_floor = 0.0
@@ -196,21 +201,47 @@ class _Problem:
         t = torch.full(x.shape[:1], self.net.T, dtype=self.dtype)
         return self._data_terms(D, self.net.correction(t, x, u))
 
+    def select(self, batch) -> None:
+        """Point :meth:`loss` at a minibatch ``batch`` (index tensors ``(rows of P, rows of
+        D)``, None for an absent part: :class:`~rampnet.learning.loop.Minibatches` over
+        ``(|P|, |D|)``) or back at the full batch (None)."""
+        self._batch = batch
+
+    def _batched(self):
+        """``(P, D, fused inputs, f_hat)`` of the selected batch (the full ones without)."""
+        if self._batch is None:
+            return self.P, self.D, self.z_fused, self.f_hat
+        iP, iD = self._batch
+        P = D = z = f_hat = None
+        if self.P is not None:
+            t, x0, u, f0 = self.P
+            f0 = (None if f0 is None else
+                  tuple(a[iP] for a in f0) if isinstance(f0, tuple) else f0[iP])
+            P = (t[iP], x0[iP], u[iP], f0)
+            f_hat = None if self.f_hat is None else self.f_hat[iP]
+        if self.D is not None:
+            D = tuple(a[iD] for a in self.D)
+        if self.z_fused is not None:
+            nP = self.P[0].shape[0]
+            z = torch.cat([self.z_fused[:nP][iP], self.z_fused[nP:][iD]])
+        return P, D, z, f_hat
+
     def loss(self) -> tuple[torch.Tensor, float, float]:
-        net, P, D = self.net, self.P, self.D
+        net = self.net
+        P, D, z_fused, f_hat = self._batched()
         total = torch.zeros((), dtype=self.dtype)
         lp = ld = float("nan")
         if P is not None and D is not None:
             # one pass: values at P and D, then the tangents at P (one GEMM per layer)
-            nP, n = P[0].shape[0], self.z_fused.shape[0]
-            out = net.raw_and_dt_stacked(self.z_fused, nP)
+            nP, n = P[0].shape[0], z_fused.shape[0]
+            out = net.raw_and_dt_stacked(z_fused, nP)
             rawP, rawD, draw = out[:nP], out[nP:n], out[n:]
             phi, dphi = net.compose_and_dt(P[0], P[1], P[2], net.out_mean + net.out_scale * rawP,
                                            net.out_scale * draw, f0=P[3])
-            p = self._phys_terms(P, phi, dphi, self.f_hat)
+            p = self._phys_terms(P, phi, dphi, f_hat)
             d = self._data_terms(D, net.out_mean + net.out_scale * rawD)
         else:
-            p = self.physics(P, self.f_hat) if P is not None else None
+            p = self.physics(P, f_hat) if P is not None else None
             d = self.data(D) if D is not None else None
         if p is not None:
             total = total + self.cfg.w_physics * p
@@ -407,13 +438,17 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
     closure.aux = (float("nan"), float("nan"))
 
     best = BestWeights(net, cfg.min_delta)
+    batches = minibatches_of(cfg, prob)
     stages = []
     if cfg.adam_epochs:
-        stages.append(Stage("adam", cfg.adam_epochs, torch.optim.Adam(params, lr=cfg.adam_lr)))
+        stages.append(Stage("adam", cfg.adam_epochs, torch.optim.Adam(params, lr=cfg.adam_lr),
+                            batches, prob.select))
     if cfg.max_epochs:
+        adam = cfg.optimizer == "adam"
         stages.append(Stage(cfg.optimizer, cfg.max_epochs,
                             make_optimizer(cfg.optimizer, params, cfg.lr, cfg.history_size,
-                                           cfg.max_eval)))
+                                           cfg.max_eval),
+                            batches if adam else None, prob.select if adam else None))
 
     def before_epoch(epoch):
         if cfg.noise == "epoch" and epoch > 0 and prob.f_hat is not None:
@@ -446,7 +481,26 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
         n_data=0 if data is None else len(data), n_colloc=0 if colloc is None else len(colloc),
         data_sha256=None if dataset is None else dataset.sha256, ranges=ranges,
         loss_evals=closure.evals, n_val=n_val, val_nominal=val_nominal,
-        val_unit=prob.val_unit(), extra={"val_n": n_val, "signal": end.signum})
+        val_unit=prob.val_unit(), extra={"val_n": n_val, "signal": end.signum,
+                                         **minibatch_record(cfg, batches)})
+
+
+def minibatches_of(cfg: TrainConfig, prob: "_Problem") -> Minibatches | None:
+    """The :class:`~rampnet.learning.loop.Minibatches` over (|P|, |D|) of ``cfg.batch_size``
+    (None: full batch, ``batch_size`` 0); seeded by ``cfg.seed`` (a generator of its own)."""
+    if not cfg.batch_size:
+        return None
+    sizes = tuple(0 if a is None else int(a[0].shape[0]) for a in (prob.P, prob.D))
+    return Minibatches(sizes, cfg.batch_size, cfg.seed + MINIBATCH_SEED)
+
+
+def minibatch_record(cfg: TrainConfig, batches: Minibatches | None) -> dict:
+    """What the training record says of minibatches: ``{}`` for full batch (the record of
+    every full-batch training as before), else ``{"batch_size", "n_batches"}`` (n_batches 1:
+    the batch held every row, the full batch)."""
+    if batches is None:
+        return {}
+    return {"batch_size": int(cfg.batch_size), "n_batches": int(batches.n_batches)}
 
 
 def quick_config(**overrides) -> TrainConfig:

@@ -81,8 +81,16 @@ class TrainConfig:
             (default) makes the model translation invariant, as the plant is: measured in
             docs/pinn.md, a position input lets the network tie corrections to where D was
             flown (RAMP-Net lost to nominal 1 m above D's height).
-        optimizer: "lbfgs" (full batch, strong Wolfe, paper) or "adam" (full batch).
+        optimizer: "lbfgs" (full batch, strong Wolfe, paper) or "adam" (full batch, or
+            minibatches: ``batch_size``).
         lr: learning rate of the main optimiser (paper 1 for L-BFGS).
+        batch_size: rows of P and D together per Adam step (0, default: full batch). Each
+            epoch is then one pass over shuffled minibatches, each holding P and D in their
+            ratio (:class:`rampnet.learning.loop.Minibatches`, seeded by ``seed``); the
+            validation loss and early stopping stay full batch, per epoch. Adam only (the
+            main optimiser "adam", or the ``adam_epochs`` warm-up before L-BFGS, which stays
+            full batch); >= |P| + |D| is the full batch exactly. For large data (measured
+            in docs/performance.md, Minibatch training).
         history_size: L-BFGS memory.
         max_epochs: epochs of the main optimiser (paper 2000).
         patience: early-stopping patience in epochs on the validation loss (paper 500; 200 by
@@ -138,6 +146,7 @@ class TrainConfig:
     position_input: bool = False
     optimizer: str = "lbfgs"
     lr: float = 1.0
+    batch_size: int = 0
     history_size: int = 100
     max_epochs: int = 2000
     patience: int = 200
@@ -197,6 +206,12 @@ class TrainConfig:
         integer("max_epochs", 0, EPOCHS_MAX)
         integer("patience", 1, EPOCHS_MAX)
         integer("adam_epochs", 0, EPOCHS_MAX)
+        integer("batch_size", 0, POINTS_MAX)
+        if self.batch_size and self.optimizer != "adam" and not self.adam_epochs:
+            raise ConfigError("TrainConfig.batch_size", self.batch_size,
+                              "0 (full batch) with optimizer 'lbfgs' and no adam_epochs: "
+                              "minibatches are for Adam (optimizer=adam, or an adam_epochs "
+                              "warm-up); L-BFGS's line search needs the full batch")
         integer("seed", 0)
         check_seed("TrainConfig.seed", self.seed)
         number("data_ratio", 0, 1e6, lo_open=True)
@@ -258,9 +273,13 @@ class TrainConfig:
         return {"n_points": n}
 
     def to_dict(self) -> dict:
+        """The fields as plain values; ``batch_size`` only when set (not 0), so the full-batch
+        configs keep the dict, and the sweep key, they had before minibatches existed."""
         d = asdict(self)
         d["hidden"] = list(self.hidden)
         d["ansatz"] = self.ansatz.value  # the name, as configs and sweep keys store it
+        if not d["batch_size"]:
+            del d["batch_size"]
         return d
 
     @classmethod
