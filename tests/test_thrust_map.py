@@ -21,7 +21,7 @@ import pytest
 from rampnet.cli import main
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.thrust_map import MAP_DEPARTURE, load_thrust_map
+from rampnet.learning.thrust_map import MAP_DEPARTURE, limits_note, load_thrust_map
 from rampnet.quadrotor.params import hummingbird
 
 AF = hummingbird()
@@ -73,8 +73,13 @@ def test_a_held_out_flight_with_a_payload_gets_the_training_map(flights, tmp_pat
     (flight,) = [f for f in h.flights if f.get("condition") == "payload"]
     assert flight["thrust_scale_flight"] == pytest.approx(TRUE_SCALE / PAYLOAD, rel=0.03)
     assert flight["thrust_map"]["scale"] == vehicle["scale"]
-    said = [r.getMessage() for r in caplog.records if "thrust map" in r.getMessage()]
+    said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("thrust map")]
     assert len(said) == 1 and "payload.csv" in said[0] and "train.csv" not in said[0]
+    # the map's full command (0.9 T_max) is not the airframe file's T_max: said, both numbers
+    (limits,) = [r.getMessage() for r in caplog.records
+                 if r.getMessage().startswith("thrust limits")]
+    assert f"{vehicle['scale'] * AF.max_thrust:.4g} N per rotor at full command" in limits
+    assert f"max_thrust is {AF.max_thrust:.4g} N" in limits and "more thrust" in limits
     assert "one per vehicle, fitted on 1 training flight" in printed
     # the training flight's own scale is the map (one flight): no departure
     (own,) = [f for f in d.flights if f.get("condition") == "empty"]
@@ -113,3 +118,55 @@ def test_a_map_for_other_rotors_or_out_of_range_is_refused(tmp_path, capsys):
         load_thrust_map(path, AF)
     assert main(["import", "--csv", str(tmp_path / "missing.csv"), "--dt", "0.05",
                  "--thrust-map", str(js), "--out", str(tmp_path / "o.npz")]) == 2
+
+
+def test_the_limits_note_names_both_thrusts_beyond_the_fits_spread():
+    tmax = AF.max_thrust
+    assert limits_note(None, AF) is None
+    # within MAP_DEPARTURE (the fit's own spread x 2.5): the airframe's T_max is the vehicle's
+    assert limits_note({"scale": 1.0 + 0.9 * MAP_DEPARTURE}, AF) is None
+    weak = limits_note({"scale": 0.8, "full_command_N": [0.8 * tmax] * 4}, AF)
+    assert f"{0.8 * tmax:.4g} N per rotor" in weak and f"max_thrust is {tmax:.4g} N" in weak
+    assert "25 % more thrust than the logged vehicle" in weak  # 1 / 0.8 - 1
+    strong = limits_note({"scale": 1.1}, AF)
+    assert "9 % less thrust" in strong and f"max_thrust = {1.1 * tmax:.4g}" in strong
+
+
+def test_a_flight_of_a_model_trained_on_an_import_says_its_thrust_limits(tmp_path, caplog,
+                                                                         monkeypatch):
+    """The import's map goes into the model file (``training.thrust_map``) and building a
+    flight of that model warns with both numbers (here before the controller is built)."""
+    from rampnet.flightspec import FlightSpec, thrust_limits_note
+    from rampnet.learning.dataset import synthetic_dataset
+    from rampnet.safefile import header_of
+
+    data = synthetic_dataset(300, 0.05, AF, seed=2)
+    data.meta = {**data.meta, "thrust_map": {"scale": 0.8, "curve": 1.0,
+                                             "full_command_N": (0.8 * AF.max_thrusts).tolist()}}
+    path = data.save(tmp_path / "D.npz")
+    model = tmp_path / "m.gp"
+    assert main(["train", "gp", "--data", str(path), "--out", str(model), "--preset",
+                 "quick"]) == 0
+    assert header_of(model)["training"]["thrust_map"]["scale"] == 0.8
+    note = thrust_limits_note(model, AF)
+    assert note is not None and f"{0.8 * AF.max_thrust:.4g} N per rotor" in note
+    assert thrust_limits_note(tmp_path / "missing.gp", AF) is None
+
+    class Built(Exception):
+        pass
+
+    def stop(*a, **k):
+        raise Built
+
+    monkeypatch.setattr("rampnet.registry.make_controller", stop)
+    spec = FlightSpec.for_model(model, "gp-mpc")
+    with caplog.at_level(logging.WARNING), pytest.raises(Built):
+        spec.build()
+    assert [r for r in caplog.records if r.getMessage() == note]
+    # a model of simulated data (no map): nothing said
+    caplog.clear()
+    plain = tmp_path / "p.gp"
+    data.meta = {k: v for k, v in data.meta.items() if k != "thrust_map"}
+    assert main(["train", "gp", "--data", str(data.save(tmp_path / "S.npz")), "--out",
+                 str(plain), "--preset", "quick"]) == 0
+    assert thrust_limits_note(plain, AF) is None

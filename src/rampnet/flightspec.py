@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass, fields
@@ -21,6 +22,7 @@ from rampnet.errors import (FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenc
                             same_step)
 from rampnet.fileio import atomic_write_text, json_text
 
+log = logging.getLogger(__name__)
 
 #: largest radius / hover height (m) and speed (m/s) of a flight
 MAX_EXTENT_M = 1e4
@@ -182,6 +184,10 @@ class FlightSpec:
         if not feasibility.feasible and not self.allow_infeasible:
             raise InfeasibleReferenceError(
                 feasibility.message + " (pass --allow-infeasible to fly it anyway)")
+        if self.model_file is not None:
+            note = thrust_limits_note(self.model_file, airframe)
+            if note:
+                log.warning("%s", note)
         dist = self.disturbance_value
         extra = {"gains": gains} if gains is not None else {}
         # the oracle methods know the spec's plant; oracle_feedforward=False is read by the
@@ -268,6 +274,21 @@ def nodes_for_step(horizon: float, T: float, N: int | None, what: str) -> int:
         raise ConfigError("N", N, f"N with horizon / N = {what} T = {T:g} s; horizon "
                           f"{horizon:g} s / N = {horizon / N:g} s")
     return int(N)
+
+
+def thrust_limits_note(model_file, airframe) -> str | None:
+    """The warning of :func:`rampnet.learning.thrust_map.limits_note` for the thrust map a
+    model's training data were imported with (its header's ``training.thrust_map``) against
+    the flight's ``airframe``; None without one (or for a file without a model header, which
+    loading the model judges)."""
+    from rampnet.learning.thrust_map import limits_note
+    from rampnet.safefile import header_of
+
+    try:
+        vehicle = (header_of(model_file).get("training") or {}).get("thrust_map")
+    except Exception:  # noqa: BLE001 - not a model file: building the controller says why
+        return None
+    return limits_note(vehicle, airframe, f"the flights model {model_file} was trained on")
 
 
 def same_airframe(given, recorded, what: str) -> None:

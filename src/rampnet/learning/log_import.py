@@ -28,8 +28,8 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.fileio import read_text
 from rampnet.learning.thrust_map import (MAX_MAP_SCALE, apply_map, fit_thrust_map,  # noqa: F401
-                                         fit_vehicle_map, flight_scale, thrust_impulse,
-                                         warn_departures)
+                                         fit_vehicle_map, flight_scale, limits_note,
+                                         thrust_impulse, warn_departures)
 from rampnet.learning.dataset import (MAX_CSV_BYTES, TransitionDataset, check_columns,
                                       check_comments, csv_rows)
 from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
@@ -335,6 +335,9 @@ def import_tables(tables: list[LogTable], T: float, airframe: Airframe, *,
     if vehicle is not None:
         data.meta["thrust_map"] = vehicle
         warn_departures(vehicle, names, data.flights)
+        note = limits_note(vehicle, airframe)
+        if note:
+            log.warning("%s", note)
     return data, seen
 
 

@@ -203,5 +203,38 @@ def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
             **({"fitted_on": fit["fitted_on"]} if "fitted_on" in fit else {})}
 
 
-__all__ = ["apply_map", "fit_thrust_map", "fit_vehicle_map", "flight_scale", "thrust_impulse",
+def limits_note(vehicle: dict | None, airframe: Airframe, what: str = "the imported flights"
+                ) -> str | None:
+    """A warning's text when the thrust map ``vehicle`` (a dataset's ``meta["thrust_map"]``,
+    recorded in a model file's ``training.thrust_map``) gives a full-command rotor thrust
+    (``scale x T_max``) more than :data:`MAP_DEPARTURE` from ``airframe``'s ``T_max`` on any
+    rotor: a simulated flight of ``airframe`` may command T_max per rotor, which the logged
+    vehicle does not deliver (scale < 1) or exceeds (scale > 1). Both numbers are named, and
+    the fix: ``max_thrust`` = the map's full command in the airframe file, then import again
+    (the refitted scale is 1 and the imported thrusts the same). None: no map, or within."""
+    if not isinstance(vehicle, dict) or not isinstance(vehicle.get("scale"), (int, float)):
+        return None
+    tmax = airframe.max_thrusts
+    full = np.asarray(vehicle.get("full_command_N") or float(vehicle["scale"]) * tmax,
+                      dtype=np.float64)
+    if full.shape != tmax.shape or not np.isfinite(full).all():
+        return None
+    if np.max(np.abs(full / tmax - 1.0)) <= MAP_DEPARTURE:
+        return None
+    extra = tmax / full - 1.0  # what the simulated rotors may give beyond the logged ones
+    worst = float(extra[np.argmax(np.abs(extra))])
+    return (f"thrust limits: the thrust map of {what} (scale {float(vehicle['scale']):.4g}) "
+            f"gives {_newtons(full)} N per rotor at full command, the airframe's max_thrust "
+            f"is {_newtons(tmax)} N: a simulated flight of this airframe may command "
+            f"{100 * abs(worst):.0f} % {'more' if worst > 0 else 'less'} thrust than the logged"
+            f" vehicle has; to fly its limits, set max_thrust = {_newtons(full)} in the "
+            "airframe file and import again (the map's scale is then 1, the thrusts the same)")
+
+
+def _newtons(v: np.ndarray) -> str:
+    v = np.round(np.asarray(v, dtype=np.float64), 4)
+    return f"{v[0]:.4g}" if np.all(v == v[0]) else str(v.tolist())
+
+
+__all__ = ["apply_map", "limits_note", "fit_thrust_map", "fit_vehicle_map", "flight_scale", "thrust_impulse",
            "warn_departures", "load_thrust_map", "MAP_DEPARTURE", "MAX_MAP_SCALE", "LAW"]

@@ -85,14 +85,16 @@ def _epochs_line(kind: str, result, final: str) -> str:
 
 
 def record_data_use(model, cfg, data) -> None:
-    """The model file's training record says how much of the dataset was fitted, and the
+    """The model file's training record says how much of the dataset was fitted, the
     rotor lag its inputs were taken through (``header["training"]["actuator"]``, see
-    :func:`rampnet.learning.actuator_data.lagged_transitions`; absent: none)."""
+    :func:`rampnet.learning.actuator_data.lagged_transitions`; absent: none) and the thrust
+    map of an import (``training.thrust_map``: a flight of the model checks its limits,
+    :func:`rampnet.learning.thrust_map.limits_note`)."""
     training = model.header.setdefault("training", {})
     training["data_use"] = data_use(cfg, data)
-    actuator = (data.meta or {}).get("actuator")
-    if actuator is not None:
-        training["actuator"] = actuator
+    for key in ("actuator", "thrust_map"):
+        if (data.meta or {}).get(key) is not None:
+            training[key] = data.meta[key]
 
 
 def epochs_summary(result) -> dict:
