@@ -9,9 +9,9 @@ Parts (``--parts``, comma-separated):
   * ``paper``: preset ``paper`` on all of the quick grid's main dataset (``--budget all``'s
     n_points: |D| = the training split, |P| = |D|);
   * ``scale``: preset ``paper`` on ~22 500 transitions of the quick grid's plant (its collect
-    config with radii 2..8 m), n_points = 2 x the training split (~18 000 + 18 000): full
-    batch with a time budget (``--full-budget``) against minibatch Adam with its own early
-    stopping, capped at ``--budget``.
+    config with radii 2..10 m and six speeds 0.5..1.75 m/s), n_points = 2 x the training
+    split (~18 000 + 18 000): full batch with a time budget (``--full-budget``) against
+    minibatch Adam with its own early stopping, capped at ``--budget``.
 
 The validation loss is the trainer's (full batch, the held-out transitions; ratio < 1:
 minibatch better), beside the nominal model's on the same transitions.
@@ -31,6 +31,10 @@ from dataclasses import replace
 from rampnet.benchreport import machine_line
 
 log = logging.getLogger("bench_train_scale")
+
+#: the scale part's circles (m, m/s): ~22 500 transitions of the quick grid's plant
+SCALE_RADII = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0)
+SCALE_SPEEDS = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75)
 
 
 def _load() -> str:
@@ -131,8 +135,8 @@ def main() -> None:
         rows += _pair(f"paper, all of {main_key[:6]}", cfg, data,
                       {**mb, "batch_size": args.batch_size})
     if "scale" in parts:
-        big, took = _collect(collects[main_key].params["config"],
-                             radii=(2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0))
+        big, took = _collect(collects[main_key].params["config"], radii=SCALE_RADII,
+                             speeds=SCALE_SPEEDS)
         log.info("collected the scale dataset: %d transitions in %.1f s", len(big), took)
         n = 2 * int(round((1 - 0.2) * len(big)))
         cfg = TrainConfig.preset("paper", n_points=n, progress=False,

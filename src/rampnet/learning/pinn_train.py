@@ -34,7 +34,9 @@ at the current point before the line search). ``"fixed"``: one draw for the whol
 different objective, which the network memorises. Measured in ``docs/pinn.md``.
 
 An *epoch* is one L-BFGS iteration (one search direction and its line search; the paper's
-TensorFlow L-BFGS counts the same way) or one Adam step. A closure cache avoids re-evaluating
+TensorFlow L-BFGS counts the same way) or one Adam step (``batch_size`` > 0: one pass of
+Adam steps over shuffled minibatches of P and D, :class:`~rampnet.learning.loop.Minibatches`;
+for large data, docs/pinn.md). A closure cache avoids re-evaluating
 the loss at a point already evaluated by the line search (torch's L-BFGS re-evaluates the
 accepted point at the start of each ``step``), so an epoch costs ~1.0-1.1 loss+gradient
 evaluations without noise redraws, ~2 with them. One evaluation (paper sizes, float32, one
@@ -439,6 +441,10 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
 
     best = BestWeights(net, cfg.min_delta)
     batches = minibatches_of(cfg, prob)
+    if batches is not None:
+        log.info("minibatch Adam: %d batch(es) per epoch of ~%d rows (|P| + |D| = %d)",
+                 batches.n_batches, math.ceil(sum(batches.sizes) / batches.n_batches),
+                 sum(batches.sizes))
     stages = []
     if cfg.adam_epochs:
         stages.append(Stage("adam", cfg.adam_epochs, torch.optim.Adam(params, lr=cfg.adam_lr),
