@@ -17,7 +17,8 @@ The validation loss is the trainer's (full batch, the held-out transitions; rati
 minibatch better), beside the nominal model's on the same transitions.
 
     python bench/bench_train_scale.py [--parts grid,paper,scale] [--batch-size 1024]
-        [--grid-batch-size 128] [--lr 1e-3] [--budget 300] [--full-budget 600] [--json F]
+        [--grid-batch-size 128] [--lr 1e-3] [--budget 300] [--full-budget 600]
+        [--mini-patience N] [--json F]
 """
 from __future__ import annotations
 
@@ -97,6 +98,8 @@ def main() -> None:
     p.add_argument("--lr", type=float, default=1e-3, help="Adam's learning rate")
     p.add_argument("--budget", type=float, default=300.0, help="minibatch cap, s (scale)")
     p.add_argument("--full-budget", type=float, default=600.0, help="full batch cap, s (scale)")
+    p.add_argument("--mini-patience", type=int, default=None,
+                   help="patience of the minibatch runs (default: the full-batch run's)")
     p.add_argument("--json", default=None, help="write the rows here")
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -121,6 +124,8 @@ def main() -> None:
         return datasets[key]
 
     mb = dict(optimizer="adam", lr=args.lr)
+    if args.mini_patience is not None:
+        mb["patience"] = args.mini_patience
     if "grid" in parts:
         for t in trains:
             cfg = TrainConfig.from_dict(t.params["config"])
