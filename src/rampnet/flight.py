@@ -31,16 +31,24 @@ class CrashLimits:
 
 
 def crash_event(x: np.ndarray, p_ref: np.ndarray, limits: CrashLimits) -> str:
-    """Name of the crash condition ``x`` meets ("" when none)."""
-    if not np.isfinite(x).all():
+    """Name of the crash condition ``x`` (13,) meets ("" when none); ``p_ref`` (3,) m.
+
+    On Python floats (a flight checks every step: ~13 NumPy calls cost more than the
+    arithmetic): the quaternion's norm and the position error as square roots of sums of
+    squares."""
+    v = x.tolist() if isinstance(x, np.ndarray) else [float(a) for a in x]
+    if not all(map(math.isfinite, v)):
         return "non-finite state"
-    if x[2] < limits.ground_height:
+    if v[2] < limits.ground_height:
         return "ground contact"
-    qw, qx, qy, qz = x[3:7] / np.linalg.norm(x[3:7])
-    cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)  # body z . world z
+    qw, qx, qy, qz = v[3:7]
+    q2 = qw * qw + qx * qx + qy * qy + qz * qz
+    cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy) / q2  # body z . world z
     if cos_tilt < math.cos(math.radians(limits.max_tilt_deg)):
         return f"attitude beyond {limits.max_tilt_deg:g} deg"
-    if np.linalg.norm(x[:3] - p_ref) > limits.max_position_error:
+    px, py, pz = p_ref.tolist() if isinstance(p_ref, np.ndarray) else p_ref
+    err = math.sqrt((v[0] - px) ** 2 + (v[1] - py) ** 2 + (v[2] - pz) ** 2)
+    if err > limits.max_position_error:
         return f"position error beyond {limits.max_position_error:g} m"
     return ""
 
@@ -84,27 +92,31 @@ def fly(controller, plant, trajectory, control_rate: float = 100.0, duration: fl
     solve_ms = np.full(steps, np.nan)
     fallback = np.zeros(steps, dtype=np.int8)
     status, event, event_time, flown = "ok", "", float("nan"), steps
+    # per step only what must be: Python floats for the times and the reference positions
+    # (read once), a clock read either side of the controller
+    t_list, p_refs = times.tolist(), x_ref[:, :3].tolist()
+    clock, isfinite = time.perf_counter, math.isfinite
     for k in track(range(steps), progress, "flight", "step", leave=False):
         x = plant.x
-        event = crash_event(x, x_ref[k, :3], limits)
+        event = crash_event(x, p_refs[k], limits)
         if event:
-            status, event_time, flown = "crashed", float(times[k]), k
+            status, event_time, flown = "crashed", t_list[k], k
             break
         xs[k] = x
-        start = time.perf_counter()
-        u = np.asarray(controller(float(times[k]), x), dtype=float)
-        solve_ms[k] = 1e3 * (time.perf_counter() - start)
+        start = clock()
+        u = np.asarray(controller(t_list[k], x), dtype=float)
+        solve_ms[k] = 1e3 * (clock() - start)
         fallback[k] = getattr(controller, "last_fallback", 0)
-        if u.shape != (NU,) or not np.isfinite(u).all():
+        if u.shape != (NU,) or not all(map(isfinite, u.tolist())):
             status, event, event_time, flown = (
                 "aborted", f"controller returned {u.tolist()!r}, not {NU} finite thrusts",
-                float(times[k]), k)
+                t_list[k], k)
             break
         us[k] = u
         try:
             plant.step(u, period)
         except PlantDivergedError as exc:
-            status, event, event_time, flown = "crashed", f"plant diverged ({exc})", float(times[k]), k + 1
+            status, event, event_time, flown = "crashed", f"plant diverged ({exc})", t_list[k], k + 1
             break
     cfg = dict(config or {})
     cfg.setdefault("control_rate", control_rate)

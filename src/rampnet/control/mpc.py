@@ -12,6 +12,7 @@ now (fallback 1) or, when no usable plan exists, hover thrust (fallback 2), and 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -136,6 +137,7 @@ class MpcController:
         self.fallback_reasons: Counter[str] = Counter()
         self.last_solution: RtiSolution | None = None
         self._table: ReferenceTable | None = None
+        self._shift_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         #: the rotor thrusts (4, N) the controller estimates from its own commands (models
         #: with an actuator state), and the last command sent with its time
         self.actuator_state: np.ndarray | None = None
@@ -151,10 +153,12 @@ class MpcController:
             self._table = ReferenceTable(self.trajectory, self.airframe, dt / REFERENCE_GRID,
                                          max(t_end, t + (n + 1) * dt))
         Yx, Yu = self._table.at_nodes(t, dt, n + 1)
-        Yx = Yx.copy()
-        # q and -q are the same attitude: take the reference in the measured hemisphere
+        # q and -q are the same attitude: take the reference in the measured hemisphere (the
+        # rows are read-only views of the table where none flips: every use copies them)
         flip = Yx[:, 3:7] @ x[3:7] < 0
-        Yx[flip, 3:7] *= -1
+        if flip.any():
+            Yx = Yx.copy()
+            Yx[flip, 3:7] *= -1
         return Yx, Yu[:n]
 
     def _shifted(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -164,12 +168,16 @@ class MpcController:
         if plan is None or not 0 <= t - plan.t0 < n * dt:
             return None
         s = (t - plan.t0) / dt
-        i = int(np.floor(s + 1e-9))
+        i = math.floor(s + 1e-9)
         frac = max(s - i, 0.0)
-        idx = np.minimum(np.arange(i, i + n + 1), n)
-        nxt = np.minimum(idx + 1, n)
+        rows = self._shift_rows.get(i)
+        if rows is None:  # the node indices of a shift by i nodes, made once per i
+            idx = np.minimum(np.arange(i, i + n + 1), n)
+            rows = self._shift_rows[i] = (idx, np.minimum(idx + 1, n),
+                                          np.minimum(idx[:n], n - 1))
+        idx, nxt, uidx = rows
         X = (1 - frac) * plan.X[idx] + frac * plan.X[nxt]
-        return X, plan.U[np.minimum(idx[:n], n - 1)]
+        return X, plan.U[uidx]
 
     # -- the control law -----------------------------------------------------------------
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -211,7 +219,7 @@ class MpcController:
         X_guess, U_guess = shifted if shifted is not None else (Yx.copy(), Yu.copy())
         X_guess[0] = z
         fault = None
-        if not np.isfinite(x).all():
+        if not all(map(math.isfinite, x.tolist())):
             fault = "nonfinite_state"
         adapter = self.adapter if fault is None else None
         linearized = fault is None and (self.backend.needs_linearization or injected == "model")
@@ -241,14 +249,15 @@ class MpcController:
             budget = self.settings.time_budget_ms
             if injected == "status" or sol.status != 0:
                 fault = "solver_status"
-            elif injected == "nan" or not (np.isfinite(sol.U).all() and np.isfinite(sol.X).all()):
+            elif injected == "nan" or not sol.all_finite():
                 fault = "nonfinite_solution"
             elif injected == "timeout" or (budget is not None and elapsed_ms > budget):
                 fault = "time_budget"
         if fault is None:
             self._plan = _Plan(t, sol.X, sol.U)
             self.last_fallback = FALLBACK_NONE
-            return np.clip(sol.U[0], self.problem.u_min, self.problem.u_max)
+            # np.clip's arithmetic (the values are finite), without its cost
+            return np.minimum(np.maximum(sol.U[0], self.problem.u_min), self.problem.u_max)
         self.fallback_reasons[fault] += 1
         if shifted is not None:
             self.last_fallback = FALLBACK_SHIFTED_PLAN

@@ -52,9 +52,18 @@ class RtiProblem:
 
 @dataclass
 class RtiSolution:
-    """X: (N+1, 13) planned states; U: (N, 4) planned thrusts; status 0 = success."""
+    """X: (N+1, 13) planned states; U: (N, 4) planned thrusts; status 0 = success;
+    ``finite``: whether X and U are all finite, where the backend knows it (None: not
+    checked)."""
 
     X: np.ndarray
     U: np.ndarray
     status: int
     message: str = ""
+    finite: bool | None = None
+
+    def all_finite(self) -> bool:
+        """Whether X and U are all finite (the backend's answer where it gave one)."""
+        if self.finite is not None:
+            return self.finite
+        return bool(np.isfinite(self.U).all() and np.isfinite(self.X).all())

@@ -34,8 +34,10 @@ into ``step`` calls.
 The numerical core of one sim step (RK4 + quaternion renormalisation) is a CasADi function
 built from the same expression as :func:`plant_ode` (the rigid body of
 ``rampnet.quadrotor.dynamics``), evaluated through CasADi's buffer interface: the plant
-equations exist once, and a sim step costs about 2-3 us of integration plus the per-call
-noise bookkeeping (about 15-30 us per ``step`` call).
+equations exist once. A ``step`` of n sim steps taken often (:data:`COMPILE_AFTER`) runs them
+as one compiled C call (:mod:`rampnet.sim.compiled`, equal to the virtual machine's to the
+bit); the noise is drawn in blocks (:mod:`rampnet.sim.noise`, the same numbers), so a
+control step's plant costs a few NumPy calls and that one call.
 """
 from __future__ import annotations
 
@@ -61,7 +63,14 @@ from rampnet.quadrotor.dynamics import (
 )
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
+from rampnet.sim.compiled import compiled_steps
 from rampnet.sim.disturbances import N_THETA, TIME_TOL, Disturbances
+from rampnet.sim.noise import NoiseStream
+
+#: ``step`` calls of one length after which its sim steps run compiled (a plant stepped a few
+#: times never waits for the compiler; a flight compiles at its 21st control step, or loads
+#: the cached library)
+COMPILE_AFTER = 20
 
 #: (m/s)^2 under the square root of the smooth |v| = sqrt(v^2 + eps) of the quadratic drag:
 #: |v| is overestimated by at most 1e-3 m/s (at v = 0) and by eps/(2|v|) = 5e-7 m/s at 1 m/s.
@@ -241,7 +250,9 @@ class Plant:
         self.h = 1.0 / rate
         self.seed = self._check_seed(seed)
         d = disturbances
-        self._t_max = airframe.max_thrusts  # (4,) N
+        self._t_max = np.asarray(airframe.max_thrusts, dtype=np.float64)  # (4,) N
+        self._duration = (math.nan, 0)  # (duration, sim steps) of the last step call
+        self._decay: dict[int, np.ndarray] = {}  # n -> the lag's a^k, k < n, (n, 1)
         self._eff = np.asarray(d.motor_efficiency, dtype=np.float64)
         self._wind_mean = np.asarray(d.wind_mean, dtype=np.float64)
         self._a_volt = math.exp(-self.h / d.voltage_noise_tau)
@@ -296,10 +307,39 @@ class Plant:
         for i, arr in enumerate((self._bx, self._bt, self._bw, self._bs)[:len(ins)]):
             self._buf.set_arg(i, memoryview(arr))
         self._buf.set_res(0, memoryview(self._bo))
+        #: n -> the compiled n sim steps bound to their buffers (None: unavailable), or the
+        #: number of step calls of that length so far (:data:`COMPILE_AFTER`)
+        self._fast_steps: dict[int, Any] = {}
+
+    def _fast(self, n: int) -> tuple | None:
+        """(evaluate, x in, thrusts (n, 4) in, wind (n, 3) in, scaled (n, 8) in, states (n, 13)
+        out) of the compiled n sim steps, once :data:`COMPILE_AFTER` calls have asked."""
+        entry = self._fast_steps.get(n, 0)
+        if type(entry) is int:
+            if entry < COMPILE_AFTER:
+                self._fast_steps[n] = entry + 1
+                return None
+            entry = self._fast_steps[n] = self._bind_fast(n)
+        return entry
+
+    def _bind_fast(self, n: int) -> tuple | None:
+        fn = compiled_steps(self._step_fn, n)
+        if fn is None:
+            return None
+        buf, evaluate = fn.buffer()
+        bx, bt, bw, bs, bo = (np.zeros(NX), np.zeros(n * NU), np.zeros(n * 3), np.zeros(n * 8),
+                              np.zeros(n * NX))
+        for i, arr in enumerate((bx, bt, bw, bs)[:fn.n_in()]):
+            buf.set_arg(i, memoryview(arr))
+        buf.set_res(0, memoryview(bo))
+        # column-major (4, n), (3, n), (8, n), (13, n): row k of the C-order (n, .) views is step k
+        return (evaluate, bx, bt.reshape(n, NU), bw.reshape(n, 3), bs.reshape(n, 8),
+                bo.reshape(n, NX), buf)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_step_fn", "_buf", "_eval", "_bx", "_bt", "_bw", "_bs", "_bo"):
+        for key in ("_step_fn", "_buf", "_eval", "_bx", "_bt", "_bw", "_bs", "_bo",
+                    "_fast_steps"):
             state.pop(key, None)
         return state
 
@@ -308,11 +348,15 @@ class Plant:
         self._build()
 
     def _substeps(self, duration: Any) -> int:
+        last, n = self._duration
+        if duration == last:  # a flight's every step: checked once
+            return n
         dur = _as_float("duration", duration, "a finite number of seconds > 0")
         n = round(dur * self.sim_rate)
         if n < 1 or abs(n * self.h - dur) > 1e-9:
             raise ConfigError("duration", duration,
                               f"a positive multiple of 1/sim_rate = {self.h:g} s (within 1e-9 s)")
+        self._duration = (dur, n)
         return n
 
     # --- state ---------------------------------------------------------------------------
@@ -335,6 +379,14 @@ class Plant:
                       if d.voltage_noise_std > 0 else np.zeros(NU))
         self._gust = (self._rng_gust.standard_normal(3) * d.wind_gust_std
                       if d.wind_gust_std > 0 else np.zeros(3))
+        # the per-sim-step draws, in blocks (the same numbers, rng.standard_normal((n, .))
+        # per step): thrust noise, the voltage and gust OU processes from their start
+        self._noise_thrust = (NoiseStream(self._rng_thrust, NU, d.thrust_noise_std)
+                              if d.thrust_noise_std > 0 else None)
+        self._noise_volt = (NoiseStream(self._rng_volt, NU, d.voltage_noise_std, self._a_volt,
+                                        self._volt) if d.voltage_noise_std > 0 else None)
+        self._noise_gust = (NoiseStream(self._rng_gust, 3, d.wind_gust_std, self._a_gust,
+                                        self._gust) if d.wind_gust_std > 0 else None)
         self._lag: np.ndarray | None = None  # set to the first command (motors in steady state)
         self._theta_cache = (math.inf, -math.inf, None)  # (from, until, theta) of _theta_steps
         self.thrust = np.zeros(NU)
@@ -359,21 +411,16 @@ class Plant:
             raise ConfigError("u_cmd", u, f"{NU} finite rotor thrusts in N") from None
         if a.shape != (NU,):
             raise ConfigError("u_cmd", a.shape, f"an array of shape ({NU},) (rotor thrusts, N)")
-        if not np.isfinite(a).all():
+        if not all(map(math.isfinite, a.tolist())):  # 4 floats: cheaper than np.isfinite
             raise ConfigError("u_cmd", u, f"{NU} finite rotor thrusts in N")
         return a
 
     # --- simulation ----------------------------------------------------------------------
-    def _ou(self, rng: np.random.Generator, state: np.ndarray, a: float, std: float,
-            n: int) -> np.ndarray:
-        """n exact AR(1) steps of an OU process with stationary std ``std``: (n, dim)."""
-        out = rng.standard_normal((n, state.shape[0]))
-        out *= std * math.sqrt(1.0 - a * a)
-        y = state
-        for k in range(n):
-            y = out[k] + a * y
-            out[k] = y
-        return out
+    def _lag_decay(self, n: int) -> np.ndarray:
+        decay = self._decay.get(n)
+        if decay is None:
+            decay = self._decay[n] = self._a_lag ** np.arange(n)[:, None]
+        return decay
 
     def step(self, u_cmd: np.ndarray, duration: float) -> np.ndarray:
         """Hold ``u_cmd`` (4,) over ``duration`` s and return the new state (13,)."""
@@ -382,46 +429,42 @@ class Plant:
         d = self.disturbances
         # the changeable values at each sim step's start (a plant whose disturbances change)
         theta = self._theta_steps(n) if self._changes else None
-        c = np.clip(u, 0.0, self._t_max)
-        # rotor thrust before efficiency: lagged command, mean over each sim step
+        t_max = self._t_max
+        c = np.minimum(np.maximum(u, 0.0), t_max)  # np.clip's arithmetic, without its cost
+        # rotor thrust before efficiency: lagged command, mean over each sim step; (4,) rows
+        # broadcast over the n sim steps where they are the same
         if self._a_lag > 0.0:
             lag0 = c if self._lag is None else self._lag
-            decay = self._a_lag ** np.arange(n)[:, None]
-            dev = (lag0 - c) * decay                     # deviation at each step start
+            dev = (lag0 - c) * self._lag_decay(n)        # deviation at each step start
             base = c + dev * self._g_lag
             self._lag = c + (lag0 - c) * self._a_lag ** n
         else:
-            base = np.broadcast_to(c, (n, NU))
+            base = c
         # efficiencies (static x slow voltage noise)
-        if d.voltage_noise_std > 0:
-            volt = self._ou(self._rng_volt, self._volt, self._a_volt, d.voltage_noise_std, n)
-            self._volt = volt[-1]
-            thrust = base * ((self._eff if theta is None else theta[:, 8:12]) * (1.0 + volt))
+        eff = self._eff if theta is None else theta[:, 8:12]
+        if self._noise_volt is not None:
+            thrust = base * (eff * (1.0 + self._noise_volt.take(n)))
         else:
-            thrust = base * (self._eff if theta is None else theta[:, 8:12])
-        if d.thrust_noise_std > 0:
-            noise = d.thrust_noise_std * self._rng_thrust.standard_normal((n, NU))
+            thrust = base * eff
+        if self._noise_thrust is not None:
+            noise = self._noise_thrust.take(n)
             if d.thrust_noise_reading == "rotor-speed":   # rad/s on omega = sqrt(T / c)
-                c = self.airframe.rotor_constant
-                omega = np.sqrt(np.maximum(thrust, 0.0) / c) + noise
-                thrust = c * np.square(np.maximum(omega, 0.0))
+                k = self.airframe.rotor_constant
+                omega = np.sqrt(np.maximum(thrust, 0.0) / k) + noise
+                thrust = k * np.square(np.maximum(omega, 0.0))
             else:
                 thrust = thrust + noise
-        thrust = np.clip(thrust, 0.0, self._t_max)
+        thrust = np.minimum(np.maximum(thrust, 0.0), t_max)
         mean = self._wind_mean if theta is None else theta[:, 12:15]
-        if d.wind_gust_std > 0:
-            gust = self._ou(self._rng_gust, self._gust, self._a_gust, d.wind_gust_std, n)
-            self._gust = gust[-1]
-            wind = mean + gust
-        else:
-            wind = np.broadcast_to(mean, (n, 3))
+        wind = mean if self._noise_gust is None else mean + self._noise_gust.take(n)
         xs = self._integrate(self.x, thrust, wind, n, None if theta is None else theta[:, :8])
-        if not np.isfinite(xs).all():
+        # one sum of 13 floats; an overflow of finite values is told apart by the full test
+        if not math.isfinite(sum(xs.tolist())) and not np.isfinite(xs).all():
             raise PlantDivergedError(
                 f"plant state became non-finite at t = {self.t:.4f} s (u_cmd = {u.tolist()})")
         self.x = xs
-        self.thrust = np.array(thrust[-1])
-        self.wind = np.array(wind[-1])
+        self.thrust = np.array(thrust[-1] if thrust.ndim == 2 else thrust)
+        self.wind = np.array(wind[-1] if wind.ndim == 2 else wind)
         self.steps += n
         self.t = self.t0 + self.steps * self.h
         return self.x.copy()
@@ -446,11 +489,26 @@ class Plant:
 
     def _integrate(self, x: np.ndarray, thrust: np.ndarray, wind: np.ndarray,
                    n: int, scaled: np.ndarray | None = None) -> np.ndarray:
-        """n sim steps from x; ``scaled`` (n, 8): mass/inertia scales and drag per step (a
-        plant with changes; default: the values at t = 0)."""
-        bx, bt, bw, bo, ev = self._bx, self._bt, self._bw, self._bo, self._eval
+        """n sim steps from x; ``thrust`` (n, 4) or (4,) for all, ``wind`` (n, 3) or (3,);
+        ``scaled`` (n, 8): mass/inertia scales and drag per step (a plant with changes;
+        default: the values at t = 0)."""
         if self._changes and scaled is None:
-            scaled = np.broadcast_to(self.disturbances.theta()[:8], (n, 8))
+            scaled = self.disturbances.theta()[:8]
+        fast = self._fast(n)
+        if fast is not None:  # the compiled n steps (the same arithmetic)
+            evaluate, fx, ft, fw, fs, fo, _ = fast
+            fx[:] = x
+            ft[:] = thrust
+            fw[:] = wind
+            if scaled is not None:
+                fs[:] = scaled
+            evaluate()
+            return fo[-1].copy()
+        thrust = np.broadcast_to(thrust, (n, NU))
+        wind = np.broadcast_to(wind, (n, 3))
+        if scaled is not None:
+            scaled = np.broadcast_to(scaled, (n, 8))
+        bx, bt, bw, bo, ev = self._bx, self._bt, self._bw, self._bo, self._eval
         bx[:] = x
         for k in range(n):
             bt[:] = thrust[k]
@@ -474,8 +532,7 @@ class Plant:
         if xa.ndim == 1 and ua.ndim == 1:
             xa = self._check_state("x", xa)
             thrust = np.clip(self._check_input(ua), 0.0, self._t_max) * self._eff
-            return self._integrate(xa, np.broadcast_to(thrust, (n, NU)),
-                                   np.broadcast_to(self._wind_mean, (n, 3)), n)
+            return self._integrate(xa, thrust, self._wind_mean, n)
         if xa.shape[-1:] != (NX,) or ua.shape[-1:] != (NU,):
             raise ConfigError("x, u", (xa.shape, ua.shape), f"(..., {NX}) and (..., {NU})")
         if not (np.isfinite(xa).all() and np.isfinite(ua).all()):

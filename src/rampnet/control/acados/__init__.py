@@ -48,7 +48,8 @@ acados cost convention (this version, checked in tests): stage ``k < N`` costs
 terminal stage costs ``0.5 * ||x_N - yref_N||^2_{W_e}`` without that factor.
 """
 from rampnet.control.acados.access import (
-    get_iterate, set_iterate, set_stage_params, set_tracking_data)
+    get_iterate, iterate_finite, set_iterate, set_stage_params, set_tracking_data,
+    set_tracking_rows)
 from rampnet.control.acados.build import (
     RECIPE_VERSION, build_solver, default_cache_root, describe_ocp, ocp_hash, verify_entry)
 from rampnet.control.acados.env import (
@@ -59,4 +60,5 @@ from rampnet.control.acados.ocp import (
 __all__ = ["AcadosUnavailableError", "acados_available", "acados_version", "setup_environment",
            "RECIPE_VERSION", "build_solver", "default_cache_root", "describe_ocp", "ocp_hash",
            "verify_entry", "affine_param_size", "make_tracking_ocp", "pack_affine_params",
-           "pack_reduced_params", "get_iterate", "set_iterate", "set_stage_params", "set_tracking_data"]
+           "pack_reduced_params", "get_iterate", "iterate_finite", "set_iterate", "set_stage_params",
+           "set_tracking_data", "set_tracking_rows"]

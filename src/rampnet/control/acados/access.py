@@ -65,6 +65,16 @@ def set_stage_params(solver: "AcadosOcpSolver", P: np.ndarray, first_stage: int 
     setter(P, first_stage)
 
 
+class _Io(ctypes.Structure):
+    """The pointers and sizes of an MPC step's copies (``rampnet_io`` of
+    :mod:`rampnet.control.acados.batch`), for its one-argument calls."""
+
+    _fields_ = [(name, ctypes.c_void_p) for name in (
+        "cost_set", "constraints_set", "out_set", "out_get", "config", "dims", "nlp_in",
+        "nlp_out")] + [(name, ctypes.c_int) for name in ("N", "nx", "nu", "ny")] + [
+        (name, ctypes.c_void_p) for name in ("x0", "yref", "yref_e", "xs", "us")]
+
+
 class _OutAccess:
     """``ocp_nlp_out_get`` / ``ocp_nlp_out_set`` bound once, for whole-trajectory copies.
 
@@ -90,6 +100,12 @@ class _OutAccess:
         xa, ua = self.xs.ctypes.data, self.us.ctypes.data
         self.x_ptrs = [xa + k * self.xs.strides[0] for k in range(self.N + 1)]
         self.u_ptrs = [ua + k * self.us.strides[0] for k in range(self.N)]
+        self.io = _Io(out_set=self.set_address, out_get=self.get_address,
+                      config=self.args[0], dims=self.args[1], nlp_out=self.args[2],
+                      N=self.N, nx=self.nx, nu=self.nu, xs=xa, us=ua)
+        self.io_address = ctypes.addressof(self.io)
+        #: whether the values of the last :func:`get_iterate` were all finite
+        self.finite = True
 
 
 def _out_access(solver: "AcadosOcpSolver") -> _OutAccess:
@@ -100,10 +116,20 @@ def _out_access(solver: "AcadosOcpSolver") -> _OutAccess:
 
 
 def get_iterate(solver: "AcadosOcpSolver") -> tuple[np.ndarray, np.ndarray]:
-    """Current primal iterate: states (N+1, nx) and inputs (N, nu) (like ``solver.get`` per stage)."""
+    """Current primal iterate: states (N+1, nx) and inputs (N, nu) (like ``solver.get`` per
+    stage). :func:`iterate_finite` then tells whether every value was finite."""
     acc = _out_access(solver)
-    _copy_rows(acc, acc.get, acc.get_address)
+    if acc.batch is not None:
+        acc.finite = bool(acc.batch.rampnet_iterate(acc.io_address, 1))
+    else:
+        _copy_rows(acc, acc.get, acc.get_address)
+        acc.finite = bool(np.isfinite(acc.xs).all() and np.isfinite(acc.us).all())
     return acc.xs.copy(), acc.us.copy()
+
+
+def iterate_finite(solver: "AcadosOcpSolver") -> bool:
+    """Whether the states and inputs the last :func:`get_iterate` read were all finite."""
+    return _out_access(solver).finite
 
 
 def _copy_rows(acc: _OutAccess, fn, fn_address: int) -> None:
@@ -132,7 +158,10 @@ def set_iterate(solver: "AcadosOcpSolver", xs: np.ndarray, us: np.ndarray) -> No
         raise ShapeError(bad, shape, str(want))
     acc.xs[:] = xs
     acc.us[:] = us
-    _copy_rows(acc, acc.set, acc.set_address)
+    if acc.batch is not None:
+        acc.batch.rampnet_iterate(acc.io_address, 0)
+    else:
+        _copy_rows(acc, acc.set, acc.set_address)
 
 
 class _InAccess:
@@ -155,6 +184,15 @@ class _InAccess:
         self.N, self.nx, self.ny = int(solver.N), int(dims.nx), int(dims.ny)
         self.batch = batch_lib(default_cache_root())
         self.cost_address = address(self.cost)
+        # the step's data, written here and sent by one call (rampnet_tracking)
+        self.x0 = np.zeros(self.nx)
+        self.Y = np.zeros((self.N, self.ny))
+        self.y_e = np.zeros(self.nx)
+        self.io = _Io(cost_set=self.cost_address, constraints_set=address(self.constraints),
+                      config=self.args[0], dims=self.args[1], nlp_in=self.args[2], N=self.N,
+                      nx=self.nx, ny=self.ny, x0=self.x0.ctypes.data, yref=self.Y.ctypes.data,
+                      yref_e=self.y_e.ctypes.data)
+        self.io_address = ctypes.addressof(self.io)
 
 
 def _in_access(solver: "AcadosOcpSolver") -> _InAccess:
@@ -172,20 +210,46 @@ def set_tracking_data(solver: "AcadosOcpSolver", x0: np.ndarray, Y: np.ndarray,
     ``solver.set(N, "yref", y_e)``.
     """
     acc = _in_access(solver)
-    x0 = np.ascontiguousarray(x0, dtype=np.float64)
-    Y = np.ascontiguousarray(Y, dtype=np.float64)
-    y_e = np.ascontiguousarray(y_e, dtype=np.float64)
+    x0, Y, y_e = np.asarray(x0), np.asarray(Y), np.asarray(y_e)
     if x0.shape != (acc.nx,) or Y.shape != (acc.N, acc.ny) or y_e.shape != (acc.nx,):
         from rampnet.errors import ShapeError
 
         raise ShapeError("x0/Y/y_e", (x0.shape, Y.shape, y_e.shape),
                          f"({acc.nx},), ({acc.N}, {acc.ny}), ({acc.nx},)")
-    acc.constraints(*acc.args, 0, b"lbx", x0.ctypes.data)
-    acc.constraints(*acc.args, 0, b"ubx", x0.ctypes.data)
-    base, stride = Y.ctypes.data, Y.strides[0]
+    acc.x0[:] = x0
+    acc.Y[:] = Y
+    acc.y_e[:] = y_e
+    _send_tracking(acc)
+
+
+def set_tracking_rows(solver: "AcadosOcpSolver", x0: np.ndarray, Yx: np.ndarray,
+                      Yu: np.ndarray) -> None:
+    """:func:`set_tracking_data` with ``Y = [Yx[:N], Yu]`` and ``y_e = Yx[N]``: the state
+    references (N+1, nx) and input references (N, nu) as the MPC holds them, copied straight
+    into the solver's rows (no stacked copy)."""
+    acc = _in_access(solver)
+    n, nx = acc.N, acc.nx
+    if x0.shape != (nx,) or Yx.shape != (n + 1, nx) or Yu.shape != (n, acc.ny - nx):
+        from rampnet.errors import ShapeError
+
+        raise ShapeError("x0/Yx/Yu", (x0.shape, Yx.shape, Yu.shape),
+                         f"({nx},), ({n + 1}, {nx}), ({n}, {acc.ny - nx})")
+    acc.x0[:] = x0
+    acc.Y[:, :nx] = Yx[:n]
+    acc.Y[:, nx:] = Yu
+    acc.y_e[:] = Yx[n]
+    _send_tracking(acc)
+
+
+def _send_tracking(acc: _InAccess) -> None:
+    """The buffers ``acc.x0``, ``acc.Y``, ``acc.y_e`` into the solver: one compiled call, or
+    the same acados calls one by one."""
     if acc.batch is not None:
-        acc.batch.rampnet_rows(acc.cost_address, *acc.args, b"yref", 0, acc.N, base, acc.ny)
-    else:
-        for k in range(acc.N):
-            acc.cost(*acc.args, k, b"yref", base + k * stride)
-    acc.cost(*acc.args, acc.N, b"yref", y_e.ctypes.data)
+        acc.batch.rampnet_tracking(acc.io_address)
+        return
+    acc.constraints(*acc.args, 0, b"lbx", acc.io.x0)
+    acc.constraints(*acc.args, 0, b"ubx", acc.io.x0)
+    base, stride = acc.io.yref, acc.Y.strides[0]
+    for k in range(acc.N):
+        acc.cost(*acc.args, k, b"yref", base + k * stride)
+    acc.cost(*acc.args, acc.N, b"yref", acc.io.yref_e)

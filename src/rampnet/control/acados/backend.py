@@ -23,12 +23,13 @@ import numpy as np
 from rampnet.control.acados import (
     build_solver,
     get_iterate,
+    iterate_finite,
     make_tracking_ocp,
     pack_affine_params,
     pack_reduced_params,
     set_iterate,
     set_stage_params,
-    set_tracking_data,
+    set_tracking_rows,
 )
 from rampnet.control.rti import RtiProblem, RtiSolution
 from rampnet.models.base import DynamicsModel, Linearization, ModelForm, ReducedLinearization
@@ -78,7 +79,7 @@ class AcadosRtiBackend:
               offset: np.ndarray | None = None) -> RtiSolution:
         """``offset`` (N, 13): per-stage offsets of a compiled step built with ``offset``."""
         solver, n = self.solver, self.problem.N
-        set_tracking_data(solver, x0, np.hstack([Yx[:n], Yu]), Yx[n])
+        set_tracking_rows(solver, x0, Yx, Yu)
         if offset is not None and self.offset:
             P = self._params
             P[:, :self._theta.shape[0]] = self._theta
@@ -97,4 +98,5 @@ class AcadosRtiBackend:
         status = int(solver.solve())
         X, U = get_iterate(solver)
         return RtiSolution(X=X, U=U, status=status,
-                           message="" if status == 0 else f"acados status {status}")
+                           message="" if status == 0 else f"acados status {status}",
+                           finite=iterate_finite(solver))

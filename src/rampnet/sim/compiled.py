@@ -1,0 +1,57 @@
+"""The plant's n sim steps as one compiled C call.
+
+:class:`rampnet.sim.Plant` integrates with a CasADi function of one sim step (RK4 and the
+quaternion's renormalisation), which CasADi's virtual machine evaluates in ~10 us on the
+2-core box: five of them per control step were a third of a nominal flight's time outside
+the solver. :func:`compiled_steps` generates C for ``step.mapaccum(n)`` (n steps, the state
+carried from one to the next, the other inputs one column per step), compiles it once per
+machine into the rampnet build cache (:mod:`rampnet.native`: named by the source's digest,
+checksummed) and loads it with ``casadi.external``: one call of ~2 us for the five steps.
+The generated code performs the virtual machine's operations in the same order (flags
+without floating-point contraction), so the two agree to the last bit in every case tested
+(``tests/test_plant_compiled.py``). Where no C compiler works, None: the plant keeps the
+virtual machine (the reason logged once).
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+
+from rampnet.native import compiled_library, default_cache_root
+
+log = logging.getLogger(__name__)
+
+#: the C compiler's flags: optimised, no fused multiply-add (the virtual machine rounds each
+#: product and sum)
+FLAGS = ("-O2", "-ffp-contract=off")
+
+_loaded: dict[str, object] = {}
+_failed: list[str] = []
+
+
+def compiled_steps(step, n: int):
+    """``step.mapaccum(n)`` (a CasADi SX ``Function`` whose first input is the state)
+    compiled to C and loaded (cached per process and, on disk, per machine); None where it
+    cannot be built."""
+    if _failed:
+        return None
+    import casadi as ca
+
+    key = hashlib.sha256(f"{n}\0{step.serialize()}".encode()).hexdigest()[:16]
+    if key not in _loaded:
+        name = f"rampnet_plant_{key}"
+        try:
+            mapped = step.mapaccum(name, n)
+            gen = ca.CodeGenerator(name, {"with_header": False})
+            gen.add(mapped)
+            lib = compiled_library(gen.dump(), "rampnet-plant", default_cache_root(), FLAGS)
+            _loaded[key] = ca.external(name, str(lib))
+        except Exception as exc:  # noqa: BLE001 - any build or load failure: the VM
+            _failed.append(f"{type(exc).__name__}: {exc}")
+            log.info("compiled plant steps not available (%s); using CasADi's virtual "
+                     "machine", _failed[0][:300])
+            return None
+    return _loaded[key]
+
+
+__all__ = ["FLAGS", "compiled_steps"]
