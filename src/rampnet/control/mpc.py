@@ -150,13 +150,14 @@ class MpcController:
         n, dt = self.problem.N, self.problem.dt
         if self._table is None:
             t_end = getattr(self.trajectory, "duration", t) + (n + 1) * dt
+            # lazy: a flight reads its nodes' rows only (a tenth of the grid at 100 Hz)
             self._table = ReferenceTable(self.trajectory, self.airframe, dt / REFERENCE_GRID,
-                                         max(t_end, t + (n + 1) * dt))
+                                         max(t_end, t + (n + 1) * dt), lazy=True)
         Yx, Yu = self._table.at_nodes(t, dt, n + 1)
         # q and -q are the same attitude: take the reference in the measured hemisphere (the
         # rows are read-only views of the table where none flips: every use copies them)
         flip = Yx[:, 3:7] @ x[3:7] < 0
-        if flip.any():
+        if np.count_nonzero(flip):
             Yx = Yx.copy()
             Yx[flip, 3:7] *= -1
         return Yx, Yu[:n]
@@ -176,8 +177,9 @@ class MpcController:
             rows = self._shift_rows[i] = (idx, np.minimum(idx + 1, n),
                                           np.minimum(idx[:n], n - 1))
         idx, nxt, uidx = rows
-        X = (1 - frac) * plan.X[idx] + frac * plan.X[nxt]
-        return X, plan.U[uidx]
+        # take: fancy indexing's rows at a third of its cost
+        X = (1 - frac) * plan.X.take(idx, axis=0) + frac * plan.X.take(nxt, axis=0)
+        return X, plan.U.take(uidx, axis=0)
 
     # -- the control law -----------------------------------------------------------------
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
