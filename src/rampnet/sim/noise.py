@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import logging
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -81,12 +82,16 @@ class NoiseStream:
     """Rows (n, dim) of a generator's standard normals times ``std`` (white noise), or of
     the OU process ``y_k = std sqrt(1 - a^2) z_k + a y_(k-1)`` from ``y0`` when ``a`` is
     given: the numbers of per-step ``rng.standard_normal((n, dim))`` draws, drawn ``block``
-    rows at a time."""
+    rows at a time (``then`` applied to them)."""
 
     def __init__(self, rng: np.random.Generator, dim: int, std: float,
                  a: float | None = None, y0: np.ndarray | None = None,
-                 block: int = BLOCK) -> None:
+                 block: int = BLOCK, then: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> None:
         self.rng, self.dim, self.std, self.a = rng, int(dim), float(std), a
+        #: applied to each block (row-wise arithmetic the caller would do per step, e.g.
+        #: ``eff * (1 + v)``: the same operations on the same numbers, once per block)
+        self.then = then
         self.block = int(block)
         self.y = None if a is None else np.array(y0, dtype=np.float64)
         self._rows = np.zeros((0, self.dim))
@@ -100,6 +105,8 @@ class NoiseStream:
         else:
             fresh *= self.std * math.sqrt(1.0 - self.a * self.a)
             ou_recursion(fresh, self.a, self.y)
+        if self.then is not None:
+            fresh = self.then(fresh)
         self._rows = np.concatenate([rest, fresh]) if len(rest) else fresh
         self._next = 0
 

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Any, Sequence
 
 import casadi as ca
@@ -210,6 +210,16 @@ def _renormalise(x: Any) -> Any:
     """State with its quaternion scaled to unit norm (CasADi column vector)."""
     n = ca.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2 + x[6] ** 2)
     return ca.vertcat(x[0:3], x[3:7] / n, x[7:13])
+
+
+def _efficiencies(eff: np.ndarray, volt: np.ndarray) -> np.ndarray:
+    """Rotor efficiencies (n, 4) under the voltage noise ``volt`` (n, 4): eff (1 + nu)."""
+    return eff * (1.0 + volt)
+
+
+def _plus(mean: np.ndarray, gust: np.ndarray) -> np.ndarray:
+    """World wind (n, 3): the mean plus the gusts."""
+    return mean + gust
 
 
 def _as_float(name: str, value: Any, allowed: str) -> float:
@@ -383,10 +393,17 @@ class Plant:
         # per step): thrust noise, the voltage and gust OU processes from their start
         self._noise_thrust = (NoiseStream(self._rng_thrust, NU, d.thrust_noise_std)
                               if d.thrust_noise_std > 0 else None)
+        # without changes the step's arithmetic on them is the same every step: done per
+        # block, the rows are the efficiencies eff (1 + nu) and the wind mean + gust
+        still = not self._changes
+        eff, mean = self._eff, self._wind_mean
         self._noise_volt = (NoiseStream(self._rng_volt, NU, d.voltage_noise_std, self._a_volt,
-                                        self._volt) if d.voltage_noise_std > 0 else None)
+                                        self._volt,
+                                        then=partial(_efficiencies, eff) if still else None)
+                            if d.voltage_noise_std > 0 else None)
         self._noise_gust = (NoiseStream(self._rng_gust, 3, d.wind_gust_std, self._a_gust,
-                                        self._gust) if d.wind_gust_std > 0 else None)
+                                        self._gust, then=partial(_plus, mean) if still else None)
+                            if d.wind_gust_std > 0 else None)
         self._lag: np.ndarray | None = None  # set to the first command (motors in steady state)
         self._theta_cache = (math.inf, -math.inf, None)  # (from, until, theta) of _theta_steps
         self.thrust = np.zeros(NU)
@@ -441,11 +458,12 @@ class Plant:
         else:
             base = c
         # efficiencies (static x slow voltage noise)
-        eff = self._eff if theta is None else theta[:, 8:12]
-        if self._noise_volt is not None:
-            thrust = base * (eff * (1.0 + self._noise_volt.take(n)))
+        if self._noise_volt is None:
+            thrust = base * (self._eff if theta is None else theta[:, 8:12])
+        elif theta is None:   # the rows are eff (1 + nu) already
+            thrust = base * self._noise_volt.take(n)
         else:
-            thrust = base * eff
+            thrust = base * (theta[:, 8:12] * (1.0 + self._noise_volt.take(n)))
         if self._noise_thrust is not None:
             noise = self._noise_thrust.take(n)
             if d.thrust_noise_reading == "rotor-speed":   # rad/s on omega = sqrt(T / c)
@@ -455,8 +473,12 @@ class Plant:
             else:
                 thrust = thrust + noise
         thrust = np.minimum(np.maximum(thrust, 0.0), t_max)
-        mean = self._wind_mean if theta is None else theta[:, 12:15]
-        wind = mean if self._noise_gust is None else mean + self._noise_gust.take(n)
+        if self._noise_gust is None:
+            wind = self._wind_mean if theta is None else theta[:, 12:15]
+        elif theta is None:   # the rows are mean + gust already
+            wind = self._noise_gust.take(n)
+        else:
+            wind = theta[:, 12:15] + self._noise_gust.take(n)
         xs = self._integrate(self.x, thrust, wind, n, None if theta is None else theta[:, :8])
         # one sum of 13 floats; an overflow of finite values is told apart by the full test
         if not math.isfinite(sum(xs.tolist())) and not np.isfinite(xs).all():
