@@ -201,7 +201,26 @@ def test_plant_step_equals_the_numpy_step_before_and_after_compiling(name):
                     float(np.abs(new.wind - old.wind).max()))
     assert np.linalg.norm(new.x - x0) > 0.01  # it moved
     assert worst <= TOL, worst
-    assert new._fast_steps.get(5) is not None, "the compiled steps never ran"
+    assert isinstance(new._fast_commands.get(5), dict), "the compiled steps never ran"
+
+
+def test_deterministic_step_compiled_equals_the_virtual_machine():
+    """The oracle's step (compiled after COMPILE_AFTER calls) against the plain CasADi call
+    per sim step."""
+    plant = Plant(AF, PLANTS["paper"], seed=0)
+    x = hover_state()
+    x[7:13] = [0.5, -0.3, 0.2, 0.4, -0.2, 0.3]
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        u = hover_input(AF) + rng.normal(0.0, 0.3, 4)
+        got = plant.deterministic_step(x, u, 0.01)
+        want = x.copy()
+        thrust = np.clip(u, 0.0, plant._t_max) * plant._eff
+        for _k in range(5):
+            want = np.asarray(plant._step_fn(want, thrust, plant._wind_mean)).ravel()
+        assert np.abs(got - want).max() <= TOL
+        x = got
+    assert plant._fast_steps.get(5) is not None
 
 
 def test_noise_stream_is_the_per_step_draws():

@@ -318,8 +318,81 @@ class Plant:
             self._buf.set_arg(i, memoryview(arr))
         self._buf.set_res(0, memoryview(self._bo))
         #: n -> the compiled n sim steps bound to their buffers (None: unavailable), or the
-        #: number of step calls of that length so far (:data:`COMPILE_AFTER`)
+        #: number of step calls of that length so far (:data:`COMPILE_AFTER`); the same for
+        #: the whole step from the command (:meth:`_sim_step_fn`)
         self._fast_steps: dict[int, Any] = {}
+        self._fast_commands: dict[int, Any] = {}
+        self._command_fn = self._sim_step_fn()
+
+    def _sim_step_fn(self) -> ca.Function:
+        """One sim step of :meth:`step` from the held command, as :meth:`step`'s NumPy
+        arithmetic writes it, operation by operation: (x, u, lag0, a^k, a^n, eff, noise,
+        wind[, scaled]) -> (x next, rotor thrusts, lag state after the n steps); ``eff`` the
+        efficiencies of the step (with the voltage noise), ``noise`` the thrust noise (N or
+        rad/s), ``a`` the lag's decay per sim step (inputs unused where off)."""
+        d = self.disturbances
+        x, u, lag0 = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("lag0", NU)
+        decay, a_n = ca.SX.sym("decay"), ca.SX.sym("a_n")
+        eff, noise, wind = ca.SX.sym("eff", NU), ca.SX.sym("noise", NU), ca.SX.sym("wind", 3)
+        scaled = ca.SX.sym("s", 8)
+        t_max = ca.DM(self._t_max)
+        c = ca.fmin(ca.fmax(u, 0.0), t_max)
+        if self._a_lag > 0.0:
+            base = c + ((lag0 - c) * decay) * self._g_lag
+            lag_next = c + (lag0 - c) * a_n
+        else:
+            base, lag_next = c, lag0
+        thrust = base * eff
+        if d.thrust_noise_std > 0:
+            if d.thrust_noise_reading == "rotor-speed":
+                k = self.airframe.rotor_constant
+                omega = ca.fmax(ca.sqrt(ca.fmax(thrust, 0.0) / k) + noise, 0.0)
+                thrust = k * (omega * omega)
+            else:
+                thrust = thrust + noise
+        thrust = ca.fmin(ca.fmax(thrust, 0.0), t_max)
+        extra = [scaled] if self._changes else []
+        x_next = self._step_fn(x, thrust, wind, *extra)
+        return ca.Function("plant_sim_step", [x, u, lag0, decay, a_n, eff, noise, wind, *extra],
+                           [x_next, thrust, lag_next])
+
+    def _fast_command(self, n: int) -> dict | None:
+        """The compiled n sim steps of :meth:`_sim_step_fn` bound to buffers (row k of each
+        (n, .) view is sim step k), once :data:`COMPILE_AFTER` calls have asked."""
+        entry = self._fast_commands.get(n, 0)
+        if type(entry) is int:
+            if entry < COMPILE_AFTER:
+                self._fast_commands[n] = entry + 1
+                return None
+            entry = self._fast_commands[n] = self._bind_command(n)
+        return entry
+
+    def _bind_command(self, n: int) -> dict | None:
+        fn = compiled_steps(self._command_fn, n)
+        if fn is None:
+            return None
+        buf, evaluate = fn.buffer()
+        sizes = (NX, n * NU, n * NU, n, n, n * NU, n * NU, n * 3, n * 8)[:fn.n_in()]
+        ins = [np.zeros(k) for k in sizes]
+        outs = [np.zeros(n * NX), np.zeros(n * NU), np.zeros(n * NU)]
+        for i, arr in enumerate(ins):
+            buf.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(outs):
+            buf.set_res(i, memoryview(arr))
+        # the arrays stay referenced here: the buffer holds their addresses only
+        b = {"eval": evaluate, "buf": buf, "arrays": (ins, outs), "x": ins[0], "u": ins[1].reshape(n, NU),
+             "lag0": ins[2].reshape(n, NU), "eff": ins[5].reshape(n, NU),
+             "noise": ins[6].reshape(n, NU), "wind": ins[7].reshape(n, 3),
+             "scaled": ins[8].reshape(n, 8) if self._changes else None,
+             "x_out": outs[0].reshape(n, NX), "thrust": outs[1].reshape(n, NU),
+             "lag": outs[2].reshape(n, NU)}
+        if self._a_lag > 0.0:  # the same powers as the NumPy step's
+            ins[3][:] = (self._a_lag ** np.arange(n)[:, None])[:, 0]
+            ins[4][:] = self._a_lag ** n
+        # what does not change from step to step, written once
+        b["eff"][:] = self._eff
+        b["wind"][:] = self._wind_mean
+        return b
 
     def _fast(self, n: int) -> tuple | None:
         """(evaluate, x in, thrusts (n, 4) in, wind (n, 3) in, scaled (n, 8) in, states (n, 13)
@@ -343,13 +416,14 @@ class Plant:
             buf.set_arg(i, memoryview(arr))
         buf.set_res(0, memoryview(bo))
         # column-major (4, n), (3, n), (8, n), (13, n): row k of the C-order (n, .) views is step k
+        # the views keep the arrays alive (the buffer holds their addresses only)
         return (evaluate, bx, bt.reshape(n, NU), bw.reshape(n, 3), bs.reshape(n, 8),
                 bo.reshape(n, NX), buf)
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         for key in ("_step_fn", "_buf", "_eval", "_bx", "_bt", "_bw", "_bs", "_bo",
-                    "_fast_steps"):
+                    "_fast_steps", "_fast_commands", "_command_fn"):
             state.pop(key, None)
         return state
 
@@ -446,6 +520,9 @@ class Plant:
         d = self.disturbances
         # the changeable values at each sim step's start (a plant whose disturbances change)
         theta = self._theta_steps(n) if self._changes else None
+        fast = self._fast_command(n)
+        if fast is not None:
+            return self._step_compiled(fast, u, n, theta)
         t_max = self._t_max
         c = np.minimum(np.maximum(u, 0.0), t_max)  # np.clip's arithmetic, without its cost
         # rotor thrust before efficiency: lagged command, mean over each sim step; (4,) rows
@@ -479,7 +556,45 @@ class Plant:
             wind = self._noise_gust.take(n)
         else:
             wind = theta[:, 12:15] + self._noise_gust.take(n)
-        xs = self._integrate(self.x, thrust, wind, n, None if theta is None else theta[:, :8])
+        xs = self._integrate(self.x, thrust, wind, n, None if theta is None else theta[:, :8],
+                             fast=False)
+        return self._advance(xs, thrust, wind, n, u)
+
+    def _step_compiled(self, b: dict, u: np.ndarray, n: int, theta: np.ndarray | None
+                       ) -> np.ndarray:
+        """:meth:`step` through the compiled n sim steps (:meth:`_sim_step_fn`); the noise
+        and the changeable values as the NumPy step computes them."""
+        b["x"][:] = self.x
+        b["u"][:] = u
+        if self._a_lag > 0.0:
+            b["lag0"][:] = np.minimum(np.maximum(u, 0.0), self._t_max) if self._lag is None \
+                else self._lag
+        if self._noise_volt is not None:
+            b["eff"][:] = (self._noise_volt.take(n) if theta is None
+                           else theta[:, 8:12] * (1.0 + self._noise_volt.take(n)))
+        elif theta is not None:
+            b["eff"][:] = theta[:, 8:12]
+        if self._noise_thrust is not None:
+            b["noise"][:] = self._noise_thrust.take(n)
+        if self._noise_gust is not None:
+            wind = (self._noise_gust.take(n) if theta is None
+                    else theta[:, 12:15] + self._noise_gust.take(n))
+            b["wind"][:] = wind
+        elif theta is not None:
+            wind = b["wind"][:] = theta[:, 12:15]
+        else:
+            wind = self._wind_mean
+        if theta is not None:
+            b["scaled"][:] = theta[:, :8]
+        b["eval"]()
+        if self._a_lag > 0.0:
+            self._lag = b["lag"][-1].copy()
+        return self._advance(b["x_out"][-1].copy(), b["thrust"], wind, n, u)
+
+    def _advance(self, xs: np.ndarray, thrust: np.ndarray, wind: np.ndarray, n: int,
+                 u: np.ndarray) -> np.ndarray:
+        """Take the state ``xs`` after n sim steps under ``thrust``, ``wind`` (their last
+        rows the attributes)."""
         # one sum of 13 floats; an overflow of finite values is told apart by the full test
         if not math.isfinite(sum(xs.tolist())) and not np.isfinite(xs).all():
             raise PlantDivergedError(
@@ -510,13 +625,13 @@ class Plant:
         return th
 
     def _integrate(self, x: np.ndarray, thrust: np.ndarray, wind: np.ndarray,
-                   n: int, scaled: np.ndarray | None = None) -> np.ndarray:
+                   n: int, scaled: np.ndarray | None = None, fast: bool = True) -> np.ndarray:
         """n sim steps from x; ``thrust`` (n, 4) or (4,) for all, ``wind`` (n, 3) or (3,);
         ``scaled`` (n, 8): mass/inertia scales and drag per step (a plant with changes;
-        default: the values at t = 0)."""
+        default: the values at t = 0); ``fast``: compiled once asked often enough."""
         if self._changes and scaled is None:
             scaled = self.disturbances.theta()[:8]
-        fast = self._fast(n)
+        fast = self._fast(n) if fast else None
         if fast is not None:  # the compiled n steps (the same arithmetic)
             evaluate, fx, ft, fw, fs, fo, _ = fast
             fx[:] = x
