@@ -193,7 +193,7 @@ def test_plant_step_equals_the_numpy_step_before_and_after_compiling(name):
     old.reset(x0)
     rng = np.random.default_rng(1)
     worst = 0.0
-    for k in range(60):
+    for _k in range(60):
         u = hover_input(AF) + rng.normal(0.0, 0.3, 4)
         a, b = new.step(u, 0.01), old.step(u, 0.01)
         worst = max(worst, float(np.abs(a - b).max()),

@@ -24,8 +24,9 @@ from rampnet.native import compiled_library
 
 log = logging.getLogger(__name__)
 
-#: the loops; ``rampnet_tracking`` and ``rampnet_iterate`` take one struct of every pointer
-#: and size an MPC step's copies need (``access._Io``, bound once per solver); ``fn`` is ``ocp_nlp_out_get/set``, ``ocp_nlp_cost_model_set`` or
+#: the loops; ``rampnet_tracking`` and ``rampnet_iterate`` take one struct of every
+#: pointer and size an MPC step's copies need (``access._Io``, bound once per solver);
+#: ``fn`` is ``ocp_nlp_out_get/set``, ``ocp_nlp_cost_model_set`` or
 #: ``ocp_nlp_constraints_model_set`` (all: config, dims, out|in, stage, field, value), or a
 #: solver's ``{name}_acados_update_params`` (capsule, stage, values, np)
 SOURCE = r"""
