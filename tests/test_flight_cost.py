@@ -204,6 +204,20 @@ def test_plant_step_equals_the_numpy_step_before_and_after_compiling(name):
     assert isinstance(new._fast_commands.get(5), dict), "the compiled steps never ran"
 
 
+def test_plant_without_a_compiler_keeps_the_numpy_step(monkeypatch):
+    """Where the steps cannot be compiled, the NumPy step and the virtual machine go on."""
+    import rampnet.sim.plant as plant_module
+
+    monkeypatch.setattr(plant_module, "compiled_steps", lambda fn, n: None)
+    new, old = Plant(AF, PLANTS["paper-lag"], seed=1), OldPlant(AF, PLANTS["paper-lag"], seed=1)
+    for p in (new, old):
+        p.reset(hover_state())
+    for _ in range(30):
+        np.testing.assert_array_equal(new.step(hover_input(AF), 0.01),
+                                      old.step(hover_input(AF), 0.01))
+    assert new._fast_commands.get(5) is None
+
+
 def test_deterministic_step_compiled_equals_the_virtual_machine():
     """The oracle's step (compiled after COMPILE_AFTER calls) against the plain CasADi call
     per sim step."""

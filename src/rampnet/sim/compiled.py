@@ -4,12 +4,13 @@
 quaternion's renormalisation), which CasADi's virtual machine evaluates in ~10 us on the
 2-core box: five of them per control step were a third of a nominal flight's time outside
 the solver. :func:`compiled_steps` generates C for ``step.mapaccum(n)`` (n steps, the state
-carried from one to the next, the other inputs one column per step), compiles it once per
+carried from one to the next, the other inputs one column per step; the plant's RK4 step
+alone, or its whole step from the command), compiles it once per
 machine into the rampnet build cache (:mod:`rampnet.native`: named by the source's digest,
 checksummed) and loads it with ``casadi.external``: one call of ~2 us for the five steps.
 The generated code performs the virtual machine's operations in the same order (flags
 without floating-point contraction), so the two agree to the last bit in every case tested
-(``tests/test_plant_compiled.py``). Where no C compiler works, None: the plant keeps the
+(``tests/test_flight_cost.py``). Where no C compiler works, None: the plant keeps the
 virtual machine (the reason logged once).
 """
 from __future__ import annotations
