@@ -294,7 +294,32 @@ def test_lazy_table_equals_the_eager_table(traj):
     times = np.array([0.0004, 1.2345, 6.0, 3.3])
     for a, b in zip(eager.at(times), lazy.at(times)):
         same(a, b)
-    assert lazy._have.sum() < 0.5 * len(lazy._have)  # it did not sample everything
+
+
+class _Counted:
+    """A reference that counts its ``sample`` calls."""
+
+    def __init__(self, traj):
+        self.traj, self.calls = traj, 0
+
+    def sample(self, t, airframe):
+        self.calls += 1
+        return self.traj.sample(t, airframe)
+
+
+@pytest.mark.parametrize("period", [0.01, 1 / 300], ids=["100Hz", "300Hz-off-grid"])
+def test_lazy_table_samples_in_blocks(period):
+    """A flight's lookups (on the nodes' grid at 100 Hz, interpolated at 300 Hz) sample the
+    reference a few times, not once per step."""
+    traj = _Counted(circle())
+    eager = ReferenceTable(traj.traj, AF, 0.001, 12.0)
+    lazy = ReferenceTable(traj, AF, 0.001, 12.0, lazy=True)
+    for k in range(1000):
+        for a, b in zip(eager.at_nodes(k * period, 0.05, 21), lazy.at_nodes(k * period, 0.05, 21)):
+            np.testing.assert_array_equal(a, b)
+    assert traj.calls <= 12, traj.calls
+    if period == 0.01:  # the nodes' rows only: a tenth of the grid
+        assert lazy._have.sum() < 0.2 * len(lazy._have)
 
 
 # -- the crash check ---------------------------------------------------------------------------

@@ -64,6 +64,11 @@ class ReferenceTable:
             self.A[rows] = ref.a
         self._have[rows] = True
 
+    def _fill_from(self, first: int, last: int) -> None:
+        """Rows first..last and the :data:`LAZY_BLOCK` after them sampled (lookups off the
+        nodes' grid: every row near the times asked)."""
+        self._fill(np.arange(first, min(len(self._have) - 1, last + LAZY_BLOCK) + 1))
+
     def _ensure_nodes(self, i0: int, stride: int, last: int) -> None:
         """Rows i0, i0 + stride, ..., last sampled (a lazy table): a block along the lookups'
         pattern (the rows of every later lookup that steps its first row as the last two
@@ -86,8 +91,8 @@ class ReferenceTable:
         s = min(max(t / self.step, 0.0), last)
         i = int(math.floor(s + 1e-7))
         f = s - i
-        if self._have is not None:
-            self._fill(np.array([min(i, last), min(i + 1, last)]))
+        if self._have is not None and not (self._have[min(i, last)] and self._have[min(i + 1, last)]):
+            self._fill_from(min(i, last), min(i + 1, last))
         if f < 1e-7 or i >= last:
             i = min(i, last)
             return self.X[i], self.U[i], None if self.A is None else self.A[i]
@@ -102,7 +107,9 @@ class ReferenceTable:
         exact = bool(np.all(np.abs(frac) < 1e-7))
         j = None if exact else np.minimum(i + 1, len(self.X) - 1)
         if self._have is not None:
-            self._fill(np.unique(i if exact else np.concatenate([i, j])))
+            need = i if exact else np.concatenate([i, j])
+            if not self._have[need].all():
+                self._fill_from(int(need.min()), int(need.max()))
         if exact:
             return self.X[i], self.U[i]
         w = frac[:, None]
