@@ -22,6 +22,7 @@ logger's layout, ``rampnet import``, all three learned models, every controller 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 from pathlib import Path
@@ -34,6 +35,7 @@ from rampnet.flight import fly
 from rampnet.flightspec import FlightSpec, run_flight
 from rampnet.quadrotor import load_airframe
 from rampnet.sim import Disturbances
+from rampnet.warnsummary import held_log_warnings, said_once
 
 HERE = Path(__file__).resolve().parent
 log = logging.getLogger("second_vehicle")
@@ -47,6 +49,37 @@ PLANT_LABEL = "x-frame-outdoors"
 THRUST_SCALE = 0.92
 CLOCK_DRIFT, CLOCK_JITTER_S = 1e-3, 2e-4
 LOG_RATE, CONTROL_RATE = 100.0, 20.0
+#: what the checks say of these logs by their design, with why: the logger's clock runs
+#: CLOCK_DRIFT fast, so the 0.05 s steps of the import slide across the held commands
+EXPECTED = {"the thrusts change inside a step":
+            f"expected of these logs (their clock runs {100 * CLOCK_DRIFT:g} % fast, so the "
+            "dataset's steps slide across the commands the controller held)"}
+
+
+@contextlib.contextmanager
+def said_at_the_end(kind: str, rows: list):
+    """Hold the warnings rampnet logs during one step (an import, a training, a flight) and
+    keep them as a row of ``rows``: :func:`say_warnings` says each distinct one once."""
+    with held_log_warnings() as held:
+        yield
+    rows.append({"kind": kind, "warnings": held.to_dict(), "warning_text": held.examples})
+
+
+def say_warnings(rows: list) -> None:
+    """Each distinct warning of the steps once, with its count of steps; those the logs'
+    design causes (:data:`EXPECTED`) as information, with why."""
+    def of(keep):
+        return [{**r, "warnings": {k: n for k, n in r["warnings"].items()
+                                   if keep(r["warning_text"].get(k, ""))}} for r in rows]
+
+    for needle, why in EXPECTED.items():
+        text = said_once(of(lambda t, needle=needle: needle in t), "the steps", None)
+        if text:
+            log.info("%s: %s", why, text)
+    text = said_once(of(lambda t: not any(needle in t for needle in EXPECTED)), "the steps",
+                     None)
+    if text:
+        log.warning("%s", text)
 
 
 class HeldCommands:
@@ -116,13 +149,14 @@ def main(argv: list[str] | None = None) -> int:
     flights = [(r, v, 12.0 if args.quick else 25.0) for r in radii for v in speeds]
 
     # one CSV per flight, as a logger writes them (a gap inside one log is refused)
-    datasets = []
+    datasets, steps = [], []  # steps: the warnings of each step, said once at the end
     for i, flight in enumerate(flights):
         csv = out / f"log_{i}.csv"
         n = write_logger_csv(csv, airframe, flight, seed=i)
         part = out / f"D_{i}.npz"
-        code = rampnet(["import", "--csv", str(csv), "--dt", "0.05", "--airframe",
-                        str(frame_file), "--quat-order", "xyzw", "--out", str(part)])
+        with said_at_the_end("import", steps):
+            code = rampnet(["import", "--csv", str(csv), "--dt", "0.05", "--airframe",
+                            str(frame_file), "--quat-order", "xyzw", "--out", str(part)])
         if code != 0:
             raise SystemExit(f"rampnet import failed on {csv} (exit {code})")
         log.info("log %s: %d rows at %g Hz -> %s", csv.name, n, LOG_RATE, part.name)
@@ -147,8 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     for kind, controller in (("pinn", "ramp-net"), ("knode", "knode-mpc"), ("gp", "gp-mpc")):
         model = out / f"{kind}.safetensors"
         # behind the airframe's rotor lag, if it has one (docs/actuator.md; none: a no-op)
-        code = rampnet(["train", kind, "--data", str(data_path), "--out", str(model),
-                        "--preset", args.preset, "--motor-time-constant", "airframe"])
+        with said_at_the_end("train", steps):
+            code = rampnet(["train", kind, "--data", str(data_path), "--out", str(model),
+                            "--preset", args.preset, "--motor-time-constant", "airframe"])
         if code != 0:
             raise SystemExit(f"rampnet train {kind} failed (exit {code})")
         models[controller] = model
@@ -166,12 +201,15 @@ def main(argv: list[str] | None = None) -> int:
                               airframe=airframe.to_dict(), disturbances=PLANT_LABEL,
                               plant=flown.to_dict(),
                               mpc={"motor_time_constant": lag} if lag else None)
-            res = run_flight(spec, out / "flights" / f"{trajectory}-{controller}", plot=False)
+            with said_at_the_end("fly", steps):
+                res = run_flight(spec, out / "flights" / f"{trajectory}-{controller}",
+                                 plot=False)
             s = res.summary
             results.append({"trajectory": trajectory, "controller": controller,
                             "rmse": s["rmse"], "status": s["status"], "failures": s["failures"]})
             log.info("%-10s %-12s RMSE %.4f m (%s)", trajectory, controller, s["rmse"],
                      s["status"])
+    say_warnings(steps)
     nominal = {r["trajectory"]: r["rmse"] for r in results if r["controller"] == "nominal-mpc"}
     lines = [f"# Second vehicle: {airframe.name}", "",
              f"{len(data)} transitions from {len(datasets)} imported logs; plant "

@@ -14,3 +14,22 @@ def __getattr__(name: str):
         value = "0+unknown"
     globals()["__version__"] = value
     return value
+
+
+def _no_home_folder_made() -> None:
+    """matplotlib makes ``$HOME/.config/matplotlib`` and ``$HOME/.cache/matplotlib`` with every
+    missing folder above them, so a ``HOME`` that does not exist (``HOME=/a/b/c``) was made,
+    folders deep. There its folder is one under the system's temporary folder instead
+    (``MPLCONFIGDIR``: one folder, which matplotlib makes); rampnet's own cache refuses such a
+    home (:func:`rampnet.native.default_cache_root`)."""
+    import os
+
+    home = os.environ.get("HOME")
+    if home and "MPLCONFIGDIR" not in os.environ and not os.path.isdir(home):
+        import tempfile
+
+        os.environ["MPLCONFIGDIR"] = os.path.join(tempfile.gettempdir(),
+                                                  f"rampnet-matplotlib-{os.getuid()}")
+
+
+_no_home_folder_made()

@@ -44,11 +44,16 @@ def _package_dir() -> Path:
     return Path(rampnet.__file__).resolve().parent
 
 
-def check_output(path: Path, flag: str, *, folder: bool) -> None:
+def check_output(path: Path, flag: str, *, folder: bool, files=()) -> None:
     """Refuse, before any work, an output ``path`` that cannot be written: inside the
     installed package (package data is read-only), under a regular file, a file where a
-    folder is needed (or the reverse), or in a location where no file can be created."""
+    folder is needed (or the reverse), or in a location where no file can be created.
+    ``files``: the names of the files the command writes into the folder ``path``, each
+    checked the same way (a folder named ``flight.png`` otherwise fails after the work)."""
     import tempfile
+
+    for name in files:
+        check_output(Path(path) / name, f"{flag} (its {name})", folder=False)
 
     p = Path(path).expanduser().absolute()
     pkg = _package_dir()
@@ -362,7 +367,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         else:
             _same_airframe(airframe, plant.airframe, f"plant {args.plant}")
     out = args.out or default_flight_folder(spec, args.plant)
-    check_output(out, "--out", folder=True)
+    check_output(out, "--out", folder=True, files=FLIGHT_OUTPUTS)
     if args.model:
         check_distinct({"--model": args.model}, {"--out": out}, {"--out": out})
     check_no_links(out, "--out")
@@ -493,9 +498,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     check_output(args.out, "--out", folder=False)
     from rampnet.learning.loop import partial_path
 
-    check_distinct({"--data": args.data}, {
-        "--out": args.out, "--out (its loss curves)": Path(args.out).with_suffix(".loss.png"),
-        "--out (its partial weights)": partial_path(args.out)})
+    outputs = {"--out": args.out,
+               "--out (its loss curves)": Path(args.out).with_suffix(".loss.png"),
+               "--out (its partial weights)": partial_path(args.out)}
+    check_distinct({"--data": args.data}, outputs)
+    for flag, path in outputs.items():  # each file it may write, before the training
+        check_output(path, flag, folder=False)
     keywords, sets = _train_settings(args)
     given = _airframe_of(args)
     if given is not None:  # the model is for the dataset's vehicle: a given one must be it
@@ -779,9 +787,9 @@ def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from rampnet.experiments import reproduce, write_report
+    from rampnet.experiments import SWEEP_FILES, reproduce, write_report
 
-    check_output(args.out, "--out", folder=True)
+    check_output(args.out, "--out", folder=True, files=SWEEP_FILES)
     check_no_links(args.out, "--out")
     if args.address is not None and args.executor != "ray":  # no option silently ignored
         raise ConfigError("--address", args.address, "given only with --executor ray (the "
@@ -862,9 +870,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from rampnet.experiments.calibrate import CalibrationConfig, calibrate, quick_config
+    from rampnet.experiments.calibrate import (CALIBRATION_FILES, CalibrationConfig, calibrate,
+                                               quick_config)
 
-    check_output(args.out, "--out", folder=True)
+    check_output(args.out, "--out", folder=True, files=CALIBRATION_FILES)
     args.backend = check_solver_cache(args.backend)
     airframe = _airframe_of(args)
     opts = {"seed": args.seed, "method": args.method, "backend": args.backend,

@@ -26,6 +26,10 @@ from rampnet.progress import track
 log = logging.getLogger(__name__)
 
 
+#: the largest excitation std, as a share of the weakest rotor's max thrust: beyond it most
+#: excited commands clip at 0 or T_max (the data no longer span what was commanded)
+EXCITATION_MAX_SHARE = 0.5
+
 #: named datasets: overrides of :class:`CollectConfig` (``rampnet collect --dataset NAME``)
 DATASETS: dict[str, dict] = {
     # the paper's D: circles r = 3, 4 m at the Fig. 5 speeds
@@ -88,9 +92,54 @@ class CollectConfig:
         if not (isinstance(self.height, (int, float)) and math.isfinite(self.height)
                 and 0 < self.height <= MAX_EXTENT_M):
             raise ConfigError("height", self.height, f"a hover height in (0, {MAX_EXTENT_M:g}] m")
-        if not (math.isfinite(self.excitation_std) and self.excitation_std >= 0):
-            raise ConfigError("excitation_std", self.excitation_std, "a finite std >= 0 N")
         check_seed("seed", self.seed)
+        from rampnet.control.settings import MpcSettings
+
+        MpcSettings(horizon=self.horizon, N=self.N, backend=self.backend)  # their bounds
+        self.check_flights(self.airframe)
+
+    def check_flights(self, airframe: dict) -> None:
+        """Refuse (ConfigError) settings that would not give training data on ``airframe``
+        (an ``Airframe.to_dict()``), before any flight: the excitation beyond
+        :data:`EXCITATION_MAX_SHARE` of the weakest rotor's thrust (most commands would clip
+        at 0 or T_max), and a grid flight whose spec is refused (horizon, nodes, backend, ...:
+        :class:`~rampnet.flightspec.FlightSpec`'s bounds) or whose reference the airframe
+        cannot fly (:func:`~rampnet.trajectories.check_feasibility`: it would crash)."""
+        from rampnet.quadrotor.params import Airframe
+
+        frame = Airframe.from_dict(airframe)
+        top = EXCITATION_MAX_SHARE * float(min(frame.max_thrusts))
+        if (isinstance(self.excitation_std, bool)
+                or not isinstance(self.excitation_std, (int, float))
+                or not 0 <= self.excitation_std <= top):  # nan fails too
+            raise ConfigError("excitation_std", self.excitation_std,
+                              f"a thrust std in [0, {top:.3g}] N ({EXCITATION_MAX_SHARE:g} x the "
+                              f"{frame.name}'s weakest rotor, {min(frame.max_thrusts):.3g} N)")
+        for i, (radius, speed) in enumerate(self.grid):
+            feasible, message = _reference_feasibility(self.flight_spec(i, radius, speed,
+                                                                        airframe))
+            if not feasible:
+                raise ConfigError("radii, speeds", f"radius {radius:g} m at {speed:g} m/s",
+                                  f"training flights the {frame.name} can fly ({message})")
+
+    @property
+    def grid(self) -> list[tuple[float, float]]:
+        """The training flights' (radius, speed), radii outer, speeds inner."""
+        return [(r, v) for r in self.radii for v in self.speeds]
+
+    def flight_spec(self, i: int, radius: float, speed: float, airframe: dict):
+        """The :class:`~rampnet.flightspec.FlightSpec` of grid flight ``i`` on ``airframe``."""
+        from rampnet.flightspec import FlightSpec
+
+        base_seed = (self.trajectory_seed if self.trajectory_seed is not None
+                     else _default_seed(self.trajectory))
+        return FlightSpec(
+            controller="nominal-mpc", trajectory=self.trajectory, radius=radius, speed=speed,
+            height=self.height,
+            seed=self.seed + 1000 + i, control_rate=1.0 / self.dt, horizon=self.horizon,
+            N=self.N, backend=self.backend, disturbances=self.disturbances,
+            plant=self.plant, airframe=airframe, allow_infeasible=True,
+            trajectory_seed=None if base_seed is None else base_seed + i)
 
     @classmethod
     def named(cls, name: str, **overrides) -> "CollectConfig":
@@ -110,6 +159,38 @@ class CollectConfig:
         if d["trajectory_seed"] is None:
             del d["trajectory_seed"]
         return d
+
+
+def _reference_feasibility(spec) -> tuple[bool, str]:
+    """(feasible, message) of ``spec``'s reference on its airframe
+    (:func:`~rampnet.trajectories.check_feasibility`), remembered by what the reference is
+    made of: a plan checks the same training flights for every seed and plant."""
+    import json
+
+    from rampnet.trajectories import trajectory_parameters
+
+    seeded = "seed" in trajectory_parameters(spec.trajectory)[0]
+    made_of = {k: getattr(spec, k) for k in ("trajectory", "speed", "height", "radius",
+                                             "duration", "trajectory_params")}
+    made_of.update(seed=spec.reference_seed() if seeded else None,
+                   airframe=spec.airframe_value.to_dict())
+    return _feasibility_of(spec, json.dumps(made_of, sort_keys=True, default=str))
+
+
+_FEASIBILITY: dict[str, tuple[bool, str]] = {}
+
+
+def _feasibility_of(spec, key: str) -> tuple[bool, str]:
+    if key not in _FEASIBILITY:
+        from rampnet.trajectories import check_feasibility
+
+        if len(_FEASIBILITY) >= 4096:
+            _FEASIBILITY.clear()
+        # sampled every 0.02 s (a flight's check: 0.01 s): the ramped references are smooth,
+        # and a plan checks dozens of training flights
+        feas = check_feasibility(spec.build_trajectory(), spec.airframe_value, dt=0.02)
+        _FEASIBILITY[key] = (feas.feasible, feas.message)
+    return _FEASIBILITY[key]
 
 
 class ExcitedController:
@@ -178,14 +259,11 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             dataset's meta says ``"plant": "custom"``).
     """
     from rampnet.flight import fly
-    from rampnet.flightspec import FlightSpec
     from rampnet.sim import PlantProtocol
 
     custom = plant_factory is not None
     plant_factory = plant_factory if custom else default_plant_factory(config)
-    base_seed = (config.trajectory_seed if config.trajectory_seed is not None
-                 else _default_seed(config.trajectory))
-    grid = [(r, v) for r in config.radii for v in config.speeds]
+    grid = config.grid
     parts, flights = [], []
     airframe = None
     for i, (radius, speed) in track(enumerate(grid), progress, "collect", "flight",
@@ -196,16 +274,11 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
                               "reset(x0), step(u, duration), x and airframe (PlantProtocol)")
         if airframe is None:
             airframe = plant.airframe
+            if airframe.to_dict() != config.airframe:  # a plant's own vehicle: checked on it
+                config.check_flights(airframe.to_dict())
         elif plant.airframe != airframe:
             raise ConfigError("plant_factory", plant_factory, "plants of one airframe")
-        spec = FlightSpec(
-            controller="nominal-mpc", trajectory=config.trajectory, radius=radius, speed=speed,
-            height=config.height,
-            seed=config.seed + 1000 + i, control_rate=1.0 / config.dt, horizon=config.horizon,
-            N=config.N, backend=config.backend, disturbances=config.disturbances,
-            plant=config.plant, airframe=airframe.to_dict(), allow_infeasible=True,
-            trajectory_seed=None if base_seed is None else base_seed + i)
-        built = spec.build(plant=plant)
+        built = config.flight_spec(i, radius, speed, airframe.to_dict()).build(plant=plant)
         controller = ExcitedController(built.controller, config.excitation_std,
                                        airframe.max_thrusts, config.seed + i)
         flight = fly(controller, plant, built.trajectory, control_rate=1.0 / config.dt)

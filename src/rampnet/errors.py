@@ -20,6 +20,32 @@ def shorten(text, limit: int = QUOTE_MAX) -> str:
     return text[:max(limit - len(tail), 0)] + tail
 
 
+#: most elements of an array turned into a list for a message (more: its shape and dtype)
+PLAIN_ITEMS_MAX = 64
+
+
+def plain(value):
+    """``value`` as plain Python for a message: NumPy scalars as Python numbers
+    (``np.float64(0.5)`` -> ``0.5``, ``np.True_`` -> ``True``), small arrays as lists, inside
+    tuples, lists and dicts too; anything else unchanged. (NumPy 2 reprs its scalars with their
+    type, which a user should not read in an error.)"""
+    module = type(value).__module__ or ""
+    if module == "numpy" or module.startswith("numpy."):
+        size = getattr(value, "size", 1)
+        if hasattr(value, "tolist") and size <= PLAIN_ITEMS_MAX:
+            return value.tolist()
+        if hasattr(value, "shape"):
+            return f"<array of shape {tuple(value.shape)}, {value.dtype}>"
+        return value
+    if isinstance(value, tuple):
+        return tuple(plain(v) for v in value)
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    if isinstance(value, dict):
+        return {plain(k): plain(v) for k, v in value.items()}
+    return value
+
+
 class RampnetError(Exception):
     """Base class of the errors a user can cause (the CLI turns them into exit code 2); its
     message is at most :data:`MESSAGE_MAX` characters."""
@@ -35,7 +61,7 @@ class ConfigError(RampnetError, ValueError):
 
     def __init__(self, field: str, value, allowed: str) -> None:
         self.field, self.value, self.allowed = field, value, allowed
-        super().__init__(f"{shorten(field)} = {shorten(repr(value))} is not allowed: "
+        super().__init__(f"{shorten(field)} = {shorten(repr(plain(value)))} is not allowed: "
                          f"expected {shorten(allowed, MESSAGE_MAX // 2)}")
 
 
@@ -129,6 +155,18 @@ HIDDEN_LAYERS_MAX = 16
 POINTS_MAX = 200_000
 #: the most epochs / evaluations a training config may ask for
 EPOCHS_MAX = 1_000_000
+#: the fewest transitions any trainer fits (its |D| after the validation split): ``train
+#: knode --set n_data=1`` fitted a network to one transition, status ok. The planned fits use
+#: >= 200 (quick) and 294 (full, |D|/|P| = 1/16); the smallest fit of the tests is 10
+TRAIN_DATA_MIN = 10
+
+
+def check_fit_size(n: int, field: str, what: str) -> None:
+    """A ConfigError naming ``field`` when a trainer would fit ``n`` < :data:`TRAIN_DATA_MIN`
+    transitions (``what``: where the ``n`` comes from)."""
+    if n < TRAIN_DATA_MIN:
+        raise ConfigError(field, n, f"at least {TRAIN_DATA_MIN} training transitions ({what}; "
+                                    f"fewer fit any network exactly and say nothing)")
 
 
 def check_hidden(name: str, hidden) -> tuple[int, ...]:

@@ -19,6 +19,9 @@ from rampnet.errors import ModelFileError, shorten
 
 #: bytes read to tell what a file is
 HEAD_BYTES = 4096
+#: the UTF-8 byte-order mark some editors (Windows Notepad, Excel's "CSV UTF-8") write first:
+#: every text reader accepts it (read_text decodes "utf-8-sig")
+UTF8_BOM = b"\xef\xbb\xbf"
 
 #: what each kind is called in a message
 NAMES = {"empty": "an empty file", "zip": "a zip archive (e.g. a NumPy .npz)",
@@ -40,6 +43,7 @@ def sniff(head: bytes, size: int) -> tuple[str, str]:
         (n,) = struct.unpack("<Q", head[:8])
         if 0 < n < 1 << 30:  # (a truncated file is still one: its loader says so)
             return "safetensors", NAMES["safetensors"]
+    head = head.removeprefix(UTF8_BOM)  # a byte-order mark is read past, as every reader does
     try:
         text = head.decode("utf-8")
     except UnicodeDecodeError as exc:  # a multi-byte character cut at the end is still text

@@ -24,9 +24,18 @@ from rampnet.fileio import (atomic_write, atomic_write_text, file_lock, file_sha
 
 
 def default_cache_root() -> Path:
-    """The rampnet build cache: ``$RAMPNET_CACHE`` or ``~/.cache/rampnet``."""
+    """The rampnet build cache: ``$RAMPNET_CACHE`` or ``~/.cache/rampnet``. RuntimeError where
+    the home folder does not exist: it is never made (``HOME=/a/b/c`` made all of ``/a/b/c``);
+    the command line then flies with CasADi (``--backend auto``, a warning) or refuses
+    (``--backend acados``), naming ``RAMPNET_CACHE``."""
     env = os.environ.get("RAMPNET_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "rampnet"
+    if env:
+        return Path(env).expanduser()
+    home = Path.home()
+    if not home.is_dir():
+        raise RuntimeError(f"the home folder {home} does not exist (HOME), and rampnet does "
+                           "not make it; RAMPNET_CACHE names another cache folder")
+    return home / ".cache" / "rampnet"
 
 
 def source_digest(source: str, flags: tuple[str, ...] = ()) -> str:

@@ -23,12 +23,19 @@ from rampnet.fileio import atomic_write_text, check_no_links, json_text
 from rampnet.experiments.executors import SweepResult, run_sweep
 from rampnet.experiments.paper import (EXPERIMENTS, MAX_TASKS, build_plan, make_config,
                                        plan_tasks)
-from rampnet.experiments.store import ResultStore, SweepLock, SweepLocked, load_results
+from rampnet.experiments.store import (LOCK_FILE, RESULTS_CSV, RESULTS_JSONL, ResultStore,
+                                       SweepLock, SweepLocked, load_results)
 from rampnet.experiments.sweep import Task, run_task
+
+#: the files :func:`reproduce` writes at the top of its folder (checked before any work:
+#: one of them a folder would fail after the sweep); report.md and headline.md are
+#: report.REPORT_MD and HEADLINE_MD (not imported here: the report loads matplotlib)
+SWEEP_FILES = ("config.json", "tasks.json", LOCK_FILE, RESULTS_JSONL, RESULTS_CSV,
+               "report.md", "headline.md")
 
 __all__ = ["reproduce", "run_sweep", "run_task", "build_plan", "make_config", "plan_tasks",
            "load_results", "ResultStore", "SweepLock", "SweepLocked", "SweepResult", "Task",
-           "EXPERIMENTS", "write_report"]
+           "EXPERIMENTS", "SWEEP_FILES", "write_report"]
 
 
 def write_report(out_dir, rows=None) -> Path:

@@ -294,6 +294,8 @@ class CalibrationResult:
 
 #: the search's evaluations, one checksummed row per setting (a ResultStore file)
 EVALUATIONS_JSONL = "evaluations.jsonl"
+#: the files :func:`calibrate` writes into its folder (checked before any work)
+CALIBRATION_FILES = ("config.json", EVALUATIONS_JSONL, "calibration.json", "calibration.md")
 
 
 def _load_cache(store: ResultStore) -> dict[str, dict]:

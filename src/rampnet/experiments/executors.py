@@ -30,6 +30,7 @@ from rampnet.fileio import check_no_links, die_with_parent, watch_parent
 from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final, load_plan
 from rampnet.experiments.sweep import Task, run_task
 from rampnet.progress import progress as progress_of
+from rampnet.warnsummary import said_once
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,9 @@ class SweepResult:
     statuses: Counter = field(default_factory=Counter)
     wall_s: float = 0.0
     stopped: str = ""
+    #: the warnings of the tasks run, each distinct one once with its count of tasks
+    #: (:func:`rampnet.warnsummary.said_once`; logged once at the sweep's end), or None
+    warnings: str | None = None
 
     def line(self) -> str:
         st = ", ".join(f"{n} {s}" for s, n in sorted(self.statuses.items()))
@@ -338,6 +342,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
         order = {"collect": 0, "train": 1, "latency": 2, "fly": 3}
         waiting = sorted(pending, key=lambda t: order.get(t.kind, 9))
         cancelled = False
+        ran_rows = []  # this call's rows, whose warnings are said once at the end
         try:
             while waiting or in_flight:
                 if limit is not None and summary.ran >= limit:
@@ -385,6 +390,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
                     row["experiments"] = task.labels.get("experiments", [])
                     store.append(row)
                     results[task.key] = row
+                    ran_rows.append(row)
                     summary.ran += 1
                     status = str(row.get("status", ""))
                     summary.statuses[status.split(":", 1)[0]] += 1
@@ -405,4 +411,7 @@ def run_sweep(tasks, out_dir, *, executor: str = "local", workers: int | None = 
             backend.close(cancel=cancelled)
             store.write_csv()
             summary.wall_s = time.perf_counter() - started
+            summary.warnings = said_once(ran_rows)
+            if summary.warnings:  # one logging call, after the bar is gone
+                log.warning("%s", summary.warnings)
     return summary

@@ -155,16 +155,21 @@ def _status_section(ctx: Ctx) -> str:
                   "in the tables below:", ""]
         lines += [f"- `{k}` {ctx.rows[k].get('method', '')}: {ctx.rows[k]['still_improving']}"
                   for k in unconverged] + [""]
-    warned, tasks_warned = Counter(), Counter()
+    warned, tasks_warned, texts = Counter(), Counter(), {}
     for row in ctx.rows.values():
         for name, n in (row.get("warnings") or {}).items():
             warned[name] += int(n)
             tasks_warned[name] += 1
+            texts.setdefault(name, (row.get("warning_text") or {}).get(name))
     if warned:
-        lines += ["Warnings raised inside the tasks, said once here (count x category; GP fits "
-                  "warn with scikit-learn's `ConvergenceWarning` when a hyperparameter ends at "
-                  "a bound of its range):", ""]
-        lines += [f"- {n} x `{name}` in {tasks_warned[name]} task(s)"
+        lines += ["Warnings raised inside the tasks, said once here (count x category or "
+                  "logged warning, its first text; GP fits warn with scikit-learn's "
+                  "`ConvergenceWarning` when a hyperparameter ends at a bound of its range):",
+                  ""]
+        lines += [(f"- {n} x `{name}` in {tasks_warned[name]} task(s)"
+                   + (f" (e.g. '{texts[name][:160]}')" if texts.get(name) else ""))
+                  if name.isidentifier() else  # a category; else a logged warning's gist
+                  f"- {n} x in {tasks_warned[name]} task(s): {texts.get(name) or name}"
                   for name, n in warned.most_common()]
         lines.append("")
     if reasons:

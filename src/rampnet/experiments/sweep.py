@@ -34,7 +34,7 @@ from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
 from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, stable_hash,
                                       task_fields)
 from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX, train_config
-from rampnet.warnsummary import counted_warnings
+from rampnet.warnsummary import counted_warnings, held_log_warnings
 
 log = logging.getLogger(__name__)
 
@@ -228,6 +228,7 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
     limiter = limit_threads(threads)  # None: torch's and the pools' own
     warned = contextlib.ExitStack()
     seen = warned.enter_context(counted_warnings())  # counted in the row, said once
+    logged = warned.enter_context(held_log_warnings())  # (run_sweep says them at its end)
     try:
         bad = {k: r.get("status") for k, r in dep_rows.items() if r.get("status") != "ok"}
         missing = [k for k in task.deps if k not in dep_rows]
@@ -254,9 +255,11 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
     finally:
         warned.close()
         limiter.restore()
-    if seen.total:
-        row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + seen.counts.get(k, 0)
-                           for k in {**row.get("warnings", {}), **seen.counts}}
+    for held in (seen, logged):
+        if held.total:
+            row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + held.counts.get(k, 0)
+                               for k in {**row.get("warnings", {}), **held.counts}}
+            row["warning_text"] = {**held.examples, **row.get("warning_text", {})}
     row["wall_s"] = time.perf_counter() - started
     row.setdefault("error", "")
     row.setdefault("stop_reason", "completed")

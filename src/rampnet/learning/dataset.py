@@ -272,12 +272,12 @@ class TransitionDataset:
             bad = ~np.isfinite(arr.reshape(k, -1)).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                raise ConfigError(f"log {name}", f"NaN/inf at row {i} (t = {t[i]!r})",
+                raise ConfigError(f"log {name}", f"NaN/inf at row {i} (t = {float(t[i])!r} s)",
                                   "finite values in every row")
         dts = np.diff(t)
         if (dts <= 0).any():
             i = int(np.flatnonzero(dts <= 0)[0])
-            raise ConfigError("log t", f"t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r}",
+            raise ConfigError("log t", f"t[{i}] = {float(t[i])!r}, t[{i + 1}] = {float(t[i + 1])!r}",
                               "strictly increasing times")
         step = float(np.median(dts))
         if T < step * (1 - 1e-6):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_fit_size
 from rampnet.learning.dataset import TransitionDataset
 # the settings live in a light module (read by --help without torch); re-exported here
 from rampnet.learning.train_configs import GP_PRESETS as PRESETS
@@ -104,6 +104,8 @@ def fit_gp(config: GpConfig, dataset: TransitionDataset) -> GpFitResult:
     """Fit the three GPs to ``dataset`` (train split); returns the model and fit metrics."""
     start = time.perf_counter()
     train_ds, val_ds = dataset.split(config.val_fraction, config.seed)
+    check_fit_size(len(train_ds), "dataset", f"the training split of its {len(dataset)} "
+                                             "transitions")
     vb, ab = body_residuals(train_ds)
     regs, gps = [], []
     with counted_warnings() as warned:  # ConvergenceWarnings: counted, said once below

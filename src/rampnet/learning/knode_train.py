@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from rampnet.blas import limit_threads
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_fit_size
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.learning.loop import (
     BestWeights, CachedClosure, Stage, TrainingRun, make_optimizer, progress_bar, run_epochs)
@@ -128,6 +128,8 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
                           f"validation and a training split (got {len(val_ds)} / "
                           f"{len(train_ds)})")
     train_ds = train_ds.subset(cfg.n_data, cfg.seed)
+    check_fit_size(len(train_ds), "dataset", f"the training split of its {len(dataset)} "
+                                             "transitions")
     torch.manual_seed(cfg.seed)
     net = KnodeNet(cfg.hidden)
     # normalisation from the training split

@@ -386,12 +386,12 @@ def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
     bad = ~np.isfinite(table.inputs).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ConfigError("log u", f"NaN/inf at row {i} (t = {table.t[i]!r})",
+        raise ConfigError("log u", f"NaN/inf at row {i} (t = {float(table.t[i])!r} s)",
                           "finite values in every row")
     t = np.asarray(table.t, dtype=np.float64)
     if len(t) >= 2 and not (np.diff(t) > 0).all():
         i = int(np.flatnonzero(np.diff(t) <= 0)[0])  # before the held rows are looked at
-        raise ConfigError("log t", f"t[{i}] = {t[i]!r}, t[{i + 1}] = {t[i + 1]!r}",
+        raise ConfigError("log t", f"t[{i}] = {float(t[i])!r}, t[{i + 1}] = {float(t[i + 1])!r}",
                           "strictly increasing times")
     x, n_rows, held = bridge_held(t, table.x, rules.max_held_gap, rules.max_held_fraction,
                                   skip=("velocity",) if velocity == "positions" else (),

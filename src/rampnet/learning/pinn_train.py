@@ -55,7 +55,7 @@ import numpy as np
 import torch
 
 from rampnet.blas import limit_threads
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, check_fit_size
 from rampnet.learning.collocation import (
     StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
@@ -361,6 +361,8 @@ def _setup(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, ode=
                               f"validation and a training split (got {len(data_val)} / "
                               f"{len(train_ds)})")
         data = train_ds.subset(cfg.n_data, cfg.seed)
+        check_fit_size(len(data), "dataset", f"the training split of its {len(dataset)} "
+                                             "transitions")
         if len(data) < cfg.n_data:
             log.warning("dataset has %d training transitions, fewer than the %d asked for; "
                         "using all of them", len(data), cfg.n_data)

@@ -15,8 +15,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, SEED_MAX, ConfigError,
-                            check_hidden, check_seed, check_threads)
+from rampnet.errors import (EPOCHS_MAX, HIDDEN_WIDTH_MAX, POINTS_MAX, SEED_MAX,
+                            TRAIN_DATA_MIN, ConfigError, check_hidden, check_seed,
+                            check_threads)
 from rampnet.models.ansatz import ANSATZES, Ansatz
 from rampnet.models.defaults import KNODE_WIDTH, NOMINAL_SUBSTEPS
 from rampnet.presets import from_preset
@@ -234,10 +235,10 @@ class TrainConfig:
         if self.time_budget_s is not None:
             number("time_budget_s", 0, 1e7, lo_open=True)
         # a split that leaves a term without points trains on nothing (non-finite losses)
-        if self.mode != "physics" and self.n_data < 1:
+        if self.mode != "physics" and self.n_data < TRAIN_DATA_MIN:
             raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
-                              f"a |D|/|P| that gives |D| >= 1 of n_points = {self.n_points} "
-                              f"(it gives {self.n_data}): >= {1 / (self.n_points - 1):.3g}")
+                              f"a |D|/|P| that gives |D| >= {TRAIN_DATA_MIN} of n_points = "
+                              f"{self.n_points} (it gives {self.n_data})")
         if self.mode != "data" and self.n_colloc < 1:
             raise ConfigError("TrainConfig.data_ratio", self.data_ratio,
                               f"a |D|/|P| that leaves |P| >= 1 of n_points = {self.n_points}"
@@ -421,7 +422,8 @@ class KnodeTrainConfig:
                 raise ConfigError(f"KnodeTrainConfig.{name}", v, f"an integer in [{lo}, {hi}]")
 
         # every size bounded before anything is allocated (errors.py: the bounds)
-        for name, lo, hi in (("hidden", 1, HIDDEN_WIDTH_MAX), ("n_data", 1, POINTS_MAX),
+        for name, lo, hi in (("hidden", 1, HIDDEN_WIDTH_MAX),
+                             ("n_data", TRAIN_DATA_MIN, POINTS_MAX),
                              ("history_size", 1, 1000), ("max_eval", 1, 1000),
                              ("max_epochs", 0, EPOCHS_MAX), ("patience", 1, EPOCHS_MAX)):
             integer(name, lo, hi)
