@@ -1,8 +1,8 @@
-"""Issue 34, the probe's failures "still from before", each fixed as a class and tested by
-its rule: every collect setting bounded where it is parsed; a least data size for every
-trainer; every output of a command checked before any work; a UTF-8 byte-order mark read
-past by every text reader; numbers in messages as plain Python, never ``np.float64(...)``; a
-home folder that does not exist is never made."""
+"""Rules at the edges of input and environment: every collect setting bounded where it is
+parsed; a least data size for every trainer; every output of a command checked before any
+work; a UTF-8 byte-order mark read past by every text reader; numbers in messages as plain
+Python, never ``np.float64(...)``; a home folder that does not exist is never made. (Issue 34:
+the probe's failures "still from before", each fixed as a class and tested by its rule.)"""
 from __future__ import annotations
 
 import dataclasses
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import work_started
 
 from rampnet.cli import main
 from rampnet.errors import TRAIN_DATA_MIN, ConfigError, plain
@@ -22,22 +23,16 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 
 @pytest.fixture
-def no_work(monkeypatch):
-    """Any collection, training, flight, tuning, calibration or sweep fails the test."""
+def no_work(no_work, monkeypatch):
+    """conftest's, and no collection, training flight, reproduction or calibration either."""
     import rampnet.collect as collect
     import rampnet.experiments as experiments
     import rampnet.experiments.calibrate as calibrate
     import rampnet.flight as flight
-    import rampnet.flightspec as flightspec
-    import rampnet.registry as registry
 
-    def boom(*a, **k):
-        raise AssertionError("work started before the checks refused")
-
-    for mod, name in ((registry, "train"), (collect, "collect"), (flight, "fly"),
-                      (flightspec, "run_flight"), (experiments, "reproduce"),
+    for mod, name in ((collect, "collect"), (flight, "fly"), (experiments, "reproduce"),
                       (calibrate, "calibrate")):
-        monkeypatch.setattr(mod, name, boom)
+        monkeypatch.setattr(mod, name, work_started)
 
 
 # ------------------------------------------------------------------ collect settings
