@@ -10,7 +10,8 @@ from pathlib import Path
 
 
 def train_model(kind, data_path, out_path, **opts):
-    seed = int(opts["config"]["seed"])
+    config = opts["config"]  # the config object (a dict before the sweep rebuilt it)
+    seed = int(config["seed"] if isinstance(config, dict) else config.seed)
     log = logging.getLogger("rampnet.registry")
     log.warning("the %s training: the validation loss rose %d %% after its best epoch %d",
                 kind, 40 + seed, 10 + seed)
