@@ -2,7 +2,7 @@
 import json
 import math
 import textwrap
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -549,7 +549,10 @@ def test_every_training_field_is_settable_from_text(kind, cls, presets):
     for f in fields(cls):
         value = getattr(base, f.name)
         parsed = parse_field(cls, f.name, _as_text(value))
-        assert parsed == value and type(parsed) is type(value), f.name
+        # the config made from the text holds the same value, of the same type (a value
+        # type such as the ansatz is parsed by the config itself)
+        made = getattr(replace(base, **{f.name: parsed}), f.name)
+        assert made == value and type(made) is type(value), f.name
     with pytest.raises(ConfigError, match="one of its fields"):
         parse_field(cls, "no_such_field", "1")
 
