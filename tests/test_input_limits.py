@@ -112,9 +112,11 @@ def test_the_recorded_provenance_is_what_the_importer_measured(hover_csv):
     PROVENANCE_KEYS is complete): the keys of a flight's metadata without comments."""
     from rampnet.learning.dataset import TransitionDataset
     from rampnet.learning.log_import import PROVENANCE_KEYS, read_flight_csv
+    from rampnet.quadrotor.params import hummingbird
 
     table = read_flight_csv(hover_csv)
-    d = TransitionDataset.from_log(table.t, table.x, table.inputs, 0.05, meta=table.meta)
+    d = TransitionDataset.from_log(table.t, table.x, table.inputs, 0.05, hummingbird(),
+                                   meta=table.meta)
     assert set(d.meta) - {"thrust_map"} <= PROVENANCE_KEYS | {"airframe_name"}
     assert set(d.meta) <= PROVENANCE_KEYS
 

@@ -175,7 +175,7 @@ def log_500hz():
 def test_from_log_of_a_500hz_flight_equals_collects_transitions(log_500hz, tmp_path):
     log = log_500hz
     assert log.status == "ok" and len(log.t) == 25 * 315
-    mine = TransitionDataset.from_log(log.t, log.x, log.u, T)
+    mine = TransitionDataset.from_log(log.t, log.x, log.u, T, AF)
     theirs = collect(CollectConfig(**SMALL))
     assert len(mine) == len(theirs) == 314
     for name in ("x", "u", "x_next"):
@@ -211,7 +211,7 @@ def test_from_log_resamples_a_jittered_clock_and_holds_the_step_s_thrust():
     x[:, 7] = 100.0  # px = row index: moving at 1 row per 0.01 s
     jitter = np.random.default_rng(1).uniform(-4e-4, 4e-4, t.shape)  # 4 % of a step
     jitter[0] = 0.0
-    d = TransitionDataset.from_log(t + jitter, x, u, T)
+    d = TransitionDataset.from_log(t + jitter, x, u, T, AF)
     assert len(d) == 20 and (d.flight == 0).all()
     # states interpolated at the grid times: px within the jitter (0.04 rows) of 5 k
     np.testing.assert_allclose(d.x[:, 0], np.arange(0, 100, 5), atol=0.05)
@@ -221,10 +221,10 @@ def test_from_log_resamples_a_jittered_clock_and_holds_the_step_s_thrust():
     np.testing.assert_allclose(d.u, u[:100].reshape(20, 5, 4).mean(axis=1), atol=0.15)
     # held for 5 rows (a controller at 1/T): exactly the command, whatever the jitter
     held = np.repeat(u[0:101:5], 5, axis=0)[:101]
-    d = TransitionDataset.from_log(t + jitter, x, held, T)
+    d = TransitionDataset.from_log(t + jitter, x, held, T, AF)
     np.testing.assert_array_equal(d.u, u[0:100:5])
     assert d.meta["u_spread_within_step_N"] > 0.1  # the sliver of the next command
-    d = TransitionDataset.from_log(t + jitter, x, u, T)
+    d = TransitionDataset.from_log(t + jitter, x, u, T, AF)
     # the thrusts changed inside each step: said in meta
     assert d.meta["u_spread_within_step_N"] > 0.1
 
@@ -268,17 +268,17 @@ def test_from_log_refuses_malformed_logs_naming_the_rule(case, match):
     elif case == "too_short":
         t, x, u = t[:3], x[:3], u[:3]
     with pytest.raises(ConfigError, match=match):
-        TransitionDataset.from_log(t, x, u, dt)
+        TransitionDataset.from_log(t, x, u, dt, AF)
 
 
 def test_from_log_refuses_inconsistent_shapes():
     t, x, u = _log()
     with pytest.raises(ShapeError, match="x has shape"):
-        TransitionDataset.from_log(t, x[:, :12], u, T)
+        TransitionDataset.from_log(t, x[:, :12], u, T, AF)
     with pytest.raises(ShapeError, match="u has shape"):
-        TransitionDataset.from_log(t, x, u[:-1], T)
+        TransitionDataset.from_log(t, x, u[:-1], T, AF)
     with pytest.raises(ShapeError, match="t has shape"):
-        TransitionDataset.from_log(t[:, None], x, u, T)
+        TransitionDataset.from_log(t[:, None], x, u, T, AF)
 
 
 def _write(path, header, rows):

@@ -149,7 +149,7 @@ def test_a_drifting_jittered_clock_imports_and_matches_the_true_plant():
     a step's change (0.05 s x 10 m/s^2 x 1e-3 = 5e-4 m/s at most)."""
     drift, jitter = 1e-3, 2e-4
     t, x, u = _log_rows(drift=drift, jitter=jitter)
-    d = TransitionDataset.from_log(t, x, u, T)
+    d = TransitionDataset.from_log(t, x, u, T, AF)
     assert len(d) >= 155 and abs(d.meta["log_step_median_s"] - 0.01 * (1 + drift)) < 1e-4
     cmds = _log_rows.cmds
     grid_true = (t[0] + T * np.arange(len(d) + 1)) / (1 + drift)
@@ -170,7 +170,7 @@ def test_a_drifting_jittered_clock_imports_and_matches_the_true_plant():
 def test_a_uniform_log_at_0_020008_s_imports_at_t_0_04():
     t, x, u = _log_rows(duration=6.0, rate=50.0, tick=0.02)
     t = np.arange(len(t)) * 0.020008  # a logger whose period is 0.04 % long
-    d = TransitionDataset.from_log(t, x, u, 0.04)
+    d = TransitionDataset.from_log(t, x, u, 0.04, AF)
     assert len(d) == int((t[-1] - t[0]) / 0.04) and d.meta["steps_per_T"] == 2
     # the old rule (a row within 0.01 T of every grid time) refused it after 1 s:
     assert abs(t[2 * 50] - 50 * 0.04) > 0.01 * 0.04
@@ -195,22 +195,22 @@ def test_clock_refusals_name_the_rule_and_the_row(case, match, clean_log):
     elif case == "nan":
         x[17, 8] = np.nan
     with pytest.raises(ConfigError, match=match):
-        TransitionDataset.from_log(t, x, u, 0.044 if case == "not_multiple" else T)
+        TransitionDataset.from_log(t, x, u, 0.044 if case == "not_multiple" else T, AF)
 
 
 # ------------------------------------------------------------------ Task A: layouts
 def test_logger_layouts_xyzw_columns_and_world_rates_read_right(clean_log, tmp_path):
     t, x, u = clean_log
-    ref = import_log(_csv(tmp_path / "a.csv", t, x, u), T)
+    ref = import_log(_csv(tmp_path / "a.csv", t, x, u), T, AF)
     # qx,qy,qz,qw named columns in a logger's order
     h = ["t", "px", "py", "pz", "qx", "qy", "qz", "qw", "vx", "vy", "vz", "wx", "wy", "wz"]
     q = x[:, [4, 5, 6, 3]]
     cols = np.column_stack([t, x[:, :3], q, x[:, 7:]])
-    named = import_log(_csv(tmp_path / "b.csv", cols[:, 0], cols[:, 1:], u, header=h), T)
+    named = import_log(_csv(tmp_path / "b.csv", cols[:, 0], cols[:, 1:], u, header=h), T, AF)
     np.testing.assert_allclose(named.x, ref.x, atol=1e-12)
     # positional q0..q3 with --quat-order xyzw
     hp = ["t", "px", "py", "pz", "q0", "q1", "q2", "q3", "vx", "vy", "vz", "wx", "wy", "wz"]
-    pos = import_log(_csv(tmp_path / "c.csv", t, cols[:, 1:], u, header=hp), T,
+    pos = import_log(_csv(tmp_path / "c.csv", t, cols[:, 1:], u, header=hp), T, AF,
                      quat_order="xyzw")
     np.testing.assert_allclose(pos.x, ref.x, atol=1e-12)
     # world-frame rates with --rate-frame world
@@ -219,7 +219,7 @@ def test_logger_layouts_xyzw_columns_and_world_rates_read_right(clean_log, tmp_p
     ww = np.stack(quat_rotate(x[:, 3:7].T, x[:, 10:13].T), axis=1)
     xw = x.copy()
     xw[:, 10:13] = ww
-    world = import_log(_csv(tmp_path / "d.csv", t, xw, u), T, rate_frame="world")
+    world = import_log(_csv(tmp_path / "d.csv", t, xw, u), T, AF, rate_frame="world")
     np.testing.assert_allclose(world.x, ref.x, atol=1e-9)
     assert world.flights[0]["rate_frame"] == "world"
 
@@ -275,16 +275,16 @@ def test_motor_commands_fit_the_true_thrust_scale(tmp_path, capsys):
     t, x, u, c = _command_log(scale=0.9)
     pwm = 1000 + 1000 * c
     csv = _csv(tmp_path / "log.csv", t, x, pwm, inputs=("m0", "m1", "m2", "m3"))
-    d = import_log(csv, T, command_range=(1000, 2000))
+    d = import_log(csv, T, AF, command_range=(1000, 2000))
     fit = d.flights[0]["thrust_map"]
     assert abs(fit["scale"] / 0.9 - 1) < 0.01, fit
     assert fit["residual_mps2"] < 0.5
-    ref = TransitionDataset.from_log(t, x, u, T)
+    ref = TransitionDataset.from_log(t, x, u, T, AF)
     np.testing.assert_allclose(d.u, ref.u, rtol=0.01)
     # a linear-ish map (curve 0.5) is recovered too
     t, x, u, c = _command_log(scale=0.8, curve=0.5)
     csv = _csv(tmp_path / "lin.csv", t, x, c, inputs=("m0", "m1", "m2", "m3"))
-    fit = import_log(csv, T, thrust_curve=0.5).flights[0]["thrust_map"]
+    fit = import_log(csv, T, AF, thrust_curve=0.5).flights[0]["thrust_map"]
     assert abs(fit["scale"] / 0.8 - 1) < 0.01, fit
     # the CLI says the scale and the residual, and the dataset records them
     assert main(["import", "--csv", str(csv), "--dt", "0.05", "--thrust-curve", "0.5",
@@ -324,7 +324,7 @@ def test_flights_keep_their_metadata_through_concatenate_save_and_holdout(tmp_pa
         t, x, u = _log_rows(duration=3.0, seed=i)
         parts.append(_csv(tmp_path / f"f{i}.csv", t, x, u,
                           comments=(f"condition = {cond}", f"pilot = p{i}")))
-    ds = [import_log(p, T) for p in parts]
+    ds = [import_log(p, T, AF) for p in parts]
     both = TransitionDataset.concatenate(ds)
     assert [f["condition"] for f in both.flights] == ["calm", "100wind", "calm"]
     np.testing.assert_array_equal(np.unique(both.flight), [0, 1, 2])

@@ -210,7 +210,7 @@ class TransitionDataset:
 
     # ------------------------------------------------------------------ from a log
     @classmethod
-    def from_log(cls, t, x, u, T: float, airframe: Airframe | None = None, *,
+    def from_log(cls, t, x, u, T: float, airframe: Airframe, *,
                  step_tol: float | None = None, max_gap: float | None = None,
                  meta: dict | None = None) -> "TransitionDataset":
         """Transitions over step ``T`` from one recorded flight (one flight id) at its own rate.
@@ -235,7 +235,8 @@ class TransitionDataset:
                v (world, m/s), w (body, rad/s)].
             u: (K, 4) rotor thrusts T0..T3, N, in [0, airframe.max_thrusts].
             T: the model step, s (the MPC step the model learns; 0.05 s in the paper).
-            airframe: the airframe that flew (default: the Hummingbird).
+            airframe: the airframe that flew (required: a log is read against its vehicle's
+                thrust limits; ``rampnet.quadrotor.hummingbird()`` for the paper's).
             step_tol: the clock tolerance, a fraction of the log's median step h (default
                 0.02): T must lie within ``step_tol * h`` of a multiple n of h, over the whole
                 log and over every stretch of ``max(50, 5 n)`` rows (the clock's drift: a
@@ -251,9 +252,9 @@ class TransitionDataset:
             of the log's step (or the clock drifting off it), a quaternion that is not unit,
             thrusts outside [0, T_max], fewer than two grid points.
         """
-        from rampnet.quadrotor.params import hummingbird
-
-        airframe = airframe or hummingbird()
+        if not isinstance(airframe, Airframe):
+            raise ConfigError("airframe", airframe, "the Airframe that flew the log "
+                              "(rampnet.quadrotor.hummingbird() for the paper's)")
         if not (isinstance(T, (int, float)) and not isinstance(T, bool) and math.isfinite(T)
                 and T > 0):
             raise ConfigError("T", T, "a finite step > 0 s")

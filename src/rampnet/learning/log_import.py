@@ -189,7 +189,7 @@ def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dic
     return kin
 
 
-def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = None, *,
+def import_log(path: str | os.PathLike, T: float, airframe: Airframe, *,
                quat_order: str | None = None, rate_frame: str = "body",
                command_range: tuple[float, float] | None = None,
                thrust_curve: float | None = None,
@@ -200,11 +200,9 @@ def import_log(path: str | os.PathLike, T: float, airframe: Airframe | None = No
     :func:`import_logs` of that one file (``check=False``: read, cleaned and resampled, the
     physical checks left to the caller). ``command_range`` (default (0, 1)) and
     ``thrust_curve`` (default 1: quadratic) map motor commands: given for a log of rotor
-    thrusts, they are refused (:func:`refuse_unused`). ``airframe``: default the Hummingbird
-    (the import's one library default; :func:`import_logs` and below take a value)."""
-    from rampnet.quadrotor.params import hummingbird
-
-    airframe = airframe or hummingbird()
+    thrusts, they are refused (:func:`refuse_unused`). ``airframe``: the vehicle that flew
+    the log (required, as in every library function of the import; the command line's
+    default, the Hummingbird with a warning, is the edge's)."""
     if not check:
         rules = rules or DataRules()
         table = read_flight_csv(path, quat_order, rate_frame, command_range or (0.0, 1.0),
