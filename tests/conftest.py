@@ -7,7 +7,7 @@ import stat
 
 import pytest
 import torch
-from helpers import work_started
+from helpers import patch_everywhere, work_started
 
 
 @pytest.fixture
@@ -29,7 +29,7 @@ def no_work(monkeypatch):
 
     for mod, name in ((registry, "train"), (flightspec, "run_flight"),
                       (experiments, "run_sweep")):
-        monkeypatch.setattr(mod, name, work_started)
+        patch_everywhere(monkeypatch, mod, name, work_started)  # rampnet.cli's too
 
 
 @pytest.fixture

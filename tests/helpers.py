@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 
 import rampnet
@@ -54,6 +55,23 @@ def report_of(out: Path, cfg: dict, rows: list[dict]) -> str:
         store.append(r)
     # fake rows without flight files: unprovable, so given as the rows to report (issue 34)
     return write_report(out, rows=load_results(out)).read_text()
+
+
+def patch_everywhere(monkeypatch, module, name: str, replacement) -> list[str]:
+    """Set ``module.name`` and every loaded ``rampnet`` module's global bound to the same
+    object to ``replacement`` (undone by ``monkeypatch``); returns the modules patched. A
+    module that imported the function at its top (``rampnet.cli`` imports ``run_flight``,
+    ``train``, ``collect`` ... there) keeps its own binding, which ``monkeypatch.setattr`` of
+    one module leaves alone: a test meant to forbid or fake the work would run it."""
+    original = getattr(module, name)
+    monkeypatch.setattr(module, name, replacement)
+    patched = [module.__name__]
+    for mod in list(sys.modules.values()):
+        if (mod is not module and getattr(mod, "__name__", "").startswith("rampnet")
+                and getattr(mod, "__dict__", {}).get(name) is original):
+            monkeypatch.setattr(mod, name, replacement)
+            patched.append(mod.__name__)
+    return patched
 
 
 def work_started(*args, **kwargs):

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 
+from helpers import patch_everywhere
 from rampnet.cli import main
 from rampnet.flightlog import FlightLog
 
@@ -81,7 +82,7 @@ def test_collect_named_datasets_and_overrides(monkeypatch, tmp_path):
         seen.append(config)
         raise SystemExit(0)
 
-    monkeypatch.setattr(collect_mod, "collect", fake_collect)
+    patch_everywhere(monkeypatch, collect_mod, "collect", fake_collect)
     for argv in (["--dataset", "D-wide"], ["--dataset", "D-wide", "--speeds", "2,3"], []):
         with pytest.raises(SystemExit):
             main(["collect", "--out", str(tmp_path / "D.npz"), *argv])

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 import pytest
-from helpers import work_started
+from helpers import patch_everywhere, work_started
 
 import rampnet
 from rampnet.cli import build_parser, check_solver_cache, main
@@ -26,7 +26,7 @@ def no_work(no_work, monkeypatch):
 
     for mod, name in ((pid_tune, "tune_pid"), (collect, "collect"),
                       (experiments, "reproduce"), (calibrate, "calibrate")):
-        monkeypatch.setattr(mod, name, work_started)
+        patch_everywhere(monkeypatch, mod, name, work_started)  # rampnet.cli's bindings too
 
 
 def test_tune_pid_default_is_in_the_working_folder_and_the_package_is_refused(

@@ -13,6 +13,7 @@ import types
 import numpy as np
 import pytest
 
+from helpers import patch_everywhere
 from rampnet.cli import main
 from rampnet.experiments import load_results, run_sweep
 from rampnet.experiments.store import is_final
@@ -177,11 +178,11 @@ def test_reproduce_with_failed_tasks_exits_non_zero(tmp_path, monkeypatch, capsy
 
     report = tmp_path / "report.md"
     report.write_text("r")
-    monkeypatch.setattr(experiments, "reproduce", lambda *a, **k: (
+    patch_everywhere(monkeypatch, experiments, "reproduce", lambda *a, **k: (
         SweepResult(total=3, already_done=0, ran=3, statuses=Counter(ok=2, error=1)), report))
     assert main(["reproduce", "--out", str(tmp_path)]) == 3
     assert "1 task(s) failed" in capsys.readouterr().err
-    monkeypatch.setattr(experiments, "reproduce", lambda *a, **k: (
+    patch_everywhere(monkeypatch, experiments, "reproduce", lambda *a, **k: (
         SweepResult(total=3, already_done=0, ran=3, statuses=Counter(ok=3)), report))
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
 

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-from helpers import work_started
+from helpers import patch_everywhere, work_started
 
 from rampnet.cli import main
 from rampnet.experiments.store import RESULTS_JSONL, ResultStore
@@ -19,7 +19,7 @@ def no_work(no_work, monkeypatch):
     """conftest's, and no log CSV read either."""
     import rampnet.learning.dataset as dataset
 
-    monkeypatch.setattr(dataset, "read_log_csv", work_started)
+    patch_everywhere(monkeypatch, dataset, "read_log_csv", work_started)
 
 
 def _same_file_spellings(tmp_path: Path, src: Path, suffix: str) -> list[Path]:

@@ -11,18 +11,57 @@ from __future__ import annotations
 
 import argparse
 import copy
-from dataclasses import replace
 import logging
 import math
-import os
+import signal
 import sys
+import textwrap
+import threading
 import time
 from pathlib import Path
 
-from rampnet.fileio import check_no_links, json_text, read_json, read_text
-from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, THREADS_MAX, ConfigError,
+# every module below is read by the parser (build_parser) or is as light (each adds < 10 ms
+# and none of torch, scipy, casadi, matplotlib: tests/test_startup.py); the few that cost
+# more are imported by the command that needs them, with the reason beside the import
+from rampnet.collect import DATASETS, CollectConfig, collect
+from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, SEED_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
-from rampnet.registry import CONTROLLERS, KINDS, controller_help, remarks, train_config
+from rampnet.evaluation import evaluate_files, write_outputs
+from rampnet.experiments import SWEEP_FILES, reproduce, write_report
+from rampnet.experiments.calibrate import (CALIBRATION_FILES, METHODS, CalibrationConfig, calibrate,
+                                           quick_config)
+from rampnet.experiments.executors import verify_sweep
+from rampnet.experiments.paper import (ALIASES, EXPERIMENTS, MAX_OVERRIDES_BYTES, MAX_SEEDS,
+                                       MAX_TASKS, MAX_TASKS_CEILING, check_sweep_config,
+                                       read_overrides)
+from rampnet.experiments.report import REPORT_MD
+from rampnet.experiments.store import SweepLock
+from rampnet.fileio import check_no_links, json_text, read_text
+from rampnet.flightspec import (FLIGHT_OUTPUTS, FlightSpec, default_flight_folder, flight_notes,
+                                on_plant,
+                                refuse_overwrite, run_flight, same_airframe, summary_table,
+                                user_plant)
+from rampnet.importspec import user_factory
+from rampnet.learning.check_profiles import PROFILES, chosen_checks
+from rampnet.learning.dataset import TransitionDataset
+from rampnet.learning.evaluate import format_evaluation
+from rampnet.learning.log_import import import_logs, import_notes, import_tables
+from rampnet.learning.thrust_map import load_thrust_map
+from rampnet.pathcheck import check_distinct, check_input, check_output
+from rampnet.presets import describe_fields, parse_assignments, plain_text
+from rampnet.quadrotor import hummingbird, load_airframe
+from rampnet.quadrotor.airframe_file import airframe_mapping
+from rampnet.registry import (CONTROLLERS, KINDS, MODEL_OF_CONTROLLER, controller_help, method,
+                              remarks, train, train_config)
+from rampnet.sim.disturbances import PRESET_NOTES, PRESETS
+from rampnet.trajectories import TRAJECTORIES
+
+# the names tests and scripts import from here: the checks before any work and the flight's
+# folder rules live in the library now (rampnet.pathcheck, rampnet.flightspec,
+# rampnet.experiments.paper)
+__all__ = ["main", "build_parser", "configure_logging", "check_input", "check_output",
+           "check_distinct", "check_solver_cache", "check_sweep_config",
+           "default_flight_folder", "refuse_overwrite", "flight_notes"]
 
 log = logging.getLogger("rampnet")
 
@@ -31,118 +70,16 @@ EXIT_WOULD_RERUN = 1  # rampnet verify: a re-run would run tasks again
 
 #: loggers whose INFO lines every command shows (a first acados build takes ~15 s)
 NOTICE_LOGGERS = ("rampnet.control.acados.build",)
-#: largest input file (--model, --data) read, bytes: a device such as /dev/zero is refused
-MAX_INPUT_BYTES = 4 << 30
-#: largest --overrides file read, bytes (the full grids as JSON are ~5 kB)
-MAX_OVERRIDES_BYTES = 1 << 20
 
 
 # ------------------------------------------------------------------ checks before any work
-def _package_dir() -> Path:
-    import rampnet
-
-    return Path(rampnet.__file__).resolve().parent
-
-
-def check_output(path: Path, flag: str, *, folder: bool, files=()) -> None:
-    """Refuse, before any work, an output ``path`` that cannot be written: inside the
-    installed package (package data is read-only), under a regular file, a file where a
-    folder is needed (or the reverse), or in a location where no file can be created.
-    ``files``: the names of the files the command writes into the folder ``path``, each
-    checked the same way (a folder named ``flight.png`` otherwise fails after the work)."""
-    import tempfile
-
-    for name in files:
-        check_output(Path(path) / name, f"{flag} (its {name})", folder=False)
-
-    p = Path(path).expanduser().absolute()
-    pkg = _package_dir()
-    real = p.resolve()
-    if real == pkg or pkg in real.parents:
-        raise ConfigError(flag, str(path), f"a path outside the installed package {pkg} "
-                                           "(package data is read-only)")
-    if p.exists() and folder != p.is_dir():
-        raise ConfigError(flag, str(path), "a folder (it is a file)" if folder else
-                          "a file name (it is a folder)")
-    anc = p if folder else p.parent
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir():
-        raise ConfigError(flag, str(path), f"a path whose folders can be made ({anc} is not "
-                                           "a folder)")
-    try:
-        fd, probe = tempfile.mkstemp(dir=anc, prefix=".rampnet-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise ConfigError(flag, str(path), f"a writable location ({anc}: "
-                                           f"{exc.strerror or exc})") from None
-
-
-def check_input(path: Path, flag: str, max_bytes: int = MAX_INPUT_BYTES) -> None:
-    """Refuse, before opening it, an input that is not a regular file of bounded size (a FIFO
-    would block for ever, a device such as /dev/zero would be read without end)."""
-    import stat
-
-    try:
-        st = Path(path).stat()
-    except OSError as exc:
-        raise ConfigError(flag, str(path), f"an existing, readable file "
-                                           f"({exc.strerror or exc})") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise ConfigError(flag, str(path), "a regular file (this is a folder, FIFO, socket or "
-                                           "device)")
-    if st.st_size > max_bytes:
-        raise ConfigError(flag, str(path), f"a file of at most {max_bytes} bytes "
-                                           f"(it has {st.st_size})")
-
-
-def check_distinct(inputs: dict, outputs: dict, folders: dict | None = None) -> None:
-    """Refuse, before any work, an output that is one of the inputs: ``inputs`` and
-    ``outputs`` map a flag to a path (None: not given). An output names an input when both
-    are the same file by :func:`os.path.samefile` (the same path written otherwise, a
-    symbolic link to it, a hard link of it); ``folders`` (flag -> output folder) also refuse
-    an input that lies inside a folder the command fills (``--overrides`` inside
-    ``reproduce --out``). Two outputs that name one file are refused too (``import
-    --holdout-out`` equal to ``--out`` overwrote the training part)."""
-    given = [(f, Path(p)) for f, p in outputs.items() if p is not None]
-    for i, (aflag, a) in enumerate(given):
-        for bflag, b in given[i + 1:]:
-            try:
-                same = a.resolve() == b.resolve() or (a.exists() and b.exists()
-                                                      and os.path.samefile(a, b))
-            except OSError:
-                same = False
-            if same:
-                raise ConfigError(bflag, str(b), f"a file other than {aflag} {a} (two outputs "
-                                  "of one command never share a file)")
-    for iflag, ipath in inputs.items():
-        if ipath is None or not Path(ipath).exists():
-            continue
-        for oflag, opath in outputs.items():
-            if opath is None:
-                continue
-            try:
-                same = Path(opath).exists() and os.path.samefile(ipath, opath)
-            except OSError:
-                same = False
-            if same:
-                raise ConfigError(oflag, str(opath), f"a file other than the input {iflag} "
-                                  f"{ipath} (an output never replaces an input)")
-        real = Path(ipath).resolve()
-        for oflag, folder in (folders or {}).items():
-            top = Path(folder).resolve()
-            if top == real or top in real.parents:
-                raise ConfigError(iflag, str(ipath), f"a file outside the output folder "
-                                  f"{oflag} {folder} (the command writes there)")
-
-
 def check_solver_cache(backend: str) -> str:
     """The backend to use given the acados cache folder: ``backend`` when the cache (and the
     home folder it defaults to) is writable; ``casadi`` with a warning for ``auto`` when not;
     a ConfigError for ``acados``."""
     if backend == "casadi":
         return backend
+    # the acados package: read only by commands that may fly an MPC (~25 ms of start-up)
     from rampnet.control.acados import default_cache_root
 
     try:
@@ -188,15 +125,11 @@ def _int_in(name: str, lo: int, hi: int):
 
 
 def _seed(name: str):
-    from rampnet.errors import SEED_MAX
-
     # derived seeds stay below 2**32 (issue 14)
     return _checked(name, int, lambda v: 0 <= v <= SEED_MAX, f"in [0, {SEED_MAX}]")
 
 
 def _trajectory_help() -> str:
-    from rampnet.trajectories import TRAJECTORIES
-
     return (f"{', '.join(TRAJECTORIES)}, or your own as an import spec 'module:Class' / "
             "'module:function' (importable: installed or on PYTHONPATH; it gets speed, "
             "height, radius, duration and, if it takes one, seed)")
@@ -213,8 +146,6 @@ def _airframe_of(args: argparse.Namespace):
     """The Airframe of ``--airframe FILE``, or None when the option was not given."""
     if getattr(args, "airframe", None) is None:
         return None
-    from rampnet.quadrotor import load_airframe
-
     check_input(args.airframe, "--airframe", max_bytes=1 << 20)
     return load_airframe(args.airframe)
 
@@ -226,44 +157,19 @@ def _as_option(exc: ConfigError, option: str) -> ConfigError:
 
 def _same_airframe(given, recorded, what: str) -> None:
     """Refuse a vehicle ``given`` (--airframe) that is not the one ``what`` was made for."""
-    from rampnet.flightspec import same_airframe
-
     try:
         same_airframe(given, recorded, what)
     except ConfigError as exc:
         raise _as_option(exc, "--airframe") from None
 
 
-def _follow_model(args: argparse.Namespace, airframe):
-    """The airframe and N of a flight with a learned model (the library's rule,
-    :meth:`rampnet.flightspec.FlightSpec.for_model`), its refusals named as the options."""
-    from rampnet.flightspec import FlightSpec
-    from rampnet.registry import MODEL_OF_CONTROLLER
-
-    if args.model is None or args.controller not in MODEL_OF_CONTROLLER:
-        return airframe, 20 if args.nodes is None else args.nodes
-    try:
-        spec = FlightSpec.for_model(args.model, args.controller, horizon=args.horizon,
-                                    N=args.nodes, airframe=airframe)
-    except ConfigError as exc:
-        option = {"airframe": "--airframe", "N": "--nodes", "horizon": "--horizon"}
-        raise _as_option(exc, option.get(exc.field, exc.field)) from None
-    return (spec.airframe_value if spec.airframe is not None else airframe), spec.N
-
-
 def _add_disturbances_argument(p: argparse.ArgumentParser) -> None:
-    from rampnet.sim.disturbances import PRESETS
-
     p.add_argument("--disturbances", default="paper", choices=PRESETS, metavar="PRESET",
                    help="the plant: one of the presets listed below")
 
 
 def _presets_epilog() -> str:
     """One line per plant preset (``--disturbances``): its name and what the plant is."""
-    import textwrap
-
-    from rampnet.sim.disturbances import PRESET_NOTES
-
     pad = max(map(len, PRESET_NOTES)) + 4
     lines = ["plant presets (--disturbances PRESET; docs/deviations-sim.md, the changes: "
              "docs/adaptation.md):"]
@@ -321,10 +227,31 @@ def _lag_or_source(text: str) -> float | str:
     return text if text in ("airframe", "identified") else _lag_seconds(text)
 
 
-def _cmd_fly(args: argparse.Namespace) -> int:
-    from rampnet.flightspec import FlightSpec, run_flight, summary_table
-    from rampnet.registry import MODEL_OF_CONTROLLER, method
+def _flight_spec(args: argparse.Namespace, airframe) -> FlightSpec:
+    """The flight of ``rampnet fly``'s options; with a learned model's file, one that
+    follows the model (its airframe, the N of its step, its rotor lag:
+    :meth:`FlightSpec.for_model`), its refusals named as the options."""
+    fields = dict(
+        controller=args.controller, trajectory=args.trajectory, radius=args.radius,
+        speed=args.speed, height=args.height, duration=args.duration,
+        disturbances=args.disturbances, seed=args.seed, control_rate=args.control_rate,
+        sim_rate=args.sim_rate, horizon=args.horizon, backend=args.backend,
+        allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
+        mpc={**({"adapt": args.adapt} if args.adapt != "off" else {}),
+             **({"motor_time_constant": args.motor_time_constant}
+                if args.motor_time_constant else {})} or None)
+    if args.model is None or args.controller not in MODEL_OF_CONTROLLER:
+        return FlightSpec(**fields, N=20 if args.nodes is None else args.nodes,
+                          model_file=str(args.model) if args.model else None,
+                          airframe=None if airframe is None else airframe.to_dict())
+    try:
+        return FlightSpec.for_model(args.model, N=args.nodes, airframe=airframe, **fields)
+    except ConfigError as exc:
+        option = {"airframe": "--airframe", "N": "--nodes", "horizon": "--horizon"}
+        raise _as_option(exc, option.get(exc.field, exc.field)) from None
 
+
+def _cmd_fly(args: argparse.Namespace) -> int:
     row = method(args.controller)
     if args.adapt != "off" and not row.has_model:  # no option silently ignored
         raise ConfigError("--adapt", args.adapt, f"off with --controller {args.controller} "
@@ -338,34 +265,18 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_output(args.out, "--out", folder=True)
     args.backend = check_solver_cache(args.backend)
-    airframe, nodes = _follow_model(args, _airframe_of(args))
-    spec = FlightSpec(
-        controller=args.controller, trajectory=args.trajectory, radius=args.radius,
-        speed=args.speed, height=args.height, duration=args.duration,
-        disturbances=args.disturbances, seed=args.seed, control_rate=args.control_rate,
-        sim_rate=args.sim_rate, horizon=args.horizon, N=nodes, backend=args.backend,
-        model_file=str(args.model) if args.model else None,
-        allow_infeasible=args.allow_infeasible, trajectory_seed=args.trajectory_seed,
-        airframe=None if airframe is None else airframe.to_dict(),
-        mpc={**({"adapt": args.adapt} if getattr(args, "adapt", "off") != "off" else {}),
-             **({"motor_time_constant": args.motor_time_constant}
-                if args.motor_time_constant else {})} or None,
-    )
-    from rampnet.experiments.store import SweepLock
-
+    given = _airframe_of(args)
+    spec = _flight_spec(args, given)
     plant = None
     if args.plant:  # the user's plant, on the flight's airframe (PlantProtocol)
-        from rampnet.importspec import user_factory
-        from rampnet.sim import PlantProtocol
-
-        plant = user_factory(args.plant, "plant factory", "--plant")(args.seed)
-        if not isinstance(plant, PlantProtocol):
-            raise ConfigError("--plant", args.plant, "a factory seed -> plant with reset(x0), "
-                              "step(u, duration), x and airframe (rampnet.sim.PlantProtocol)")
-        if airframe is None:
-            spec = replace(spec, airframe=plant.airframe.to_dict())
-        else:
-            _same_airframe(airframe, plant.airframe, f"plant {args.plant}")
+        plant = user_plant(args.plant, args.seed, "--plant")
+        # the flight's airframe was chosen by --airframe or the model, else it is the plant's
+        chosen = given is not None or (args.model is not None
+                                       and args.controller in MODEL_OF_CONTROLLER)
+        try:
+            spec = on_plant(spec, plant, f"plant {args.plant}", adopt=not chosen)
+        except ConfigError as exc:
+            raise _as_option(exc, "--airframe") from None
     out = args.out or default_flight_folder(spec, args.plant)
     check_output(out, "--out", folder=True, files=FLIGHT_OUTPUTS)
     if args.model:
@@ -387,57 +298,6 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return EXIT_CRASHED if result.summary["status"] in ("crashed", "aborted") else EXIT_OK
 
 
-#: the files whose presence marks a folder as holding a flight
-FLIGHT_OUTPUTS = ("summary.json", "flight.npz", "flight.png")
-
-
-def default_flight_folder(spec, plant: str | None) -> Path:
-    """``runs/fly-CONTROLLER-TRAJECTORY-KEY``: KEY hashes the spec (its ``key()``, as a
-    sweep's flight folders do) and a ``--plant``'s import spec, so two flights of different
-    specs never share a default folder."""
-    import hashlib
-
-    folder = spec.trajectory.replace(":", "-").replace(".", "-")[:60]
-    key = spec.key() if not plant else hashlib.sha256(
-        f"{spec.key()}|plant={plant}".encode()).hexdigest()[:12]
-    return Path("runs") / f"fly-{spec.controller}-{folder}-{key}"
-
-
-def refuse_overwrite(out: Path, force: bool) -> None:
-    """A ConfigError when ``out`` already holds a flight (unless ``--force``): runs never
-    overwrite runs."""
-    held = [n for n in FLIGHT_OUTPUTS if (out / n).exists()]
-    if held and not force:
-        raise ConfigError("--out", str(out), f"a folder without a flight ({', '.join(held)} "
-                          "already there, from an earlier flight): pass --force to replace "
-                          "it, or another --out")
-
-
-def flight_notes(summary: dict) -> list[str]:
-    """The lines under a flight's table: the plant when it is the user's, the adaptation's
-    mode and counts, the tracking before and after a change of the plant."""
-    lines = []
-    if summary.get("plant_source"):
-        lines.append(f"plant: {summary['disturbances']} ({summary['plant_source']}; "
-                     "not rampnet's --disturbances)")
-    if summary.get("adapt", "off") != "off":
-        lines.append(f"adaptation: {summary['adapt']} ({summary.get('adapt_updates', 0)} "
-                     f"updates, {summary.get('adapt_resets', 0)} resets, "
-                     f"{summary.get('adapt_rejected', 0)} rejected, "
-                     f"{summary.get('adapt_clipped', 0)} clipped)")
-    if "change_time" in summary:
-        def m(key, unit="m"):
-            v = summary.get(key)
-            return "-" if v is None or v != v else f"{v:.4f} {unit}"
-        rec = summary.get("recovery_s")
-        recovered = ("not recovered by the end" if rec is None or rec != rec
-                     else f"recovered {rec:.2f} s after it")
-        lines.append(f"plant change at t = {summary['change_time']:g} s: RMSE before "
-                     f"{m('rmse_pre_change')}, after {m('rmse_post_change')}, worst error "
-                     f"{m('worst_transient')}, {recovered}")
-    return lines
-
-
 def _float_list(name: str):
     def parse(text: str) -> tuple[float, ...]:
         return tuple(_positive_float(name)(v) for v in text.split(",") if v.strip())
@@ -446,8 +306,6 @@ def _float_list(name: str):
 
 
 def _cmd_collect(args: argparse.Namespace) -> int:
-    from rampnet.collect import CollectConfig, collect
-
     check_output(args.out, "--out", folder=False)
     args.backend = check_solver_cache(args.backend)
     given = {k: v for k, v in (("radii", args.radii), ("speeds", args.speeds)) if v is not None}
@@ -460,8 +318,6 @@ def _cmd_collect(args: argparse.Namespace) -> int:
                                  airframe=None if airframe is None else airframe.to_dict())
     factory = None
     if args.plant:
-        from rampnet.importspec import user_factory
-
         factory = user_factory(args.plant, "plant factory", "--plant")
     data = collect(config, progress=True, plant_factory=factory)
     path = data.save(args.out)
@@ -472,9 +328,6 @@ def _cmd_collect(args: argparse.Namespace) -> int:
 
 def _train_settings(args: argparse.Namespace) -> tuple[dict, dict]:
     """(train() keywords, config fields) from --seed/--threads and the --set assignments."""
-    from rampnet.presets import parse_assignments
-    from rampnet.registry import train_config
-
     cls, _ = train_config(args.kind)
     sets = parse_assignments(cls, args.set or [])
     keywords = {"seed": 0 if args.seed is None else args.seed, "threads": args.threads,
@@ -492,11 +345,9 @@ def _train_settings(args: argparse.Namespace) -> tuple[dict, dict]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from rampnet.registry import train
-
     check_input(args.data, "--data")
     check_output(args.out, "--out", folder=False)
-    from rampnet.learning.loop import partial_path
+    from rampnet.learning.loop import partial_path  # imports torch: only train pays it
 
     outputs = {"--out": args.out,
                "--out (its loss curves)": Path(args.out).with_suffix(".loss.png"),
@@ -507,18 +358,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
     keywords, sets = _train_settings(args)
     given = _airframe_of(args)
     if given is not None:  # the model is for the dataset's vehicle: a given one must be it
-        from rampnet.learning.dataset import TransitionDataset
-
         _same_airframe(given, TransitionDataset.load(args.data).airframe,
                        f"dataset {args.data}")
-    checks, _ = _check_settings(args)
+    checks, _ = chosen_checks(args.checks, args.check)
     trained = train(args.kind, args.data, args.out, preset=args.preset, **keywords,
                     config=sets, budget=args.budget, checks=checks,
                     motor_time_constant=args.motor_time_constant,
                     announce=lambda line: sys.stdout.write(line + "\n"))
     sys.stdout.write(f"{trained.line} -> {trained.path}\n")
     if trained.curves is not None:
-        from rampnet.plots import plot_loss_curves
+        from rampnet.plots import plot_loss_curves  # matplotlib: ~0.5 s, only here
 
         png = Path(args.out).with_suffix(".loss.png")
         try:
@@ -527,17 +376,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except ValueError as exc:
             log.warning("no loss-curve plot: %s", exc)
     return EXIT_OK
-
-
-def _check_settings(args: argparse.Namespace):
-    """(rules, stored settings) of --checks / --check, or (None, None) where neither is given
-    (a trainer then re-runs the checks the dataset was imported with)."""
-    from rampnet.learning.check_profiles import parse_checks, rules_for, settings_of
-
-    if args.checks is None and not args.check:
-        return None, None
-    profile, overrides = args.checks or "default", parse_checks(args.check)
-    return rules_for(profile, overrides), settings_of(profile, overrides)
 
 
 def _pair(text: str | None, flag: str) -> tuple[float, float] | None:
@@ -554,10 +392,6 @@ def _pair(text: str | None, flag: str) -> tuple[float, float] | None:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from rampnet.learning.check_profiles import rules_for, settings_of
-    from rampnet.learning.log_import import import_logs, import_tables
-    from rampnet.quadrotor import hummingbird
-
     csvs, ulogs = args.csv or [], args.ulog or []
     if not csvs and not ulogs:
         raise ConfigError("import", "no log", "--csv FILE or --ulog FILE (each repeatable)")
@@ -600,35 +434,25 @@ def _cmd_import(args: argparse.Namespace) -> int:
         if not sep or not key:
             raise ConfigError("--holdout", args.holdout, "KEY=VALUE (a flight metadata field)")
         holdout = (key.strip(), value.strip())
-    rules, settings = _check_settings(args)
-    if rules is None:
-        rules, settings = rules_for("default"), settings_of("default", {})
+    rules, settings = chosen_checks(args.checks or "default", args.check)
     options = dict(thrust_curve=args.thrust_curve, rules=rules, velocity=args.velocity,
                    settings=settings, holdout=holdout)
     if ulogs:
-        from rampnet.learning.ulog_import import read_ulog
-        from rampnet.quadrotor.airframe_file import airframe_mapping
+        # ulog_import: read only by an import of PX4 logs (start-up of every other command)
+        from rampnet.learning.ulog_import import read_ulogs
 
-        keys = set(airframe_mapping(args.airframe))
-        tables, frames = [], []
-        for path in ulogs:
-            read = read_ulog(path, args.dt, airframe, window=window, command_range=rng,
-                             max_gap=args.max_gap, airframe_keys=keys, velocity=args.velocity)
-            tables += read.tables
-            frames.append(read.airframe)
-        if any(f != frames[0] for f in frames[1:]):
-            raise ConfigError("--ulog", [str(u) for u in ulogs], "logs of one vehicle (their "
-                              "CA_ROTOR parameters differ: import them separately)")
-        airframe = frames[0]
+        read = read_ulogs(ulogs, args.dt, airframe, field="--ulog", window=window,
+                          command_range=rng, max_gap=args.max_gap,
+                          airframe_keys=set(airframe_mapping(args.airframe)),
+                          velocity=args.velocity)
+        airframe = read.airframe
     if args.thrust_map is not None:
-        from rampnet.learning.thrust_map import load_thrust_map
-
         check_input(args.thrust_map, "--thrust-map")
         options["thrust_map"] = load_thrust_map(args.thrust_map, airframe)
     # read, cleaned, resampled, and the physical checks every trainer runs, in one pass
     # over every file (a short log may still be concatenated later: no minimum count here)
     if ulogs:  # the flights are on the grid already: the clock rules have nothing to judge
-        data, seen = import_tables(tables, args.dt, airframe, source="import", **options)
+        data, seen = import_tables(read.tables, args.dt, airframe, source="import", **options)
     else:
         data, seen = import_logs(csvs, args.dt, airframe, quat_order=args.quat_order,
                                  rate_frame=args.rate_frame, command_range=rng,
@@ -637,25 +461,8 @@ def _cmd_import(args: argparse.Namespace) -> int:
     if holdout:
         rest, held = data.split_by(*holdout)
         outputs = [(rest, args.out), (held, hold_out)]
-    vehicle = data.meta.get("thrust_map")
-    if vehicle is not None:
-        origin = (f"from {vehicle['from']}" if "from" in vehicle else
-                  f"fitted on {len(vehicle['fitted_on'])} training flight(s)")
-        sys.stdout.write(f"thrust map scale {vehicle['scale']:.4g} (one per vehicle, {origin}; "
-                         f"full command {max(vehicle['full_command_N']):.4g} N)"
-                         + (f", vertical residual {vehicle['residual_mps2']:.3g} m/s^2 RMS"
-                            if "residual_mps2" in vehicle else "") + "\n")
-    for flight in data.flights:
-        name = flight.get("csv") or flight.get("ulog")
-        said = []
-        if flight.get("thrust_scale_flight") is not None:
-            said.append(f"its own thrust map scale {flight['thrust_scale_flight']:.4g} "
-                        "(diagnostic)")
-        line = _counts_line(flight.get("check_counts") or {})
-        if line:
-            said.append(line)
-        if said:
-            sys.stdout.write(f"{name}: {', '.join(said)}\n")
+    for line in import_notes(data):
+        sys.stdout.write(line + "\n")
     for part, path in outputs:
         path = part.save(path)
         sys.stdout.write(f"{len(part)} transitions over T = {args.dt:g} s from "
@@ -666,30 +473,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _counts_line(counts: dict) -> str:
-    """What the import's checks did to one flight, in words ("" when nothing)."""
-    said = []
-    for key, words in (("held_rows_bridged", "held samples bridged"),
-                       ("held_rows_cropped", "held rows cropped at the end"),
-                       ("held_gap_steps_dropped", "steps over longer holes dropped"),
-                       ("idle_rows", "idle commands clipped to zero thrust"),
-                       ("dropped_static_rows", "static rows dropped"),
-                       ("dropped_time_consistency", "rows past the residual limits dropped"),
-                       ("dropped_attitude_kinematics", "attitude jumps dropped")):
-        if counts.get(key):
-            said.append(f"{counts[key]} {words}")
-    scale = counts.get("velocity_scale")
-    if scale is not None and abs(scale - 1.0) > 0.01:
-        said.append(f"velocities {scale:.4g} x the positions' derivative")
-    if counts.get("velocity") == "positions":
-        said.append("velocities from the positions")
-    return ", ".join(said)
-
-
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from rampnet.evaluation import evaluate_files, write_outputs
-    from rampnet.learning.evaluate import format_evaluation
-
     out = args.out or Path("runs") / f"evaluate-{args.data.stem}"
     check_output(out, "--out", folder=True)
     check_input(args.data, "--data")
@@ -712,7 +496,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_pid(args: argparse.Namespace) -> int:
-    from rampnet.pid_tune import tune_pid
+    from rampnet.pid_tune import tune_pid  # imports casadi: only tune-pid pays it
 
     check_output(args.out, "--out", folder=False)
     airframe = _airframe_of(args)
@@ -724,8 +508,6 @@ def _cmd_tune_pid(args: argparse.Namespace) -> int:
 
 
 def _preset_list(text: str) -> tuple[str, ...]:
-    from rampnet.sim import PRESETS
-
     names = tuple(v.strip() for v in text.split(",") if v.strip())
     bad = [n for n in names if n not in PRESETS]
     if not names or bad:
@@ -733,41 +515,6 @@ def _preset_list(text: str) -> tuple[str, ...]:
             f"--regimes: {bad[0] if bad else text!r} is not a plant preset; one or more of "
             + ", ".join(PRESETS))
     return names
-
-
-def check_sweep_config(path: Path) -> None:
-    """ConfigError unless ``path`` is a sweep's resolved configuration (what ``reproduce``
-    writes): readable, bounded JSON; its sections of the ``--overrides`` schema's types;
-    ``mode``, ``experiments``, ``seeds`` and the sweep's record of their kinds (a truncated or
-    wrong-typed config.json gave internal errors in --report-only)."""
-    from rampnet.experiments.paper import MODULES, RUN_KEYS, check_overrides
-
-    try:
-        cfg = read_json(path, "config.json", MAX_OVERRIDES_BYTES)
-    except (OSError, ValueError) as exc:
-        raise ConfigError("--out", str(path.parent), f"a sweep folder with a readable "
-                          f"config.json ({shorten(exc, 300)})") from None
-    why = None
-    if not isinstance(cfg, dict):
-        why = "a JSON object"
-    elif cfg.get("mode") not in ("quick", "full"):
-        why = f"mode quick or full, not {shorten(repr(cfg.get('mode')), 60)}"
-    elif not (isinstance(cfg.get("experiments"), list)
-              and all(isinstance(e, str) and e in MODULES for e in cfg["experiments"])):
-        why = f"experiments a list of {', '.join(MODULES)}"
-    elif not (isinstance(cfg.get("seeds"), list) and cfg["seeds"] and all(
-            isinstance(s, int) and not isinstance(s, bool) for s in cfg["seeds"])):
-        why = "seeds a list of integers"
-    elif not isinstance(cfg.get("sweep", {}), dict):
-        why = "sweep (the run's record) a JSON object"
-    else:
-        try:
-            check_overrides({k: v for k, v in cfg.items() if k not in RUN_KEYS})
-        except ConfigError as exc:
-            why = f"sections of the --overrides schema ({shorten(exc, 300)})"
-    if why:
-        raise ConfigError("--out", str(path.parent), f"a sweep folder whose config.json is "
-                          f"the configuration rampnet reproduce wrote: {why}")
 
 
 def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
@@ -787,8 +534,6 @@ def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from rampnet.experiments import SWEEP_FILES, reproduce, write_report
-
     check_output(args.out, "--out", folder=True, files=SWEEP_FILES)
     check_no_links(args.out, "--out")
     if args.address is not None and args.executor != "ray":  # no option silently ignored
@@ -810,16 +555,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if args.overrides is not None:
             check_input(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
             check_distinct({"--overrides": args.overrides}, {}, {"--out": args.out})
-            from rampnet.filekind import require_kind
-
-            require_kind(args.overrides, ("json",), "--overrides", "a JSON object file")
-            try:
-                overrides = read_json(args.overrides, "--overrides", MAX_OVERRIDES_BYTES)
-            except (OSError, ValueError) as exc:
-                raise ConfigError("--overrides", str(args.overrides),
-                                  f"a readable JSON file ({exc})") from None
-            if not isinstance(overrides, dict):
-                raise ConfigError("--overrides", str(args.overrides), "a JSON object")
+            overrides = read_overrides(args.overrides)
         airframe = _airframe_of(args)
         if airframe is not None:  # every collect and flight of the sweep on this vehicle
             if "airframe" in (overrides or {}):
@@ -831,7 +567,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             overrides = {**(overrides or {}), "regimes": list(args.regimes)}
         if args.plan:  # the tasks and their estimated cost; nothing runs, nothing written
             return _print_plan(args, overrides)
-        from rampnet.experiments.report import REPORT_MD
 
         sys.stdout.write(f"report:  {args.out / REPORT_MD} (written when the run ends; "
                          "progress on stderr)\n")
@@ -853,8 +588,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from rampnet.experiments.executors import verify_sweep
-
     folder = args.dir
     if not folder.is_dir():
         raise ConfigError("DIR", str(folder), "the folder of a sweep (rampnet reproduce --out)")
@@ -870,9 +603,6 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from rampnet.experiments.calibrate import (CALIBRATION_FILES, CalibrationConfig, calibrate,
-                                               quick_config)
-
     check_output(args.out, "--out", folder=True, files=CALIBRATION_FILES)
     args.backend = check_solver_cache(args.backend)
     airframe = _airframe_of(args)
@@ -945,6 +675,7 @@ class _ReadOnUse:
 
 
 def _adapt_methods() -> tuple[str, ...]:
+    # read on use (issue 32): ADAPT_METHODS reads the adaptation table, casadi and scipy
     from rampnet.control.settings import ADAPT_METHODS
 
     return ADAPT_METHODS
@@ -973,7 +704,6 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _split_lines(self, text: str, width: int) -> list[str]:
         # never at a hyphen: an option named in a help (--motor-time-constant) stays whole
-        import textwrap
 
         return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
                              break_on_hyphens=False)
@@ -1009,9 +739,6 @@ class _FieldsHelpParser(_Parser):
 
     def format_help(self) -> str:
         if self.fields_kind is not None and self.epilog is None:
-            from rampnet.presets import describe_fields
-            from rampnet.registry import train_config
-
             cls, presets = train_config(self.fields_kind)
             preset = self._option_string_actions["--preset"].default  # what a run gets
             self.epilog = (f"fields of {cls.__name__} (--set FIELD=VALUE): type and allowed "
@@ -1025,8 +752,6 @@ class _FieldsHelpParser(_Parser):
 def _add_check_arguments(p: argparse.ArgumentParser, trainer: bool = False) -> None:
     """--checks PROFILE and --check RULE=VALUE (docs/data-checks.md), alike in import and
     every trainer."""
-    from rampnet.learning.check_profiles import PROFILES
-
     p.add_argument("--checks", choices=tuple(PROFILES),
                    help="the data checks' profile (docs/data-checks.md): strict, default or "
                         "lenient" + ("; default: the settings the dataset was imported with, "
@@ -1037,8 +762,6 @@ def _add_check_arguments(p: argparse.ArgumentParser, trainer: bool = False) -> N
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from rampnet.presets import plain_text
-
     # the exit codes: the module's docstring after its first line, as plain text
     parser = _Parser(prog="rampnet", description="RAMP-Net (Sanyal & Roy, ICRA 2023): train "
                      "physics-informed dynamics models of a\nquadrotor, fly them in a "
@@ -1081,7 +804,6 @@ def build_parser() -> argparse.ArgumentParser:
                                      "function seed -> plant with reset(x0), step(u, duration), "
                                      "x and airframe (rampnet.sim.PlantProtocol); default "
                                      "rampnet's plant with --disturbances")
-    from rampnet.collect import DATASETS
 
     col.add_argument("--dataset", default="D", choices=DATASETS,
                      help="named dataset: D (the paper's: circles r = 3, 4 m at 0.5-1.75 m/s) "
@@ -1220,7 +942,6 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--quick", action="store_true", help="reduced grids, quick training "
                                                            "preset (the default)")
     size.add_argument("--full", action="store_true", help="the paper's grids and training")
-    from rampnet.experiments.paper import ALIASES, EXPERIMENTS, MAX_SEEDS
 
     rp.add_argument("--only", help="comma-separated subset of "
                                    f"{', '.join(EXPERIMENTS + tuple(ALIASES))} (default: all)")
@@ -1242,7 +963,6 @@ def build_parser() -> argparse.ArgumentParser:
                          '"mymodule:MyTrajectory", "speed": 2.0}]}}')
     _add_airframe_argument(rp, "the vehicle of every flight and dataset (or \"airframe\" in "
                                "--overrides: an Airframe.to_dict())")
-    from rampnet.experiments.paper import MAX_TASKS, MAX_TASKS_CEILING
 
     rp.add_argument("--max-tasks", type=_checked("--max-tasks", int,
                                                  lambda v: 1 <= v <= MAX_TASKS_CEILING,
@@ -1262,8 +982,6 @@ def build_parser() -> argparse.ArgumentParser:
                                        "(exit 0: nothing, 1: something)")
     ve.add_argument("dir", type=Path, metavar="DIR", help="the --out folder of rampnet reproduce")
     ve.set_defaults(func=_cmd_verify)
-
-    from rampnet.experiments.calibrate import METHODS
 
     ca = sub.add_parser("calibrate", help="search the plant quantities the paper leaves open "
                                           "against its Nominal-vs-Ideal rows (Nominal and Ideal "
@@ -1302,9 +1020,6 @@ def configure_logging(verbose: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
-    import threading
-
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose)

@@ -15,7 +15,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 from rampnet.errors import (FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed,
@@ -302,6 +302,55 @@ def same_airframe(given, recorded, what: str) -> None:
                           f"({recorded.name!r}); it differs in " + "; ".join(diffs))
 
 
+def user_plant(spec: str, seed: int, field: str = "plant"):
+    """The plant of your own factory ``spec`` (an import spec ``'module:factory'`` of a
+    function seed -> plant) for ``seed``; ConfigError naming ``field`` unless it is a
+    :class:`rampnet.sim.PlantProtocol` (reset(x0), step(u, duration), x, airframe)."""
+    from rampnet.importspec import user_factory
+    from rampnet.sim import PlantProtocol
+
+    plant = user_factory(spec, "plant factory", field)(seed)
+    if not isinstance(plant, PlantProtocol):
+        raise ConfigError(field, spec, "a factory seed -> plant with reset(x0), "
+                          "step(u, duration), x and airframe (rampnet.sim.PlantProtocol)")
+    return plant
+
+
+def on_plant(spec: FlightSpec, plant, what: str, *, adopt: bool) -> FlightSpec:
+    """``spec`` flown on a plant of your own: ``adopt`` - the flight takes the plant's
+    airframe (none was chosen for it); else the spec's airframe must be the plant's
+    (ConfigError ``airframe`` naming what differs; ``what`` names the plant in it)."""
+    if adopt:
+        return replace(spec, airframe=plant.airframe.to_dict())
+    same_airframe(spec.airframe_value, plant.airframe, what)
+    return spec
+
+
+#: the files whose presence marks a folder as holding a flight
+FLIGHT_OUTPUTS = ("summary.json", "flight.npz", "flight.png")
+
+
+def default_flight_folder(spec: FlightSpec, plant: str | None = None) -> Path:
+    """``runs/fly-CONTROLLER-TRAJECTORY-KEY``: KEY hashes the spec (its ``key()``, as a
+    sweep's flight folders do) and a plant's import spec ``plant``, so two flights of
+    different specs never share a default folder."""
+    folder = spec.trajectory.replace(":", "-").replace(".", "-")[:60]
+    key = spec.key() if not plant else hashlib.sha256(
+        f"{spec.key()}|plant={plant}".encode()).hexdigest()[:12]
+    return Path("runs") / f"fly-{spec.controller}-{folder}-{key}"
+
+
+def refuse_overwrite(out: str | Path, force: bool) -> None:
+    """A ConfigError (``--out``) when the folder ``out`` already holds a flight (one of
+    :data:`FLIGHT_OUTPUTS`), unless ``force``: runs never overwrite runs."""
+    out = Path(out)
+    held = [n for n in FLIGHT_OUTPUTS if (out / n).exists()]
+    if held and not force:
+        raise ConfigError("--out", str(out), f"a folder without a flight ({', '.join(held)} "
+                          "already there, from an earlier flight): pass --force to replace "
+                          "it, or another --out")
+
+
 def _settings_kwargs(mpc: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in mpc.items()}
 
@@ -472,3 +521,29 @@ def summary_table(rows: list[dict]) -> str:
     widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(header)]
     line = lambda cells: "  ".join(c.rjust(w) for c, w in zip(cells, widths))  # noqa: E731
     return "\n".join([line(header), line(["-" * w for w in widths]), *map(line, body)])
+
+
+def flight_notes(summary: dict) -> list[str]:
+    """The lines under a flight's table (:func:`summary_table`): the plant when it is the
+    user's, the adaptation's mode and counts, the tracking before and after a change of the
+    plant (m, s)."""
+    lines = []
+    if summary.get("plant_source"):
+        lines.append(f"plant: {summary['disturbances']} ({summary['plant_source']}; "
+                     "not rampnet's --disturbances)")
+    if summary.get("adapt", "off") != "off":
+        lines.append(f"adaptation: {summary['adapt']} ({summary.get('adapt_updates', 0)} "
+                     f"updates, {summary.get('adapt_resets', 0)} resets, "
+                     f"{summary.get('adapt_rejected', 0)} rejected, "
+                     f"{summary.get('adapt_clipped', 0)} clipped)")
+    if "change_time" in summary:
+        def m(key, unit="m"):
+            v = summary.get(key)
+            return "-" if v is None or v != v else f"{v:.4f} {unit}"
+        rec = summary.get("recovery_s")
+        recovered = ("not recovered by the end" if rec is None or rec != rec
+                     else f"recovered {rec:.2f} s after it")
+        lines.append(f"plant change at t = {summary['change_time']:g} s: RMSE before "
+                     f"{m('rmse_pre_change')}, after {m('rmse_post_change')}, worst error "
+                     f"{m('worst_transient')}, {recovered}")
+    return lines

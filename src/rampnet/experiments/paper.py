@@ -37,8 +37,11 @@ import difflib
 import math
 from dataclasses import dataclass
 from collections.abc import Callable
+from pathlib import Path
 
-from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, check_hidden
+from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, check_hidden, shorten
+from rampnet.fileio import read_json
+from rampnet.filekind import require_kind
 from rampnet.experiments.catalog import MODULES
 from rampnet.experiments.sweep import Task, collect_task, fly_task, train_task
 from rampnet.registry import MODEL_OF_CONTROLLER
@@ -320,6 +323,58 @@ def parse_only(text: str | None) -> list[str]:
 #: :func:`make_config` adds, and the sweep's own record (``sweep``: its result line, executor,
 #: machine and versions, written by :func:`rampnet.experiments.reproduce` when it ends)
 RUN_KEYS = ("mode", "experiments", "seeds", "sweep")
+
+
+#: largest --overrides file read, bytes (the full grids as JSON are ~5 kB)
+MAX_OVERRIDES_BYTES = 1 << 20
+
+
+def read_overrides(path: str | Path) -> dict:
+    """The JSON object of an ``--overrides`` file (not yet checked against the schema:
+    :func:`check_overrides`); ConfigError ``--overrides`` for a file that is not JSON, not
+    readable, or not an object."""
+    require_kind(path, ("json",), "--overrides", "a JSON object file")
+    try:
+        overrides = read_json(path, "--overrides", MAX_OVERRIDES_BYTES)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("--overrides", str(path), f"a readable JSON file ({exc})") from None
+    if not isinstance(overrides, dict):
+        raise ConfigError("--overrides", str(path), "a JSON object")
+    return overrides
+
+
+def check_sweep_config(path: Path) -> None:
+    """ConfigError unless ``path`` is a sweep's resolved configuration (what ``reproduce``
+    writes): readable, bounded JSON; its sections of the ``--overrides`` schema's types;
+    ``mode``, ``experiments``, ``seeds`` and the sweep's record of their kinds (a truncated or
+    wrong-typed config.json gave internal errors in --report-only). The errors name
+    ``--out`` (the sweep's folder)."""
+    try:
+        cfg = read_json(path, "config.json", MAX_OVERRIDES_BYTES)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("--out", str(path.parent), f"a sweep folder with a readable "
+                          f"config.json ({shorten(exc, 300)})") from None
+    why = None
+    if not isinstance(cfg, dict):
+        why = "a JSON object"
+    elif cfg.get("mode") not in ("quick", "full"):
+        why = f"mode quick or full, not {shorten(repr(cfg.get('mode')), 60)}"
+    elif not (isinstance(cfg.get("experiments"), list)
+              and all(isinstance(e, str) and e in MODULES for e in cfg["experiments"])):
+        why = f"experiments a list of {', '.join(MODULES)}"
+    elif not (isinstance(cfg.get("seeds"), list) and cfg["seeds"] and all(
+            isinstance(s, int) and not isinstance(s, bool) for s in cfg["seeds"])):
+        why = "seeds a list of integers"
+    elif not isinstance(cfg.get("sweep", {}), dict):
+        why = "sweep (the run's record) a JSON object"
+    else:
+        try:
+            check_overrides({k: v for k, v in cfg.items() if k not in RUN_KEYS})
+        except ConfigError as exc:
+            why = f"sections of the --overrides schema ({shorten(exc, 300)})"
+    if why:
+        raise ConfigError("--out", str(path.parent), f"a sweep folder whose config.json is "
+                          f"the configuration rampnet reproduce wrote: {why}")
 
 
 def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds: int = 1,

@@ -104,6 +104,17 @@ def settings_of(profile: str, overrides: dict | None) -> dict:
                                               for k, v in (overrides or {}).items()}}
 
 
+def chosen_checks(profile: str | None, items=None) -> tuple[DataRules | None, dict | None]:
+    """(rules, stored settings) of a profile name and ``RULE=VALUE`` items (``--checks``,
+    ``--check``: :func:`parse_checks`); (None, None) when neither is given (a trainer then
+    re-runs the checks the dataset was imported with, :func:`rules_of_dataset`; an import
+    takes the default profile)."""
+    if profile is None and not items:
+        return None, None
+    profile, overrides = profile or "default", parse_checks(items)
+    return rules_for(profile, overrides), settings_of(profile, overrides)
+
+
 def rules_of_dataset(data) -> tuple[DataRules, str]:
     """(rules, words) the dataset was imported with (``meta["checks"]``, or the first
     flight's), else the default profile."""
@@ -126,5 +137,5 @@ def describe(profile: str, overrides: dict | None) -> str:
     return ", ".join([profile] + extra)
 
 
-__all__ = ["PROFILES", "parse_checks", "rules_for", "settings_of", "rules_of_dataset",
-           "describe"]
+__all__ = ["PROFILES", "parse_checks", "rules_for", "settings_of", "chosen_checks",
+           "rules_of_dataset", "describe"]

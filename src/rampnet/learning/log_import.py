@@ -483,6 +483,54 @@ def _thrust_free_failures(probe: TransitionDataset, airframe: Airframe, rules: D
     return []
 
 
+#: the import's per-flight counts (``check_counts``) said in words, in this order
+COUNT_WORDS = (("held_rows_bridged", "held samples bridged"),
+               ("held_rows_cropped", "held rows cropped at the end"),
+               ("held_gap_steps_dropped", "steps over longer holes dropped"),
+               ("idle_rows", "idle commands clipped to zero thrust"),
+               ("dropped_static_rows", "static rows dropped"),
+               ("dropped_time_consistency", "rows past the residual limits dropped"),
+               ("dropped_attitude_kinematics", "attitude jumps dropped"))
+
+
+def counts_line(counts: dict) -> str:
+    """What the import's checks did to one flight (its ``check_counts``), in words ("" when
+    nothing): rows bridged, cropped or dropped, a velocity scale off 1 by over 1 %."""
+    said = [f"{counts[key]} {words}" for key, words in COUNT_WORDS if counts.get(key)]
+    scale = counts.get("velocity_scale")
+    if scale is not None and abs(scale - 1.0) > 0.01:
+        said.append(f"velocities {scale:.4g} x the positions' derivative")
+    if counts.get("velocity") == "positions":
+        said.append("velocities from the positions")
+    return ", ".join(said)
+
+
+def import_notes(data: TransitionDataset) -> list[str]:
+    """The lines that say what an import did: the vehicle's thrust map (its scale, where it
+    comes from, the full command's thrust in N, the vertical residual in m/s^2), then per
+    flight (named by its log) its own thrust map scale and :func:`counts_line`."""
+    lines = []
+    vehicle = data.meta.get("thrust_map")
+    if vehicle is not None:
+        origin = (f"from {vehicle['from']}" if "from" in vehicle else
+                  f"fitted on {len(vehicle['fitted_on'])} training flight(s)")
+        lines.append(f"thrust map scale {vehicle['scale']:.4g} (one per vehicle, {origin}; "
+                     f"full command {max(vehicle['full_command_N']):.4g} N)"
+                     + (f", vertical residual {vehicle['residual_mps2']:.3g} m/s^2 RMS"
+                        if "residual_mps2" in vehicle else ""))
+    for flight in data.flights:
+        said = []
+        if flight.get("thrust_scale_flight") is not None:
+            said.append(f"its own thrust map scale {flight['thrust_scale_flight']:.4g} "
+                        "(diagnostic)")
+        line = counts_line(flight.get("check_counts") or {})
+        if line:
+            said.append(line)
+        if said:
+            lines.append(f"{flight.get('csv') or flight.get('ulog')}: {', '.join(said)}")
+    return lines
+
+
 __all__ = ["LogTable", "read_flight_csv", "fit_thrust_map", "thrust_impulse",
            "check_log_kinematics", "import_log", "import_logs", "import_tables", "clean_table",
-           "table_dataset", "MAX_MAP_SCALE"]
+           "table_dataset", "counts_line", "import_notes", "MAX_MAP_SCALE"]

@@ -623,6 +623,22 @@ def _table(sig: _Signals, rotors: RotorSetup, grid, T, path, span, how, index,
     return LogTable(grid, x, u, kind, meta)
 
 
+def read_ulogs(paths, T: float, airframe: Airframe, *, field: str = "ulog",
+               **options) -> UlogFlights:
+    """Several PX4 logs of one vehicle: every log read (:func:`read_ulog`, ``options`` its
+    keywords), their flights in order, and the one airframe they were flown with;
+    ConfigError naming ``field`` when the logs' CA_ROTOR parameters give different
+    vehicles (import them separately). ``info``: ``{"logs": [each log's info]}``."""
+    reads = [read_ulog(path, T, airframe, **options) for path in paths]
+    if not reads:
+        raise ConfigError(field, [], "one PX4 log or more")
+    if any(r.airframe != reads[0].airframe for r in reads[1:]):
+        raise ConfigError(field, [str(u) for u in paths], "logs of one vehicle (their "
+                          "CA_ROTOR parameters differ: import them separately)")
+    return UlogFlights([t for r in reads for t in r.tables], reads[0].airframe,
+                       {"logs": [r.info for r in reads]})
+
+
 def import_ulog(path: str | os.PathLike, T: float, airframe: Airframe, *,
                 window: tuple[float, float] | None = None,
                 command_range: tuple[float, float] | None = None,
@@ -643,6 +659,6 @@ def import_ulog(path: str | os.PathLike, T: float, airframe: Airframe, *,
     return data, read.airframe
 
 
-__all__ = ["read_ulog", "import_ulog", "rotor_setup", "RotorSetup", "UlogFlights",
+__all__ = ["read_ulog", "read_ulogs", "import_ulog", "rotor_setup", "RotorSetup", "UlogFlights",
            "px4_to_ours_quat", "ned_to_ours", "frd_to_flu", "VELOCITY_SOURCES",
            "MAV_QUADROTOR", "SPARSE_FACTOR", "GAP_STEPS", "TOPICS"]
