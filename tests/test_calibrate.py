@@ -167,6 +167,9 @@ def test_search_recovers_a_known_setting_from_its_own_nominal_row(tmp_path):
                                        **flights), out=tmp_path)
     assert grid.best["setting"] == {**known, "noise": list(known["noise"])}
     assert grid.best["distance"] == 0.0
+    assert grid.line() == (f"calibrate: 4 settings ({grid.flown} flown) in {grid.wall_s:.1f} s; "
+                           "chosen distance 0.000; nominal row (paper) circle "
+                           f"{grid.best['row']['circle']:.2f} ({target['circle']:g})")
     rows = sorted(r["distance"] for r in grid.evaluations)
     assert len(rows) == 4 and rows[1] > 0.05  # the other settings are told apart
     # coordinate descent is local: started one axis away it walks there; started at the

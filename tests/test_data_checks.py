@@ -387,3 +387,18 @@ def test_the_degraded_flight_imports_with_velocities_from_the_positions(flight, 
     # 20 ms): the steps around it are dropped, still a few rows
     assert counts["velocity_scale"] == pytest.approx(1.0, abs=0.01)
     assert len(RESETS) <= counts["dropped_time_consistency"] <= 3 * len(RESETS)
+
+
+def test_chosen_checks_are_the_profile_and_items_or_none():
+    """chosen_checks: (None, None) when neither --checks nor --check is given (a trainer then
+    re-runs the dataset's own); else rules_for / settings_of of the profile (default:
+    "default") and the parsed items."""
+    from rampnet.learning.check_profiles import chosen_checks, settings_of
+
+    assert chosen_checks(None, None) == (None, None) == chosen_checks(None, [])
+    rules, settings = chosen_checks(None, ["max_bad_fraction=0.2"])
+    assert rules == rules_for("default", {"max_bad_fraction": 0.2})
+    assert settings == settings_of("default", {"max_bad_fraction": 0.2})
+    assert chosen_checks("strict", None) == (rules_for("strict"), settings_of("strict", {}))
+    with pytest.raises(ConfigError, match="--checks"):
+        chosen_checks("loose", None)

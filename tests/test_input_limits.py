@@ -397,7 +397,7 @@ def test_the_config_a_finished_sweep_writes_is_a_sweep_config(tmp_path):
     """--report-only refused every finished sweep: its config.json carries the run's record
     (``sweep``) beside the grids, which the type check did not know. The keys a run writes
     are one tuple (paper.RUN_KEYS); a record of the wrong type is still refused."""
-    from rampnet.cli import check_sweep_config
+    from rampnet.experiments.paper import check_sweep_config
     from rampnet.errors import ConfigError
     from rampnet.experiments.paper import make_config
 

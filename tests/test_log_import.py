@@ -536,3 +536,41 @@ def test_import_without_an_airframe_says_which_vehicle_it_assumed(clean_log, tmp
         assert main(["import", "--csv", str(csv), "--dt", "0.05", "--airframe", str(frame),
                      "--out", str(tmp_path / "D2.npz")]) == 0
     assert not any("no --airframe" in r.getMessage() for r in caplog.records)
+
+
+def test_the_airframe_is_a_required_value_of_the_library_import(tmp_path):
+    """No silent Hummingbird in the library (issue 33): from_log refuses a missing vehicle by
+    name, import_log has no default; the CLI's default is its own, said in a warning."""
+    t = 0.01 * np.arange(21)
+    x = np.tile(np.r_[0, 0, 1, 1, 0, 0, 0, np.zeros(6)], (21, 1))
+    u = np.full((21, 4), AF.mass * AF.gravity / 4)
+    with pytest.raises(ConfigError, match="airframe = None"):
+        TransitionDataset.from_log(t, x, u, 0.05, None)
+    with pytest.raises(TypeError, match="airframe"):
+        import_log(_csv(tmp_path / "a.csv", t, x, u), 0.05)  # noqa - the missing argument
+    assert len(TransitionDataset.from_log(t, x, u, 0.05, AF)) == 4
+
+
+def test_import_notes_say_the_thrust_map_and_each_flights_counts():
+    """import_notes: the vehicle's thrust map line, then one line per flight with counts
+    (in COUNT_WORDS' order), none for a flight with nothing to say."""
+    from types import SimpleNamespace
+
+    from rampnet.learning.log_import import COUNT_WORDS, counts_line, import_notes
+
+    counts = {key: i + 1 for i, (key, _) in enumerate(COUNT_WORDS)}
+    assert counts_line(counts) == ", ".join(f"{i + 1} {w}" for i, (_, w) in
+                                            enumerate(COUNT_WORDS))
+    assert counts_line({"velocity_scale": 1.005}) == ""
+    assert counts_line({"velocity_scale": 1.135, "velocity": "positions"}) == (
+        "velocities 1.135 x the positions' derivative, velocities from the positions")
+    data = SimpleNamespace(
+        meta={"thrust_map": {"scale": 0.9, "fitted_on": [0, 1], "full_command_N": [5.0, 6.0],
+                             "residual_mps2": 0.25}},
+        flights=[{"csv": "a.csv", "thrust_scale_flight": 0.91,
+                  "check_counts": {"idle_rows": 3}}, {"csv": "b.csv", "check_counts": {}}])
+    assert import_notes(data) == [
+        "thrust map scale 0.9 (one per vehicle, fitted on 2 training flight(s); full command "
+        "6 N), vertical residual 0.25 m/s^2 RMS",
+        "a.csv: its own thrust map scale 0.91 (diagnostic), 3 idle commands clipped to zero "
+        "thrust"]

@@ -36,3 +36,27 @@ def test_a_spec_for_a_model_takes_its_vehicle_step_and_lag(tmp_path):
     assert result.summary["status"] == "ok"
     assert result.log.config["controller_config"]["model"]["actuator"][
         "motor_time_constant"] == 0.02
+
+
+def test_rampnet_fly_follows_a_model_through_for_model(tmp_path):
+    """One way to follow a model: the spec of ``rampnet fly --model M`` is
+    FlightSpec.for_model's (airframe, N, the trained lag in the MPC settings), and its
+    refusals are named as the options."""
+    from rampnet import cli
+
+    heavy = replace(AF, name="heavy", mass=1.5 * AF.mass)
+    path = KnodeModel(heavy, 0.1, zero_weights(8),
+                      header={"training": {"actuator": {"motor_time_constant": 0.02}}}
+                      ).save(tmp_path / "k.safetensors")
+
+    def spec_of(*argv):
+        args = cli.build_parser().parse_args(["fly", "--controller", "knode-mpc", "--model",
+                                              str(path), "--duration", "5", *argv])
+        return cli._flight_spec(args, cli._airframe_of(args))
+
+    assert spec_of() == FlightSpec.for_model(path, "knode-mpc", horizon=1.0, duration=5.0)
+    assert spec_of().mpc["motor_time_constant"] == 0.02 and spec_of().N == 10
+    with pytest.raises(ConfigError, match="--nodes"):
+        spec_of("--nodes", "20")
+    with pytest.raises(ConfigError, match="--horizon"):
+        spec_of("--horizon", "1.05")

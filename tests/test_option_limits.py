@@ -182,3 +182,23 @@ def test_the_documented_keys_are_the_schema():
     block = text.split("<!-- overrides-keys -->")[1]
     documented = sorted(re.findall(r"^\| `([a-z0-9_.A-Z]+)` \|", block, flags=re.M))
     assert documented == schema_keys()
+
+
+def test_read_overrides_from_python_refuses_what_is_not_a_json_object(tmp_path):
+    """experiments.paper.read_overrides: the file's JSON object, as json.loads reads it;
+    not JSON or not an object is refused by --overrides, another kind of file by its kind."""
+    from rampnet.errors import ModelFileError
+    from rampnet.experiments.paper import read_overrides
+
+    good = {"fig4": {"speeds": [1.0, 2.0]}, "regimes": ["paper"]}
+    path = tmp_path / "o.json"
+    path.write_text(json.dumps(good))
+    assert read_overrides(path) == json.loads(path.read_text()) == good
+    for text, match in (("[1, 2]", "a JSON object"), ("{nope", "readable JSON")):
+        path.write_text(text)
+        with pytest.raises(ConfigError, match=f"--overrides.*{match}"):
+            read_overrides(path)
+    npz = tmp_path / "o.npz"
+    npz.write_bytes(b"PK\x03\x04" + b"\x00" * 26)
+    with pytest.raises(ModelFileError, match="--overrides .*not a JSON object file"):
+        read_overrides(npz)

@@ -147,3 +147,30 @@ def test_the_output_folder_itself_may_be_a_link(tmp_path):
     store = ResultStore(tmp_path / "alias")
     store.append({"key": "a", "status": "ok", "stop_reason": "completed"})
     assert (real / RESULTS_JSONL).is_file()
+
+
+def test_the_path_checks_work_from_python_and_name_the_value(tmp_path):
+    """rampnet.pathcheck, as a library: each refusal names the flag it is given (a
+    parameter's name from Python); every spelling of one file is the same file."""
+    from rampnet.errors import ConfigError
+    from rampnet.pathcheck import check_distinct, check_input, check_output
+
+    src = tmp_path / "in.npz"
+    src.write_bytes(b"x" * 10)
+    check_input(src, "data")
+    with pytest.raises(ConfigError, match="data .*at most 5 bytes"):
+        check_input(src, "data", max_bytes=5)
+    with pytest.raises(ConfigError, match="data .*regular file"):
+        check_input(tmp_path, "data")
+    with pytest.raises(ConfigError, match="out .*a file name"):
+        check_output(tmp_path, "out", folder=False)
+    with pytest.raises(ConfigError, match="out .*whose folders can be made"):
+        check_output(src / "under" / "a-file.npz", "out", folder=False)
+    check_output(tmp_path / "new" / "D.npz", "out", folder=False)
+    for other in _same_file_spellings(tmp_path, src, ".npz"):
+        with pytest.raises(ConfigError, match="out .*an output never replaces an input"):
+            check_distinct({"data": src}, {"out": other})
+    with pytest.raises(ConfigError, match="b .*two outputs"):
+        check_distinct({}, {"a": tmp_path / "o.npz", "b": tmp_path / "." / "o.npz"})
+    with pytest.raises(ConfigError, match="data .*outside the output folder"):
+        check_distinct({"data": src}, {}, {"out": tmp_path})

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from rampnet.cli import default_flight_folder, main
+from rampnet.cli import main
 from rampnet.fileio import atomic_write
-from rampnet.flightspec import FlightSpec
+from rampnet.flightspec import FlightSpec, default_flight_folder
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "rampnet"
 
@@ -270,3 +270,35 @@ def test_files_get_the_permissions_of_the_umask(umask, tmp_path):
         os.umask(old)
     for name in ("a.bin", "results.jsonl"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o666 & ~umask, name
+
+
+def test_a_folder_holding_a_flight_is_refused_from_python_too(tmp_path):
+    """flightspec.refuse_overwrite: any one of FLIGHT_OUTPUTS marks a flight; --force (or
+    an empty folder) lets it through."""
+    from rampnet.errors import ConfigError
+    from rampnet.flightspec import FLIGHT_OUTPUTS, refuse_overwrite
+
+    refuse_overwrite(tmp_path, force=False)  # empty: nothing to refuse
+    for name in FLIGHT_OUTPUTS:
+        folder = tmp_path / name.replace(".", "-")
+        folder.mkdir()
+        (folder / name).write_text("x")
+        with pytest.raises(ConfigError, match=f"{name} already there"):
+            refuse_overwrite(folder, force=False)
+        refuse_overwrite(folder, force=True)
+
+
+def test_flight_notes_say_the_users_plant_the_adaptation_and_the_change():
+    """flight_notes: nothing for a plain flight; a line each for the user's plant, the
+    adaptation's counts and the plant change (an unmeasured value as "-")."""
+    from rampnet.flightspec import flight_notes
+
+    assert flight_notes({"adapt": "off"}) == []
+    lines = flight_notes({"plant_source": "custom: m.P", "disturbances": "custom: m:p",
+                          "adapt": "observer", "adapt_updates": 7, "change_time": 5.0,
+                          "rmse_pre_change": 0.01, "rmse_post_change": float("nan"),
+                          "recovery_s": None})
+    assert lines[0] == "plant: custom: m:p (custom: m.P; not rampnet's --disturbances)"
+    assert lines[1] == "adaptation: observer (7 updates, 0 resets, 0 rejected, 0 clipped)"
+    assert lines[2] == ("plant change at t = 5 s: RMSE before 0.0100 m, after -, worst error "
+                        "-, not recovered by the end")

@@ -437,3 +437,27 @@ def test_px4_mixer_order_by_layout(layout, positions, want):
     frame = Airframe(name=layout, mass=0.7, rotor_positions=positions, rotor_spin=spin,
                      k_drag=0.016)
     assert _mixer_order(frame, "x.ulg") == want
+
+
+def test_read_ulogs_joins_the_flights_of_one_vehicle_and_refuses_two(simulated, tmp_path):
+    """Several logs: every flight in order (each log's tables as read_ulog reads it alone)
+    and the one airframe; logs whose CA_ROTOR parameters give different vehicles refused."""
+    from dataclasses import replace
+
+    from rampnet.learning.ulog_import import read_ulogs
+
+    d = simulated
+    t, x, u = _rows_of(d)
+    a = flight_as_ulog(tmp_path / "a.ulg", t, x, u, d.airframe)
+    b = flight_as_ulog(tmp_path / "b.ulg", t, x, u, d.airframe, start_us=5_000_000)
+    both = read_ulogs([a, b], d.dt, d.airframe)
+    alone = [read_ulog(p, d.dt, d.airframe) for p in (a, b)]
+    assert both.airframe == alone[0].airframe == alone[1].airframe
+    assert len(both.tables) == sum(len(r.tables) for r in alone) == 2
+    for got, want in zip(both.tables, [tb for r in alone for tb in r.tables]):
+        np.testing.assert_array_equal(got.x, want.x)
+        np.testing.assert_array_equal(got.inputs, want.inputs)
+    stronger = replace(d.airframe, rotor_max_thrust=tuple(1.2 * d.airframe.max_thrusts))
+    c = flight_as_ulog(tmp_path / "c.ulg", t, x, np.minimum(u, stronger.max_thrusts), stronger)
+    with pytest.raises(ConfigError, match="--ulog.*logs of one vehicle"):
+        read_ulogs([a, c], d.dt, d.airframe, field="--ulog")

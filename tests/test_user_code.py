@@ -78,3 +78,29 @@ def test_collect_height_sets_the_training_flights_hover_height(tmp_path):
 
     z = TransitionDataset.load(out).x[:, 2]
     assert abs(np.median(z) - 2.5) < 0.1
+
+
+def test_a_users_plant_from_python_is_checked_and_sets_the_flights_airframe(tmp_path,
+                                                                            monkeypatch):
+    """flightspec.user_plant builds the factory's plant for a seed (refused unless a
+    PlantProtocol); on_plant adopts its airframe, or refuses a flight chosen for another."""
+    from dataclasses import replace
+
+    import pytest
+
+    from rampnet.errors import ConfigError
+    from rampnet.flightspec import FlightSpec, on_plant, user_plant
+    from rampnet.quadrotor import hummingbird
+
+    _module(tmp_path, monkeypatch, "userplants_e")
+    (tmp_path / "userplants_f.py").write_text("def not_a_plant(seed):\n    return seed\n")
+    plant = user_plant("userplants_e:make_windy", 3, "--plant")
+    assert plant.airframe == hummingbird()
+    with pytest.raises(ConfigError, match="--plant.*PlantProtocol"):
+        user_plant("userplants_f:not_a_plant", 0, "--plant")
+    heavy = replace(hummingbird(), name="heavy", mass=1.0)
+    spec = FlightSpec(airframe=heavy.to_dict())
+    assert on_plant(spec, plant, "plant P", adopt=True).airframe_value == hummingbird()
+    with pytest.raises(ConfigError, match="plant P.*mass"):
+        on_plant(spec, plant, "plant P", adopt=False)
+    assert on_plant(FlightSpec(), plant, "plant P", adopt=False) == FlightSpec()

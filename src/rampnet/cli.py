@@ -611,12 +611,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             "airframe": None if airframe is None else airframe.to_dict()}
     cfg = quick_config(**opts) if args.quick else CalibrationConfig(**opts)
     result = calibrate(cfg, out=args.out, progress=True)
-    best = result.best
-    row = ", ".join(f"{t} {best['row'][t]:.2f} ({cfg.target[t]:g})" for t in cfg.trajectories)
     sys.stdout.write(read_text(args.out / "calibration.md", "calibration.md") + "\n")
-    sys.stdout.write(f"calibrate: {len(result.evaluations)} settings ({result.flown} flown) in "
-                     f"{result.wall_s:.1f} s; chosen distance {best['distance']:.3f}; nominal "
-                     f"row (paper) {row}\n-> {args.out / 'calibration.json'}\n")
+    sys.stdout.write(f"{result.line()}\n-> {args.out / 'calibration.json'}\n")
     return EXIT_OK
 
 

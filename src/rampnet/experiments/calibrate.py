@@ -291,6 +291,16 @@ class CalibrationResult:
     wall_s: float
     flown: int                 # evaluations flown in this run (the rest came from the cache)
 
+    def line(self) -> str:
+        """One line: the settings evaluated (and flown), the wall time (s), the chosen
+        setting's distance and its nominal row beside the paper's (RMSE ratios)."""
+        best, cfg = self.best, self.config
+        row = ", ".join(f"{t} {best['row'][t]:.2f} ({cfg.target[t]:g})"
+                        for t in cfg.trajectories)
+        return (f"calibrate: {len(self.evaluations)} settings ({self.flown} flown) in "
+                f"{self.wall_s:.1f} s; chosen distance {best['distance']:.3f}; nominal row "
+                f"(paper) {row}")
+
 
 #: the search's evaluations, one checksummed row per setting (a ResultStore file)
 EVALUATIONS_JSONL = "evaluations.jsonl"
