@@ -20,13 +20,12 @@ import threading
 import time
 from pathlib import Path
 
-# every module below is read by the parser (build_parser) or is as light (each adds < 10 ms
-# and none of torch, scipy, casadi, matplotlib: tests/test_startup.py); the few that cost
-# more are imported by the command that needs them, with the reason beside the import
+# every module below is read by the parser (build_parser) anyway, or adds < 3 ms to the
+# start-up of every command (none of torch, scipy, casadi, matplotlib: tests/test_startup.py);
+# those that cost more are imported by the command that needs them, the reason beside each
 from rampnet.collect import DATASETS, CollectConfig, collect
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, SEED_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
-from rampnet.evaluation import evaluate_files, write_outputs
 from rampnet.experiments import SWEEP_FILES, reproduce, write_report
 from rampnet.experiments.calibrate import (CALIBRATION_FILES, METHODS, CalibrationConfig, calibrate,
                                            quick_config)
@@ -34,7 +33,6 @@ from rampnet.experiments.executors import verify_sweep
 from rampnet.experiments.paper import (ALIASES, EXPERIMENTS, MAX_OVERRIDES_BYTES, MAX_SEEDS,
                                        MAX_TASKS, MAX_TASKS_CEILING, check_sweep_config,
                                        read_overrides)
-from rampnet.experiments.report import REPORT_MD
 from rampnet.experiments.store import SweepLock
 from rampnet.fileio import check_no_links, json_text, read_text
 from rampnet.flightspec import (FLIGHT_OUTPUTS, FlightSpec, default_flight_folder, flight_notes,
@@ -44,9 +42,6 @@ from rampnet.flightspec import (FLIGHT_OUTPUTS, FlightSpec, default_flight_folde
 from rampnet.importspec import user_factory
 from rampnet.learning.check_profiles import PROFILES, chosen_checks
 from rampnet.learning.dataset import TransitionDataset
-from rampnet.learning.evaluate import format_evaluation
-from rampnet.learning.log_import import import_logs, import_notes, import_tables
-from rampnet.learning.thrust_map import load_thrust_map
 from rampnet.pathcheck import check_distinct, check_input, check_output
 from rampnet.presets import describe_fields, parse_assignments, plain_text
 from rampnet.quadrotor import hummingbird, load_airframe
@@ -392,6 +387,10 @@ def _pair(text: str | None, flag: str) -> tuple[float, float] | None:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
+    # the import's modules cost ~25 ms of every command's start-up: only import pays
+    from rampnet.learning.log_import import import_logs, import_notes, import_tables
+    from rampnet.learning.thrust_map import load_thrust_map
+
     csvs, ulogs = args.csv or [], args.ulog or []
     if not csvs and not ulogs:
         raise ConfigError("import", "no log", "--csv FILE or --ulog FILE (each repeatable)")
@@ -474,6 +473,10 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    # the evaluation's modules cost ~11 ms of every command's start-up: only evaluate pays
+    from rampnet.evaluation import evaluate_files, write_outputs
+    from rampnet.learning.evaluate import format_evaluation
+
     out = args.out or Path("runs") / f"evaluate-{args.data.stem}"
     check_output(out, "--out", folder=True)
     check_input(args.data, "--data")
@@ -567,6 +570,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             overrides = {**(overrides or {}), "regimes": list(args.regimes)}
         if args.plan:  # the tasks and their estimated cost; nothing runs, nothing written
             return _print_plan(args, overrides)
+
+        from rampnet.experiments.report import REPORT_MD  # ~16 ms of start-up: only here
 
         sys.stdout.write(f"report:  {args.out / REPORT_MD} (written when the run ends; "
                          "progress on stderr)\n")

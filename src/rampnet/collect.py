@@ -22,6 +22,10 @@ import numpy as np
 from rampnet.errors import ConfigError, check_seed
 from rampnet.learning.dataset import TransitionDataset
 from rampnet.progress import track
+from rampnet.flightspec import FlightSpec, MAX_EXTENT_M, MAX_SPEED, resolve_values
+from rampnet.trajectories import trajectory_factory, trajectory_parameters
+from rampnet.quadrotor.params import Airframe
+from rampnet.sim import PlantProtocol
 
 log = logging.getLogger(__name__)
 
@@ -64,9 +68,6 @@ class CollectConfig:
     plant: dict | None = None
 
     def __post_init__(self) -> None:
-        from rampnet.flightspec import resolve_values
-        from rampnet.trajectories import trajectory_factory, trajectory_parameters
-
         trajectory_factory(self.trajectory)  # a known name or an importable spec
         if self.trajectory_seed is not None:
             if (isinstance(self.trajectory_seed, bool) or not isinstance(self.trajectory_seed, int)
@@ -80,7 +81,6 @@ class CollectConfig:
                                  "airframe": self.airframe})
         object.__setattr__(self, "airframe", values["airframe"])
         object.__setattr__(self, "plant", values["plant"])
-        from rampnet.flightspec import MAX_EXTENT_M, MAX_SPEED
 
         for name, top, unit in (("radii", MAX_EXTENT_M, "m"), ("speeds", MAX_SPEED, "m/s")):
             values = tuple(getattr(self, name))
@@ -129,8 +129,6 @@ class CollectConfig:
 
     def flight_spec(self, i: int, radius: float, speed: float, airframe: dict):
         """The :class:`~rampnet.flightspec.FlightSpec` of grid flight ``i`` on ``airframe``."""
-        from rampnet.flightspec import FlightSpec
-
         base_seed = (self.trajectory_seed if self.trajectory_seed is not None
                      else _default_seed(self.trajectory))
         return FlightSpec(
@@ -225,7 +223,6 @@ class ExcitedController:
 
 def default_plant_factory(config: CollectConfig):
     """``seed -> Plant``: rampnet's plant of ``config.airframe`` and ``config.plant``, 500 Hz."""
-    from rampnet.quadrotor.params import Airframe
     from rampnet.sim import Disturbances, Plant
 
     airframe = Airframe.from_dict(config.airframe)
@@ -236,8 +233,6 @@ def default_plant_factory(config: CollectConfig):
 def _default_seed(trajectory: str) -> int | None:
     """The ``seed`` default of a seeded reference's factory (None when it takes none)."""
     import inspect
-
-    from rampnet.trajectories import trajectory_factory
 
     param = inspect.signature(trajectory_factory(trajectory)).parameters.get("seed")
     return None if param is None or param.default is inspect.Parameter.empty else param.default
@@ -259,7 +254,6 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             dataset's meta says ``"plant": "custom"``).
     """
     from rampnet.flight import fly
-    from rampnet.sim import PlantProtocol
 
     custom = plant_factory is not None
     plant_factory = plant_factory if custom else default_plant_factory(config)

@@ -13,6 +13,11 @@ from pathlib import Path
 
 from rampnet.errors import ConfigError
 from rampnet.learning.evaluate import NOMINAL, UNITS, Evaluation, evaluate_models
+from rampnet.quadrotor.params import Airframe, airframe_differences
+from rampnet.safefile import header_of
+from rampnet.learning.dataset import TransitionDataset
+from rampnet.registry import load_model, motor_time_constant_of
+from rampnet.fileio import atomic_write
 
 
 def model_names(paths: list[Path]) -> list[str]:
@@ -31,9 +36,6 @@ def model_names(paths: list[Path]) -> list[str]:
 def check_model_against(model_file: Path, data, data_path) -> None:
     """Refuse a model file made for another airframe or step T than the dataset's, naming
     what differs (before loading it)."""
-    from rampnet.quadrotor.params import Airframe, airframe_differences
-    from rampnet.safefile import header_of
-
     header = header_of(model_file)
     try:
         recorded, T = Airframe.from_dict(header["airframe"]), float(header["T"])
@@ -52,9 +54,6 @@ def check_model_against(model_file: Path, data, data_path) -> None:
 def evaluate_files(data_path, model_paths, horizon_s: float = 0.5, by: str | None = None
                    ) -> tuple[Evaluation, dict[str, str]]:
     """(:class:`Evaluation`, ``{name: kind}``) of model files on dataset ``data_path``."""
-    from rampnet.learning.dataset import TransitionDataset
-    from rampnet.registry import load_model, motor_time_constant_of
-
     data = TransitionDataset.load(data_path)
     paths = [Path(p) for p in model_paths]
     models, kinds, lags = {}, {}, {}
@@ -70,7 +69,6 @@ def evaluate_files(data_path, model_paths, horizon_s: float = 0.5, by: str | Non
 def write_outputs(ev: Evaluation, out: Path, kinds: dict | None = None,
                   source: dict | None = None) -> tuple[Path, Path]:
     """``out/evaluate.json`` and ``out/evaluate.png``, written atomically."""
-    from rampnet.fileio import atomic_write
     from rampnet.plots import plot_horizon_errors
 
     out = Path(out)

@@ -19,6 +19,7 @@ import numpy as np
 
 from rampnet.filekind import (MAX_JSON_DEPTH, READ_MAX_BYTES, SpecialFileError,  # noqa: F401
                               loads_json, open_regular, read_bytes, read_json, read_text)
+from rampnet.errors import ConfigError
 
 
 def arrays_sha256(*arrays: np.ndarray) -> str:
@@ -47,8 +48,6 @@ def check_no_links(folder: str | os.PathLike, flag: str = "output folder") -> No
     truncate, a file outside the folder): a ConfigError naming the link and its target.
     The folder itself may be a link (the user's choice of where it lives); a missing
     folder holds nothing. Nothing is followed while looking."""
-    from rampnet.errors import ConfigError
-
     top = Path(folder)
     if not top.is_dir():
         return

@@ -18,9 +18,18 @@ import time
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+from rampnet.control.settings import MpcSettings
 from rampnet.errors import (FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError, check_seed,
                             same_step)
 from rampnet.fileio import atomic_write_text, json_text
+from rampnet.importspec import user_factory
+from rampnet.quadrotor.params import Airframe, airframe_differences, hummingbird
+from rampnet.registry import make_controller, method
+from rampnet.safefile import header_of, trained_lag
+from rampnet.sim.disturbances import PRESETS, Disturbances
+from rampnet.sim.protocol import PlantProtocol
+from rampnet.trajectories import (check_feasibility, make_trajectory, trajectory_factory,
+                                  trajectory_parameters)
 
 log = logging.getLogger(__name__)
 
@@ -74,9 +83,6 @@ class FlightSpec:
     oracle_feedforward: bool = True
 
     def __post_init__(self) -> None:
-        from rampnet.registry import method
-        from rampnet.trajectories import trajectory_factory
-
         row = method(self.controller)  # a known controller
         trajectory_factory(self.trajectory)  # a known name or an importable spec
         check_flight_scalars(self.to_dict())
@@ -117,9 +123,6 @@ class FlightSpec:
         MPC's ``motor_time_constant``). ConfigError names what disagrees; ``fields``: the
         spec's other fields. A file without a model header is passed on unread (loading it
         when the flight is built says why)."""
-        from rampnet.quadrotor.params import Airframe
-        from rampnet.safefile import header_of, trained_lag
-
         mpc = dict(fields.pop("mpc", None) or {})
         try:
             header = header_of(model_file)
@@ -141,15 +144,11 @@ class FlightSpec:
     @property
     def airframe_value(self):
         """The :class:`rampnet.quadrotor.Airframe` that flies (and that the model is for)."""
-        from rampnet.quadrotor.params import Airframe
-
         return Airframe.from_dict(self.airframe)
 
     @property
     def disturbance_value(self):
         """The plant's :class:`rampnet.sim.Disturbances` (what Ideal MPC's oracle knows)."""
-        from rampnet.sim import Disturbances
-
         return Disturbances.from_dict(self.plant)
 
     @property
@@ -162,8 +161,6 @@ class FlightSpec:
     @property
     def settings(self):
         """The :class:`rampnet.control.MpcSettings` of an MPC controller."""
-        from rampnet.control.settings import MpcSettings
-
         return MpcSettings(**_settings_kwargs(self.mpc))
 
     def build(self, plant=None, gains=None) -> "BuiltFlight":
@@ -174,9 +171,7 @@ class FlightSpec:
         PidGains` for the PID instead of ``model_file``. Raises InfeasibleReferenceError
         before building a reference the airframe cannot fly, unless ``allow_infeasible``.
         """
-        from rampnet.registry import make_controller
-        from rampnet.sim import Plant
-        from rampnet.trajectories import check_feasibility
+        from rampnet.sim import Plant  # the plant's module imports casadi: only a flight pays
 
         airframe = self.airframe_value
         trajectory = self.build_trajectory()
@@ -212,8 +207,6 @@ class FlightSpec:
         """The reference: ``speed``, ``height``, ``radius``, ``duration`` go to the factory's
         parameters of those names (one it lacks must keep FlightSpec's default, else
         ConfigError), ``seed`` to a factory that takes one, then ``trajectory_params``."""
-        from rampnet.trajectories import make_trajectory, trajectory_parameters
-
         named, any_kw = trajectory_parameters(self.trajectory)
         params = {}
         defaults = {f.name: f.default for f in fields(FlightSpec)}
@@ -294,8 +287,6 @@ def thrust_limits_note(model_file, airframe) -> str | None:
 def same_airframe(given, recorded, what: str) -> None:
     """Refuse a vehicle ``given`` that is not the one ``what`` was made for, naming what
     differs (:func:`rampnet.quadrotor.params.airframe_differences`)."""
-    from rampnet.quadrotor.params import airframe_differences
-
     diffs = airframe_differences(recorded, given)
     if diffs:
         raise ConfigError("airframe", given.name, f"the airframe {what} was made for "
@@ -306,9 +297,6 @@ def user_plant(spec: str, seed: int, field: str = "plant"):
     """The plant of your own factory ``spec`` (an import spec ``'module:factory'`` of a
     function seed -> plant) for ``seed``; ConfigError naming ``field`` unless it is a
     :class:`rampnet.sim.PlantProtocol` (reset(x0), step(u, duration), x, airframe)."""
-    from rampnet.importspec import user_factory
-    from rampnet.sim import PlantProtocol
-
     plant = user_factory(spec, "plant factory", field)(seed)
     if not isinstance(plant, PlantProtocol):
         raise ConfigError(field, spec, "a factory seed -> plant with reset(x0), "
@@ -358,8 +346,6 @@ def _settings_kwargs(mpc: dict) -> dict:
 def resolve_airframe(frame: dict | None) -> dict:
     """An airframe value in full (``Airframe.to_dict()``), from a dict of its fields or None
     (the Hummingbird, the one default of every run)."""
-    from rampnet.quadrotor.params import Airframe, hummingbird
-
     return (hummingbird() if frame is None else Airframe.from_dict(dict(frame))).to_dict()
 
 
@@ -369,9 +355,6 @@ def resolve_values(spec: dict) -> dict:
     a full :meth:`Disturbances.to_dict`; ``mpc`` as every :class:`MpcSettings` field, from
     ``horizon``, ``N``, ``backend`` and the given ``mpc`` entries (which must agree with them).
     ConfigError names a bad value. Idempotent."""
-    from rampnet.control.settings import MpcSettings
-    from rampnet.sim import PRESETS, Disturbances
-
     label = spec.get("disturbances", "paper")
     if spec.get("plant") is None:
         if label not in PRESETS:
@@ -447,6 +430,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
         in m, ``solve_ms_*``, ``failures``, ...), ``log`` (the :class:`FlightLog`), and the
         paths written (``log_path``, ``plot_path``; None without ``out_dir`` or ``plot``).
     """
+    # casadi (flight) and the metrics' DTW (~0.1 s): paid by a flight, not by who plans one
     from rampnet.flight import fly
     from rampnet.metrics import change_metrics, flight_metrics
 
@@ -485,7 +469,7 @@ def run_flight(spec: FlightSpec, out_dir: str | Path | None = None, progress: bo
         out.mkdir(parents=True, exist_ok=True)
         log_path = log.save(out / "flight.npz")
         if plot:
-            from rampnet.plots import plot_flight
+            from rampnet.plots import plot_flight  # matplotlib: ~0.5 s, only to draw
 
             plot_path = plot_flight(log, out / "flight.png")
         atomic_write_text(out / "summary.json", json_text(summary, indent=2))

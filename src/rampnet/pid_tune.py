@@ -28,6 +28,7 @@ import numpy as np
 from rampnet.control.pid import PidGains
 from rampnet.errors import ConfigError
 from rampnet.fileio import atomic_write_text, json_text
+from rampnet.flight import fly
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +43,6 @@ def score_gains(gains: PidGains, flights=TRAINING_FLIGHTS, disturbances: str = "
                 airframe: dict | None = None) -> tuple[float, list[float]]:
     """Mean position RMSE (m) of ``gains`` over the training ``flights`` (radius, speed) of
     the vehicle ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird)."""
-    from rampnet.flight import fly
     from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
 

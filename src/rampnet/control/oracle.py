@@ -21,6 +21,7 @@ import numpy as np
 
 from rampnet.quadrotor.params import Airframe
 from rampnet.sim import Disturbances, plant_airframe, plant_ode
+from rampnet.errors import ConfigError
 
 __all__ = ["OracleReference", "oracle_drag_force", "oracle_reference"]
 
@@ -87,7 +88,6 @@ def oracle_reference(trajectory, t, airframe: Airframe, dist: Disturbances,
     """
     from scipy.interpolate import CubicHermiteSpline
 
-    from rampnet.errors import ConfigError
     from rampnet.trajectories import ReferenceSample, flat_to_reference
     from rampnet.trajectories.flatness import tilt_yaw_rate
 

@@ -26,6 +26,7 @@ from rampnet.experiments.paper import (EXPERIMENTS, MAX_TASKS, build_plan, make_
 from rampnet.experiments.store import (LOCK_FILE, RESULTS_CSV, RESULTS_JSONL, ResultStore,
                                        SweepLock, SweepLocked, load_results)
 from rampnet.experiments.sweep import Task, run_task
+from rampnet.benchreport import machine_line
 
 #: the files :func:`reproduce` writes at the top of its folder (checked before any work:
 #: one of them a folder would fail after the sweep); report.md and headline.md are
@@ -75,7 +76,6 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
             if report:  # what finished is stored: report it before giving up
                 write_report(out)
             raise
-        from rampnet.benchreport import machine_line
         from rampnet.experiments.report import versions
 
         cfg["sweep"] = {"line": result.line(), "executor": executor, "workers": workers,

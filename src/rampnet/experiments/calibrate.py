@@ -41,6 +41,9 @@ from rampnet.errors import ConfigError
 from rampnet.fileio import atomic_write_text, json_text
 from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
 from rampnet.experiments.store import ROW_CHECKSUM, ResultStore, SweepLock
+from rampnet.flightspec import FlightSpec, resolve_airframe
+from rampnet.trajectories import TRAJECTORIES
+from rampnet.sim import Disturbances
 
 _logger = logging.getLogger(__name__)
 
@@ -103,9 +106,6 @@ class CalibrationConfig:
     airframe: dict | None = None
 
     def __post_init__(self) -> None:
-        from rampnet.flightspec import resolve_airframe
-        from rampnet.trajectories import TRAJECTORIES
-
         object.__setattr__(self, "airframe", resolve_airframe(self.airframe))
 
         if not isinstance(self.space, dict) or set(self.space) != set(SPACE):
@@ -203,8 +203,6 @@ def _canon(axis: str, v):
 def setting_disturbances(setting: dict):
     """The :class:`rampnet.sim.Disturbances` of a setting: the ``paper`` preset with the
     setting's noise, gusts, drag scale, mean-wind scale, motor asymmetry and voltage noise."""
-    from rampnet.sim import Disturbances
-
     s = {k: _canon(k, setting[k]) for k in SPACE}
     base = Disturbances.preset("paper")
     reading, std = s["noise"]
@@ -256,7 +254,6 @@ def fly_rmse(controller: str, dist, trajectory: str, speed: float, cfg: Calibrat
     """Position RMSE (m) of one flight of ``controller`` on the plant ``dist`` (nan when the
     flight did not finish)."""
     from rampnet.flight import fly
-    from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
 
     spec = FlightSpec(controller=controller, trajectory=trajectory, speed=speed,

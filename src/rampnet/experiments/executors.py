@@ -31,6 +31,8 @@ from rampnet.experiments.store import ResultStore, SweepLock, audit, is_final, l
 from rampnet.experiments.sweep import Task, run_task
 from rampnet.progress import progress as progress_of
 from rampnet.warnsummary import said_once
+from rampnet.blas import limit_threads
+from rampnet.reaper import start_reaper
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +105,6 @@ def _worker_init(threads: int, main_pid: int | None = None) -> None:
         watch_parent(main_pid)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
-    from rampnet.blas import limit_threads
 
     global _LIMITER
     _LIMITER = limit_threads(threads)
@@ -184,8 +185,6 @@ class _RayBackend:
             if address:
                 ray.init(address=address, log_to_driver=False)
             else:  # a local Ray of this process: its processes end with it, SIGKILL too
-                from rampnet.reaper import start_reaper
-
                 self.reaper = start_reaper()
                 # "local": a new Ray of its own, never one that runs here already (without
                 # it ray.init joins the machine's running cluster and refuses num_cpus)

@@ -5,6 +5,11 @@ import numpy as np
 
 from rampnet.benchreport import time_call
 from rampnet.blas import limit_threads
+from rampnet.errors import ConfigError, check_hidden, check_seed
+from rampnet.integrators import euler_step, rk4_step
+from rampnet.learning.dataset import synthetic_dataset
+from rampnet.quadrotor.dynamics import nominal_ode
+from rampnet.quadrotor.params import hummingbird
 
 
 def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 128), N: int = 20,
@@ -17,8 +22,6 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     :class:`rampnet.models.pinn.PinnModel`; ``ramp-net linearize N`` is the value + Jacobian
     pass of N stages that the MPC does per iteration. Same method as ``bench/bench_latency.py``.
     """
-    from rampnet.errors import ConfigError, check_hidden, check_seed
-
     hidden = check_hidden("table3.hidden", hidden)  # before any weight is allocated
     for name, v, lo, hi in (("repeats", repeats, 1, 10**6), ("N", N, 1, 200)):
         if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
@@ -29,12 +32,8 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     import torch
     from scipy.integrate import solve_ivp
 
-    from rampnet.integrators import euler_step, rk4_step
-    from rampnet.learning.dataset import synthetic_dataset
     from rampnet.models.pinn import PinnModel
     from rampnet.models.pinn_net import PinnNet
-    from rampnet.quadrotor.dynamics import nominal_ode
-    from rampnet.quadrotor.params import hummingbird
 
     with limit_threads(1):  # the paper's one-thread timings
         af = hummingbird()

@@ -44,7 +44,9 @@ from rampnet.fileio import read_json
 from rampnet.filekind import require_kind
 from rampnet.experiments.catalog import MODULES
 from rampnet.experiments.sweep import Task, collect_task, fly_task, train_task
-from rampnet.registry import MODEL_OF_CONTROLLER
+from rampnet.registry import CONTROLLERS, MODEL_OF_CONTROLLER, train_config
+from rampnet.sim import PRESETS
+from rampnet.flightspec import resolve_airframe
 
 EXPERIMENTS = tuple(MODULES)
 #: ``--only`` also accepts the table names of experiments that share a sweep
@@ -111,8 +113,6 @@ def _dataclass_fields(kind: str) -> dict:
     elif kind == "flight":
         from rampnet.flightspec import FlightSpec as cls
     else:
-        from rampnet.registry import train_config
-
         cls, _ = train_config(kind.split(":", 1)[1])
     hints = typing.get_type_hints(cls)
     out = {}
@@ -184,9 +184,6 @@ def _with_fields(value, kind: str) -> tuple:
 
 #: choices of some string values, by key (a grid key, wherever it is)
 def _choices() -> dict[str, tuple]:
-    from rampnet.registry import CONTROLLERS
-    from rampnet.sim import PRESETS
-
     return {"methods": tuple(CONTROLLERS), "regimes": tuple(PRESETS),
             "disturbances": tuple(PRESETS), "controller": tuple(CONTROLLERS),
             "train_preset": ("paper", "quick", "fast")}
@@ -395,8 +392,6 @@ def make_config(mode: str = "quick", only: list[str] | str | None = None, seeds:
         else:
             cfg[key] = value
     if cfg.get("airframe") is not None:  # the vehicle of every dataset and flight, a value
-        from rampnet.flightspec import resolve_airframe
-
         frame = resolve_airframe(cfg["airframe"])
         cfg["airframe"] = frame
         cfg["collect"] = {**cfg.get("collect", {}), "airframe": frame}

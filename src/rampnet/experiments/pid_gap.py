@@ -17,6 +17,9 @@ import time
 from dataclasses import dataclass
 
 from rampnet.control.settings import TABLE_I_Q
+from rampnet.flightspec import FlightSpec
+from rampnet.progress import track
+from rampnet.sim import Disturbances
 
 #: (trajectory, max speed m/s) flown for every cell, r = 3 m, seed 0
 FLIGHTS = (("circle", 2.5), ("circle", 5.0), ("lemniscate", 2.5))
@@ -54,7 +57,6 @@ def fly_variant(v: Variant, regime, trajectory: str, speed: float, seed: int = 0
     """RMSE (m) of one flight of variant ``v`` on plant ``regime`` (a preset name or a
     :class:`rampnet.sim.Disturbances`)."""
     from rampnet.flight import fly
-    from rampnet.flightspec import FlightSpec
     from rampnet.metrics import flight_metrics
 
     label, plant = (regime, None) if isinstance(regime, str) else ("custom", regime.to_dict())
@@ -72,7 +74,6 @@ def gap_table(regimes=("paper", "calibrated"), variants=VARIANTS, flights=FLIGHT
               progress: bool = False) -> dict:
     """``{variant label: {regime: mean RMSE (m)}}`` over ``flights``."""
     cells = [(v, r) for v in variants for r in regimes]
-    from rampnet.progress import track
 
     out: dict = {}
     for v, r in track(cells, progress, "pid-gap", "cell"):
@@ -87,8 +88,6 @@ def oracle_bound(regimes=("paper", "calibrated"), flights=FLIGHTS) -> dict:
     ``flights``), thrust noise and everything deterministic unchanged.  A plant without those
     processes is what an oracle that knew their whole future realisation would face."""
     from dataclasses import replace
-
-    from rampnet.sim import Disturbances
 
     base = Variant("ideal", "ideal-mpc")
     out = {}

@@ -30,6 +30,7 @@ from rampnet.errors import STILL_IMPROVING_TAIL, ConfigError
 from rampnet.experiments.store import RESULTS_CSV, RESULTS_JSONL, audited_results
 from rampnet.fileio import atomic_write_text, read_json, read_text
 from rampnet.registry import LABEL
+from rampnet.benchreport import machine_line
 
 CONFIG_JSON = "config.json"
 REPORT_MD = "report.md"
@@ -233,8 +234,6 @@ def write_report(out_dir, rows: list[dict] | None = None) -> Path:
     """Write ``report.md``, ``appendix.md`` (and the figures) for the sweep in ``out_dir``:
     its rows are ``rows`` if given, else the audited ``results.jsonl``, else (a folder of
     committed results without one) ``results.csv``, said so in the report."""
-    from rampnet.benchreport import machine_line
-
     out = Path(out_dir)
     cfg = read_json(out / CONFIG_JSON, CONFIG_JSON)
     plan = build_plan(cfg)

@@ -29,9 +29,12 @@ import os
 import socket
 from pathlib import Path
 
-from rampnet.errors import NORMAL_STOPS, RampnetError
+from rampnet.errors import NORMAL_STOPS, ConfigError, RampnetError
 from rampnet.fileio import (atomic_write, file_sha256, open_nofollow, open_regular, pid_alive,
                             read_text, rename, restore_nonfinite, strict_value)
+from rampnet.flightlog import FlightLog
+from rampnet.flightspec import FlightSpec
+from rampnet.trajectories import check_feasibility
 
 log = logging.getLogger(__name__)
 
@@ -311,7 +314,6 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
                     f"{os.path.relpath(summary_path, out_dir)}")
     if not recompute:
         return None
-    from rampnet.flightlog import FlightLog
     from rampnet.metrics import flight_metrics
 
     try:
@@ -380,8 +382,6 @@ def load_plan(out_dir: str | os.PathLike) -> dict[str, dict] | None:
     """``{key: task dict}`` of the sweep's ``tasks.json`` (None where there is none); a
     ConfigError names a plan that is not one (not a regular file, too large, not JSON, a
     task whose kind and params do not hash to its key)."""
-    from rampnet.errors import ConfigError
-
     path = Path(out_dir) / "tasks.json"
     if not os.path.lexists(path):
         return None
@@ -433,9 +433,6 @@ def unprovable(row: dict, plan: dict | None = None) -> str | None:
             return (f"{UNVERIFIABLE}{name} = {row[name]!r}, but its task has {value!r}")
     if kind == "fly" and status == "infeasible":
         try:
-            from rampnet.flightspec import FlightSpec
-            from rampnet.trajectories import check_feasibility
-
             spec = FlightSpec(**{**task["params"]["spec"], "controller": "nominal-mpc",
                                  "model_file": None})
             feasible = check_feasibility(spec.build_trajectory(), spec.airframe_value).feasible

@@ -30,11 +30,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rampnet.blas import limit_threads
-from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError
+from rampnet.errors import FLIGHT_DURATION_MAX, ConfigError, InfeasibleReferenceError
 from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, stable_hash,
                                       task_fields)
-from rampnet.registry import MODEL_OF_CONTROLLER, MODEL_SUFFIX, train_config
+from rampnet.registry import (MODEL_OF_CONTROLLER, MODEL_SUFFIX, resolve_train_config,
+                              train_config, train_model)
 from rampnet.warnsummary import counted_warnings, held_log_warnings
+from rampnet.flightspec import FlightSpec, check_flight_scalars, resolve_values
+from rampnet.collect import CollectConfig
+from rampnet.experiments.latency import latency_table
+from rampnet.trajectories import check_feasibility
+from rampnet.learning.dataset import TransitionDataset
 
 log = logging.getLogger(__name__)
 
@@ -81,20 +87,16 @@ def flight_params(**overrides) -> dict:
     Validation waits for the flight: a controller that this installation lacks then gives
     a ``skipped`` row rather than stopping the whole sweep at planning time.
     """
-    from rampnet.flightspec import FlightSpec
-
     names = [f.name for f in dataclasses.fields(FlightSpec)]
     bad = set(overrides) - set(names)
     if bad:
         raise ValueError(f"unknown FlightSpec fields {sorted(bad)}; known: {names}")
-    from rampnet.flightspec import resolve_values
 
     out = {f.name: f.default for f in dataclasses.fields(FlightSpec)}
     out.update(overrides)
     d = out.get("duration")
     if d is not None and not (isinstance(d, (int, float)) and 0 < d <= FLIGHT_DURATION_MAX):
         raise ConfigError("duration", d, f"None or a flight time in (0, {FLIGHT_DURATION_MAX:g}] s")
-    from rampnet.flightspec import check_flight_scalars
 
     check_flight_scalars(out)  # bounded at planning, before any work starts
     for name in ("radius", "speed", "height"):
@@ -128,8 +130,6 @@ def seed_matters(spec: dict) -> bool:
 
 
 def collect_task(seed: int = 0, **config) -> Task:
-    from rampnet.collect import CollectConfig
-
     cfg = CollectConfig(seed=seed, **config)
     return Task("collect", {"config": cfg.to_dict()})
 
@@ -145,8 +145,6 @@ def train_task(model: str, data: Task, preset: str, motor_time_constant: float |
     after (and takes dt from) ``data``. ``motor_time_constant``: the rotor lag the model learns
     behind (s, ``"airframe"`` or ``"identified"``: :func:`rampnet.registry.train`); in the
     params (and key) only when not 0."""
-    from rampnet.registry import resolve_train_config
-
     cfg = resolve_train_config(model, preset, progress=False, **opts)
     key = data.key if getattr(cfg, "reads_data", True) else None
     params = {"model": model, "data": key, "config": cfg.to_dict()}
@@ -200,8 +198,6 @@ def find_train_model():
     """
     target = os.environ.get("RAMPNET_TRAIN_MODEL")
     if not target:
-        from rampnet.registry import train_model
-
         return train_model, None
     module, _, name = target.partition(":")
     try:
@@ -242,8 +238,6 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         elif task.kind == "train":
             row.update(_run_train(task, out_dir))
         elif task.kind == "latency":
-            from rampnet.experiments.latency import latency_table
-
             row.update(status="ok", latency=latency_table(**task.params))
     except KeyboardInterrupt:
         raise
@@ -316,9 +310,6 @@ def _run_train(task: Task, out_dir: Path) -> dict:
 
 
 def _feasibility(spec: dict):
-    from rampnet.flightspec import FlightSpec
-    from rampnet.trajectories import check_feasibility
-
     # the reference exactly as the flight builds it (trajectory_seed, trajectory_params, a
     # user's trajectory) on the spec's airframe; the controller and model are checked when
     # flying
@@ -327,7 +318,6 @@ def _feasibility(spec: dict):
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
-    from rampnet.errors import InfeasibleReferenceError
     from rampnet.flightspec import FlightSpec, run_flight
 
     spec = dict(task.params["spec"])
@@ -350,7 +340,6 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
     identified = None
     if task.params.get("lag_from") is not None:
         from rampnet.learning.actuator_data import identify_motor_time_constant
-        from rampnet.learning.dataset import TransitionDataset
 
         path = data_path(out_dir, task.params["lag_from"])
         inputs.update(file_digests(out_dir, [path]))

@@ -25,7 +25,7 @@ import numpy as np
 from rampnet.errors import ConfigError, ModelFileError, ShapeError
 from rampnet.fileio import arrays_sha256, atomic_write, open_regular, read_text
 from rampnet.filekind import require_kind
-from rampnet.quadrotor.dynamics import NU, NX, STATE_LAYOUT
+from rampnet.quadrotor.dynamics import NU, NX, STATE_LAYOUT, nominal_ode
 from rampnet.quadrotor.params import Airframe, airframe_mismatch
 from rampnet.quadrotor.quaternion import rotvec_to_quat
 
@@ -464,8 +464,7 @@ def synthetic_dataset(n: int, dt: float, airframe: Airframe, seed: int = 0,
     [-speed, speed]^3, body rates in [-rate, rate]^3; thrusts are hover thrust times a factor in
     [1 - thrust_spread, 1 + thrust_spread], clipped to [0, T_max].
     """
-    from rampnet.integrators import rk4
-    from rampnet.quadrotor.dynamics import nominal_ode
+    from rampnet.integrators import rk4  # ~5 ms of every command's start-up: paid here
 
     rng = np.random.default_rng(seed)
     x = np.zeros((n, NX))

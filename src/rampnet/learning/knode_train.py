@@ -37,6 +37,8 @@ from rampnet.learning.trained import Trained, epochs_trained
 from rampnet.models.knode import DEFAULT_WIDTH, N_IN, N_OUT, KnodeModel, network_inputs
 from rampnet.quadrotor.dynamics import nominal_ode
 from rampnet.quadrotor.params import Airframe
+from rampnet.integrators import rk4
+from rampnet.models.nominal import NominalModel
 
 
 #: what the validation loss (and the training loss) measures
@@ -74,8 +76,6 @@ class KnodeNet(torch.nn.Module):
 def hybrid_step(net: KnodeNet, airframe: Airframe, x: torch.Tensor, u: torch.Tensor,
                 dt: float, substeps: int = 1) -> torch.Tensor:
     """RK4 over dt of ``nominal_ode + g`` in torch."""
-    from rampnet.integrators import rk4
-
     def f(xx, uu):
         g = net(xx, uu)
         pad = torch.zeros(g.shape[:-1] + (7,), dtype=g.dtype)
@@ -86,8 +86,6 @@ def hybrid_step(net: KnodeNet, airframe: Airframe, x: torch.Tensor, u: torch.Ten
 
 def residual_targets(data: TransitionDataset) -> np.ndarray:
     """Finite-difference estimate (M, 6) of the residual: (x_{k+1} - nominal RK4)/T on v, w."""
-    from rampnet.models.nominal import NominalModel
-
     pred = NominalModel(data.airframe, data.dt).step(data.x, data.u)
     r = (data.x_next - pred) / data.dt
     return np.concatenate([r[:, 7:10], r[:, 10:13]], axis=1)
@@ -169,7 +167,6 @@ def _train(cfg: KnodeTrainConfig, dataset: TransitionDataset, airframe: Airframe
     history, stopped = end.history, end.stopped
     epochs_run = len(history["epoch"])
     best.restore()
-    from rampnet.models.nominal import NominalModel
 
     e = (NominalModel(airframe, T).step(val_ds.x, val_ds.u) - val_ds.x_next) * (1.0 / s)
     val_nominal = float((e * e).sum(axis=1).mean())  # the loss at g = 0, in float64

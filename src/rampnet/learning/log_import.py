@@ -33,8 +33,10 @@ from rampnet.learning.thrust_map import (MAX_MAP_SCALE, apply_map, fit_thrust_ma
 from rampnet.learning.dataset import (MAX_CSV_BYTES, TransitionDataset, check_columns,
                                       check_comments, csv_rows)
 from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
-                                       kinematic_hint, validate_dataset)
+                                       implied_body_rates, kinematic_hint, validate_dataset)
 from rampnet.quadrotor.params import Airframe
+from rampnet.quadrotor.quaternion import quat_rotate_inverse
+from rampnet.learning.log_clean import bridge_held, steps_over, velocity_from_positions
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +72,6 @@ class LogTable:
 
 def _quat_from_world_rates(q: np.ndarray, w: np.ndarray) -> np.ndarray:
     """World-frame rates (K, 3) -> body rates: R(q)^T w."""
-    from rampnet.quadrotor.quaternion import quat_rotate_inverse
-
     return np.stack(quat_rotate_inverse(q.T, w.T), axis=1)
 
 
@@ -172,8 +172,6 @@ def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dic
     dt = np.diff(t)
     kin = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], dt)
     if kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel:
-        from rampnet.learning.validate import implied_body_rates
-
         err = np.linalg.norm(implied_body_rates(q[:-1], q[1:], dt)
                              - 0.5 * (x[:-1, 10:13] + x[1:, 10:13]), axis=1)
         raise ConfigError("log: rule 'attitude_kinematics'", round(kin["rel"], 3),
@@ -377,8 +375,6 @@ def clean_table(table: LogTable, rules: DataRules, velocity: str = "logged"):
     """A log's rows cleaned before resampling: (t, x, u, held) with held samples bridged and
     velocities derived (:mod:`rampnet.learning.log_clean`; ``held`` its counts). ConfigError
     for NaN inputs, times that do not increase, too many held rows."""
-    from rampnet.learning.log_clean import bridge_held, velocity_from_positions
-
     if velocity not in ("logged", "positions"):
         raise ConfigError("--velocity", velocity, "logged or positions")
     bad = ~np.isfinite(table.inputs).all(axis=1)
@@ -413,8 +409,6 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
     (:meth:`TransitionDataset.from_log`), the grid steps over a hole longer than
     ``rules.max_held_gap`` dropped. The counts are in the flight's metadata
     (``check_counts``). Not the physical checks (:func:`import_tables`)."""
-    from rampnet.learning.log_clean import steps_over
-
     rules = rules or DataRules()
     thrust_curve = 1.0 if thrust_curve is None else thrust_curve  # refuse_unused: not given
     t, x, u, held = clean_table(table, rules, velocity)
@@ -429,7 +423,6 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
                 else f"t = {tk:.6g} s")
 
     if table.input_kind == "command" and thrust_map is not None:
-
         meta["thrust_map"] = thrust_map
         meta["thrust_scale_flight"] = flight_scale(t, x, u, airframe, thrust_map["curve"])
         u = apply_map(thrust_map, u, airframe)

@@ -27,6 +27,7 @@ import torch
 
 from rampnet.errors import NORMAL_STOPS, STILL_IMPROVING_TAIL, TrainingIncomplete
 from rampnet.learning.train_configs import MAX_EVAL
+from rampnet.progress import progress
 
 
 
@@ -245,8 +246,6 @@ class BestWeights:
 def progress_bar(enabled: bool, total: int, desc: str):
     """Epochs on stderr (:func:`rampnet.progress.progress`: a bar on a terminal, else lines
     with counts and an ETA), or None when ``enabled`` is False."""
-    from rampnet.progress import progress
-
     return progress(enabled, total, desc, "epoch")
 
 

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from rampnet.errors import ConfigError
-from rampnet.learning.log_import import LogTable
+from rampnet.learning.log_import import LogTable, import_tables
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -650,8 +650,6 @@ def import_ulog(path: str | os.PathLike, T: float, airframe: Airframe, *,
     (:func:`rampnet.learning.log_import.import_tables`: cleaning, one thrust map for the
     flights with commands, the physical checks; ``options`` are its keywords, e.g.
     ``rules``, ``thrust_map``, ``thrust_curve``, ``holdout``)."""
-    from rampnet.learning.log_import import import_tables
-
     read = read_ulog(path, T, airframe, window=window, command_range=command_range,
                      max_gap=max_gap, airframe_keys=airframe_keys, velocity=velocity)
     data, _ = import_tables(read.tables, T, read.airframe, velocity=velocity,

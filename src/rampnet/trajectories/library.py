@@ -19,7 +19,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 
 from rampnet.errors import ConfigError, ShapeError
-from rampnet.importspec import load_object
+from rampnet.importspec import call_user, load_object
 from rampnet.quadrotor.params import Airframe
 from rampnet.trajectories.base import ReferenceSample, Trajectory
 from rampnet.trajectories.flatness import ATTITUDES, flat_to_reference, tilt_yaw_rate
@@ -542,8 +542,6 @@ def make_trajectory(name: str, **params) -> Trajectory:
             raise ConfigError(f"trajectory.{key}", value,
                               f"a parameter of {name!r}: one of {', '.join(allowed)}")
     if isinstance(name, str) and ":" in name:  # a user's factory: its errors are theirs
-        from rampnet.importspec import call_user
-
         trajectory = call_user(factory, name, "trajectory", **params)
     else:
         trajectory = factory(**params)

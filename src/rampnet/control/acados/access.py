@@ -11,6 +11,7 @@ import numpy as np
 
 from rampnet.control.acados.batch import address, batch_lib
 from rampnet.control.acados.build import default_cache_root
+from rampnet.errors import ShapeError
 
 if TYPE_CHECKING:  # pragma: no cover
     from acados.acados_template import AcadosOcpSolver
@@ -33,8 +34,6 @@ class _ParamSetter:
     def __call__(self, P: np.ndarray, first_stage: int = 0) -> None:
         P = np.ascontiguousarray(P, dtype=np.float64)
         if P.ndim != 2 or P.shape[1] != self.np:
-            from rampnet.errors import ShapeError
-
             raise ShapeError("P", P.shape, f"(stages, {self.np})")
         base = P.ctypes.data
         if self.batch is not None:
@@ -151,8 +150,6 @@ def set_iterate(solver: "AcadosOcpSolver", xs: np.ndarray, us: np.ndarray) -> No
     xs = np.asarray(xs, dtype=np.float64)
     us = np.asarray(us, dtype=np.float64)
     if xs.shape != (acc.N + 1, acc.nx) or us.shape != (acc.N, acc.nu):
-        from rampnet.errors import ShapeError
-
         bad, shape, want = (("xs", xs.shape, (acc.N + 1, acc.nx)) if xs.shape != (acc.N + 1, acc.nx)
                             else ("us", us.shape, (acc.N, acc.nu)))
         raise ShapeError(bad, shape, str(want))
@@ -212,8 +209,6 @@ def set_tracking_data(solver: "AcadosOcpSolver", x0: np.ndarray, Y: np.ndarray,
     acc = _in_access(solver)
     x0, Y, y_e = np.asarray(x0), np.asarray(Y), np.asarray(y_e)
     if x0.shape != (acc.nx,) or Y.shape != (acc.N, acc.ny) or y_e.shape != (acc.nx,):
-        from rampnet.errors import ShapeError
-
         raise ShapeError("x0/Y/y_e", (x0.shape, Y.shape, y_e.shape),
                          f"({acc.nx},), ({acc.N}, {acc.ny}), ({acc.nx},)")
     acc.x0[:] = x0

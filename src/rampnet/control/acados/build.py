@@ -19,6 +19,7 @@ from rampnet.control.acados.env import (
     AcadosUnavailableError, _quiet, acados_version, setup_environment)
 from rampnet import native
 from rampnet.fileio import file_lock, file_sha256, read_text
+from rampnet.errors import ConfigError
 
 if TYPE_CHECKING:  # pragma: no cover
     from acados.acados_template import AcadosOcp, AcadosOcpSolver
@@ -235,8 +236,6 @@ def build_solver(ocp: "AcadosOcp", cache_root: Path | str | None = None) -> "Aca
     setup_environment()
     name = ocp.model.name
     if not name or not name.isidentifier():
-        from rampnet.errors import ConfigError
-
         raise ConfigError("ocp.model.name", name, "a C identifier (letters, digits, _)")
     digest = ocp_hash(ocp)
     root = Path(cache_root).expanduser() if cache_root is not None else default_cache_root()

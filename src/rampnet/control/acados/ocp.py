@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rampnet.control.acados.env import _quiet, setup_environment
+from rampnet.errors import ConfigError, ShapeError
 
 if TYPE_CHECKING:  # pragma: no cover
     import casadi
@@ -55,15 +56,11 @@ def pack_reduced_params(F0: np.ndarray, J: np.ndarray, z: np.ndarray,
     n, nx = F0.shape
     nz = z.shape[1]
     if J.shape != (n, nx, nz) or z.shape != (n, nz):
-        from rampnet.errors import ShapeError
-
         raise ShapeError("F0/J/z", (F0.shape, J.shape, z.shape),
                          f"(N, {nx}), (N, {nx}, nz), (N, nz)")
     if out is None:
         out = np.empty((n, nx + nx * nz + nz))
     elif out.shape != (n, nx + nx * nz + nz) or out.dtype != np.float64:
-        from rampnet.errors import ShapeError
-
         raise ShapeError("out", out.shape, f"({n}, {nx + nx * nz + nz}) float64")
     out[:, :nx] = F0
     jt = out[:, nx:nx + nx * nz]
@@ -101,8 +98,6 @@ def make_tracking_ocp(name: str, nx: int, nu: int, N: int, horizon: float, Q: np
     ``qp_solver_cond_N`` (default ``N // 4``), Gauss-Newton Hessian, print level 0.
     """
     import casadi as ca
-
-    from rampnet.errors import ConfigError
 
     setup_environment()
     with _quiet():

@@ -26,6 +26,7 @@ from rampnet.errors import ConfigError
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, save, spec_of, table
 from rampnet.experiments.sweep import collect_task, fly_task
 from rampnet.registry import COLOR, LABEL, MODEL_OF_CONTROLLER
+from rampnet.flightspec import resolve_airframe
 
 NAME = "actuator"
 ALIASES: tuple[str, ...] = ()
@@ -64,8 +65,6 @@ NOTES: list[str] = [
 
 def _frame(cfg: dict, tau: float) -> dict:
     """The vehicle of the experiment (the run's airframe, else the Hummingbird) with lag tau."""
-    from rampnet.flightspec import resolve_airframe
-
     frame = resolve_airframe(cfg.get("flight", {}).get("airframe"))
     return {**frame, "motor_time_constant": float(tau)}
 

@@ -21,6 +21,10 @@ import numpy as np
 from rampnet.experiments.catalog.generalization import regime_tasks
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, num, save, spec_of, table
 from rampnet.registry import LABEL
+from rampnet.sim import Disturbances, with_change
+from rampnet.quadrotor.dynamics import nominal_ode
+from rampnet.quadrotor.params import Airframe
+from rampnet.flightlog import FlightLog
 
 NAME = "adaptation"
 ALIASES: tuple[str, ...] = ()
@@ -64,8 +68,6 @@ NOTES: list[str] = [
 def plan(cfg: dict, seed: int, tools) -> None:
     """Per base regime: D and the models; per change, reference and speed every method with
     each of its adaptations on the changing plant."""
-    from rampnet.sim import Disturbances, with_change
-
     c = cfg[NAME]
     for regime in c["regimes"]:
         d, models = regime_tasks(cfg, seed, tools, regime, c["methods"])
@@ -135,8 +137,6 @@ def _truth_residual(log, spec: dict) -> np.ndarray:
     states and commands: the plant's deterministic part (the values in force at each time)
     minus the nominal ODE (what the observer of Nominal MPC estimates), both for the flight's
     own airframe (``spec``: the fly task's resolved FlightSpec fields)."""
-    from rampnet.quadrotor.dynamics import nominal_ode
-    from rampnet.quadrotor.params import Airframe
     from rampnet.sim import Disturbances, plant_ode_theta
 
     af = Airframe.from_dict(spec["airframe"])
@@ -149,8 +149,6 @@ def _truth_residual(log, spec: dict) -> np.ndarray:
 def _figure(ctx: Ctx, cells: dict, regime: str, changes: list, path: Path) -> Path | None:
     """Per change: the tracking error over time (first reference, speed and seed) of each
     method frozen and adaptive, and Nominal MPC's observed residual against the truth."""
-    from rampnet.flightlog import FlightLog
-
     fig = new_figure(4.0 * len(changes), 6.0)
     drawn = False
     styles = {"off": "-", "observer": "--", "params": ":", "last-layer": "-."}

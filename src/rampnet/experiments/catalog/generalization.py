@@ -18,6 +18,7 @@ import numpy as np
 from rampnet.experiments.report_kit import Ctx, fmt, mean_std, new_figure, save, spec_of, table
 from rampnet.experiments.sweep import collect_task
 from rampnet.registry import CONTROLLERS, LABEL, MODEL_OF_CONTROLLER
+from rampnet.sim import Disturbances
 
 NAME = "generalization"
 ALIASES: tuple[str, ...] = ()
@@ -84,8 +85,6 @@ def plan(cfg: dict, seed: int, tools) -> None:
             lag = geo.pop("motor_time_constant", 0.0)
             if lag:  # the regime's plant, its rotors lagging
                 from dataclasses import replace
-
-                from rampnet.sim import Disturbances
 
                 geo["plant"] = replace(Disturbances.preset(regime),
                                        motor_time_constant=float(lag)).to_dict()

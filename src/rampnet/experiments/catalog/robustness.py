@@ -20,6 +20,7 @@ from rampnet.experiments.report_kit import (Ctx, fmt, mean_std, new_figure, num,
                                             table)
 from rampnet.experiments.sweep import collect_task
 from rampnet.registry import COLOR, CONTROLLERS, LABEL, MODEL_OF_CONTROLLER
+from rampnet.sim import Disturbances
 
 NAME = "robustness"
 ALIASES: tuple[str, ...] = ()
@@ -65,8 +66,6 @@ def _is_unchanged(case: dict) -> bool:
 
 def _plant(base: str, case: dict) -> dict:
     """The changed plant's ``Disturbances.to_dict()``."""
-    from rampnet.sim import Disturbances
-
     d = Disturbances.preset(base)
     eff = (d.motor_efficiency[0] * case["motor"], *d.motor_efficiency[1:])
     return replace(d, mass_scale=case["mass_scale"], inertia_scale=case["inertia_scale"],
@@ -184,8 +183,8 @@ def section(ctx: Ctx) -> tuple[str, list[Path]]:
 def _theta_table(ctx: Ctx, base: str, cases: list) -> list[str]:
     """What RAMP-Net (identified) found on each plant's own D against the plant's values
     (thrust per unit mass, motor 0's relative efficiency, inertia per unit mass)."""
+    # ~8 ms of the start-up of every command (the catalog is read by the parser): report only
     from rampnet.quadrotor.idphysics import PhysicsParams
-    from rampnet.sim import Disturbances
 
     found = defaultdict(lambda: defaultdict(list))  # case -> name -> seeds
     for t in ctx.tasks(NAME):

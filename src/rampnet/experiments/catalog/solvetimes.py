@@ -17,6 +17,7 @@ import numpy as np
 from rampnet.experiments.report_kit import Ctx, fmt, new_figure, num, save, table
 from rampnet.experiments.store import FLIGHTS_DIR
 from rampnet.registry import COLOR, CONTROLLERS, LABEL
+from rampnet.flightlog import FlightLog
 
 
 def _log_times(out: Path, key: str) -> np.ndarray | None:
@@ -24,7 +25,6 @@ def _log_times(out: Path, key: str) -> np.ndarray | None:
     path = out / FLIGHTS_DIR / key / "flight.npz"
     if not path.is_file() or path.is_symlink():
         return None
-    from rampnet.flightlog import FlightLog
 
     try:
         ms = np.asarray(FlightLog.load(path).solve_ms, dtype=float)
