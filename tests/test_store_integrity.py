@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from patching import patch_everywhere
 from rampnet.experiments import load_results, run_sweep
 from rampnet.experiments import sweep as sweep_mod
 from rampnet.experiments.store import (
@@ -148,7 +149,7 @@ def fake_pipeline(monkeypatch):
         (out / "summary.json").write_text(json.dumps(summary))
         return experiment.FlightResult(summary, None, out / "flight.npz", None)
 
-    monkeypatch.setattr(experiment, "run_flight", fake_run_flight)
+    patch_everywhere(monkeypatch, experiment, "run_flight", fake_run_flight)  # sweep's too
     data = collect_task(seed=0, radii=(3.0,), speeds=(1.0,))
     model = train_task("pinn", data, "quick", seed=0)
     fly = fly_task(model, controller="ramp-net", trajectory="circle", duration=5.0)

@@ -223,6 +223,7 @@ class ExcitedController:
 
 def default_plant_factory(config: CollectConfig):
     """``seed -> Plant``: rampnet's plant of ``config.airframe`` and ``config.plant``, 500 Hz."""
+    # the plant's module imports casadi: only a run that flies pays
     from rampnet.sim import Disturbances, Plant
 
     airframe = Airframe.from_dict(config.airframe)
@@ -253,6 +254,7 @@ def collect(config: CollectConfig = CollectConfig(), progress: bool = False,
             ``config.disturbances``; with your own, ``config.disturbances`` is unused and the
             dataset's meta says ``"plant": "custom"``).
     """
+    # the closed loop imports casadi: only a run that flies pays
     from rampnet.flight import fly
 
     custom = plant_factory is not None

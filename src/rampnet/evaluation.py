@@ -69,6 +69,7 @@ def evaluate_files(data_path, model_paths, horizon_s: float = 0.5, by: str | Non
 def write_outputs(ev: Evaluation, out: Path, kinds: dict | None = None,
                   source: dict | None = None) -> tuple[Path, Path]:
     """``out/evaluate.json`` and ``out/evaluate.png``, written atomically."""
+    # matplotlib: ~0.5 s, paid only to draw
     from rampnet.plots import plot_horizon_errors
 
     out = Path(out)

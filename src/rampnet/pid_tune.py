@@ -29,6 +29,9 @@ from rampnet.control.pid import PidGains
 from rampnet.errors import ConfigError
 from rampnet.fileio import atomic_write_text, json_text
 from rampnet.flight import fly
+from rampnet.flightspec import FlightSpec
+from rampnet.metrics import flight_metrics
+from rampnet.progress import progress as progress_of  # tune_pid()'s flag is named progress
 
 log = logging.getLogger(__name__)
 
@@ -43,9 +46,6 @@ def score_gains(gains: PidGains, flights=TRAINING_FLIGHTS, disturbances: str = "
                 airframe: dict | None = None) -> tuple[float, list[float]]:
     """Mean position RMSE (m) of ``gains`` over the training ``flights`` (radius, speed) of
     the vehicle ``airframe`` (an ``Airframe.to_dict()``; None: the Hummingbird)."""
-    from rampnet.flightspec import FlightSpec
-    from rampnet.metrics import flight_metrics
-
     rmses = []
     for i, (radius, speed) in enumerate(flights):
         spec = FlightSpec(controller="pid", trajectory="circle", radius=radius, speed=speed,
@@ -113,7 +113,6 @@ def tune_pid(budget: int = 40, seed: int = 0, start: PidGains | None = None,
     best_score, _ = score_gains(best, flights, disturbances, airframe=airframe)
     initial = best_score
     history = [{"eval": 0, "score": best_score, "accepted": True}]
-    from rampnet.progress import progress as progress_of
 
     bar = progress_of(progress, budget - 1, "tune-pid", "eval")
     for k in range(1, budget):

@@ -52,10 +52,12 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
     form = model.form() if form is None else form
     backend = settings.backend
     if backend in ("auto", "acados"):
+        # only the backend a flight uses is loaded (each ~40 ms)
         from rampnet.control.acados import acados_available
 
         ok, why = acados_available()
         if ok:
+            # only the backend a flight uses is loaded (each ~40 ms)
             from rampnet.control.acados.backend import AcadosRtiBackend
 
             try:
@@ -70,6 +72,7 @@ def make_backend(settings: MpcSettings, problem: RtiProblem, model: DynamicsMode
         elif backend == "acados":
             raise ConfigError("backend", backend, f"a backend that loads here (acados: {why})")
         log.warning("acados unusable (%s); using the casadi backend", why)
+    # only the backend a flight uses is loaded (each ~40 ms)
     from rampnet.control.casadi_backend import CasadiRtiBackend
 
     return CasadiRtiBackend(problem, settings.qp_solver)

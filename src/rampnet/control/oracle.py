@@ -22,6 +22,8 @@ import numpy as np
 from rampnet.quadrotor.params import Airframe
 from rampnet.sim import Disturbances, plant_airframe, plant_ode
 from rampnet.errors import ConfigError
+from rampnet.trajectories import ReferenceSample, flat_to_reference
+from rampnet.trajectories.flatness import tilt_yaw_rate
 
 __all__ = ["OracleReference", "oracle_drag_force", "oracle_reference"]
 
@@ -49,8 +51,6 @@ def _effective_flat(trajectory, t: np.ndarray, airframe: Airframe, dist: Disturb
     """Clipped times (K,), flat outputs (5, K, 3) and the acceleration, jerk and snap (K, 3)
     that the rotors' specific force must follow: ``a - D / m`` and its derivatives.
     ``heading``: t -> chi of ``attitude="free"`` (default: the nominal reference's)."""
-    from rampnet.trajectories import flat_to_reference
-
     frame = plant_airframe(airframe, dist)
     K = t.shape[0]
     attitude = getattr(trajectory, "attitude", "yaw")
@@ -88,9 +88,6 @@ def oracle_reference(trajectory, t, airframe: Airframe, dist: Disturbances,
     """
     from scipy.interpolate import CubicHermiteSpline
 
-    from rampnet.trajectories import ReferenceSample, flat_to_reference
-    from rampnet.trajectories.flatness import tilt_yaw_rate
-
     if not hasattr(trajectory, "flat_outputs"):
         raise ConfigError("trajectory", type(trajectory).__name__,
                           "a path trajectory with flat_outputs (circle, lemniscate, random)")
@@ -124,8 +121,6 @@ def changing_oracle_reference(trajectory, t, airframe: Airframe, dist: Disturban
     changes the reference under the values in force (``dist.at``); during a ramp the blend
     ``(1 - a) r_before + a r_after`` (a the ramp's fraction; the quaternion renormalised), an
     approximation of the reference under the ramping values (the oracle's model is exact)."""
-    from rampnet.trajectories import ReferenceSample
-
     t = np.atleast_1d(np.asarray(t, dtype=np.float64))
     bounds = [-np.inf] + [b for span in dist.change_times() for b in span] + [np.inf]
     parts = {name: np.zeros((t.shape[0],) + shape)

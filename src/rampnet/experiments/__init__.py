@@ -40,6 +40,7 @@ __all__ = ["reproduce", "run_sweep", "run_task", "build_plan", "make_config", "p
 
 
 def write_report(out_dir, rows=None) -> Path:
+    # the report's modules add ~16 ms to every command (the parser reads this package)
     from rampnet.experiments.report import write_report as _write
 
     return _write(out_dir, rows)
@@ -76,6 +77,7 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
             if report:  # what finished is stored: report it before giving up
                 write_report(out)
             raise
+        # the report's modules add ~16 ms to every command (the parser reads this package)
         from rampnet.experiments.report import versions
 
         cfg["sweep"] = {"line": result.line(), "executor": executor, "workers": workers,

@@ -42,6 +42,7 @@ from rampnet.fileio import atomic_write_text, json_text
 from rampnet.experiments.catalog.fig6 import PAPER_TABLE2
 from rampnet.experiments.store import ROW_CHECKSUM, ResultStore, SweepLock
 from rampnet.flightspec import FlightSpec, resolve_airframe
+from rampnet.progress import progress as progress_of  # calibrate()'s flag is named progress
 from rampnet.trajectories import TRAJECTORIES
 from rampnet.sim import Disturbances
 
@@ -237,6 +238,7 @@ def distance(ratio: dict, target: dict, trajectories) -> float:
 def score(rmse: dict, cfg: CalibrationConfig) -> dict:
     """``ratio`` (nominal/ideal of the speed-averaged RMSE), ``row`` (Table II's relative
     increase) and ``distance`` from the per-speed RMSE of an evaluation."""
+    # the metrics (DTW) add ~80 ms: paid by a run that measures a flight
     from rampnet.metrics import relative_increase
 
     ratio, row = {}, {}
@@ -253,6 +255,7 @@ def fly_rmse(controller: str, dist, trajectory: str, speed: float, cfg: Calibrat
              ) -> float:
     """Position RMSE (m) of one flight of ``controller`` on the plant ``dist`` (nan when the
     flight did not finish)."""
+    # the closed loop imports casadi: only a run that flies pays
     from rampnet.flight import fly
     from rampnet.metrics import flight_metrics
 
@@ -342,7 +345,6 @@ def _search(cfg: CalibrationConfig, out_dir: Path | None, progress: bool, starte
     fkey = cfg.flights_key()
     order: list[dict] = []
     flown = 0
-    from rampnet.progress import progress as progress_of
 
     total = (math.prod(len(v) for v in cfg.space.values()) if cfg.method == "grid"
              else sum(len(v) for v in cfg.space.values()))

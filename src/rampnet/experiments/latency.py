@@ -32,6 +32,7 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     import torch
     from scipy.integrate import solve_ivp
 
+    # torch: only the latency benchmark pays it
     from rampnet.models.pinn import PinnModel
     from rampnet.models.pinn_net import PinnNet
 

@@ -46,7 +46,8 @@ from rampnet.experiments.catalog import MODULES
 from rampnet.experiments.sweep import Task, collect_task, fly_task, train_task
 from rampnet.registry import CONTROLLERS, MODEL_OF_CONTROLLER, train_config
 from rampnet.sim import PRESETS
-from rampnet.flightspec import resolve_airframe
+from rampnet.collect import CollectConfig
+from rampnet.flightspec import FlightSpec, resolve_airframe
 
 EXPERIMENTS = tuple(MODULES)
 #: ``--only`` also accepts the table names of experiments that share a sweep
@@ -109,9 +110,9 @@ def _dataclass_fields(kind: str) -> dict:
     import typing
 
     if kind == "collect":
-        from rampnet.collect import CollectConfig as cls
+        cls = CollectConfig
     elif kind == "flight":
-        from rampnet.flightspec import FlightSpec as cls
+        cls = FlightSpec
     else:
         cls, _ = train_config(kind.split(":", 1)[1])
     hints = typing.get_type_hints(cls)

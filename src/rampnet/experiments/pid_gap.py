@@ -56,6 +56,7 @@ VARIANTS = (
 def fly_variant(v: Variant, regime, trajectory: str, speed: float, seed: int = 0) -> float:
     """RMSE (m) of one flight of variant ``v`` on plant ``regime`` (a preset name or a
     :class:`rampnet.sim.Disturbances`)."""
+    # the closed loop imports casadi: only a run that flies pays
     from rampnet.flight import fly
     from rampnet.metrics import flight_metrics
 

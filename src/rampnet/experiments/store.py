@@ -314,6 +314,7 @@ def verify_artifacts(row: dict, out_dir: str | os.PathLike, recompute: bool = Tr
                     f"{os.path.relpath(summary_path, out_dir)}")
     if not recompute:
         return None
+    # the metrics (DTW) add ~80 ms: paid by a run that measures a flight
     from rampnet.metrics import flight_metrics
 
     try:

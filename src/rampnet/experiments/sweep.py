@@ -36,8 +36,8 @@ from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, st
 from rampnet.registry import (MODEL_OF_CONTROLLER, MODEL_SUFFIX, resolve_train_config,
                               train_config, train_model)
 from rampnet.warnsummary import counted_warnings, held_log_warnings
-from rampnet.flightspec import FlightSpec, check_flight_scalars, resolve_values
-from rampnet.collect import CollectConfig
+from rampnet.flightspec import FlightSpec, check_flight_scalars, resolve_values, run_flight
+from rampnet.collect import CollectConfig, collect
 from rampnet.experiments.latency import latency_table
 from rampnet.trajectories import check_feasibility
 from rampnet.learning.dataset import TransitionDataset
@@ -263,8 +263,6 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
 
 
 def _run_collect(task: Task, out_dir: Path) -> dict:
-    from rampnet.collect import CollectConfig, collect
-
     cfg = dict(task.params["config"])
     for name in ("radii", "speeds"):
         cfg[name] = tuple(cfg[name])
@@ -318,8 +316,6 @@ def _feasibility(spec: dict):
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
-    from rampnet.flightspec import FlightSpec, run_flight
-
     spec = dict(task.params["spec"])
     if not spec.get("allow_infeasible"):
         feas = _feasibility(spec)
@@ -339,6 +335,7 @@ def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
         inputs = file_digests(out_dir, [spec["model_file"]])
     identified = None
     if task.params.get("lag_from") is not None:
+        # ~20 ms: paid only where a rotor lag is learned or given
         from rampnet.learning.actuator_data import identify_motor_time_constant
 
         path = data_path(out_dir, task.params["lag_from"])

@@ -89,6 +89,7 @@ def identify_motor_time_constant(data: TransitionDataset, init: float | None = N
     """
     from scipy.optimize import minimize_scalar
 
+    # the nominal model imports casadi: paid only by the code that steps it
     from rampnet.models.nominal import NominalModel
 
     lo, hi = (float(b) for b in bounds)

@@ -279,6 +279,7 @@ def evaluate_models(data: TransitionDataset, models: dict, horizon_s: float = 0.
     Returns an :class:`Evaluation`; ConfigError for a model of another step, an unknown key,
     or a dataset without one run of H consecutive transitions.
     """
+    # ~20 ms: paid only where a rotor lag is learned or given
     from rampnet.learning.actuator_data import lagged_transitions
     from rampnet.models.nominal import NominalModel
 

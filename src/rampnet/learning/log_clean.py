@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from rampnet.errors import ConfigError
+from rampnet.learning.dataset import _resample_states
 
 #: column groups judged on their own (state layout of rampnet.learning.dataset)
 GROUPS = {"velocity": slice(7, 10), "rates": slice(10, 13), "pose": slice(0, 7)}
@@ -41,8 +42,6 @@ def bridge_held(t: np.ndarray, x: np.ndarray, max_gap: float, max_fraction: floa
         ``{"held_rows": rows with any group held, "held_by_group": {group: rows},
         "unbridged": [(t_a, t_b), ...] stretches longer than max_gap, "cropped_rows": n}``.
     """
-    from rampnet.learning.dataset import _resample_states
-
     x = np.array(x, dtype=np.float64)
     k = len(t)
     any_held = np.zeros(k, dtype=bool)

@@ -477,6 +477,7 @@ def _train(cfg, airframe, dataset, T, ranges, val_dataset, init_net, dtype, call
     net = net.to(torch.float64)
     val_nominal = None
     if data_val is not None:
+        # the nominal model imports casadi: paid only by the code that steps it
         from rampnet.models.nominal import NominalModel
 
         val_nominal = prob.val_of_prediction(NominalModel(airframe, T).step(data_val.x,

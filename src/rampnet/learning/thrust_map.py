@@ -23,6 +23,7 @@ import numpy as np
 from rampnet.errors import ConfigError
 from rampnet.fileio import read_json
 from rampnet.quadrotor.params import Airframe
+from rampnet.learning.dataset import TransitionDataset
 
 log = logging.getLogger(__name__)
 
@@ -166,8 +167,6 @@ def load_thrust_map(path: str | Path, airframe: Airframe) -> dict:
     T_max than ``airframe``'s (``full_command_N != scale * T_max``)."""
     path = Path(path)
     if path.suffix.lower() == ".npz":
-        from rampnet.learning.dataset import TransitionDataset
-
         fit = TransitionDataset.load(path).meta.get("thrust_map")
         if not isinstance(fit, dict):
             raise ConfigError("--thrust-map", str(path), "a dataset imported from motor "

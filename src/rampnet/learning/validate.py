@@ -317,6 +317,7 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
     implied step, the kinematic disagreement, the thrust scale over the kept rows) with
     ``keep`` (M,) bool, ``dropped`` {rule: rows} and ``flights`` (one dict per flight).
     """
+    # the nominal model imports casadi: paid only by the code that steps it
     from rampnet.models.nominal import NominalModel
 
     airframe = airframe or data.airframe
@@ -665,6 +666,7 @@ def versus_nominal(model, data, val_fraction: float, seed: int) -> dict:
     :data:`GROSS_RATIO`)."""
     import math
 
+    # ~10 ms of every command's start-up (the parser reads this module)
     from rampnet.learning.evaluate import group_rmse
     from rampnet.models.nominal import NominalModel
 

@@ -56,6 +56,7 @@ from rampnet.models.base import (
 )
 from rampnet.models.ansatz import Ansatz
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS, load_pinn, save_pinn
+from rampnet.models import pinn_kernel
 from rampnet.models.stage_map import StageMap
 from rampnet.quadrotor.dynamics import NU, NX, nominal_ode
 from rampnet.quadrotor.params import Airframe
@@ -184,8 +185,6 @@ class PinnModel(DynamicsModel):
         """The compiled network pass on these folded weights, or None (NumPy pass)."""
         if self._network_pass_request == "numpy" or self.backend != "numpy":
             return None
-        from rampnet.models import pinn_kernel
-
         if len(self._hidden_w) + 1 > pinn_kernel.MAX_LAYERS:
             pinn_kernel.FALLBACKS[f"more than {pinn_kernel.MAX_LAYERS} hidden layers"] += 1
             return None

@@ -137,6 +137,7 @@ def _truth_residual(log, spec: dict) -> np.ndarray:
     states and commands: the plant's deterministic part (the values in force at each time)
     minus the nominal ODE (what the observer of Nominal MPC estimates), both for the flight's
     own airframe (``spec``: the fly task's resolved FlightSpec fields)."""
+    # the plant's module imports casadi: only a run that flies pays
     from rampnet.sim import Disturbances, plant_ode_theta
 
     af = Airframe.from_dict(spec["airframe"])
