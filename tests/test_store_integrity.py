@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from patching import patch_everywhere
+from helpers import patch_everywhere
 from rampnet.experiments import load_results, run_sweep
 from rampnet.experiments import sweep as sweep_mod
 from rampnet.experiments.store import (
