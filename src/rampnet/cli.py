@@ -29,10 +29,11 @@ from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, SEED_MAX, THREADS_
 from rampnet.experiments import SWEEP_FILES, reproduce, write_report
 from rampnet.experiments.calibrate import (CALIBRATION_FILES, METHODS, CalibrationConfig, calibrate,
                                            quick_config)
-from rampnet.experiments.executors import verify_sweep
+from rampnet.experiments.cost import plan_table
+from rampnet.experiments.executors import default_workers, verify_sweep
 from rampnet.experiments.paper import (ALIASES, EXPERIMENTS, MAX_OVERRIDES_BYTES, MAX_SEEDS,
-                                       MAX_TASKS, MAX_TASKS_CEILING, check_sweep_config,
-                                       read_overrides)
+                                       MAX_TASKS, MAX_TASKS_CEILING, build_plan, check_sweep_config,
+                                       make_config, read_overrides)
 from rampnet.experiments.store import SweepLock
 from rampnet.fileio import check_no_links, json_text, read_text
 from rampnet.flightspec import (FLIGHT_OUTPUTS, FlightSpec, default_flight_folder, flight_notes,
@@ -523,10 +524,6 @@ def _preset_list(text: str) -> tuple[str, ...]:
 def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
     """``reproduce --plan``: the plan's tasks and estimated core time per experiment and kind
     (:func:`rampnet.experiments.cost.plan_table`), written to stdout; nothing runs."""
-    from rampnet.experiments.cost import plan_table
-    from rampnet.experiments.executors import default_workers
-    from rampnet.experiments.paper import build_plan, make_config
-
     cfg = make_config("full" if args.full else "quick", args.only, args.seeds, overrides)
     plan = build_plan(cfg, args.max_tasks)
     workers = default_workers() if args.workers is None else max(1, args.workers)

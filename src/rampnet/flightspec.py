@@ -274,8 +274,8 @@ def thrust_limits_note(model_file, airframe) -> str | None:
     model's training data were imported with (its header's ``training.thrust_map``) against
     the flight's ``airframe``; None without one (or for a file without a model header, which
     loading the model judges)."""
+    # the thrust map's module: read only by a flight of a model file (start-up of the parser)
     from rampnet.learning.thrust_map import limits_note
-    from rampnet.safefile import header_of
 
     try:
         vehicle = (header_of(model_file).get("training") or {}).get("thrust_map")

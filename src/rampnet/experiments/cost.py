@@ -32,6 +32,9 @@ from __future__ import annotations
 from functools import lru_cache
 
 from rampnet.errors import ConfigError
+from rampnet.experiments.sweep import NOISE_FIELDS, seed_matters
+from rampnet.flightspec import FlightSpec
+from rampnet.trajectories import check_feasibility
 
 #: controller -> fixed s, ms per control step (flight time x control_rate, take-off
 #: included): least squares over the flights of docs/results-quick/results.csv (2026-12-22)
@@ -67,8 +70,6 @@ REFERENCE_POINTS = 5000
 
 
 def _noise_free(plant: dict | None) -> bool:
-    from rampnet.experiments.sweep import NOISE_FIELDS
-
     if not plant:
         return False
     parts = [plant] + [e for e in plant.get("events") or () if isinstance(e, dict)]
@@ -81,9 +82,6 @@ def _reference(trajectory: str, speed: float, radius: float, height: float,
                params: str, airframe: str) -> tuple[float, bool]:
     """(flight time s, feasible) of a reference (built once per distinct reference)."""
     import json
-
-    from rampnet.flightspec import FlightSpec
-    from rampnet.trajectories import check_feasibility
 
     if ":" in trajectory:  # a user's import spec: not imported to plan; a 20 s flight
         return (20.0 if duration is None else float(duration)), True
@@ -102,8 +100,6 @@ def _reference(trajectory: str, speed: float, radius: float, height: float,
 def flight_s(spec: dict) -> float:
     """Estimated core s of a flight of ``spec`` (a fly task's resolved FlightSpec dict)."""
     import json
-
-    from rampnet.experiments.sweep import seed_matters
 
     seeded = spec.get("trajectory_seed") is None and seed_matters({**spec, "plant": None})
     seconds, feasible = _reference(

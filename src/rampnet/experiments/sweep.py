@@ -39,7 +39,7 @@ from rampnet.warnsummary import counted_warnings, held_log_warnings
 from rampnet.flightspec import FlightSpec, check_flight_scalars, resolve_values, run_flight
 from rampnet.collect import CollectConfig, collect
 from rampnet.experiments.latency import latency_table
-from rampnet.trajectories import check_feasibility
+from rampnet.trajectories import TRAJECTORIES, check_feasibility, trajectory_parameters
 from rampnet.learning.dataset import TransitionDataset
 
 log = logging.getLogger(__name__)
@@ -123,7 +123,6 @@ def seed_matters(spec: dict) -> bool:
         return True
     if spec.get("trajectory_seed") is not None:
         return False
-    from rampnet.trajectories import TRAJECTORIES, trajectory_parameters
 
     name = spec.get("trajectory")
     return name not in TRAJECTORIES or "seed" in trajectory_parameters(name)[0]

@@ -44,11 +44,11 @@ from rampnet.learning.pinn_train import TrainResult, pinn_trained, train_pinn
 from rampnet.learning.train_configs import PINN_ID_PRESETS as PRESETS
 from rampnet.learning.train_configs import IdTrainConfig
 from rampnet.learning.trained import Trained, percent
-from rampnet.models.pinn_id import family
+from rampnet.models.pinn_id import IdPinnModel, family
 from rampnet.models.pinn_net import NOMINAL_SUBSTEPS
 from rampnet.quadrotor.dynamics import NX
-from rampnet.quadrotor.idphysics import (NOMINAL_THETA, NTHETA, PhysicsParams, family_ode,
-                                         theta_bounds)
+from rampnet.quadrotor.idphysics import (NOMINAL_THETA, NTHETA, THETA_NAMES, PhysicsParams,
+                                         family_ode, theta_bounds)
 from rampnet.quadrotor.params import Airframe
 
 log = logging.getLogger(__name__)
@@ -205,9 +205,6 @@ def train_to_file(cfg: IdTrainConfig, data: TransitionDataset, airframe: Airfram
     """Identify theta, train RAMP-Net over it with ``cfg`` on ``data`` for ``airframe`` and
     save it to ``out`` (the methods table's trainer of kind "pinn-id"); the summary carries
     the identified physics (``physics``, flat ``theta_NAME``, ``identification_fallback``)."""
-    from rampnet.models.pinn_id import IdPinnModel
-    from rampnet.quadrotor.idphysics import THETA_NAMES
-
     result = train_pinn_id(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     model = IdPinnModel.from_training(result, airframe)
     ident = result.identification
