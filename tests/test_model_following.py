@@ -60,3 +60,19 @@ def test_rampnet_fly_follows_a_model_through_for_model(tmp_path):
         spec_of("--nodes", "20")
     with pytest.raises(ConfigError, match="--horizon"):
         spec_of("--horizon", "1.05")
+
+
+def test_every_step_comparison_goes_through_same_step():
+    """The rule, not its examples: no module of src compares two time steps (a ``dt`` or a
+    ``T``) by a tolerance of its own (``abs(a - b) > 1e-12 * b`` was written four ways);
+    the planted line shows the check can fail."""
+    import re
+    from pathlib import Path
+
+    own = re.compile(r"abs\(.*\b(dt|T)\b.*\)\s*[<>]=?\s*[\d.]*e-\d+")
+    assert own.search("    if abs(getattr(m, 'dt', 1) - data.dt) > 1e-12 * data.dt:")
+    src = Path(__file__).resolve().parents[1] / "src" / "rampnet"
+    found = [f"{p.relative_to(src)}:{i}: {line.strip()}"
+             for p in sorted(src.rglob("*.py")) if p.name != "errors.py"
+             for i, line in enumerate(p.read_text().splitlines(), 1) if own.search(line)]
+    assert not found, "\n".join(found)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import patch_everywhere
 from rampnet.cli import main
 from rampnet.errors import ConfigError
 from rampnet.learning.dataset import TransitionDataset
@@ -158,7 +159,9 @@ def test_a_flight_of_a_model_trained_on_an_import_says_its_thrust_limits(tmp_pat
     def stop(*a, **k):
         raise Built
 
-    monkeypatch.setattr("rampnet.registry.make_controller", stop)
+    import rampnet.registry as registry
+
+    patch_everywhere(monkeypatch, registry, "make_controller", stop)  # flightspec's too
     spec = FlightSpec.for_model(model, "gp-mpc")
     with caplog.at_level(logging.WARNING), pytest.raises(Built):
         spec.build()

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, same_step
 from rampnet.learning.evaluate import NOMINAL, UNITS, Evaluation, evaluate_models
 from rampnet.quadrotor.params import Airframe, airframe_differences
 from rampnet.safefile import header_of
@@ -46,7 +46,7 @@ def check_model_against(model_file: Path, data, data_path) -> None:
         raise ConfigError("--model", str(model_file), f"a model of the dataset's airframe "
                           f"{data.airframe.name!r} ({data_path}); it was trained for "
                           f"{recorded.name!r}, which differs in " + "; ".join(diffs))
-    if abs(T - data.dt) > 1e-12 * data.dt:
+    if not same_step(T, data.dt):
         raise ConfigError("--model", str(model_file), f"a model of the dataset's step T = "
                           f"{data.dt:g} s ({data_path}); it predicts over T = {T:g} s")
 

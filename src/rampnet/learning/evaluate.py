@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rampnet.errors import ConfigError
+from rampnet.errors import ConfigError, same_step
 from rampnet.learning.dataset import TransitionDataset
 
 GROUPS = {"p": slice(0, 3), "q": slice(3, 7), "v": slice(7, 10), "w": slice(10, 13)}
@@ -75,7 +75,7 @@ def prediction_errors(model, dataset: TransitionDataset, horizon_steps: int = 1)
             or horizon_steps < 1:
         raise ConfigError("horizon_steps", horizon_steps, "an integer >= 1")
     H = int(horizon_steps)
-    if abs(getattr(model, "dt", dataset.dt) - dataset.dt) > 1e-12 * dataset.dt:
+    if not same_step(getattr(model, "dt", dataset.dt), dataset.dt):
         raise ConfigError("model.dt", model.dt, f"the dataset's dt = {dataset.dt} s")
     k = window_starts(dataset, H)
     if len(k) == 0:
@@ -292,7 +292,7 @@ def evaluate_models(data: TransitionDataset, models: dict, horizon_s: float = 0.
         if name not in models:
             raise ConfigError("lags", name, f"a name of the models ({', '.join(models)})")
     for name, m in models.items():
-        if abs(getattr(m, "dt", data.dt) - data.dt) > 1e-12 * data.dt:
+        if not same_step(getattr(m, "dt", data.dt), data.dt):
             raise ConfigError(f"model {name!r} step", m.dt, f"the dataset's dt = {data.dt} s")
     if by is not None and not any(by in (f or {}) for f in data.flights):
         keys = sorted({k for f in data.flights for k in (f or {})})

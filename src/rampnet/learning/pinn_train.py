@@ -55,7 +55,7 @@ import numpy as np
 import torch
 
 from rampnet.blas import limit_threads
-from rampnet.errors import ConfigError, check_fit_size
+from rampnet.errors import ConfigError, check_fit_size, same_step
 from rampnet.learning.collocation import (
     StateRanges, default_ranges, ranges_from_dataset, sample_mixture)
 from rampnet.learning.dataset import TransitionDataset
@@ -330,9 +330,9 @@ def train_pinn(config: TrainConfig, airframe: Airframe, dataset: TransitionDatas
         T = dataset.dt
     if not (isinstance(T, (int, float)) and math.isfinite(T) and T > 0):
         raise ConfigError("T", T, "a finite step > 0 s")
-    if dataset is not None and abs(dataset.dt - T) > 1e-12 * T:
+    if dataset is not None and not same_step(dataset.dt, T):
         raise ConfigError("T", T, f"the dataset's dt = {dataset.dt} s")
-    if init_net is not None and abs(init_net.T - T) > 1e-12 * T:
+    if init_net is not None and not same_step(init_net.T, T):
         raise ConfigError("init_net.T", init_net.T, f"T = {T} s")
     if dataset is not None and dataset.airframe != airframe:
         raise ConfigError("dataset.airframe", dataset.airframe.name,
