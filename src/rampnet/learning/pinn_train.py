@@ -67,6 +67,7 @@ from rampnet.learning.train_configs import PINN_PRESETS as PRESETS
 from rampnet.learning.train_configs import TrainConfig
 from rampnet.learning.trained import Trained, epochs_trained
 from rampnet.models.ansatz import Ansatz
+from rampnet.models.pinn import PinnModel
 from rampnet.models.pinn_net import (
     PinnNet, base_ode, nominal_flow, physics_residual, remainder_targets, rk4_np)
 from rampnet.quadrotor.params import Airframe
@@ -531,8 +532,6 @@ def train_to_file(cfg: TrainConfig, data: TransitionDataset, airframe: Airframe,
                   ) -> Trained:
     """Train RAMP-Net with ``cfg`` on ``data`` for ``airframe`` and save it to ``out``
     (the methods table's trainer of kind "pinn"; :func:`rampnet.registry.train`)."""
-    from rampnet.models.pinn import PinnModel
-
     # a run that reads nothing of D but its step is recorded as trained on no dataset
     result = train_pinn(cfg, airframe, data if cfg.reads_data else None, T=data.dt)
     return pinn_trained("pinn", cfg, data, result, PinnModel.from_training(result, airframe),

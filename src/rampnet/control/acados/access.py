@@ -225,8 +225,6 @@ def set_tracking_rows(solver: "AcadosOcpSolver", x0: np.ndarray, Yx: np.ndarray,
     acc = _in_access(solver)
     n, nx = acc.N, acc.nx
     if x0.shape != (nx,) or Yx.shape != (n + 1, nx) or Yu.shape != (n, acc.ny - nx):
-        from rampnet.errors import ShapeError
-
         raise ShapeError("x0/Yx/Yu", (x0.shape, Yx.shape, Yu.shape),
                          f"({nx},), ({n + 1}, {nx}), ({n}, {acc.ny - nx})")
     acc.x0[:] = x0
