@@ -287,9 +287,10 @@ def test_a_bad_rows_message_shows_no_numpy_types(defect, reader, tmp_path, capsy
         text = capsys.readouterr().err
     else:
         from rampnet.learning.dataset import TransitionDataset
+        from rampnet.quadrotor.params import hummingbird
 
         with pytest.raises(ConfigError) as err:
-            TransitionDataset.from_log(*read_log_csv(path), T=0.05)
+            TransitionDataset.from_log(*read_log_csv(path), T=0.05, airframe=hummingbird())
         text = str(err.value)
     assert "np." not in text and "float64" not in text, text
 

@@ -55,7 +55,7 @@ def test_the_budget_all_reads_each_config_class():
     row, KNODE's n_data, nothing for the GP (it bins every row already)."""
     from rampnet.learning.train_configs import GpConfig, KnodeTrainConfig, TrainConfig
 
-    for rows, r in ((1200, 1.0), (999, 0.5), (7, 3.0)):
+    for rows, r in ((1200, 1.0), (999, 0.5), (17, 3.0)):  # >= TRAIN_DATA_MIN rows
         n = TrainConfig.all_rows(rows, r)["n_points"]
         # |D| = round(n r / (1 + r)) holds every row, and one point less would not
         assert TrainConfig.preset("quick", n_points=n, data_ratio=r).n_data >= rows
