@@ -101,6 +101,10 @@ def main() -> None:
     p.add_argument("--mini-patience", type=int, default=None,
                    help="patience of the minibatch runs (default: the full-batch run's)")
     p.add_argument("--json", default=None, help="write the rows here")
+    p.add_argument("--limit", type=int, default=None,
+                   help="the first N trainings of the grid part only (a smoke run)")
+    p.add_argument("--max-epochs", type=int, default=None,
+                   help="cap every training at N epochs (a smoke run; not a measurement)")
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     parts = set(args.parts.split(","))
@@ -124,11 +128,15 @@ def main() -> None:
         return datasets[key]
 
     mb = dict(optimizer="adam", lr=args.lr)
+    if args.limit is not None:
+        trains = trains[:args.limit]
     if args.mini_patience is not None:
         mb["patience"] = args.mini_patience
     if "grid" in parts:
         for t in trains:
             cfg = TrainConfig.from_dict(t.params["config"])
+            if args.max_epochs is not None:
+                cfg = replace(cfg, max_epochs=args.max_epochs)
             dep = t.params["data"] or t.deps[0]
             opts = {k: v for k, v in t.labels.get("opts", {}).items() if k != "seed"}
             label = f"grid {dep[:6]} {opts}"

@@ -19,6 +19,8 @@ SMOKE_ARGS = {
     # one latency task, local workers only (the slow distributed test covers the Ray nodes)
     "bench_scaling.py": ["--only", "table3", "--no-ray", "--write", "{tmp}/perf.md"],
     "profile_flight.py": ["--duration", "2", "--top", "3"],  # prints a profile, writes nothing
+    "bench_train_scale.py": ["--parts", "grid", "--limit", "1", "--max-epochs", "3",
+                             "--json", "{tmp}/scale.json"],
     "bench_train.py": ["--repeats", "2", "--n-points", "120", "--hidden", "8", "8", "--lbfgs",
                        "--lbfgs-epochs", "1", "--train", "--train-epochs", "5",
                        "--write", "{tmp}/perf.md"],

@@ -204,6 +204,25 @@ def test_plant_step_equals_the_numpy_step_before_and_after_compiling(name):
     assert isinstance(new._fast_commands.get(5), dict), "the compiled steps never ran"
 
 
+def test_one_sim_step_per_control_step_compiles_too_and_stops_no_other_length():
+    """sim_rate = control rate: one sim step per call (CasADi's mapaccum of length 1 gives
+    the step back under its own name, which once failed to load and then switched the
+    compiled steps off for the whole process). Both lengths compile and equal NumPy's."""
+    for sim_rate, dt in ((100.0, 0.01), (500.0, 0.01)):
+        n = round(sim_rate * dt)
+        dist = PLANTS["paper"]
+        new = Plant(AF, dist, sim_rate=sim_rate, seed=2)
+        old = OldPlant(AF, dist, sim_rate=sim_rate, seed=2)
+        for p in (new, old):
+            p.reset(hover_state())
+        worst = 0.0
+        for _ in range(40):
+            a, b = new.step(hover_input(AF), dt), old.step(hover_input(AF), dt)
+            worst = max(worst, float(np.abs(a - b).max()))
+        assert worst <= TOL, (sim_rate, worst)
+        assert isinstance(new._fast_commands.get(n), dict), f"{n} sim step(s): never compiled"
+
+
 def test_plant_without_a_compiler_keeps_the_numpy_step(monkeypatch):
     """Where the steps cannot be compiled, the NumPy step and the virtual machine go on."""
     import rampnet.sim.plant as plant_module
