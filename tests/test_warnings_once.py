@@ -82,7 +82,8 @@ def test_n_tasks_raising_one_warning_say_it_once_with_count_n(tmp_path, monkeypa
     trains = [train_task("pinn", data, "quick", seed=s) for s in range(N)]
     with caplog.at_level(logging.WARNING):
         res = run_sweep([data, *trains], tmp_path, workers=workers, progress=False)
-    assert res.ran == N and res.statuses == {"ok": N}
+    assert res.ran == N and res.statuses == {"ok": N}, [
+        (r.get("status"), r.get("error")) for r in load_results(tmp_path)]
     err = capfd.readouterr().err
     assert "validation loss rose" not in err and "python warning" not in err  # none per task
     said = [r for r in caplog.records if "validation loss rose" in r.getMessage()]
