@@ -4,6 +4,7 @@ tasks (in worker processes or inline) is recorded in each task's row (``warnings
 from __future__ import annotations
 
 import logging
+import os
 import re
 from pathlib import Path
 
@@ -111,3 +112,26 @@ def test_n_tasks_raising_one_warning_say_it_once_with_count_n(tmp_path, monkeypa
     assert report.count("validation loss rose") == 1
     assert f"- {N} x in {N} task(s): the pinn training: the validation loss rose" in report
     assert f"- {N} x `RuntimeWarning` in {N} task(s) (e.g. 'a python warning" in report
+
+
+def test_a_trainer_named_after_the_first_sweep_reaches_the_workers(tmp_path, monkeypatch):
+    """The workers fork from a forkserver that keeps the environment and sys.path of its own
+    start (a sweep before, here started by hand): a trainer named by ``RAMPNET_TRAIN_MODEL`` in a module
+    of a folder added to sys.path later (here: one the forkserver cannot have seen) must
+    still reach them (the rule: a worker takes the caller's RAMPNET_* and sys.path)."""
+    from multiprocessing import forkserver
+
+    from rampnet.experiments.executors import _mp_context
+
+    _mp_context()  # its preload, then the forkserver up now, before the trainer is named
+    forkserver.ensure_running()
+    name = f"trainer_{tmp_path.name.replace('-', '_')}_{os.getpid()}"
+    (tmp_path / "mods").mkdir()
+    (tmp_path / "mods" / f"{name}.py").write_text(
+        (Path(__file__).parent / "warning_trainer.py").read_text())
+    monkeypatch.syspath_prepend(str(tmp_path / "mods"))
+    monkeypatch.setenv("RAMPNET_TRAIN_MODEL", f"{name}:train_model")
+    data = _done_dataset(tmp_path / "then", monkeypatch)
+    trains = [train_task("pinn", data, "quick", seed=s) for s in range(2)]
+    res = run_sweep([data, *trains], tmp_path / "then", workers=2, progress=False)
+    assert res.statuses == {"ok": 2}, [r.get("error") for r in load_results(tmp_path / "then")]

@@ -20,6 +20,7 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -97,12 +98,27 @@ class _Inline:
         pass
 
 
-def _worker_init(threads: int, main_pid: int | None = None) -> None:
+def _callers_context() -> tuple[dict, list]:
+    """The caller's ``RAMPNET_*`` variables and ``sys.path`` now: a worker takes them at its
+    start (:func:`_worker_init`), since the forkserver it is forked from keeps the ones of
+    its own start, the first sweep of the process (a trainer named by
+    ``RAMPNET_TRAIN_MODEL`` after that sweep, or a module path added since, was unseen)."""
+    return ({k: v for k, v in os.environ.items() if k.startswith("RAMPNET_")}, list(sys.path))
+
+
+def _worker_init(threads: int, main_pid: int | None = None,
+                 context: tuple[dict, list] | None = None) -> None:
     # a worker ends with the sweep whatever signal ends it (SIGKILL included): with its
     # parent (the forkserver) by PR_SET_PDEATHSIG, and with the main process by a watch
     if main_pid is not None:
         die_with_parent()
         watch_parent(main_pid)
+    if context is not None:  # the caller's RAMPNET_* and sys.path, not the forkserver's
+        env, path = context
+        for var in [k for k in os.environ if k.startswith("RAMPNET_") and k not in env]:
+            del os.environ[var]
+        os.environ.update(env)
+        sys.path[:] = path
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
 
@@ -133,7 +149,8 @@ class _LocalBackend:
             return _Inline()
         return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=_mp_context(),
                                       initializer=_worker_init,
-                                      initargs=(self.threads, os.getpid()))
+                                      initargs=(self.threads, os.getpid(),
+                                                _callers_context()))
 
     @property
     def slots(self) -> int:
