@@ -17,6 +17,7 @@ From Python::
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from rampnet.fileio import atomic_write_text, check_no_links, json_text
@@ -27,6 +28,9 @@ from rampnet.experiments.store import (LOCK_FILE, RESULTS_CSV, RESULTS_JSONL, Re
                                        SweepLock, SweepLocked, load_results)
 from rampnet.experiments.sweep import Task, run_task
 from rampnet.benchreport import machine_line
+from rampnet.provenance import source_line, source_state
+
+log = logging.getLogger(__name__)
 
 #: the files :func:`reproduce` writes at the top of its folder (checked before any work:
 #: one of them a folder would fail after the sweep); report.md and headline.md are
@@ -66,6 +70,7 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
     check_no_links(out, "out")  # nothing inside the folder is followed out of it
     plan = build_plan(cfg, max_tasks)
     tasks = plan_tasks(plan)
+    started = source_state()  # what code runs: its end state says whether it changed
     with SweepLock(out):
         _write_json(out / "config.json", cfg)
         atomic_write_text(out / "tasks.json", json_text([t.to_dict() for t in tasks], indent=0))
@@ -80,9 +85,15 @@ def reproduce(mode: str = "quick", only=None, seeds: int = 1, *, out="runs/repro
         # the report's modules add ~16 ms to every command (the parser reads this package)
         from rampnet.experiments.report import versions
 
+        ended = source_state()
+        if ended["digest"] != started["digest"]:
+            log.warning("the rampnet source changed while this sweep ran (%s): its tasks ran "
+                        "on two trees; run it from one checkout that does not change",
+                        source_line(started, ended))
         cfg["sweep"] = {"line": result.line(), "executor": executor, "workers": workers,
                         "wall_s": result.wall_s, "machine": machine_line(),
-                        "versions": versions()}
+                        "versions": {**versions(), "rampnet source": source_line(started, ended)},
+                        "source": {"start": started, "end": ended}}
         _write_json(out / "config.json", cfg)
         if report:
             report_path = write_report(out)
