@@ -36,18 +36,9 @@ FLIGHTS = ("nominal", "lagged", "ramp-net")
 
 def _pinn(af):
     """bench_mpc's seeded RAMP-Net model (the trainer's default layout, output layer x 0.01)."""
-    import torch
+    from rampnet.learning.pinn_train import untrained_pinn
 
-    from rampnet.learning.pinn_train import TrainConfig
-    from rampnet.models.pinn import PinnModel
-    from rampnet.models.pinn_net import PinnNet
-
-    cfg = TrainConfig()
-    torch.manual_seed(0)
-    net = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=af)
-    with torch.no_grad():
-        net.linears[-1].weight.mul_(0.01)
-    return PinnModel(net, af, 0.05)
+    return untrained_pinn(af)
 
 
 def build(flight: str, duration: float | None):

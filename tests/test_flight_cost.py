@@ -362,18 +362,9 @@ def test_crash_event_equals_the_numpy_check():
 
 # -- whole flights ---------------------------------------------------------------------------
 def _pinn():
-    import torch
+    from rampnet.learning.pinn_train import untrained_pinn
 
-    from rampnet.learning.pinn_train import TrainConfig
-    from rampnet.models.pinn import PinnModel
-    from rampnet.models.pinn_net import PinnNet
-
-    cfg = TrainConfig()
-    torch.manual_seed(0)
-    net = PinnNet(0.05, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=AF)
-    with torch.no_grad():
-        net.linears[-1].weight.mul_(0.01)
-    return PinnModel(net, AF, 0.05)
+    return untrained_pinn(AF)
 
 
 @needs_acados

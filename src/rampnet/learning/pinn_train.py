@@ -513,6 +513,19 @@ def minibatch_record(cfg: TrainConfig, batches: Minibatches | None) -> dict:
     return {"batch_size": int(cfg.batch_size), "n_batches": int(batches.n_batches)}
 
 
+def untrained_pinn(airframe: Airframe, dt: float = 0.05, seed: int = 0,
+                   output_scale: float = 0.01, config: TrainConfig | None = None):
+    """A RAMP-Net model of ``config``'s layout (default: the trainer's) with torch's seeded
+    initial weights, its output layer scaled by ``output_scale`` (near the nominal model): a
+    stand-in for timing the MPC and for tests, never a trained model."""
+    cfg = TrainConfig() if config is None else config
+    torch.manual_seed(seed)
+    net = PinnNet(dt, cfg.hidden, cfg.position_input, ansatz=cfg.ansatz, airframe=airframe)
+    with torch.no_grad():
+        net.linears[-1].weight.mul_(output_scale)
+    return PinnModel(net, airframe, dt)
+
+
 def quick_config(**overrides) -> TrainConfig:
     return TrainConfig.preset("quick", **overrides)
 

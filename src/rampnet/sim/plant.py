@@ -80,6 +80,18 @@ __all__ = ["DRAG_ABS_EPS", "Plant", "PlantDivergedError", "plant_ode", "plant_od
            "plant_airframe"]
 
 
+
+def _compiled_after(cache: dict, n: int, bind):
+    """``cache[n]``: the count of calls for n sim steps so far, then (the call after
+    :data:`COMPILE_AFTER` of them) ``bind(n)``, the compiled steps or None (unavailable)."""
+    entry = cache.get(n, 0)
+    if type(entry) is int:
+        if entry < COMPILE_AFTER:
+            cache[n] = entry + 1
+            return None
+        entry = cache[n] = bind(n)
+    return entry
+
 class PlantDivergedError(RampnetError):
     """The plant state became non-finite (the vehicle diverged)."""
 
@@ -359,13 +371,7 @@ class Plant:
     def _fast_command(self, n: int) -> dict | None:
         """The compiled n sim steps of :meth:`_sim_step_fn` bound to buffers (row k of each
         (n, .) view is sim step k), once :data:`COMPILE_AFTER` calls have asked."""
-        entry = self._fast_commands.get(n, 0)
-        if type(entry) is int:
-            if entry < COMPILE_AFTER:
-                self._fast_commands[n] = entry + 1
-                return None
-            entry = self._fast_commands[n] = self._bind_command(n)
-        return entry
+        return _compiled_after(self._fast_commands, n, self._bind_command)
 
     def _bind_command(self, n: int) -> dict | None:
         fn = compiled_steps(self._command_fn, n)
@@ -397,13 +403,7 @@ class Plant:
     def _fast(self, n: int) -> tuple | None:
         """(evaluate, x in, thrusts (n, 4) in, wind (n, 3) in, scaled (n, 8) in, states (n, 13)
         out) of the compiled n sim steps, once :data:`COMPILE_AFTER` calls have asked."""
-        entry = self._fast_steps.get(n, 0)
-        if type(entry) is int:
-            if entry < COMPILE_AFTER:
-                self._fast_steps[n] = entry + 1
-                return None
-            entry = self._fast_steps[n] = self._bind_fast(n)
-        return entry
+        return _compiled_after(self._fast_steps, n, self._bind_fast)
 
     def _bind_fast(self, n: int) -> tuple | None:
         fn = compiled_steps(self._step_fn, n)
