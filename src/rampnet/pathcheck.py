@@ -19,7 +19,7 @@ from rampnet.errors import ConfigError
 MAX_INPUT_BYTES = 4 << 30
 
 
-def _package_dir() -> Path:
+def package_dir() -> Path:
     """The installed package's folder (this module lives in it)."""
     return Path(__file__).resolve().parent
 
@@ -35,7 +35,7 @@ def check_output(path: Path, flag: str, *, folder: bool, files=()) -> None:
         check_output(Path(path) / name, f"{flag} (its {name})", folder=False)
 
     p = Path(path).expanduser().absolute()
-    pkg = _package_dir()
+    pkg = package_dir()
     real = p.resolve()
     if real == pkg or pkg in real.parents:
         raise ConfigError(flag, str(path), f"a path outside the installed package {pkg} "

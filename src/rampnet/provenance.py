@@ -13,14 +13,10 @@ import subprocess
 from pathlib import Path
 
 from rampnet.fileio import read_bytes
+from rampnet.pathcheck import package_dir
 
 #: the files whose bytes make the digest (the code; package data such as pid_gains.json too)
 SOURCE_SUFFIXES = (".py", ".c", ".h", ".json", ".toml")
-
-
-def package_dir() -> Path:
-    """The folder of the installed rampnet package."""
-    return Path(__file__).resolve().parent
 
 
 def source_digest(root: Path | None = None) -> str:
@@ -68,4 +64,4 @@ def source_line(start: dict, end: dict | None = None) -> str:
     return name
 
 
-__all__ = ["package_dir", "source_digest", "source_line", "source_state"]
+__all__ = ["source_digest", "source_line", "source_state"]
