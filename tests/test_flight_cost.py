@@ -280,7 +280,7 @@ def test_compiled_ou_loop_equals_the_python_loop(monkeypatch):
     z = np.random.default_rng(2).standard_normal((300, 4))
     got, y_got = z.copy(), np.array([0.5, -0.1, 0.0, 2.0])
     ou_recursion(got, 0.97, y_got)
-    monkeypatch.setattr(noise, "_lib", [None])  # the fallback
+    monkeypatch.setattr(noise, "_ou_lib", lambda: None)  # the fallback
     want, y_want = z.copy(), np.array([0.5, -0.1, 0.0, 2.0])
     ou_recursion(want, 0.97, y_want)
     np.testing.assert_array_equal(got, want)

@@ -12,12 +12,14 @@ package (package data, compiled with warnings on in the tests) are read by
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
 import tempfile
 from importlib import resources
 from pathlib import Path
+from typing import Callable
 
 from rampnet.fileio import (atomic_write, atomic_write_text, file_lock, file_sha256, read_bytes,
                             read_text)
@@ -71,6 +73,44 @@ def compiled_library(source: str, stem: str, root: Path,
     return lib
 
 
+#: (cache folder, $CC, source digest) -> what :func:`load_compiled` loaded, or why it failed
+_loaded: dict[tuple, object] = {}
+_failed: dict[tuple, str] = {}
+
+
+def load_compiled(source: str, stem: str, load: Callable[[Path], object],
+                  flags: tuple[str, ...] = ("-O2",), what: str = "compiled code",
+                  log: logging.Logger | None = None):
+    """``load(library path)`` of the C ``source`` built by :func:`compiled_library` into the
+    :func:`default_cache_root`, or None where it cannot be built or loaded (the reason logged
+    once at info level on ``log``). Both are remembered per process for the cache folder,
+    ``$CC`` and the source's digest, so a failure under one environment (a missing
+    compiler, a HOME that does not exist) never stops a build under another."""
+    cc = os.environ.get("CC", "cc")
+    try:
+        root = default_cache_root()
+    except RuntimeError as exc:  # no cache folder: nothing can be built
+        return _unavailable(("", cc, stem), what, exc, log)
+    key = (str(root), cc, source_digest(source, flags))
+    if key in _loaded:
+        return _loaded[key]
+    if key in _failed:
+        return None
+    try:
+        _loaded[key] = load(compiled_library(source, stem, root, flags))
+    except Exception as exc:  # noqa: BLE001 - any build or load failure: the caller's path
+        return _unavailable(key, what, exc, log)
+    return _loaded[key]
+
+
+def _unavailable(key: tuple, what: str, exc: Exception, log: logging.Logger | None) -> None:
+    if key not in _failed:
+        _failed[key] = f"{type(exc).__name__}: {exc}"
+        (log or logging.getLogger(__name__)).info("%s not available (%s); the Python path "
+                                                  "runs", what, _failed[key][:300])
+    return None
+
+
 def package_sources(package: str, *names: str) -> str:
     """The text of the package data files ``names`` (paths relative to ``package``, e.g.
     ``"c/window.c"``), joined in order into one C source."""
@@ -79,4 +119,5 @@ def package_sources(package: str, *names: str) -> str:
                      for name in names)
 
 
-__all__ = ["compiled_library", "default_cache_root", "package_sources", "source_digest"]
+__all__ = ["compiled_library", "default_cache_root", "load_compiled", "package_sources",
+           "source_digest"]

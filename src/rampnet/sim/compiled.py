@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 
-from rampnet.native import compiled_library, default_cache_root
+from rampnet.native import load_compiled
 
 log = logging.getLogger(__name__)
 
@@ -27,31 +26,20 @@ log = logging.getLogger(__name__)
 #: product and sum)
 FLAGS = ("-O2", "-ffp-contract=off")
 
+#: step digest -> the loaded function (the C source is generated once per step and length)
 _loaded: dict[str, object] = {}
-#: (cache folder, $CC) -> why a build failed there (not tried again in the same place, and
-#: no stop to a build elsewhere: another RAMPNET_CACHE or HOME, another CC); (folder, CC,
-#: key) -> why one built function did not load (the others still do)
-_failed: dict[tuple, str] = {}
 
 
 def compiled_steps(step, n: int):
     """``step.mapaccum(n)`` (a CasADi SX ``Function`` whose first input is the state)
     compiled to C and loaded (cached per process and, on disk, per machine); None where it
-    cannot be built."""
+    cannot be built or loaded (:func:`rampnet.native.load_compiled`: remembered per cache
+    folder and compiler)."""
     import casadi as ca
 
     key = hashlib.sha256(f"{n}\0{step.serialize()}".encode()).hexdigest()[:16]
     if key in _loaded:
         return _loaded[key]
-    try:
-        root = default_cache_root()
-    except RuntimeError as exc:  # no cache folder (a HOME that does not exist)
-        return _unavailable(("", os.environ.get("CC", "cc")), exc)
-    where = (str(root), os.environ.get("CC", "cc"))
-    if where in _failed:
-        return None
-    if (where[0], where[1], key) in _failed:
-        return None
     name = f"rampnet_plant_{key}"
     mapped = step.mapaccum(name, n)
     if mapped.name() != name:  # n = 1: CasADi hands the step itself back, under its name
@@ -59,24 +47,11 @@ def compiled_steps(step, n: int):
         mapped = ca.Function(name, ins, mapped.call(ins))
     gen = ca.CodeGenerator(name, {"with_header": False})
     gen.add(mapped)
-    try:
-        lib = compiled_library(gen.dump(), "rampnet-plant", root, FLAGS)
-    except Exception as exc:  # noqa: BLE001 - no compiler, a failed build: the VM here
-        return _unavailable(where, exc)
-    try:
-        _loaded[key] = ca.external(name, str(lib))
-    except Exception as exc:  # noqa: BLE001 - this function alone cannot load: its VM
-        return _unavailable((where[0], where[1], key), exc)
-    return _loaded[key]
-
-
-def _unavailable(where: tuple, exc: Exception) -> None:
-    """Log once per place why the compiled steps are not available; None."""
-    if where not in _failed:
-        _failed[where] = f"{type(exc).__name__}: {exc}"
-        log.info("compiled plant steps not available (%s); using CasADi's virtual machine",
-                 _failed[where][:300])
-    return None
+    fn = load_compiled(gen.dump(), "rampnet-plant", lambda lib: ca.external(name, str(lib)),
+                       FLAGS, "compiled plant steps", log)
+    if fn is not None:
+        _loaded[key] = fn
+    return fn
 
 
 __all__ = ["FLAGS", "compiled_steps"]

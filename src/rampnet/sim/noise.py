@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from rampnet.native import compiled_library, default_cache_root
+from rampnet.native import load_compiled
 
 log = logging.getLogger(__name__)
 
@@ -43,24 +43,17 @@ void rampnet_ou(double *out, long rows, int dim, double a, double *y)
 #: no fused multiply-add: ``out + a * y`` rounded twice, as NumPy computes it
 OU_FLAGS = ("-O2", "-ffp-contract=off")
 
-_lib: list = []  # [ctypes.CDLL or None] once tried
-
-
 def _ou_lib():
-    """The compiled OU loop, or None where it cannot be built (logged once)."""
-    if not _lib:
-        try:
-            lib = ctypes.CDLL(str(compiled_library(OU_SOURCE, "rampnet-ou", default_cache_root(),
-                                                   OU_FLAGS)))
-            lib.rampnet_ou.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_int,
-                                       ctypes.c_double, ctypes.c_void_p]
-            lib.rampnet_ou.restype = None
-            _lib.append(lib)
-        except Exception as exc:  # noqa: BLE001 - any failure: the Python loop
-            log.info("compiled OU loop not available (%s: %s); using the Python loop",
-                     type(exc).__name__, exc)
-            _lib.append(None)
-    return _lib[0]
+    """The compiled OU loop, or None where it cannot be built here (logged once)."""
+    return load_compiled(OU_SOURCE, "rampnet-ou", _bind_ou, OU_FLAGS, "compiled OU loop", log)
+
+
+def _bind_ou(path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(path))
+    lib.rampnet_ou.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_int,
+                               ctypes.c_double, ctypes.c_void_p]
+    lib.rampnet_ou.restype = None
+    return lib
 
 
 def ou_recursion(out: np.ndarray, a: float, y: np.ndarray) -> None:
