@@ -92,6 +92,20 @@ def _compiled_after(cache: dict, n: int, bind):
         entry = cache[n] = bind(n)
     return entry
 
+
+def _bound(fn, in_sizes: tuple, out_sizes: tuple):
+    """(buffer, evaluate, inputs, outputs) of the CasADi function ``fn``: a zero float64
+    array of each size in ``in_sizes`` and ``out_sizes``, the first ``fn.n_in()`` inputs and
+    every output bound to the buffer by address (the caller keeps the arrays alive)."""
+    buf, evaluate = fn.buffer()
+    ins = [np.zeros(k) for k in in_sizes]
+    outs = [np.zeros(k) for k in out_sizes]
+    for i, arr in enumerate(ins[:fn.n_in()]):
+        buf.set_arg(i, memoryview(arr))
+    for i, arr in enumerate(outs):
+        buf.set_res(i, memoryview(arr))
+    return buf, evaluate, ins, outs
+
 class PlantDivergedError(RampnetError):
     """The plant state became non-finite (the vehicle diverged)."""
 
@@ -377,14 +391,8 @@ class Plant:
         fn = compiled_steps(self._command_fn, n)
         if fn is None:
             return None
-        buf, evaluate = fn.buffer()
-        sizes = (NX, n * NU, n * NU, n, n, n * NU, n * NU, n * 3, n * 8)[:fn.n_in()]
-        ins = [np.zeros(k) for k in sizes]
-        outs = [np.zeros(n * NX), np.zeros(n * NU), np.zeros(n * NU)]
-        for i, arr in enumerate(ins):
-            buf.set_arg(i, memoryview(arr))
-        for i, arr in enumerate(outs):
-            buf.set_res(i, memoryview(arr))
+        buf, evaluate, ins, outs = _bound(
+            fn, (NX, n * NU, n * NU, n, n, n * NU, n * NU, n * 3, n * 8), (n * NX, n * NU, n * NU))
         # the arrays stay referenced here: the buffer holds their addresses only
         b = {"eval": evaluate, "buf": buf, "arrays": (ins, outs), "x": ins[0], "u": ins[1].reshape(n, NU),
              "lag0": ins[2].reshape(n, NU), "eff": ins[5].reshape(n, NU),
@@ -409,12 +417,8 @@ class Plant:
         fn = compiled_steps(self._step_fn, n)
         if fn is None:
             return None
-        buf, evaluate = fn.buffer()
-        bx, bt, bw, bs, bo = (np.zeros(NX), np.zeros(n * NU), np.zeros(n * 3), np.zeros(n * 8),
-                              np.zeros(n * NX))
-        for i, arr in enumerate((bx, bt, bw, bs)[:fn.n_in()]):
-            buf.set_arg(i, memoryview(arr))
-        buf.set_res(0, memoryview(bo))
+        buf, evaluate, (bx, bt, bw, bs), (bo,) = _bound(
+            fn, (NX, n * NU, n * 3, n * 8), (n * NX,))
         # column-major (4, n), (3, n), (8, n), (13, n): row k of the C-order (n, .) views is step k
         # the views keep the arrays alive (the buffer holds their addresses only)
         return (evaluate, bx, bt.reshape(n, NU), bw.reshape(n, 3), bs.reshape(n, 8),
