@@ -180,13 +180,11 @@ _FEASIBILITY: dict[str, tuple[bool, str]] = {}
 
 def _feasibility_of(spec, key: str) -> tuple[bool, str]:
     if key not in _FEASIBILITY:
-        from rampnet.trajectories import check_feasibility
-
         if len(_FEASIBILITY) >= 4096:
             _FEASIBILITY.clear()
         # sampled every 0.02 s (a flight's check: 0.01 s): the ramped references are smooth,
         # and a plan checks dozens of training flights
-        feas = check_feasibility(spec.build_trajectory(), spec.airframe_value, dt=0.02)
+        feas = spec.feasibility(dt=0.02)
         _FEASIBILITY[key] = (feas.feasible, feas.message)
     return _FEASIBILITY[key]
 

@@ -203,6 +203,11 @@ class FlightSpec:
         """The seed of a seeded reference: ``trajectory_seed``, else the plant's ``seed``."""
         return self.seed if self.trajectory_seed is None else self.trajectory_seed
 
+    def feasibility(self, dt: float = 0.01):
+        """:func:`rampnet.trajectories.check_feasibility` of :meth:`build_trajectory` on
+        :attr:`airframe_value`, the reference sampled every ``dt`` s."""
+        return check_feasibility(self.build_trajectory(), self.airframe_value, dt=dt)
+
     def build_trajectory(self):
         """The reference: ``speed``, ``height``, ``radius``, ``duration`` go to the factory's
         parameters of those names (one it lacks must keep FlightSpec's default, else
@@ -347,6 +352,13 @@ def resolve_airframe(frame: dict | None) -> dict:
     """An airframe value in full (``Airframe.to_dict()``), from a dict of its fields or None
     (the Hummingbird, the one default of every run)."""
     return (hummingbird() if frame is None else Airframe.from_dict(dict(frame))).to_dict()
+
+
+def reference_feasibility(spec: dict):
+    """The feasibility of the reference of the flight spec dict ``spec`` exactly as its flight
+    builds it (trajectory_seed, trajectory_params, a user's trajectory, on the spec's
+    airframe); its controller and model are not looked at."""
+    return FlightSpec(**{**spec, "controller": "nominal-mpc", "model_file": None}).feasibility()
 
 
 def resolve_values(spec: dict) -> dict:

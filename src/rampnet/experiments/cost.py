@@ -34,7 +34,6 @@ from functools import lru_cache
 from rampnet.errors import ConfigError
 from rampnet.experiments.sweep import NOISE_FIELDS, seed_matters
 from rampnet.flightspec import FlightSpec
-from rampnet.trajectories import check_feasibility
 
 #: controller -> fixed s, ms per control step (flight time x control_rate, take-off
 #: included): least squares over the flights of docs/results-quick/results.csv (2026-12-22)
@@ -93,7 +92,7 @@ def _reference(trajectory: str, speed: float, radius: float, height: float,
         traj = spec.build_trajectory()
     except ConfigError:  # the flight fails as it starts (an error row)
         return 0.0, False
-    feasible = check_feasibility(traj, spec.airframe_value).feasible
+    feasible = spec.feasibility().feasible
     return (traj.duration if duration is None else float(duration)), feasible
 
 

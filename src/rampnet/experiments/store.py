@@ -33,8 +33,7 @@ from rampnet.errors import NORMAL_STOPS, ConfigError, RampnetError
 from rampnet.fileio import (atomic_write, file_sha256, open_nofollow, open_regular, pid_alive,
                             read_text, rename, restore_nonfinite, strict_value)
 from rampnet.flightlog import FlightLog
-from rampnet.flightspec import FlightSpec
-from rampnet.trajectories import check_feasibility
+from rampnet.flightspec import reference_feasibility
 
 log = logging.getLogger(__name__)
 
@@ -434,9 +433,7 @@ def unprovable(row: dict, plan: dict | None = None) -> str | None:
             return (f"{UNVERIFIABLE}{name} = {row[name]!r}, but its task has {value!r}")
     if kind == "fly" and status == "infeasible":
         try:
-            spec = FlightSpec(**{**task["params"]["spec"], "controller": "nominal-mpc",
-                                 "model_file": None})
-            feasible = check_feasibility(spec.build_trajectory(), spec.airframe_value).feasible
+            feasible = reference_feasibility(task["params"]["spec"]).feasible
         except Exception as exc:  # noqa: BLE001 - a spec that does not build: cannot tell
             return f"{UNVERIFIABLE}its feasibility cannot be recomputed ({exc})"
         if feasible:

@@ -36,10 +36,11 @@ from rampnet.experiments.store import (FLIGHTS_DIR, TASK_KINDS, file_digests, st
 from rampnet.registry import (MODEL_OF_CONTROLLER, MODEL_SUFFIX, resolve_train_config,
                               train_config, train_model)
 from rampnet.warnsummary import counted_warnings, held_log_warnings
-from rampnet.flightspec import FlightSpec, check_flight_scalars, resolve_values, run_flight
+from rampnet.flightspec import (FlightSpec, check_flight_scalars, reference_feasibility,
+                                resolve_values, run_flight)
 from rampnet.collect import CollectConfig, collect
 from rampnet.experiments.latency import latency_table
-from rampnet.trajectories import TRAJECTORIES, check_feasibility, trajectory_parameters
+from rampnet.trajectories import TRAJECTORIES, trajectory_parameters
 from rampnet.learning.dataset import TransitionDataset
 
 log = logging.getLogger(__name__)
@@ -307,11 +308,8 @@ def _run_train(task: Task, out_dir: Path) -> dict:
 
 
 def _feasibility(spec: dict):
-    # the reference exactly as the flight builds it (trajectory_seed, trajectory_params, a
-    # user's trajectory) on the spec's airframe; the controller and model are checked when
-    # flying
-    reference = FlightSpec(**{**spec, "controller": "nominal-mpc", "model_file": None})
-    return check_feasibility(reference.build_trajectory(), reference.airframe_value)
+    # the controller and model are checked when flying
+    return reference_feasibility(spec)
 
 
 def _run_fly(task: Task, out_dir: Path, bad_deps: dict, missing: list) -> dict:
