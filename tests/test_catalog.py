@@ -102,3 +102,58 @@ def test_reproduce_help_names_every_experiment(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for name in (*EXPERIMENTS, *ALIASES):
         assert name in text, name
+
+
+def _airframes_in(value) -> list[dict]:
+    """Every airframe value (a dict with ``mass`` and ``inertia``) nested in ``value``."""
+    if isinstance(value, dict):
+        if "mass" in value and "inertia" in value:
+            return [value]
+        return [a for v in value.values() for a in _airframes_in(v)]
+    if isinstance(value, (list, tuple)):
+        return [a for v in value for a in _airframes_in(v)]
+    return []
+
+
+@pytest.mark.parametrize("mode", ["quick", "full"])
+def test_every_task_works_on_the_runs_airframe(mode):
+    """The rule behind Table III timing the Hummingbird under --airframe: with a user's airframe,
+    every task that builds a vehicle (collect, fly, latency) carries that airframe and no other,
+    and every training reads it from its collected data (it depends on a collect task)."""
+    from rampnet.quadrotor.params import hummingbird
+
+    frame = {**hummingbird().to_dict(), "name": "user", "mass": 0.9}
+    cfg = paper.make_config(mode, overrides={"airframe": frame})
+    tasks = paper.plan_tasks(paper.build_plan(cfg))
+    by_key = {t.key: t for t in tasks}
+    kinds = set()
+    for t in tasks:
+        kinds.add(t.kind)
+        if t.kind == "train":
+            assert any(by_key[d].kind == "collect" for d in t.deps if d in by_key), t.describe()
+            assert _airframes_in(t.params) == [], t.describe()
+            continue
+        found = _airframes_in(t.params)
+        assert found and all(a["name"] == "user" and a["mass"] == 0.9 for a in found), \
+            t.describe()
+    assert kinds == {"collect", "train", "fly", "latency"}
+
+
+def test_latency_table_times_the_given_airframe(monkeypatch):
+    """latency_table builds its data and model on the airframe it is given, not the
+    Hummingbird (stopped at the first use of the vehicle)."""
+    from rampnet.experiments import latency
+    from rampnet.quadrotor.params import hummingbird
+
+    seen = []
+
+    def spy(n, T, af, seed=0):
+        seen.append(af)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(latency, "synthetic_dataset", spy)
+    frame = {**hummingbird().to_dict(), "name": "user", "mass": 0.9}
+    for given, name in ((frame, "user"), (None, hummingbird().name)):
+        with pytest.raises(RuntimeError, match="stop"):
+            latency.latency_table(repeats=1, airframe=given)
+        assert seen[-1].name == name

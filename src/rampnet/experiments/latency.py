@@ -9,12 +9,13 @@ from rampnet.errors import ConfigError, check_hidden, check_seed
 from rampnet.integrators import euler_step, rk4_step
 from rampnet.learning.dataset import synthetic_dataset
 from rampnet.quadrotor.dynamics import nominal_ode
-from rampnet.quadrotor.params import hummingbird
+from rampnet.quadrotor.params import Airframe, hummingbird
 
 
 def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 128), N: int = 20,
-                  seed: int = 0) -> dict:
-    """Seconds per model step over ``T`` (paper Table III), one thread, NumPy float64.
+                  seed: int = 0, airframe: dict | None = None) -> dict:
+    """Seconds per model step over ``T`` (paper Table III), one thread, NumPy float64, on
+    ``airframe`` (an :meth:`Airframe.to_dict`; None: the Hummingbird, the paper's vehicle).
 
     Euler and RK4 take one step of the nominal ODE (Eq. 8) over T, RK45 is scipy's adaptive
     ``solve_ivp`` (rtol 1e-6, atol 1e-9); ``ramp-net`` is one forward pass of a PINN of the
@@ -29,6 +30,7 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     if not (isinstance(T, (int, float)) and 0 < T <= 1):
         raise ConfigError("table3.T", T, "a step in (0, 1] s")
     check_seed("seed", seed)
+    af = hummingbird() if airframe is None else Airframe.from_dict(dict(airframe))
     import torch
     from scipy.integrate import solve_ivp
 
@@ -37,7 +39,6 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     from rampnet.models.pinn_net import PinnNet
 
     with limit_threads(1):  # the paper's one-thread timings
-        af = hummingbird()
         ds = synthetic_dataset(max(N, 200), T, af, seed=seed)
         x, u = ds.x[0].copy(), ds.u[0].copy()
 

@@ -30,8 +30,12 @@ NOTES = [
 
 # ------------------------------------------------------------------ plan
 def plan(cfg: dict, seed: int, tools) -> None:
-    """One latency task per seed."""
-    tools.add(latency_task(**cfg[NAME], seed=seed), seed=seed)
+    """One latency task per seed, on the run's airframe where it names one (its key is
+    unchanged where it does not)."""
+    params = dict(cfg[NAME])
+    if cfg.get("airframe") is not None:
+        params["airframe"] = cfg["airframe"]
+    tools.add(latency_task(**params, seed=seed), seed=seed)
 
 
 # ------------------------------------------------------------------ report section
