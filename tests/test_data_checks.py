@@ -402,3 +402,48 @@ def test_chosen_checks_are_the_profile_and_items_or_none():
     assert chosen_checks("strict", None) == (rules_for("strict"), settings_of("strict", {}))
     with pytest.raises(ConfigError, match="--checks"):
         chosen_checks("loose", None)
+
+
+@pytest.fixture(scope="module")
+def pid_log(tmp_path_factory):
+    """A rampnet PID flight's log at its 100 Hz control rate (rates that vary within 0.05 s)."""
+    from rampnet.flight import fly
+    from rampnet.flightspec import FlightSpec
+
+    spec = FlightSpec(controller="pid", trajectory="circle", radius=3.0, speed=1.0,
+                      duration=8.0)
+    b = spec.build()
+    log = fly(b.controller, b.plant, b.trajectory, control_rate=spec.control_rate,
+              duration=spec.duration)
+    return np.asarray(log.t), np.asarray(log.x), np.asarray(log.u)
+
+
+def test_attitude_kinematics_are_judged_at_the_logs_own_rate(pid_log, tmp_path, caplog):
+    """The rule: a layout mistake breaks the attitude kinematics at every rate, rates that
+    vary within dt only on the coarse grid. A rampnet PID log (100 Hz) resampled to 0.05 s
+    disagrees on the grid (> 0.5) but not at its own rate: it imports, says why, and its
+    dataset re-validates; the same log with its quaternion written [x, y, z, w] is refused."""
+    from rampnet.learning.dataset import write_log_csv
+    from rampnet.learning.log_import import import_log
+    from rampnet.learning.validate import LOG_RATE_KINEMATICS, attitude_kinematics
+
+    t, x, u = pid_log
+    q = x[:, 3:7]
+    s = int(round(T / (t[1] - t[0])))
+    grid = attitude_kinematics(q[:-s:s], q[s::s], x[:-s:s, 10:13], x[s::s, 10:13], T)["rel"]
+    own = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], t[1] - t[0])["rel"]
+    assert grid > DataRules().max_kinematic_rel >= own  # the case the rule is for
+    with caplog.at_level(logging.WARNING, logger="rampnet"):
+        data = import_log(write_log_csv(tmp_path / "pid.csv", t, x, u), T, AF)
+    assert data.flights[0][LOG_RATE_KINEMATICS] == pytest.approx(own, rel=0.05)
+    assert any("the rates vary within dt" in r.getMessage() for r in caplog.records)
+    data.save(tmp_path / "pid.npz")
+    validate_dataset(TransitionDataset.load(tmp_path / "pid.npz"), AF)  # a trainer's re-check
+    # the grid's verdict alone (no log rate recorded) refuses it, as before
+    del data.flights[0][LOG_RATE_KINEMATICS]
+    with pytest.raises(DataCheckError, match="attitude_kinematics"):
+        validate_dataset(data, AF)
+    wrong = x.copy()
+    wrong[:, 3:7] = x[:, [4, 5, 6, 3]]
+    with pytest.raises(DataCheckError, match=r"attitude_kinematics.*\[x, y, z, w\]"):
+        import_log(write_log_csv(tmp_path / "xyzw.csv", t, wrong, u), T, AF)

@@ -32,8 +32,9 @@ from rampnet.learning.thrust_map import (MAX_MAP_SCALE, apply_map, fit_thrust_ma
                                          thrust_impulse, warn_departures)
 from rampnet.learning.dataset import (MAX_CSV_BYTES, TransitionDataset, check_columns,
                                       check_comments, csv_rows)
-from rampnet.learning.validate import (DataCheckError, DataRules, Failure, attitude_kinematics,
-                                       implied_body_rates, kinematic_hint, validate_dataset)
+from rampnet.learning.validate import (LOG_RATE_KINEMATICS, DataCheckError, DataRules,
+                                       Failure, attitude_kinematics, implied_body_rates,
+                                       kinematic_hint, validate_dataset)
 from rampnet.quadrotor.params import Airframe
 from rampnet.quadrotor.quaternion import quat_rotate_inverse
 from rampnet.learning.log_clean import bridge_held, steps_over, velocity_from_positions
@@ -443,6 +444,7 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
                                                    + (1.0 - thrust_curve) * u)
     meta["airframe_name"] = airframe.name
     meta["t0_s"] = float(t[0])
+    meta[LOG_RATE_KINEMATICS] = _log_rate_kinematics(t, x)
     meta["check_counts"] = {"held_rows_bridged": held["held_rows"],
                             "held_by_group": held["held_by_group"],
                             "held_rows_cropped": held["cropped_rows"],
@@ -461,6 +463,16 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
         data = data.take(grid_k, "grid steps over unbridged held samples dropped")
         data.flights[0]["check_counts"]["held_gap_steps_dropped"] = int(over.sum())
     return data, where
+
+
+def _log_rate_kinematics(t: np.ndarray, x: np.ndarray) -> float | None:
+    """The attitude kinematics of a cleaned log between its consecutive rows (at its own
+    rate): relative RMS disagreement, None where the rates are too small to say."""
+    if len(t) < 3:
+        return None
+    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
+    kin = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], np.diff(t))
+    return float(kin["rel"]) if kin["measurable"] and np.isfinite(kin["rel"]) else None
 
 
 def _thrust_free_failures(probe: TransitionDataset, airframe: Airframe, rules: DataRules,

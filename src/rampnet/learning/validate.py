@@ -279,6 +279,14 @@ class _Warnings:
                 log.warning("%s: the vertical motion needs %.3g x the recorded thrusts "
                             "(expected %g-%g%s): airframe mass or thrust map?", s, worst,
                             wlo, whi, self._flights(entries, lambda v: f"{v:.3g} x"))
+            elif kind == "kinematics_within_step":
+                worst = max(entries, key=lambda e: e[1][0])[1]
+                log.warning("%s: on the dt grid the attitude steps disagree with the body "
+                            "rates by %.3g (relative RMS), at the log's own rate by only "
+                            "%.3g%s: the rates vary within dt (judged at the log's rate; a "
+                            "log at a multiple of the controller's rate with dt = the "
+                            "controller's step carries less of it)", s, worst[0], worst[1],
+                            self._flights(entries, lambda v: f"{v[0]:.3g} / {v[1]:.3g}"))
             elif kind == "residual_p99":
                 worst = max(v for _, v in entries)
                 log.warning("%s: 1 %% of the rows need an unmodelled acceleration beyond "
@@ -431,8 +439,10 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
     flights = []
     for i in ids:
         r = rows_of[i]
+        meta = data.flights[i] if i < len(getattr(data, "flights", ())) else {}
         report = _check_flight(i, name(i), r, x, u, xn, pred, dt, airframe, rules, static,
-                               resid_bad, jump_bad, (a_p, a_v, alpha), jump, at, fails, warn)
+                               resid_bad, jump_bad, (a_p, a_v, alpha), jump, at, fails, warn,
+                               meta.get(LOG_RATE_KINEMATICS))
         flights.append(report)
     seen["keep"] = keep
     seen["dropped"] = {rule: int(sum(f["dropped"].get(rule, 0) for f in flights))
@@ -482,9 +492,11 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
 
 
 def _check_flight(i, fname, r, x, u, xn, pred, dt, airframe, rules, static, resid_bad,
-                  jump_bad, residuals, jump, at, fails, warn) -> dict:
+                  jump_bad, residuals, jump, at, fails, warn, log_rate_rel=None) -> dict:
     """The physical rules on the rows ``r`` of flight ``i`` (see :func:`validate_dataset`);
-    appends its failures and warnings; returns its measures."""
+    appends its failures and warnings; returns its measures. ``log_rate_rel``: the
+    flight's attitude kinematics measured at the rate it was logged at (its metadata's
+    :data:`LOG_RATE_KINEMATICS`, recorded by the import), judged beside the grid's."""
     n = len(r)
     a_p, a_v, alpha = (v[r] for v in residuals)
     st, rb, jb = static[r], resid_bad[r] & ~static[r], jump_bad[r] & ~static[r]
@@ -529,8 +541,14 @@ def _check_flight(i, fname, r, x, u, xn, pred, dt, airframe, rules, static, resi
     report["kinematic_rel"] = kin["rel"] if kin["measurable"] else None
     if jb.any():
         report["dropped"]["attitude_kinematics"] = int(jb.sum())
-    kin_fails = ((kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel)
-                 or jb.mean() > rules.max_bad_fraction)
+    # a layout mistake (quaternion order, rate frame, deg/s) fails at every rate; rates that
+    # vary within dt fail only on the coarse grid, so the finer of the two is judged
+    grid_bad = kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel
+    if grid_bad and log_rate_rel is not None and log_rate_rel <= rules.max_kinematic_rel:
+        grid_bad = False
+        report["kinematic_rel_log_rate"] = float(log_rate_rel)
+        warn.add("kinematics_within_step", fname, (kin["rel"], float(log_rate_rel)))
+    kin_fails = grid_bad or jb.mean() > rules.max_bad_fraction
     if kin_fails:
         every = attitude_kinematics(q(base, x), q(base, xn), x[base, 10:13], xn[base, 10:13],
                                     dt)
@@ -725,6 +743,11 @@ def implied_body_rates(q0: np.ndarray, q1: np.ndarray, dt) -> np.ndarray:
     z], body -> world) in ``dt`` s (scalar or (K,)): ``rotvec(conj(q0) q1) / dt``."""
     return _rotvec(_qmul(_conj(q0), q1)) / np.reshape(dt, (-1, 1))
 
+
+#: a flight's metadata key: the relative RMS disagreement of its attitude steps with its
+#: body rates between consecutive rows of the log it was imported from (at the log's own
+#: rate; None where not measurable), which :func:`validate_dataset` judges beside the grid's
+LOG_RATE_KINEMATICS = "kinematic_rel_log_rate"
 
 #: below this RMS body rate (rad/s) the attitude barely turns: the kinematic check says
 #: nothing (noise-only rates)
