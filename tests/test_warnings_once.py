@@ -135,3 +135,47 @@ def test_a_trainer_named_after_the_first_sweep_reaches_the_workers(tmp_path, mon
     trains = [train_task("pinn", data, "quick", seed=s) for s in range(2)]
     res = run_sweep([data, *trains], tmp_path / "then", workers=2, progress=False)
     assert res.statuses == {"ok": 2}, [r.get("error") for r in load_results(tmp_path / "then")]
+
+
+@pytest.mark.parametrize("given", ["relative", "absolute"])
+def test_a_tasks_warnings_name_the_run_folders_files_relative_to_it(given, tmp_path,
+                                                                    monkeypatch):
+    """A warning naming a file of the run (a dataset under ``out/data``) is stored in the row
+    relative to the run folder, however the folder was given: the report reads the same
+    wherever the run lives (it held /work/main/runs/q-head/... before)."""
+    out = tmp_path / "run"
+    out.mkdir()
+    monkeypatch.chdir(tmp_path)
+    folder = Path("run") if given == "relative" else out
+
+    def warns(**_):
+        logging.getLogger("rampnet.experiments").warning(
+            "dataset %s: the vertical motion needs 0.739 x", out.resolve() / "data" / "a.npz")
+        return {}
+
+    monkeypatch.setattr(sweep_mod, "latency_table", warns)
+    row = sweep_mod.run_task(sweep_mod.latency_task(seed=0), folder)
+    (key, n), = row["warnings"].items()
+    assert n == 1 and str(tmp_path) not in key
+    assert row["warning_text"][key] == f"dataset {Path('data', 'a.npz')}: the vertical " \
+                                       "motion needs 0.739 x"
+
+
+def test_the_report_writes_the_runs_own_files_relative_to_the_run(tmp_path):
+    """Rows recorded with absolute paths of the run's files (a run moved, or stored before
+    the tasks wrote them relative) read relative in the report; a path to a file outside
+    the run is left as it is."""
+    from helpers import report_of
+
+    from rampnet.experiments import make_config
+
+    msg = "dataset {p}: the vertical motion needs 0.739 x (also /elsewhere/x.npz)"
+    rows = [{"kind": "collect", "key": f"k{i}", "status": "ok", "files": {f"data/k{i}.npz": ""},
+             "warnings": {gist(msg.format(p=f"/old/{i}/runs/q/data/k{i}.npz")): 1},
+             "warning_text": {gist(msg.format(p=f"/old/{i}/runs/q/data/k{i}.npz")):
+                              msg.format(p=f"/old/{i}/runs/q/data/k{i}.npz")}}
+            for i in range(2)]
+    text = report_of(tmp_path, make_config("quick", only="table3"), rows)
+    assert "/old/" not in text
+    assert "- 2 x in 2 task(s): dataset data/k0.npz: the vertical motion needs 0.739 x " \
+           "(also /elsewhere/x.npz)" in text, text

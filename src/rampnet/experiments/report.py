@@ -20,7 +20,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 from rampnet.experiments.catalog import MODULES, prior, solvetimes, verdict
@@ -157,11 +159,14 @@ def _status_section(ctx: Ctx) -> str:
         lines += [f"- `{k}` {ctx.rows[k].get('method', '')}: {ctx.rows[k]['still_improving']}"
                   for k in unconverged] + [""]
     warned, tasks_warned, texts = Counter(), Counter(), {}
+    in_run = _run_file_paths(ctx.rows.values())
     for row in ctx.rows.values():
         for name, n in (row.get("warnings") or {}).items():
+            text = (row.get("warning_text") or {}).get(name)
+            name = in_run(name)
             warned[name] += int(n)
             tasks_warned[name] += 1
-            texts.setdefault(name, (row.get("warning_text") or {}).get(name))
+            texts.setdefault(name, in_run(text) if text else text)
     if warned:
         lines += ["Warnings raised inside the tasks, said once here (count x category or "
                   "logged warning, its first text; GP fits warn with scikit-learn's "
@@ -228,6 +233,19 @@ def _rows_of(out: Path) -> tuple[list[dict], str]:
                       "flight and model files, which it does not hold)")
     rows = audited_results(out)  # only rows their files back
     return rows, f"`{RESULTS_JSONL}` ({len(rows)} rows), `{RESULTS_CSV}`"
+
+
+def _run_file_paths(rows) -> Callable[[str], str]:
+    """A function that writes every path ending in one of the run's own files (the rows'
+    ``files``, relative to the run folder) as that relative path: rows of a run that was
+    moved (or recorded before the tasks stored them relative) read the same."""
+    known = {f for row in rows for f in (row.get("files") or {})}
+    if not known:
+        return lambda text: text
+    pattern = re.compile(r"/[^\s:'\"]*?/("
+                         + "|".join(re.escape(f) for f in sorted(known, key=len, reverse=True))
+                         + r")(?![\w.])")
+    return lambda text: pattern.sub(lambda m: m.group(1), text)
 
 
 def write_report(out_dir, rows: list[dict] | None = None) -> Path:

@@ -214,6 +214,27 @@ def _base_row(task: Task) -> dict:
             **task_fields(task.kind, task.params, task.labels)}
 
 
+def _in_run_folder(held, out_dir: Path) -> tuple[dict, dict]:
+    """A task's held warnings (counts, first texts by key) with the run folder's paths
+    written relative to it (``data/KEY.npz``), so that the rows and the report read the same
+    wherever the run lives."""
+    prefixes = sorted({f"{p}{os.sep}" for p in (out_dir, out_dir.absolute(), out_dir.resolve())
+                       if str(p) not in ("", ".")}, key=len, reverse=True)
+
+    def rel(text: str) -> str:
+        for prefix in prefixes:
+            text = text.replace(prefix, "")
+        return text
+
+    counts: dict = {}
+    for k, n in held.counts.items():
+        counts[rel(k)] = counts.get(rel(k), 0) + n
+    examples: dict = {}
+    for k, text in held.examples.items():
+        examples.setdefault(rel(k), rel(text))
+    return counts, examples
+
+
 def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | None = None
              ) -> dict:
     """Run ``task`` with its outputs under ``out_dir``; return its result row."""
@@ -251,9 +272,10 @@ def run_task(task: Task, out_dir, dep_rows: dict | None = None, threads: int | N
         limiter.restore()
     for held in (seen, logged):
         if held.total:
-            row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + held.counts.get(k, 0)
-                               for k in {**row.get("warnings", {}), **held.counts}}
-            row["warning_text"] = {**held.examples, **row.get("warning_text", {})}
+            counts, examples = _in_run_folder(held, out_dir)
+            row["warnings"] = {k: row.get("warnings", {}).get(k, 0) + counts.get(k, 0)
+                               for k in {**row.get("warnings", {}), **counts}}
+            row["warning_text"] = {**examples, **row.get("warning_text", {})}
     row["wall_s"] = time.perf_counter() - started
     row.setdefault("error", "")
     row.setdefault("stop_reason", "completed")
