@@ -284,9 +284,9 @@ def test_fast_copies_match_acados_own_set_and_get(solvers, monkeypatch, batched)
     for attr in ("_rampnet_out_access", "_rampnet_in_access", "_rampnet_param_setter"):
         monkeypatch.delattr(solver, attr, raising=False)  # rebuilt below, batched or not
     if not batched:
-        monkeypatch.setattr(access, "batch_lib", lambda root: None)
+        monkeypatch.setattr(access, "batch_lib", lambda: None)
     else:
-        assert access.batch_lib(ab.default_cache_root()) is not None  # gcc is here: it builds
+        assert access.batch_lib() is not None  # gcc is here: it builds
     rng = np.random.default_rng(5)
     X, U = rng.normal(size=(N + 1, NX)), rng.normal(size=(N, 4))
     ab.set_iterate(solver, X, U)

@@ -306,7 +306,7 @@ def test_the_shared_rls_is_the_textbook_update(path):
     n, lam, r2, prior2, bound = 33, 0.98, 0.25, 4.0, 3.0
     rls = SharedRls(n, 3, 2.0, 0.5, lam, bound, compiled=path == "compiled")
     if path == "compiled":
-        assert last_layer.rls_step() is not None, last_layer._rls_failed
+        assert last_layer.rls_step() is not None
     if path == "numpy-fortran":
         rls.P = np.asfortranarray(rls.P)
     Theta, P = np.zeros((n, 3)), np.eye(n) * prior2
@@ -801,11 +801,9 @@ def test_the_compiled_last_layer_step_is_the_python_path(kind, angular, monkeypa
 def test_without_a_compiler_the_adapter_runs_its_python_path(monkeypatch, tmp_path, caplog):
     import logging
 
-    from rampnet.control.adapt import symbolic
 
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(symbolic, "_failed", [])
     ad = Adapter(AdaptSettings(method="observer"), NominalModel(AF, 0.05))
     with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.symbolic"):
         out = _drive(ad, np.random.default_rng(9), steps=30)
@@ -818,14 +816,11 @@ def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path,
     equal the compiled one's (1e-12) where it builds."""
     import logging
 
-    from rampnet.control.adapt import last_layer
     from rampnet.control.adapt.last_layer import SharedRls
 
     compiled = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(last_layer, "_rls_fn", None)
-    monkeypatch.setattr(last_layer, "_rls_failed", None)
     with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.last_layer"):
         fallback = SharedRls(9, 3, 1.0, 0.5, 0.99, 2.0)
     assert fallback._c is None and "NumPy update runs" in caplog.text
@@ -841,11 +836,9 @@ def test_without_a_compiler_last_layer_runs_its_numpy_rls(monkeypatch, tmp_path,
 def test_without_a_compiler_last_layer_runs_its_python_step(monkeypatch, tmp_path, caplog):
     import logging
 
-    from rampnet.control.adapt import last_layer
 
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(last_layer, "_failed", [])
     ad = Adapter(AdaptSettings(method="last-layer"), KnodeModel(AF, 0.05, zero_weights(16)))
     with caplog.at_level(logging.INFO, logger="rampnet.control.adapt.last_layer"):
         out = _drive(ad, np.random.default_rng(9), steps=30)

@@ -94,3 +94,46 @@ def test_every_adaptation_c_file_is_built_and_packaged():
     assert "c/*.c" in data["tool"]["setuptools"]["package-data"]["rampnet.control.adapt"]
     assert all(f"#define RN_COUNT_{c.upper()} {i}" in units["prelude"]
                for i, c in enumerate(COUNTS))
+
+
+def test_every_compiled_helper_loads_through_load_compiled():
+    """The rule behind the per-process latches (a build failure under one environment, a
+    missing compiler or HOME, switched the compiled path off for the whole process, seen in
+    the suite's order): no module but :mod:`rampnet.native` builds a library itself, so every
+    helper's failure is remembered per cache folder, compiler and source."""
+    import ast
+    from pathlib import Path
+
+    import rampnet
+
+    root = Path(rampnet.__file__).parent
+    callers = []
+    for path in root.rglob("*.py"):
+        if path.name == "native.py" and path.parent == root:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            name = (node.func.attr if isinstance(node, ast.Call) and isinstance(
+                node.func, ast.Attribute) else node.func.id if isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name) else None)
+            if name == "compiled_library":
+                callers.append(f"{path.relative_to(root)}:{node.lineno}")
+    assert callers == [], callers
+
+
+def test_a_failure_under_one_environment_does_not_stop_a_build_under_another(tmp_path,
+                                                                            monkeypatch):
+    """load_compiled: no compiler -> None (logged once, :func:`failure` says why); the same
+    source under a working compiler then builds and loads."""
+    from rampnet.native import failure, load_compiled
+
+    source = "int rampnet_seven(void) { return 7; }\n"
+    monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    bind = lambda p: ctypes.CDLL(str(p)).rampnet_seven  # noqa: E731
+    assert load_compiled(source, "seven", bind) is None
+    assert "not found" in failure(source, "seven")
+    monkeypatch.delenv("CC")
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler here")
+    assert load_compiled(source, "seven", bind)() == 7
+    assert failure(source, "seven") is None

@@ -2,6 +2,8 @@
 torch autograd and libm's tanh; its fallback where it cannot be built."""
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from test_pinn import AF, T, _random_net
@@ -105,9 +107,8 @@ def test_without_the_compiled_pass_the_numpy_pass_runs(monkeypatch):
 
 def test_a_failed_build_is_logged_once_and_remembered(monkeypatch, caplog, tmp_path):
     """A build failure (here: no compiler) makes :func:`kernel` None with the reason, logged
-    once; later calls do not retry."""
-    monkeypatch.setattr(pinn_kernel, "_lib", None)
-    monkeypatch.setattr(pinn_kernel, "_failed", None)
+    once; later calls do not retry; a working compiler after it builds (the failure is
+    remembered for that environment only, not latched for the process)."""
     monkeypatch.setenv("CC", "/nonexistent/cc")
     monkeypatch.setenv("RAMPNET_CACHE", str(tmp_path))
     with caplog.at_level("WARNING", logger="rampnet.models.pinn_kernel"):
@@ -115,6 +116,9 @@ def test_a_failed_build_is_logged_once_and_remembered(monkeypatch, caplog, tmp_p
         assert pinn_kernel.kernel() is None
     assert "not found" in pinn_kernel.failure()
     assert sum("compiled PINN network pass" in r.message for r in caplog.records) == 1
+    monkeypatch.delenv("CC")
+    if shutil.which("cc"):
+        assert pinn_kernel.kernel() is not None and pinn_kernel.failure() is None
 
 
 @needs_kernel

@@ -78,37 +78,48 @@ _loaded: dict[tuple, object] = {}
 _failed: dict[tuple, str] = {}
 
 
-def load_compiled(source: str, stem: str, load: Callable[[Path], object],
-                  flags: tuple[str, ...] = ("-O2",), what: str = "compiled code",
-                  log: logging.Logger | None = None):
-    """``load(library path)`` of the C ``source`` built by :func:`compiled_library` into the
-    :func:`default_cache_root`, or None where it cannot be built or loaded (the reason logged
-    once at info level on ``log``). Both are remembered per process for the cache folder,
-    ``$CC`` and the source's digest, so a failure under one environment (a missing
-    compiler, a HOME that does not exist) never stops a build under another."""
+def _key(source: str, stem: str, flags: tuple[str, ...]) -> tuple[tuple, Path | None,
+                                                                   Exception | None]:
+    """(the memo key of a build here, its cache folder or None, why there is none)."""
     cc = os.environ.get("CC", "cc")
     try:
         root = default_cache_root()
     except RuntimeError as exc:  # no cache folder: nothing can be built
-        return _unavailable(("", cc, stem), what, exc, log)
-    key = (str(root), cc, source_digest(source, flags))
+        return ("", cc, stem), None, exc
+    return (str(root), cc, source_digest(source, flags)), root, None
+
+
+def load_compiled(source: str, stem: str, load: Callable[[Path], object],
+                  flags: tuple[str, ...] = ("-O2",), what: str = "compiled code",
+                  log: logging.Logger | None = None, level: int = logging.INFO,
+                  instead: str = "the Python path runs"):
+    """``load(library path)`` of the C ``source`` built by :func:`compiled_library` into the
+    :func:`default_cache_root`, or None where it cannot be built or loaded (the reason logged
+    once at ``level`` on ``log``, "WHAT not available (REASON); INSTEAD"; :func:`failure`
+    returns it). Both are remembered per process for the cache folder, ``$CC`` and the
+    source's digest, so a failure under one environment (a missing compiler, a HOME that
+    does not exist) never stops a build under another."""
+    key, root, exc = _key(source, stem, flags)
     if key in _loaded:
         return _loaded[key]
     if key in _failed:
         return None
     try:
+        if exc is not None:
+            raise exc
         _loaded[key] = load(compiled_library(source, stem, root, flags))
-    except Exception as exc:  # noqa: BLE001 - any build or load failure: the caller's path
-        return _unavailable(key, what, exc, log)
+    except Exception as err:  # noqa: BLE001 - any build or load failure: the caller's path
+        _failed[key] = f"{type(err).__name__}: {err}"
+        (log or logging.getLogger(__name__)).log(level, "%s not available (%s); %s", what,
+                                                 _failed[key][:300], instead)
+        return None
     return _loaded[key]
 
 
-def _unavailable(key: tuple, what: str, exc: Exception, log: logging.Logger | None) -> None:
-    if key not in _failed:
-        _failed[key] = f"{type(exc).__name__}: {exc}"
-        (log or logging.getLogger(__name__)).info("%s not available (%s); the Python path "
-                                                  "runs", what, _failed[key][:300])
-    return None
+def failure(source: str, stem: str, flags: tuple[str, ...] = ("-O2",)) -> str | None:
+    """Why :func:`load_compiled` of this source gave None here (None: loaded, or not tried
+    under this environment)."""
+    return _failed.get(_key(source, stem, flags)[0])
 
 
 def package_sources(package: str, *names: str) -> str:
@@ -119,5 +130,5 @@ def package_sources(package: str, *names: str) -> str:
                      for name in names)
 
 
-__all__ = ["compiled_library", "default_cache_root", "load_compiled", "package_sources",
+__all__ = ["compiled_library", "default_cache_root", "failure", "load_compiled", "package_sources",
            "source_digest"]

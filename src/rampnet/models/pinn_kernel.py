@@ -25,7 +25,8 @@ from collections import Counter
 
 import numpy as np
 
-from rampnet.native import compiled_library, default_cache_root
+from rampnet.native import failure as native_failure
+from rampnet.native import load_compiled
 
 log = logging.getLogger(__name__)
 
@@ -219,8 +220,6 @@ FLAGS = ("-O3", "-fno-trapping-math")
 #: the most hidden layers the pass takes (its fixed-size pointer tables)
 MAX_LAYERS = 64
 
-_lib: ctypes.CDLL | None = None
-_failed: str | None = None
 #: models built on the NumPy pass because this one was not available, by reason
 FALLBACKS: Counter[str] = Counter()
 
@@ -247,32 +246,30 @@ def _blas_pointers() -> tuple[int, int]:
     return out[0], out[1]
 
 
+def _bind(path) -> tuple[ctypes.CDLL, int, int]:
+    ptrs = _blas_pointers()
+    lib = ctypes.CDLL(str(path))
+    for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32,
+               lib.rampnet_pinn_pass_f64_forward, lib.rampnet_pinn_pass_f32_forward):
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        fn.restype = None
+    lib.rampnet_tanh.argtypes = [ctypes.c_void_p, ctypes.c_long]
+    lib.rampnet_tanh.restype = None
+    return (lib, *ptrs)
+
+
 def kernel() -> tuple[ctypes.CDLL, int, int] | None:
     """(the compiled library, dgemm address, sgemm address), or None where the pass cannot be
-    built or bound here (the reason logged once; see :func:`failure`)."""
-    global _lib, _failed
-    if _lib is None and _failed is None:
-        try:
-            ptrs = _blas_pointers()
-            lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-pinn-pass",
-                                                   default_cache_root() / "native", FLAGS)))
-            for fn in (lib.rampnet_pinn_pass_f64, lib.rampnet_pinn_pass_f32,
-                       lib.rampnet_pinn_pass_f64_forward, lib.rampnet_pinn_pass_f32_forward):
-                fn.argtypes = [ctypes.c_void_p, ctypes.c_int]
-                fn.restype = None
-            lib.rampnet_tanh.argtypes = [ctypes.c_void_p, ctypes.c_long]
-            lib.rampnet_tanh.restype = None
-            _lib = (lib, *ptrs)
-        except Exception as exc:  # noqa: BLE001 - any failure: keep the NumPy pass
-            _failed = f"{type(exc).__name__}: {exc}"
-            log.warning("compiled PINN network pass not available (%s); using the NumPy pass",
-                        _failed)
-    return _lib
+    built or bound here (the reason logged once per cache folder and compiler,
+    :func:`rampnet.native.load_compiled`; see :func:`failure`)."""
+    return load_compiled(SOURCE, "rampnet-pinn-pass", _bind, FLAGS,
+                         what="compiled PINN network pass", log=log, level=logging.WARNING,
+                         instead="using the NumPy pass")
 
 
 def failure() -> str | None:
-    """Why :func:`kernel` is None (None while it is available or not tried yet)."""
-    return _failed
+    """Why :func:`kernel` is None here (None while it is available or not tried yet)."""
+    return native_failure(SOURCE, "rampnet-pinn-pass", FLAGS)
 
 
 class NetworkPass:

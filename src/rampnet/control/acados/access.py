@@ -10,7 +10,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rampnet.control.acados.batch import address, batch_lib
-from rampnet.control.acados.build import default_cache_root
 from rampnet.errors import ShapeError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -28,7 +27,7 @@ class _ParamSetter:
         fn.restype = ctypes.c_int
         self.fn, self.capsule = fn, solver.capsule
         self.np = int(solver.acados_ocp.dims.np)
-        self.batch = batch_lib(default_cache_root())
+        self.batch = batch_lib()
         self.fn_address = address(fn)
 
     def __call__(self, P: np.ndarray, first_stage: int = 0) -> None:
@@ -94,7 +93,7 @@ class _OutAccess:
         self.N, self.nx, self.nu = int(solver.N), int(dims.nx), int(dims.nu)
         self.xs = np.zeros((self.N + 1, self.nx))
         self.us = np.zeros((self.N, self.nu))
-        self.batch = batch_lib(default_cache_root())
+        self.batch = batch_lib()
         self.get_address, self.set_address = address(self.get), address(self.set)
         xa, ua = self.xs.ctypes.data, self.us.ctypes.data
         self.x_ptrs = [xa + k * self.xs.strides[0] for k in range(self.N + 1)]
@@ -179,7 +178,7 @@ class _InAccess:
         self.args = (solver.nlp_config, solver.nlp_dims, solver.nlp_in)
         dims = solver.acados_ocp.dims
         self.N, self.nx, self.ny = int(solver.N), int(dims.nx), int(dims.ny)
-        self.batch = batch_lib(default_cache_root())
+        self.batch = batch_lib()
         self.cost_address = address(self.cost)
         # the step's data, written here and sent by one call (rampnet_tracking)
         self.x0 = np.zeros(self.nx)

@@ -20,7 +20,7 @@ import ctypes
 import logging
 from pathlib import Path
 
-from rampnet.native import compiled_library
+from rampnet.native import load_compiled
 
 log = logging.getLogger(__name__)
 
@@ -89,34 +89,28 @@ int rampnet_iterate(const rampnet_io *io, int get)
 }
 """
 
-_lib: ctypes.CDLL | None = None
-_failed: str | None = None
+def _bind(path: Path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(path))
+    lib.rampnet_rows.argtypes = [ctypes.c_void_p] * 4 + [
+        ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
+    lib.rampnet_rows.restype = None
+    lib.rampnet_params.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                                   ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
+    lib.rampnet_params.restype = ctypes.c_int
+    lib.rampnet_tracking.argtypes = [ctypes.c_void_p]
+    lib.rampnet_tracking.restype = None
+    lib.rampnet_iterate.argtypes = [ctypes.c_void_p, ctypes.c_int]
+    lib.rampnet_iterate.restype = ctypes.c_int
+    return lib
 
 
-def batch_lib(cache_root: Path) -> ctypes.CDLL | None:
+def batch_lib() -> ctypes.CDLL | None:
     """The compiled loops (``rampnet_rows``, ``rampnet_params``, ``rampnet_tracking``,
-    ``rampnet_iterate``), built in ``cache_root`` on
-    first use, or None where they cannot be built here (then use the per-stage calls)."""
-    global _lib, _failed
-    if _lib is not None or _failed is not None:
-        return _lib
-    try:
-        lib = ctypes.CDLL(str(compiled_library(SOURCE, "rampnet-batch", Path(cache_root))))
-        lib.rampnet_rows.argtypes = [ctypes.c_void_p] * 4 + [
-            ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
-        lib.rampnet_rows.restype = None
-        lib.rampnet_params.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                                       ctypes.c_int, ctypes.c_void_p, ctypes.c_int]
-        lib.rampnet_params.restype = ctypes.c_int
-        lib.rampnet_tracking.argtypes = [ctypes.c_void_p]
-        lib.rampnet_tracking.restype = None
-        lib.rampnet_iterate.argtypes = [ctypes.c_void_p, ctypes.c_int]
-        lib.rampnet_iterate.restype = ctypes.c_int
-        _lib = lib
-    except Exception as exc:  # noqa: BLE001 - any failure: keep the Python loops
-        _failed = f"{type(exc).__name__}: {exc}"
-        log.warning("acados batch loops not available (%s); using per-stage calls", _failed)
-    return _lib
+    ``rampnet_iterate``), built in the rampnet cache on first use, or None where they cannot
+    be built here (then use the per-stage calls; the reason is logged once per cache folder
+    and compiler, :func:`rampnet.native.load_compiled`)."""
+    return load_compiled(SOURCE, "rampnet-batch", _bind, what="acados batch loops", log=log,
+                         level=logging.WARNING, instead="using per-stage calls")
 
 
 def address(fn) -> int:

@@ -33,7 +33,7 @@ from rampnet.control.adapt.window import (RESET, T_TOL, UPDATED, Ring, RingStep,
                                           c_source, renamed)
 from rampnet.errors import ConfigError
 from rampnet.models.stage_map import StageMap
-from rampnet.native import compiled_library, default_cache_root, package_sources
+from rampnet.native import load_compiled, package_sources
 from rampnet.quadrotor.dynamics import NU, NX
 
 log = logging.getLogger(__name__)
@@ -46,29 +46,23 @@ RLS_FILES, RLS_FLAGS = ("shared_rls.c",), ("-O3", "-fno-math-errno")
 #: with no symbolic step, :data:`NO_STAGE` first)
 C_FILES, NO_STAGE = ("window.c", "shared_rls.c", "last_layer_step.c"), "no_stage.c"
 
-_rls_fn = None
-_rls_failed: str | None = None
+
+def _bind_rls(path) -> object:
+    fn = ctypes.CDLL(str(path)).rampnet_shared_rls
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, *[ctypes.c_void_p] * 4,
+                   *[ctypes.c_double] * 4, ctypes.c_void_p]
+    fn.restype = ctypes.c_int
+    return fn
 
 
 def rls_step():
     """The compiled RLS step ``f(n, m, P, Theta, phi, y, lam, r2, prior2, bound, work) ->
     ok`` (``c/shared_rls.c``; arrays as ctypes addresses of C-contiguous float64), or None
-    where it cannot be built here (the reason logged once)."""
-    global _rls_fn, _rls_failed
-    if _rls_fn is None and _rls_failed is None:
-        try:
-            source = package_sources(__package__, *(f"c/{n}" for n in RLS_FILES))
-            lib = ctypes.CDLL(str(compiled_library(source, "rampnet-shared-rls",
-                                                   default_cache_root() / "native", RLS_FLAGS)))
-            fn = lib.rampnet_shared_rls
-            fn.argtypes = [ctypes.c_int, ctypes.c_int, *[ctypes.c_void_p] * 4,
-                           *[ctypes.c_double] * 4, ctypes.c_void_p]
-            fn.restype = ctypes.c_int
-            _rls_fn = fn
-        except Exception as exc:  # noqa: BLE001 - any failure: keep the NumPy update
-            _rls_failed = f"{type(exc).__name__}: {exc}"
-            log.info("last-layer RLS in C unavailable (%s): the NumPy update runs", _rls_failed)
-    return _rls_fn
+    where it cannot be built here (the reason logged once per cache folder and compiler,
+    :func:`rampnet.native.load_compiled`)."""
+    source = package_sources(__package__, *(f"c/{n}" for n in RLS_FILES))
+    return load_compiled(source, "rampnet-shared-rls", _bind_rls, RLS_FLAGS,
+                         what="last-layer RLS in C", log=log, instead="the NumPy update runs")
 
 
 def address(a: np.ndarray) -> int:
@@ -304,31 +298,22 @@ class LastLayerStep(RingStep):
         return self.D
 
 
-_failed: list[str] = []
-
-
 def last_layer_step(method: LastLayer, n: int, ring: Ring, counts: np.ndarray, entry=None
                     ) -> LastLayerStep | None:
     """The C step of ``method`` over n stages, with the symbolic part of its prediction
     generated (none: the prediction is the numeric part alone), or None (no compiler, a
-    failed build: logged once; the Python path runs). ``entry``: the model's compiled
-    correction and features (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`),
-    or None."""
-    if _failed:
-        return None
-    try:
-        s, stage = method.settings, method.prediction.symbolic
-        cg = ca.CodeGenerator("rampnet_ll.c", {"with_header": False})
-        if stage is not None:
-            cg.add(renamed(stage, "rn_stage"))
-        cg.add(kf_function("rn_kf", 3, s.angular_process_std ** 2,
-                           s.angular_measurement_std ** 2))
-        files = ((NO_STAGE,) if stage is None else ()) + C_FILES
-        lib_path = compiled_library(cg.dump() + c_source(*files), "rampnet-last-layer",
-                                    default_cache_root() / "native", ("-O3",))
-        return LastLayerStep(ctypes.CDLL(str(lib_path)), method, n, ring, counts, entry)
-    except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
-        _failed.append(f"{type(exc).__name__}: {exc}")
-        log.info("compiled last-layer step unavailable (%s); the Python path runs",
-                 _failed[0][:300])
-        return None
+    failed build: logged once per source, cache folder and compiler,
+    :func:`rampnet.native.load_compiled`; the Python path runs). ``entry``: the model's
+    compiled correction and features
+    (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`), or None."""
+    s, stage = method.settings, method.prediction.symbolic
+    cg = ca.CodeGenerator("rampnet_ll.c", {"with_header": False})
+    if stage is not None:
+        cg.add(renamed(stage, "rn_stage"))
+    cg.add(kf_function("rn_kf", 3, s.angular_process_std ** 2,
+                       s.angular_measurement_std ** 2))
+    files = ((NO_STAGE,) if stage is None else ()) + C_FILES
+    lib = load_compiled(cg.dump() + c_source(*files), "rampnet-last-layer",
+                        lambda path: ctypes.CDLL(str(path)), ("-O3",),
+                        what="compiled last-layer step", log=log)
+    return None if lib is None else LastLayerStep(lib, method, n, ring, counts, entry)

@@ -35,7 +35,7 @@ from rampnet.control.adapt.base import Method
 from rampnet.control.adapt.kalman import kf_update
 from rampnet.control.adapt.window import (REJECTED_GATE, REJECTED_NONFINITE, RESET, T_TOL,
                                           UPDATED, Ring, RingStep, c_call, c_source, renamed)
-from rampnet.native import compiled_library, default_cache_root
+from rampnet.native import load_compiled
 from rampnet.quadrotor.dynamics import NU, NX
 
 log = logging.getLogger(__name__)
@@ -315,26 +315,17 @@ class NativeStep(RingStep):
         return self.D
 
 
-_failed: list[str] = []
-
-
 def native_step(method: SymbolicMethod, n: int, ring: Ring, counts: np.ndarray, entry=None
                 ) -> NativeStep | None:
     """The C step of ``method`` over n stages, or None (no compiler, a failed build: logged
-    once; the Python path runs). ``entry``: the model's compiled correction
+    once per source, cache folder and compiler, :func:`rampnet.native.load_compiled`; the
+    Python path runs). ``entry``: the model's compiled correction
     (:meth:`~rampnet.models.base.DynamicsModel.correction_entry`) for the prediction's
     numeric part, or None."""
-    if _failed:
-        return None
-    try:
-        cg = ca.CodeGenerator("rampnet_adapt.c", {"with_header": False})
-        cg.add(renamed(method.fused_function(n), "rn_fused"))
-        cg.add(renamed(method.offsets_function(n), "rn_offsets"))
-        source = cg.dump() + c_source(*C_FILES)
-        lib_path = compiled_library(source, "rampnet-adapt", default_cache_root() / "native")
-        return NativeStep(ctypes.CDLL(str(lib_path)), method, n, ring, counts, entry)
-    except Exception as exc:  # noqa: BLE001 - any build/load failure: the Python path
-        _failed.append(f"{type(exc).__name__}: {exc}")
-        log.info("compiled adapter step unavailable (%s); the Python path runs",
-                 _failed[0][:300])
-        return None
+    cg = ca.CodeGenerator("rampnet_adapt.c", {"with_header": False})
+    cg.add(renamed(method.fused_function(n), "rn_fused"))
+    cg.add(renamed(method.offsets_function(n), "rn_offsets"))
+    lib = load_compiled(cg.dump() + c_source(*C_FILES), "rampnet-adapt",
+                        lambda path: ctypes.CDLL(str(path)), what="compiled adapter step",
+                        log=log)
+    return None if lib is None else NativeStep(lib, method, n, ring, counts, entry)
