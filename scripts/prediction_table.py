@@ -60,10 +60,10 @@ def main(argv=None) -> int:
             for kind in KINDS:
                 method = method_of_kind(kind)
                 m_path = Path(tmp) / f"{regime}.{kind}"
-                # --pinn-set goes to every method trained with the PINN's config
+                # --pinn-set: every method trained with the PINN's config or one derived from it
                 cls = train_config(kind)[0]
                 sets = (parse_assignments(cls, args.pinn_set)
-                        if cls is train_config("pinn")[0] else {})
+                        if issubclass(cls, train_config("pinn")[0]) else {})
                 train(kind, d_path, m_path, preset=args.preset, seed=args.seed, threads=1,
                       progress=False, config=sets)
                 models[method.label] = make_model(method.name, af, data.dt, m_path)
