@@ -66,6 +66,32 @@ def test_cli_plan_prints_counts_and_writes_nothing(tmp_path, capsys):
     assert f"{len(tasks)} tasks, estimated" in text and "on 2 worker(s)" in text
 
 
+def test_cli_plan_on_a_runs_folder_puts_its_measured_core_time_beside(tmp_path, capsys):
+    """``--plan --out RUN``: each row also gives the tasks RUN finished, their summed wall_s
+    and its ratio to their estimate (here: every fig4 flight done at twice its estimate, the
+    rest not run)."""
+    from rampnet.experiments.store import ResultStore
+
+    plan = _plan("quick", only="fig4,table3")
+    est = cost.plan_task_s(plan)
+    flights = {t.key for t in paper.plan_tasks(plan) if t.kind == "fly"}
+    out = tmp_path / "run"
+    out.mkdir()
+    store = ResultStore(out)
+    for k in sorted(flights):
+        store.append({"key": k, "kind": "fly", "status": "ok", "rmse": 0.1, "dtw": 1.0,
+                      "wall_s": 2.0 * est[k]})
+    store.append({"key": "not-in-the-plan", "kind": "fly", "status": "ok", "wall_s": 1e6})
+    assert main(["reproduce", "--plan", "--only", "fig4,table3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    total = sum(est[k] for k in flights)
+    row = next(ln for ln in text.splitlines() if ln.startswith("| **all** | fly |"))
+    assert row.endswith(f"| {len(flights)} | {2 * total:.0f} | 2.00x |"), row
+    assert next(ln for ln in text.splitlines()
+                if ln.startswith("| **all** | train |")).endswith("| 0 | 0 | - |")
+    assert f"The run holds {len(flights)} of them: {2 * total:.0f} core s measured" in text
+
+
 def test_cli_plan_follows_seeds_and_overrides(tmp_path, capsys):
     ov = tmp_path / "ov.json"
     ov.write_text(json.dumps({"fig4": {"ratios": [1.0]}}))

@@ -26,7 +26,7 @@ from pathlib import Path
 from rampnet.collect import DATASETS, CollectConfig, collect
 from rampnet.errors import (FLIGHT_DURATION_MAX, MESSAGE_MAX, SEED_MAX, THREADS_MAX, ConfigError,
                             RampnetError, TrainingIncomplete, shorten)
-from rampnet.experiments import SWEEP_FILES, reproduce, write_report
+from rampnet.experiments import SWEEP_FILES, load_results, reproduce, write_report
 from rampnet.experiments.calibrate import (CALIBRATION_FILES, METHODS, CalibrationConfig, calibrate,
                                            quick_config)
 from rampnet.experiments.cost import plan_table
@@ -34,7 +34,7 @@ from rampnet.experiments.executors import default_workers, verify_sweep
 from rampnet.experiments.paper import (ALIASES, EXPERIMENTS, MAX_OVERRIDES_BYTES, MAX_SEEDS,
                                        MAX_TASKS, MAX_TASKS_CEILING, build_plan, check_sweep_config,
                                        make_config, read_overrides)
-from rampnet.experiments.store import SweepLock
+from rampnet.experiments.store import RESULTS_JSONL, SweepLock
 from rampnet.fileio import check_no_links, json_text, read_text
 from rampnet.flightspec import (FLIGHT_OUTPUTS, FlightSpec, default_flight_folder, flight_notes,
                                 on_plant,
@@ -527,9 +527,15 @@ def _print_plan(args: argparse.Namespace, overrides: dict | None) -> int:
     cfg = make_config("full" if args.full else "quick", args.only, args.seeds, overrides)
     plan = build_plan(cfg, args.max_tasks)
     workers = default_workers() if args.workers is None else max(1, args.workers)
+    measured, note = None, ""
+    if (args.out / RESULTS_JSONL).is_file():  # a run's folder: its finished tasks beside
+        measured = {r["key"]: float(r["wall_s"]) for r in load_results(args.out)
+                    if r.get("status") == "ok" and isinstance(r.get("wall_s"), (int, float))}
+        note = f"; measured: the finished tasks of {args.out / RESULTS_JSONL}"
     sys.stdout.write(f"plan of rampnet reproduce --{cfg['mode']} --seeds {args.seeds} "
                      f"({', '.join(cfg['experiments'])}); estimated on the 2026-12-22 "
-                     "calibration (rampnet.experiments.cost):\n\n" + plan_table(plan, workers))
+                     f"calibration (rampnet.experiments.cost){note}:\n\n"
+                     + plan_table(plan, workers, measured))
     return EXIT_OK
 
 
@@ -972,7 +978,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only rewrite report.md from the results in --out")
     rp.add_argument("--plan", action="store_true",
                     help="print the tasks and estimated core time per experiment and kind, "
-                         "and the wall on --workers, then stop (nothing runs or is written)")
+                         "and the wall on --workers, then stop (nothing runs or is written); "
+                         "an --out that holds a run adds its measured core time beside")
     rp.set_defaults(func=_cmd_reproduce)
 
     ve = sub.add_parser("verify", help="check a sweep folder: every row against its own files "

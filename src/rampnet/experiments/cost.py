@@ -160,12 +160,15 @@ def task_s(task, by_key: dict) -> float:
 
 
 # ------------------------------------------------------------------ the --plan table
-def plan_costs(plan: dict, cost: dict[str, float] | None = None) -> list[dict]:
+def plan_costs(plan: dict, cost: dict[str, float] | None = None,
+               measured: dict[str, float] | None = None) -> list[dict]:
     """One row per (experiment, kind) of ``plan`` (``{experiment: [Task, ...]}``, as
     :func:`rampnet.experiments.paper.build_plan` returns): ``tasks`` (distinct tasks of the
     experiment), ``shared`` (of them, already in an earlier experiment: run once), ``new``
-    and ``core_s`` (estimated core s of the new ones); then a row per kind over all
-    experiments (``experiment`` = "all")."""
+    and ``core_s`` (estimated core s of the new ones); with ``measured`` (``{key: core s}``
+    of the tasks a run finished, its rows' ``wall_s``), ``ran`` (of the new ones, how many
+    it holds) and ``measured_s`` (their sum) beside ``ran_est_s`` (their estimate); then a
+    row per kind over all experiments (``experiment`` = "all")."""
     cost = plan_task_s(plan) if cost is None else cost
     seen: set[str] = set()
     rows, totals = [], {}
@@ -181,10 +184,16 @@ def plan_costs(plan: dict, cost: dict[str, float] | None = None) -> list[dict]:
             row = {"experiment": exp, "kind": kind, "tasks": len(keys),
                    "shared": len(keys) - len(new), "new": len(new),
                    "core_s": sum(cost[k] for k in new)}
+            summed = ("new", "core_s")
+            if measured is not None:
+                ran = [k for k in new if k in measured]
+                row.update(ran=len(ran), measured_s=sum(measured[k] for k in ran),
+                           ran_est_s=sum(cost[k] for k in ran))
+                summed += ("ran", "measured_s", "ran_est_s")
             rows.append(row)
             tot = totals.setdefault(kind, {"experiment": "all", "kind": kind, "tasks": 0,
-                                           "shared": 0, "new": 0, "core_s": 0.0})
-            for n in ("new", "core_s"):
+                                           "shared": 0, **{n: 0 for n in summed}})
+            for n in summed:
                 tot[n] += row[n]
             tot["tasks"] = tot["new"]
         seen.update(mine)
@@ -217,30 +226,52 @@ def _clock(seconds: float) -> str:
     return f"{seconds / 60:.1f} min" if seconds >= 60 else f"{seconds:.0f} s"
 
 
-def plan_table(plan: dict, workers: int) -> str:
+def _ratio(measured: float, estimated: float) -> str:
+    return f"{measured / estimated:.2f}x" if estimated > 0 else "-"
+
+
+def plan_table(plan: dict, workers: int, measured: dict[str, float] | None = None) -> str:
     """The ``--plan`` text: a markdown table of :func:`plan_costs` and the estimated wall on
-    ``workers`` workers (core time / workers, at least the critical path)."""
+    ``workers`` workers (core time / workers, at least the critical path); with ``measured``
+    (``{key: core s}`` of a run's finished tasks) each row also gives the tasks the run
+    holds, their measured core s and its ratio to their estimate."""
     cost = plan_task_s(plan)
-    rows, chain = plan_costs(plan, cost), critical_path_s(plan, cost)
-    lines = ["| experiment | kind | tasks | shared with earlier | to run | est. core s |",
-             "|---|---|---|---|---|---|"]
+    rows, chain = plan_costs(plan, cost, measured), critical_path_s(plan, cost)
+    m = measured is not None
+    lines = ["| experiment | kind | tasks | shared with earlier | to run | est. core s |"
+             + (" ran | measured core s | measured / est. |" if m else ""),
+             "|---|---|---|---|---|---|" + ("---|---|---|" if m else "")]
     for r in rows:
         name = "**all**" if r["experiment"] == "all" else r["experiment"]
         lines.append(f"| {name} | {r['kind']} | {r['tasks']} | {r['shared']} | {r['new']} | "
-                     f"{r['core_s']:.0f} |")
+                     f"{r['core_s']:.0f} |" + (
+                         f" {r['ran']} | {r['measured_s']:.0f} | "
+                         f"{_ratio(r['measured_s'], r['ran_est_s'])} |" if m else ""))
     total = sum(r["core_s"] for r in rows if r["experiment"] == "all")
     n = sum(r["new"] for r in rows if r["experiment"] == "all")
-    per_exp: dict[str, float] = {}
+    per_exp: dict[str, list[float]] = {}
     for r in rows:
         if r["experiment"] != "all":
-            per_exp[r["experiment"]] = per_exp.get(r["experiment"], 0.0) + r["core_s"]
+            acc = per_exp.setdefault(r["experiment"], [0.0, 0.0, 0.0])
+            acc[0] += r["core_s"]
+            acc[1] += r.get("measured_s", 0.0)
+            acc[2] += r.get("ran_est_s", 0.0)
     wall = max(total / max(1, workers), chain)
-    lines += ["", "| experiment | est. core s (of the tasks it adds) | share |", "|---|---|---|"]
-    lines += [f"| {e} | {s:.0f} | {100 * s / total if total else 0:.0f} % |"
+    lines += ["", "| experiment | est. core s (of the tasks it adds) | share |"
+              + (" measured core s | measured / est. |" if m else ""),
+              "|---|---|---|" + ("---|---|" if m else "")]
+    lines += [f"| {e} | {s[0]:.0f} | {100 * s[0] / total if total else 0:.0f} % |"
+              + (f" {s[1]:.0f} | {_ratio(s[1], s[2])} |" if m else "")
               for e, s in per_exp.items()]
     lines += ["", f"{n} tasks, estimated {total:.0f} core s ({_clock(total)}); on {workers} "
               f"worker(s) about {_clock(wall)} of wall (core time / workers, at least the "
               f"longest chain of dependent tasks, {_clock(chain)})."]
+    if m:
+        done = [r for r in rows if r["experiment"] == "all"]
+        ran, got, est = (sum(r[k] for r in done) for k in ("ran", "measured_s", "ran_est_s"))
+        lines.append(f"The run holds {ran} of them: {got:.0f} core s measured ({_clock(got)}) "
+                     f"against {est:.0f} estimated for the same tasks "
+                     f"({_ratio(got, est)}; core s = each task's wall_s).")
     return "\n".join(lines) + "\n"
 
 
