@@ -248,3 +248,35 @@ def test_a_flight_the_rule_keys_without_seed_is_the_same_for_every_seed():
 
     assert np.array_equal(fly("paper-deterministic", 0), fly("paper-deterministic", 1))
     assert not np.array_equal(fly("paper", 0), fly("paper", 1))
+
+
+def test_fit_constants_recovers_the_constants_rows_were_made_with():
+    """Rows made from known costs give them back: flights at 1.5x the model's estimate give
+    scale 1.5; trainings at 0.2 s per epoch at 2500 points give 0.4 s at REFERENCE_POINTS;
+    rows not ok or without a wall_s are not read."""
+    rows = []
+    for steps in (1000, 2000, 3000):
+        est = cost.FLIGHT_FIXED_S["ramp-net"] + steps * cost.FLIGHT_STEP_MS["ramp-net"] / 1e3
+        rows.append({"kind": "fly", "status": "ok", "method": "ramp-net",
+                     "steps_total": steps, "wall_s": 1.5 * est})
+    rows += [{"kind": "train", "status": "ok", "method": "pinn", "preset": "paper",
+              "opts": {"n_points": cost.REFERENCE_POINTS // 2}, "wall_s": 0.2 * n,
+              "train_info": {"epochs_run": n}} for n in (100, 230)]
+    rows += [{"kind": "fly", "status": "error: x", "method": "ramp-net", "steps_total": 9,
+              "wall_s": 1e6}, {"kind": "train", "status": "ok", "method": "pinn"}]
+    fit = cost.fit_constants(rows)
+    assert fit["flight"] == {"ramp-net": {"scale": pytest.approx(1.5, rel=1e-12), "n": 3}}
+    assert fit["epoch"] == {("pinn", "paper"): {"s": pytest.approx(0.4, rel=1e-12), "n": 2}}
+    assert fit["collect"] == {"s": None, "n": 0}
+
+
+def test_calibrate_cost_script_prints_the_fit_of_a_run(tmp_path):
+    from rampnet.experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    store.append({"key": "a", "kind": "train", "status": "ok", "method": "knode",
+                  "preset": "paper", "wall_s": 5.0, "train_info": {"epochs_run": 100}})
+    script = Path(__file__).parents[1] / "scripts" / "calibrate_cost.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path)], check=True,
+                         capture_output=True, text=True).stdout
+    assert f"| knode, paper | 1 | 0.050 | {cost.EPOCH_S[('knode', 'paper')]:.3f} |" in out, out

@@ -281,5 +281,49 @@ def estimated_wall_s(plan: dict, workers: int) -> float:
     return max(sum(cost.values()) / max(1, workers), critical_path_s(plan, cost))
 
 
+# ------------------------------------------------------------------ calibration
+def fit_constants(rows) -> dict:
+    """The model's constants measured on a run's rows (``results.jsonl``; ok rows), to put
+    beside the ones above: ``flight`` ``{controller: {"scale", "n"}}``, the median over the
+    controller's flights of ``wall_s`` against this model's ``fixed + steps_total x per
+    step`` (the flights of a run barely vary in length, so a scale of both is what the rows
+    can tell); ``epoch`` ``{(model, preset): {"s", "n"}}``, s per epoch at
+    :data:`REFERENCE_POINTS` (median over the trainings of ``wall_s / epochs_run x
+    REFERENCE_POINTS / n_points``); ``collect`` and ``latency``: the median task's wall_s.
+    ``n``: the rows each rests on."""
+    import numpy as np
+
+    scales: dict[str, list[float]] = {}
+    epochs: dict[tuple[str, str], list[float]] = {}
+    collects, latencies = [], []
+    for r in rows:
+        if r.get("status") != "ok" or not isinstance(r.get("wall_s"), (int, float)):
+            continue
+        kind, wall = r.get("kind"), float(r["wall_s"])
+        if kind == "fly" and isinstance(r.get("steps_total"), int) and r.get("method"):
+            c = r["method"]
+            est = (FLIGHT_FIXED_S.get(c, DEFAULT_FIXED_S)
+                   + r["steps_total"] * FLIGHT_STEP_MS.get(c, DEFAULT_STEP_MS) / 1000.0)
+            scales.setdefault(c, []).append(wall / est)
+        elif kind == "train":
+            n_ep = (r.get("train_info") or {}).get("epochs_run")
+            if isinstance(n_ep, int) and n_ep > 0:
+                pts = float((r.get("opts") or {}).get("n_points") or REFERENCE_POINTS)
+                epochs.setdefault((r.get("method"), r.get("preset") or "paper"), []).append(
+                    wall / n_ep * REFERENCE_POINTS / pts)
+        elif kind == "collect":
+            collects.append(wall)
+        elif kind == "latency":
+            latencies.append(wall)
+
+    def med(v):
+        return float(np.median(v)) if len(v) else None
+
+    return {"flight": {c: {"scale": med(v), "n": len(v)} for c, v in scales.items()},
+            "epoch": {k: {"s": med(v), "n": len(v)} for k, v in epochs.items()},
+            "collect": {"s": med(collects), "n": len(collects)},
+            "latency": {"s": med(latencies), "n": len(latencies)}}
+
+
 __all__ = ["task_s", "flight_s", "train_s", "collect_s", "plan_task_s", "plan_costs",
-           "plan_table", "critical_path_s", "estimated_wall_s"]
+           "plan_table", "critical_path_s", "estimated_wall_s", "fit_constants"]
