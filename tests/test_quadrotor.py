@@ -1,4 +1,6 @@
 """The nominal ODE (paper Eq. 8) and the nominal model, against independent numbers."""
+import shutil
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -141,10 +143,14 @@ def test_stage_map_equals_casadi_per_stage_calls_with_and_without_jit(monkeypatc
         np.testing.assert_allclose(got_f, want_f, rtol=0, atol=1e-12)
         np.testing.assert_allclose(got_j, want_j, rtol=0, atol=1e-12)
     monkeypatch.setattr(stage_map, "_compiled", {})
-    monkeypatch.setattr(stage_map, "_jit_state", {})
+    monkeypatch.setattr(stage_map, "_jit_failed", {})
     monkeypatch.setenv("CC", "/nonexistent/cc")
     fallback = stage_map.StageMap(fn, compile=True)
-    assert fallback.fn is fn and "failed" in stage_map._jit_state
+    assert fallback.fn is fn and "/nonexistent/cc" in stage_map._jit_failed
     np.testing.assert_allclose(fallback(X, U)[1], want_j, rtol=0, atol=1e-12)
+    # the failure is the compiler's, not the process's: a working one compiles after it
+    monkeypatch.delenv("CC")
+    if shutil.which("gcc"):
+        assert stage_map.StageMap(fn, compile=True).fn is not fn
     with pytest.raises(ValueError, match="sparse"):
         stage_map.StageMap(ca.Function("s", [x, u], [ca.jacobian(f, x)]))

@@ -29,15 +29,18 @@ from rampnet.quadrotor.dynamics import NU, NX
 log = logging.getLogger(__name__)
 
 _compiled: dict[str, object] = {}
-_jit_state: dict[str, str] = {}  # "failed": why the JIT failed (then it is not tried again)
+#: compiler ($CC) -> why the JIT failed with it (then it is not tried again with that one;
+#: a failure under one compiler never stops the JIT under another)
+_jit_failed: dict[str, str] = {}
 
 
 def jit_compiled(fn):
     """``fn`` (a CasADi SX Function) JIT-compiled to C, cached per process by its serialized
-    form; ``fn`` itself where compilation fails (logged once)."""
+    form; ``fn`` itself where compilation fails (logged once per compiler)."""
     import casadi as ca
 
-    if "failed" in _jit_state:
+    cc = os.environ.get("CC", "gcc")
+    if cc in _jit_failed:
         return fn
     key = hashlib.sha256(fn.serialize().encode()).hexdigest()
     if key not in _compiled:
@@ -47,12 +50,12 @@ def jit_compiled(fn):
             _compiled[key] = ca.Function(
                 fn.name(), ins, fn.call(ins), fn.name_in(), fn.name_out(),
                 {"jit": True, "compiler": "shell", "jit_cleanup": False,
-                 "jit_options": {"compiler": os.environ.get("CC", "gcc"), "flags": ["-O2"],
+                 "jit_options": {"compiler": cc, "flags": ["-O2"],
                                  "directory": folder + os.sep, "cleanup": False}})
         except Exception as exc:  # noqa: BLE001 - any compiler failure: the virtual machine
-            _jit_state["failed"] = f"{type(exc).__name__}: {exc}"
+            _jit_failed[cc] = f"{type(exc).__name__}: {exc}"
             log.info("CasADi JIT unavailable (%s); using CasADi's virtual machine",
-                     _jit_state["failed"][:300])
+                     _jit_failed[cc][:300])
             return fn
         finally:
             # the library is loaded by now: its files are not needed (and a worker process
