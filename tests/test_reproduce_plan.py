@@ -280,3 +280,15 @@ def test_calibrate_cost_script_prints_the_fit_of_a_run(tmp_path):
     out = subprocess.run([sys.executable, str(script), str(tmp_path)], check=True,
                          capture_output=True, text=True).stdout
     assert f"| knode, paper | 1 | 0.050 | {cost.EPOCH_S[('knode', 'paper')]:.3f} |" in out, out
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "examples" / "overrides")
+                                        .glob("*.json")), ids=lambda p: p.name)
+def test_every_example_overrides_file_is_a_valid_plan(path):
+    """examples/overrides/: each file is read and checked as --overrides is, and plans its
+    experiment (named by the file's first word) in both modes without being refused."""
+    overrides = paper.read_overrides(path)
+    only = path.stem.split("-")[0]
+    for mode in ("quick", "full"):
+        plan = paper.build_plan(paper.make_config(mode, only, 1, overrides))
+        assert paper.plan_tasks(plan), (path.name, mode)
