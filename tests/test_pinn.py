@@ -824,3 +824,20 @@ def test_model_files_keep_the_ansatz_and_old_files_load_as_increment(tmp_path, m
     assert "ansatz" not in header["architecture"] and back.ansatz == "increment"
     assert np.array_equal(PinnModel(back, AF, T).step(ds.x, ds.u),
                           PinnModel(net, AF, T).step(ds.x, ds.u))
+
+
+def test_the_time_derivative_raises_no_warning_of_torchs_own(tmp_path):
+    """torch 2.13 warns (DeprecationWarning, torch.jit.script) inside its own jvp on a
+    process's first call; rampnet's jvp keeps that out of the trainings' warning counts
+    (a fresh process: the warning fires once per process). Any other warning still raises."""
+    import subprocess
+    import sys
+
+    code = ("import warnings, torch; warnings.simplefilter('error');"
+            "from rampnet.models.pinn_net import nominal_flow;"
+            "from rampnet.quadrotor import hummingbird, hover_state, hover_input;"
+            "af = hummingbird(); x = torch.tensor(hover_state())[None];"
+            "u = torch.tensor(hover_input(af))[None];"
+            "nominal_flow(torch.full((1,), 0.05, dtype=torch.float64), x, u, af)")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                   cwd=tmp_path)

@@ -42,12 +42,13 @@ to differentiate through); :func:`time_jvp` is the generic ``torch.func.jvp`` ve
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import torch
-from torch.func import jvp
+from torch.func import jvp as _torch_jvp
 
 from rampnet.errors import ConfigError, ModelFileError
 from rampnet.models.defaults import NOMINAL_SUBSTEPS
@@ -95,6 +96,17 @@ def remainder_targets(x0: np.ndarray, u: np.ndarray, x_next: np.ndarray, T: floa
     else:
         base = np.asarray(x0) + T * base_ode(airframe, ode)(x0, u)
     return (np.asarray(x_next) - base) / T
+
+
+def jvp(fn, primals: tuple, tangents: tuple):
+    """``torch.func.jvp``, without the DeprecationWarning torch 2.13 raises inside it
+    (its forward-mode decompositions load through ``torch.jit.script`` on a process's first
+    call): torch's own code, nothing a user of rampnet can change, which the sweeps counted
+    as 18 warnings of the first training in every worker."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.script` is deprecated",
+                                category=DeprecationWarning)
+        return _torch_jvp(fn, primals, tangents)
 
 
 def nominal_rk4(t: torch.Tensor, x0: torch.Tensor, u: torch.Tensor, airframe: Airframe,
