@@ -17,15 +17,14 @@ The model is deliberately small; each constant is a measured time of this projec
 * a collect: :data:`COLLECT_S_PER_REFERENCE` per (radius, speed) flown;
 * Table III: :data:`LATENCY_S_PER_REPEAT` per repeat (the four models timed).
 
-Calibration (2026-12-22, the 2-core AMD EPYC box of ``docs/results-quick``): flights by
-least squares of wall = a + b x control steps, collects and Table III by their mean, over
-the rows of
-``docs/results-quick/results.csv`` (the quick run of that day, warm caches); the PINN epoch
-from docs/performance.md "18 000 transitions" (0.057 s per epoch at 5000 points, idle box,
-same day); the other trainings' epochs relative to the PINN's and the epoch counts from
-``docs/results-noise-expected/results.csv`` (the ``--full`` presets, 2026-12-17). Expect
-+-30 % per task kind: epochs vary with the seed, and a loaded box is slower (a flight took
-~6.5 s at load 2 against ~1-3 s idle).
+Calibration (2026-12-22, the 2-core AMD EPYC box): flights by least squares of wall = a + b x
+control steps, collects and Table III by their mean, over the rows of the quick run of that
+day (warm caches, 2 workers; ``docs/results-quick``); the ``paper`` preset's epochs from the
+195 trainings of that day's ``--full --seeds 3`` run on 2 workers (``docs/results``;
+``scripts/calibrate_cost.py RUN`` prints these constants measured on any run, and
+``rampnet reproduce --plan --out RUN`` a run's measured core time beside the estimate).
+Expect +-30 % per task kind: epochs vary with the seed, and a loaded box is slower (a flight
+took ~6.5 s at load 2 against ~1-3 s idle).
 """
 from __future__ import annotations
 
@@ -49,10 +48,11 @@ ADAPT_FACTOR = 1.1
 LAG_FACTOR = 1.2
 INFEASIBLE_S = 0.05
 
-#: (model, preset) -> s per epoch at 5000 points (paper: docs/performance.md, 0.057 s for the
-#: PINN; pinn-id 1.1x, knode 0.48x of it in docs/results-noise-expected; quick: the quick
-#: run's trainings, s / epochs_run, setup included)
-EPOCH_S = {("pinn", "paper"): 0.057, ("pinn-id", "paper"): 0.063, ("knode", "paper"): 0.027,
+#: (model, preset) -> s per epoch at 5000 points, setup included (paper: the median over the
+#: 195 trainings of the --full --seeds 3 run of 2026-12-22 on 2 workers, docs/results,
+#: ``scripts/calibrate_cost.py``: 2.4x the 0.057 s of one idle training alone, the two
+#: workers' trainings sharing the box; quick: the quick run's trainings)
+EPOCH_S = {("pinn", "paper"): 0.136, ("pinn-id", "paper"): 0.153, ("knode", "paper"): 0.042,
            ("pinn", "quick"): 0.095, ("pinn-id", "quick"): 0.12, ("knode", "quick"): 0.014}
 DEFAULT_EPOCH_S = 0.12
 #: epochs past ``patience`` at which early stopping ends a noisy training (best epoch ~30)
