@@ -439,7 +439,11 @@ def test_attitude_kinematics_are_judged_at_the_logs_own_rate(pid_log, tmp_path, 
     assert any("the rates vary within dt" in r.getMessage() for r in caplog.records)
     data.save(tmp_path / "pid.npz")
     validate_dataset(TransitionDataset.load(tmp_path / "pid.npz"), AF)  # a trainer's re-check
-    # the grid's verdict alone (no log rate recorded) refuses it, as before
+    # the grid's verdict alone (no log rate recorded, or not a number) refuses it, as before
+    for edited in ("0.1", float("nan"), True, None):
+        data.flights[0][LOG_RATE_KINEMATICS] = edited
+        with pytest.raises(DataCheckError, match="attitude_kinematics"):
+            validate_dataset(data, AF)
     del data.flights[0][LOG_RATE_KINEMATICS]
     with pytest.raises(DataCheckError, match="attitude_kinematics"):
         validate_dataset(data, AF)

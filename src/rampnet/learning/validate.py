@@ -41,6 +41,7 @@ Rules (:class:`DataRules`, all bounds configurable; profiles in
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -440,9 +441,13 @@ def validate_dataset(data, airframe: Airframe | None = None, rules: DataRules = 
     for i in ids:
         r = rows_of[i]
         meta = data.flights[i] if i < len(getattr(data, "flights", ())) else {}
+        log_rel = meta.get(LOG_RATE_KINEMATICS) if isinstance(meta, dict) else None
+        if isinstance(log_rel, bool) or not isinstance(log_rel, (int, float)) \
+                or not math.isfinite(log_rel):
+            log_rel = None  # absent, or not a number (an edited file): the grid alone judges
         report = _check_flight(i, name(i), r, x, u, xn, pred, dt, airframe, rules, static,
                                resid_bad, jump_bad, (a_p, a_v, alpha), jump, at, fails, warn,
-                               meta.get(LOG_RATE_KINEMATICS))
+                               log_rel)
         flights.append(report)
     seen["keep"] = keep
     seen["dropped"] = {rule: int(sum(f["dropped"].get(rule, 0) for f in flights))
