@@ -168,10 +168,8 @@ def check_log_kinematics(table: LogTable, rules: DataRules | None = None) -> dic
     the raw rows: the import judges the same on the grid (:func:`import_tables`), where a
     quantised quaternion's noise does not dominate."""
     rules = rules or DataRules()
-    t, x = table.t, table.x
-    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
-    dt = np.diff(t)
-    kin = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], dt)
+    x = table.x
+    q, dt, kin = _row_kinematics(table.t, x)
     if kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel:
         err = np.linalg.norm(implied_body_rates(q[:-1], q[1:], dt)
                              - 0.5 * (x[:-1, 10:13] + x[1:, 10:13]), axis=1)
@@ -465,13 +463,20 @@ def table_dataset(table: LogTable, T: float, airframe: Airframe, *,
     return data, where
 
 
+def _row_kinematics(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(unit quaternions (K, 4), steps (K - 1,), :func:`attitude_kinematics`) of a log's
+    consecutive rows: the attitude steps against the rates at the log's own rate."""
+    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
+    dt = np.diff(t)
+    return q, dt, attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], dt)
+
+
 def _log_rate_kinematics(t: np.ndarray, x: np.ndarray) -> float | None:
-    """The attitude kinematics of a cleaned log between its consecutive rows (at its own
-    rate): relative RMS disagreement, None where the rates are too small to say."""
+    """The relative RMS disagreement of :func:`_row_kinematics` of a cleaned log, None where
+    the rates are too small to say."""
     if len(t) < 3:
         return None
-    q = x[:, 3:7] / np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)
-    kin = attitude_kinematics(q[:-1], q[1:], x[:-1, 10:13], x[1:, 10:13], np.diff(t))
+    kin = _row_kinematics(t, x)[2]
     return float(kin["rel"]) if kin["measurable"] and np.isfinite(kin["rel"]) else None
 
 

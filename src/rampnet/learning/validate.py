@@ -551,7 +551,7 @@ def _check_flight(i, fname, r, x, u, xn, pred, dt, airframe, rules, static, resi
     grid_bad = kin["measurable"] and not kin["rel"] <= rules.max_kinematic_rel
     if grid_bad and log_rate_rel is not None and log_rate_rel <= rules.max_kinematic_rel:
         grid_bad = False
-        report["kinematic_rel_log_rate"] = float(log_rate_rel)
+        report[LOG_RATE_KINEMATICS] = float(log_rate_rel)
         warn.add("kinematics_within_step", fname, (kin["rel"], float(log_rate_rel)))
     kin_fails = grid_bad or jb.mean() > rules.max_bad_fraction
     if kin_fails:
