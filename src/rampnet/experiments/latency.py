@@ -6,10 +6,11 @@ import numpy as np
 from rampnet.benchreport import time_call
 from rampnet.blas import limit_threads
 from rampnet.errors import ConfigError, check_hidden, check_seed
+from rampnet.flightspec import resolve_airframe
 from rampnet.integrators import euler_step, rk4_step
 from rampnet.learning.dataset import synthetic_dataset
 from rampnet.quadrotor.dynamics import nominal_ode
-from rampnet.quadrotor.params import Airframe, hummingbird
+from rampnet.quadrotor.params import Airframe
 
 
 def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 128), N: int = 20,
@@ -30,7 +31,7 @@ def latency_table(repeats: int = 2000, T: float = 0.05, hidden=(128, 128, 128, 1
     if not (isinstance(T, (int, float)) and 0 < T <= 1):
         raise ConfigError("table3.T", T, "a step in (0, 1] s")
     check_seed("seed", seed)
-    af = hummingbird() if airframe is None else Airframe.from_dict(dict(airframe))
+    af = Airframe.from_dict(resolve_airframe(airframe))  # the one default of a run's vehicle
     import torch
     from scipy.integrate import solve_ivp
 
