@@ -108,15 +108,21 @@ def flight_s(spec: dict) -> float:
         json.dumps(spec.get("airframe"), sort_keys=True))
     if not feasible and (seconds == 0.0 or not spec.get("allow_infeasible")):
         return INFEASIBLE_S
-    c = spec["controller"]
-    steps = seconds * float(spec.get("control_rate") or 100.0)
-    per = FLIGHT_STEP_MS.get(c, DEFAULT_STEP_MS) / 1000.0
+    factor = 1.0
     mpc = spec.get("mpc") or {}
     if mpc.get("adapt"):
-        per *= ADAPT_FACTOR
+        factor *= ADAPT_FACTOR
     if mpc.get("motor_time_constant") or (spec.get("airframe") or {}).get("motor_time_constant"):
-        per *= LAG_FACTOR
-    return FLIGHT_FIXED_S.get(c, DEFAULT_FIXED_S) + steps * per
+        factor *= LAG_FACTOR
+    return steps_s(spec["controller"], seconds * float(spec.get("control_rate") or 100.0),
+                   factor)
+
+
+def steps_s(controller: str, steps: float, factor: float = 1.0) -> float:
+    """Core s of a flight of ``steps`` control steps by ``controller``: its fixed part plus
+    ``steps`` x its per-step cost x ``factor`` (adaptation, the actuator state)."""
+    per = FLIGHT_STEP_MS.get(controller, DEFAULT_STEP_MS) / 1000.0 * factor
+    return FLIGHT_FIXED_S.get(controller, DEFAULT_FIXED_S) + steps * per
 
 
 def train_s(params: dict, preset: str | None, data_params: dict | None) -> float:
@@ -301,10 +307,8 @@ def fit_constants(rows) -> dict:
             continue
         kind, wall = r.get("kind"), float(r["wall_s"])
         if kind == "fly" and isinstance(r.get("steps_total"), int) and r.get("method"):
-            c = r["method"]
-            est = (FLIGHT_FIXED_S.get(c, DEFAULT_FIXED_S)
-                   + r["steps_total"] * FLIGHT_STEP_MS.get(c, DEFAULT_STEP_MS) / 1000.0)
-            scales.setdefault(c, []).append(wall / est)
+            scales.setdefault(r["method"], []).append(wall / steps_s(r["method"],
+                                                                      r["steps_total"]))
         elif kind == "train":
             n_ep = (r.get("train_info") or {}).get("epochs_run")
             if isinstance(n_ep, int) and n_ep > 0:
