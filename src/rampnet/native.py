@@ -11,6 +11,7 @@ package (package data, compiled with warnings on in the tests) are read by
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
@@ -122,9 +123,12 @@ def failure(source: str, stem: str, flags: tuple[str, ...] = ("-O2",)) -> str | 
     return _failed.get(_key(source, stem, flags)[0])
 
 
+@functools.lru_cache(maxsize=64)
 def package_sources(package: str, *names: str) -> str:
     """The text of the package data files ``names`` (paths relative to ``package``, e.g.
-    ``"c/window.c"``), joined in order into one C source."""
+    ``"c/window.c"``), joined in order into one C source; read once per process (package
+    data does not change while it runs; every compiled helper asks for its source each time
+    it is built, to key :func:`load_compiled`)."""
     root = resources.files(package)  # package data: importlib's reader, never a user's path
     return "\n".join(root.joinpath(name).read_text(encoding="utf-8")  # package data:
                      for name in names)
