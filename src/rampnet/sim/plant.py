@@ -80,7 +80,6 @@ __all__ = ["DRAG_ABS_EPS", "Plant", "PlantDivergedError", "plant_ode", "plant_od
            "plant_airframe"]
 
 
-
 def _compiled_after(cache: dict, n: int, bind):
     """``cache[n]``: the count of calls for n sim steps so far, then (the call after
     :data:`COMPILE_AFTER` of them) ``bind(n)``, the compiled steps or None (unavailable)."""
@@ -105,6 +104,7 @@ def _bound(fn, in_sizes: tuple, out_sizes: tuple):
     for i, arr in enumerate(outs):
         buf.set_res(i, memoryview(arr))
     return buf, evaluate, ins, outs
+
 
 class PlantDivergedError(RampnetError):
     """The plant state became non-finite (the vehicle diverged)."""
